@@ -32,7 +32,7 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from fastcall import Buffered, flat
+from fastcall import Buffered, buffered_sweep, flat
 
 DT = 5e-3  # default sampling time [s]
 NX = 4  # state dimension
@@ -250,14 +250,45 @@ class Model:
         self.jac = ca.Function("jacobians", [x, u], [ca.densify(A_flat), ca.densify(B)], ["x", "u"], ["A", "B"])
         self.hess = ca.Function("hessian", [x, u, lam], [ca.densify(flat(H))], ["x", "u", "lam"], ["H"])
         self._buffered = {}
+        x_nom, K = ca.SX.sym("x_nom", NX), ca.SX.sym("K", NX)
+        u_ff, w = ca.SX.sym("u_ff"), ca.SX.sym("w")
+        u_cl = u_ff + ca.dot(K, x - x_nom)
+        self.closed_loop_step = ca.Function(
+            "closed_loop_step", [x, ca.vertcat(x_nom, u_ff, K, w)], [self.step(x, u_cl + w), u_cl]
+        )
 
     def buffered(self, name, n=None):
         """The function ``name`` (mapped over ``n`` samples if given) bound to buffers."""
         key = (name, n)
         if key not in self._buffered:
             fn = getattr(self, name)
-            self._buffered[key] = Buffered(fn if n is None else fn.map(n))
+            self._buffered[key] = Buffered(fn) if n is None else buffered_sweep(fn, n)
         return self._buffered[key]
+
+    def rollout_kernel(self, T):
+        """The closed loop over ``T`` steps as one compiled, buffered ``mapaccum``."""
+        key = ("closed_loop", T)
+        if key not in self._buffered:
+            self._buffered[key] = buffered_sweep(self.closed_loop_step, T, accumulate=True)
+        return self._buffered[key]
+
+    def rollout(self, x0, x_nom, u_ff, K, w=None):
+        """Closed-loop rollout without validation (see ``closed_loop_rollout``).
+
+        ``x0 (4,)``, ``x_nom (T, 4)``, ``u_ff (T,)``, ``K (T, 4)``, ``w (T,)``.
+        Returns ``x (T+1, 4)`` and the controller's torques ``u (T,)``.
+        """
+        T = u_ff.shape[0]
+        data = np.empty((T, 2 * NX + 2))
+        data[:, :NX] = x_nom[:T]
+        data[:, NX] = u_ff
+        data[:, NX + 1 : 2 * NX + 1] = K.reshape(T, NX)
+        data[:, -1] = 0.0 if w is None else w
+        xs, us = self.rollout_kernel(T)(x0, data)
+        x = np.empty((T + 1, NX))
+        x[0] = x0
+        x[1:] = xs.reshape(T, NX)
+        return x, us
 
 
 @functools.lru_cache(maxsize=32)
@@ -332,6 +363,40 @@ def step_hessian(x, u, lam, params=PARAMETER_SETS[1], dt=DT, method="euler"):
         raise ValueError(f"x must have shape (4,), got {x.shape}")
     (H,) = model(params, dt, method).buffered("hess")(x, u, lam)
     return H.reshape(NX + NU, NX + NU)
+
+
+def closed_loop_rollout(x0, x_nom, u_ff, K, params=PARAMETER_SETS[1], dt=DT, method="euler", disturbance=None):
+    """Simulate the model under the time-varying affine feedback law
+
+        u_t = u_ff_t + K_t (x_t - x_nom_t),   x_{t+1} = f(x_t, u_t + w_t),
+
+    for ``t = 0 .. T-1``, in one compiled loop. ``x0 (4,)``; ``x_nom (T, 4)``
+    or ``(T+1, 4)`` (the last row is unused); ``u_ff (T,)``; ``K (T, 1, 4)``
+    or ``(T, 4)``; ``disturbance`` ``w (T,)`` is a torque added by the plant
+    (default none). Returns ``(x (T+1, 4), u (T,))``, ``u`` being the torque
+    that the controller commands. ``K = 0`` gives the open-loop rollout of
+    ``u_ff``. A rollout that blows up returns NaN or Inf rows; it is not an
+    error here.
+    """
+    u_ff = np.asarray(u_ff, dtype=float).reshape(-1)
+    T = u_ff.shape[0]
+    x0 = np.asarray(x0, dtype=float)
+    x_nom = np.asarray(x_nom, dtype=float)
+    K = np.asarray(K, dtype=float)
+    if T < 1:
+        raise ValueError("u_ff must hold at least one step")
+    if x0.shape != (NX,) or not np.all(np.isfinite(x0)):
+        raise ValueError(f"x0 must be a finite array of shape (4,), got {x0.shape}")
+    if x_nom.shape not in ((T, NX), (T + 1, NX)):
+        raise ValueError(f"x_nom must have shape ({T}, 4) or ({T + 1}, 4), got {x_nom.shape}")
+    if K.shape not in ((T, NU, NX), (T, NX)):
+        raise ValueError(f"K must have shape ({T}, 1, 4) or ({T}, 4), got {K.shape}")
+    w = None
+    if disturbance is not None:
+        w = np.asarray(disturbance, dtype=float).reshape(-1)
+        if w.shape != (T,):
+            raise ValueError(f"disturbance must have shape ({T},), got {w.shape}")
+    return model(params, dt, method).rollout(x0, x_nom, u_ff, K, w)
 
 
 def continuous_dynamics(x, u, params=PARAMETER_SETS[1]):

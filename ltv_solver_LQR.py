@@ -1,0 +1,215 @@
+"""Finite-horizon, time-varying, affine LQR by the backward Riccati recursion.
+
+Problem, over ``T`` steps with ``n`` states and ``m`` inputs::
+
+    minimize  sum_{t=0}^{T-1} [ 1/2 x_t' Q_t x_t + 1/2 u_t' R_t u_t + u_t' S_t x_t
+                                + q_t' x_t + r_t' u_t ]
+              + 1/2 x_T' QT x_T + qT' x_T
+    subject to x_{t+1} = A_t x_t + B_t u_t + c_t,   x_0 given.
+
+Shapes: ``A (T, n, n)``, ``B (T, n, m)``, ``Q (T, n, n)``, ``R (T, m, m)``,
+``S (T, m, n)``, ``q (T, n)``, ``r (T, m)``, ``c (T, n)``, ``QT (n, n)``,
+``qT (n,)``. ``Q``, ``R`` and ``S`` may also be given once, ``(n, n)``,
+``(m, m)``, ``(m, n)``, for all stages.
+
+The optimal policy is ``u_t = K_t x_t + sigma_t`` with, backward from
+``P_T = QT``, ``p_T = qT``::
+
+    H_uu = R_t + B_t' P_{t+1} B_t          H_ux = S_t + B_t' P_{t+1} A_t
+    h_u  = r_t + B_t' (P_{t+1} c_t + p_{t+1})
+    K_t  = -H_uu^{-1} H_ux                 sigma_t = -H_uu^{-1} h_u
+    P_t  = Q_t + A_t' P_{t+1} A_t + H_ux' K_t
+    p_t  = q_t + A_t' (P_{t+1} c_t + p_{t+1}) + H_ux' sigma_t
+
+and the value function is ``1/2 x' P_t x + p_t' x + const``. The recursion
+runs as one compiled CasADi ``mapaccum`` (milliseconds for 6100 steps), built
+once per ``(n, m, T)`` and cached.
+"""
+
+import functools
+from typing import NamedTuple
+
+import casadi as ca
+import numpy as np
+
+from fastcall import buffered_sweep, flat, mat
+
+
+class LQRSolution(NamedTuple):
+    """Policy and value function of an affine LQR."""
+
+    K: np.ndarray  # (T, m, n) feedback gains
+    sigma: np.ndarray  # (T, m) feed-forward terms
+    P: np.ndarray  # (T+1, n, n) value function Hessians, P[T] = QT
+    p: np.ndarray  # (T+1, n) value function gradients, p[T] = qT
+    min_Huu_eig: float  # smallest eigenvalue of R + B' P B over the horizon (> 0: well posed)
+
+
+class LQRTrajectory(NamedTuple):
+    """States and inputs of the closed loop of an LQR policy."""
+
+    x: np.ndarray  # (T+1, n)
+    u: np.ndarray  # (T, m)
+
+
+def _riccati_step(n, m):
+    """One backward step ``(P, p)_{t+1} -> (P, p)_t`` as a CasADi function."""
+    Pp = ca.SX.sym("Pp", n * n + n)
+    data = ca.SX.sym("data", 2 * n * n + 2 * n * m + m * m + 2 * n + m)
+    P, p = mat(Pp[: n * n], n, n), Pp[n * n :]
+    sizes = [n * n, n * m, n * n, m * m, m * n, n, m, n]
+    parts = ca.vertsplit(data, list(np.cumsum([0] + sizes)))
+    A, B, Q, R, S = mat(parts[0], n, n), mat(parts[1], n, m), mat(parts[2], n, n), mat(parts[3], m, m), mat(parts[4], m, n)
+    q, r, c = parts[5], parts[6], parts[7]
+    Huu = R + B.T @ P @ B
+    Hux = S + B.T @ P @ A
+    Pc_p = P @ c + p
+    hu = r + B.T @ Pc_p
+    Huu_inv = 1 / Huu if m == 1 else ca.inv(Huu)
+    K = -Huu_inv @ Hux
+    sigma = -Huu_inv @ hu
+    P_new = Q + A.T @ P @ A + Hux.T @ K
+    P_new = (P_new + P_new.T) / 2
+    p_new = q + A.T @ Pc_p + Hux.T @ sigma
+    return ca.Function(
+        "riccati_step", [Pp, data], [ca.vertcat(flat(P_new), p_new), ca.vertcat(flat(K), sigma, flat(Huu))]
+    )
+
+
+@functools.lru_cache(maxsize=16)
+def _riccati_sweep(n, m, T):
+    return buffered_sweep(_riccati_step(n, m), T, accumulate=True)
+
+
+def _forward_step(n, m):
+    x = ca.SX.sym("x", n)
+    data = ca.SX.sym("data", n * n + n * m + m * n + m + n)
+    sizes = [n * n, n * m, m * n, m, n]
+    parts = ca.vertsplit(data, list(np.cumsum([0] + sizes)))
+    A, B, K, sigma, c = mat(parts[0], n, n), mat(parts[1], n, m), mat(parts[2], m, n), parts[3], parts[4]
+    u = K @ x + sigma
+    return ca.Function("lqr_forward_step", [x, data], [A @ x + B @ u + c, u])
+
+
+@functools.lru_cache(maxsize=16)
+def _forward_sweep(n, m, T):
+    return buffered_sweep(_forward_step(n, m), T, accumulate=True)
+
+
+def _stage_array(name, value, T, shape):
+    """Broadcast a per-stage or time-invariant argument to ``(T,) + shape``."""
+    value = np.asarray(value, dtype=float)
+    if value.shape == shape:
+        return np.broadcast_to(value, (T,) + shape)
+    if value.shape != (T,) + shape:
+        raise ValueError(f"{name} must have shape {shape} or {(T,) + shape}, got {value.shape}")
+    return value
+
+
+def _check_finite(**arrays):
+    for name, value in arrays.items():
+        if not np.all(np.isfinite(value)):
+            raise ValueError(f"{name} must be finite, got NaN or Inf")
+
+
+def solve_lqr(A, B, Q, R, QT, q=None, r=None, S=None, qT=None, c=None):
+    """Solve the affine, time-varying LQR of this module's docstring.
+
+    Returns an ``LQRSolution``. ``q``, ``r``, ``S``, ``qT`` and ``c`` default
+    to zero. Raises ``ValueError`` on wrong shapes or non-finite data, and when
+    ``R + B' P B`` is not positive definite at some stage (the problem is not
+    well posed).
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    if A.ndim != 3 or A.shape[1] != A.shape[2]:
+        raise ValueError(f"A must have shape (T, n, n), got {A.shape}")
+    T, n = A.shape[0], A.shape[1]
+    if T < 1:
+        raise ValueError("A must hold at least one stage, got T = 0")
+    if B.ndim != 3 or B.shape[:2] != (T, n):
+        raise ValueError(f"B must have shape ({T}, {n}, m), got {B.shape}")
+    m = B.shape[2]
+    Q = _stage_array("Q", Q, T, (n, n))
+    R = _stage_array("R", R, T, (m, m))
+    S = _stage_array("S", np.zeros((m, n)) if S is None else S, T, (m, n))
+    q = _stage_array("q", np.zeros(n) if q is None else q, T, (n,))
+    r = _stage_array("r", np.zeros(m) if r is None else r, T, (m,))
+    c = _stage_array("c", np.zeros(n) if c is None else c, T, (n,))
+    QT = np.asarray(QT, dtype=float)
+    qT = np.zeros(n) if qT is None else np.asarray(qT, dtype=float)
+    if QT.shape != (n, n):
+        raise ValueError(f"QT must have shape ({n}, {n}), got {QT.shape}")
+    if qT.shape != (n,):
+        raise ValueError(f"qT must have shape ({n},), got {qT.shape}")
+    _check_finite(A=A, B=B, Q=Q, R=R, S=S, q=q, r=r, c=c, QT=QT, qT=qT)
+
+    # The sweep runs backward: stage T-1 first.
+    data = np.concatenate(
+        [arr[::-1].reshape(T, -1) for arr in (A, B, Q, R, S, q, r, c)], axis=1
+    )
+    terminal = np.concatenate([QT.ravel(), qT])
+    Pp, policy = _riccati_sweep(n, m, T)(terminal, data)
+    Pp = Pp.reshape(T, n * n + n)[::-1]
+    policy = policy.reshape(T, m * n + m + m * m)[::-1]
+    P = np.concatenate([Pp[:, : n * n].reshape(T, n, n), QT[None]], axis=0)
+    p = np.concatenate([Pp[:, n * n :], qT[None]], axis=0)
+    K = policy[:, : m * n].reshape(T, m, n)
+    sigma = policy[:, m * n : m * n + m].copy()
+    Huu = policy[:, m * n + m :].reshape(T, m, m)
+    min_eig = float(Huu[:, 0, 0].min()) if m == 1 else float(np.linalg.eigvalsh(Huu).min())
+    if not min_eig > 0:
+        raise ValueError(f"LQR not well posed: R + B' P B has eigenvalue {min_eig:.3e} <= 0")
+    if not (np.all(np.isfinite(K)) and np.all(np.isfinite(P))):
+        raise ValueError("LQR recursion produced NaN or Inf")
+    return LQRSolution(K=K, sigma=sigma, P=P, p=p, min_Huu_eig=min_eig)
+
+
+def lqr_rollout(solution, A, B, x0, c=None):
+    """Closed loop of the policy ``u_t = K_t x_t + sigma_t`` on the affine model.
+
+    ``x0 (n,)``; returns an ``LQRTrajectory`` with ``x (T+1, n)``, ``u (T, m)``.
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    T, n, m = B.shape
+    x0 = np.asarray(x0, dtype=float)
+    if x0.shape != (n,):
+        raise ValueError(f"x0 must have shape ({n},), got {x0.shape}")
+    c = _stage_array("c", np.zeros(n) if c is None else c, T, (n,))
+    data = np.concatenate(
+        [A.reshape(T, -1), B.reshape(T, -1), solution.K.reshape(T, -1), solution.sigma.reshape(T, -1), c], axis=1
+    )
+    xs, us = _forward_sweep(n, m, T)(x0, data)
+    return LQRTrajectory(x=np.vstack([x0, xs.reshape(T, n)]), u=us.reshape(T, m))
+
+
+def dare(A, B, Q, R, tol=1e-13, max_iter=100):
+    """Stabilizing solution ``P`` of the discrete algebraic Riccati equation.
+
+    ``P = Q + A' P A - A' P B (R + B' P B)^{-1} B' P A`` for ``A (n, n)``,
+    ``B (n, m)``, ``Q (n, n)``, ``R (m, m)`` with ``R`` positive definite, by
+    the structured doubling algorithm (quadratic convergence; each iteration
+    doubles the horizon of the underlying Riccati recursion). Returns
+    ``(P, K)`` with the gain ``K = -(R + B' P B)^{-1} B' P A``. Raises
+    ``ValueError`` when it does not reach the relative tolerance ``tol``
+    within ``max_iter`` doublings.
+    """
+    A, B, Q, R = (np.atleast_2d(np.asarray(v, dtype=float)) for v in (A, B, Q, R))
+    n, m = B.shape
+    if A.shape != (n, n) or Q.shape != (n, n) or R.shape != (m, m):
+        raise ValueError(f"dare: shapes A {A.shape}, B {B.shape}, Q {Q.shape}, R {R.shape} do not fit")
+    Ak, Gk, Hk = A.copy(), B @ np.linalg.solve(R, B.T), Q.copy()
+    eye = np.eye(n)
+    for _ in range(max_iter):
+        W = np.linalg.inv(eye + Gk @ Hk)
+        H_new = Hk + Ak.T @ Hk @ W @ Ak
+        Gk = Gk + Ak @ W @ Gk @ Ak.T
+        Ak = Ak @ W @ Ak
+        H_new = (H_new + H_new.T) / 2
+        done = np.max(np.abs(H_new - Hk)) <= tol * max(1.0, np.max(np.abs(H_new)))
+        Hk = H_new
+        if done:
+            BtP = B.T @ Hk
+            return Hk, -np.linalg.solve(R + BtP @ B, BtP @ A)
+    raise ValueError(f"dare: doubling did not converge in {max_iter} iterations")

@@ -1,0 +1,83 @@
+"""The optimal control problem of Tasks 1 and 2 solved independently by IPOPT.
+
+The same discrete problem as ``newton.solve`` (same model, cost and initial
+state), transcribed by multiple shooting: the states ``X (4, N)`` and inputs
+``U (1, N-1)`` are all decision variables and the dynamics
+``X[:, k+1] = f(X[:, k], U[k])`` are equality constraints. CasADi gives IPOPT
+the exact Hessian of the Lagrangian. It is the reference against which the
+tests and ``benchmarks/bench_newton.py`` check Newton's optimum.
+"""
+
+import time
+from typing import NamedTuple
+
+import casadi as ca
+import numpy as np
+
+import dynamics
+from dynamics import DT, NX, PARAMETER_SETS
+
+
+class IpoptResult(NamedTuple):
+    """Outcome of ``solve_ipopt``."""
+
+    x: np.ndarray  # (N, 4)
+    u: np.ndarray  # (N-1,)
+    cost: float
+    status: str  # IPOPT's return status, e.g. "Solve_Succeeded"
+    success: bool
+    iterations: int
+    solve_time_s: float  # IPOPT's own time, without building the problem
+    build_time_s: float
+
+
+def solve_ipopt(cost, x0, x_init, u_init, params=PARAMETER_SETS[1], dt=DT, method="euler", tol=1e-10,
+                max_iter=500, print_level=0):
+    """Solve ``min J`` s.t. the discrete dynamics with IPOPT (exact Hessian, MUMPS).
+
+    ``cost`` is a ``cost.TrackingCost`` over ``N`` samples, ``x0 (4,)``, and
+    ``x_init (N, 4)``, ``u_init (N-1,)`` the initial guess. Returns an
+    ``IpoptResult``; a solver failure is reported in ``status`` and
+    ``success``, never hidden.
+    """
+    t0 = time.perf_counter()
+    N = cost.N
+    step = dynamics.model(params, dt, method).step
+    X = ca.MX.sym("X", NX, N)
+    U = ca.MX.sym("U", 1, N - 1)
+    dX = X - ca.DM(cost.x_ref.T)
+    dU = U - ca.DM(cost.u_ref[:-1][None, :])
+    J = (
+        0.5 * ca.sum2(ca.sum1(dX[:, :-1] * ca.mtimes(ca.DM(cost.Q), dX[:, :-1])))
+        + 0.5 * cost.R[0, 0] * ca.sumsqr(dU)
+        + 0.5 * ca.bilin(ca.DM(cost.QT), dX[:, -1], dX[:, -1])
+    )
+    defects = step.map(N - 1)(X[:, :-1], U) - X[:, 1:]
+    g = ca.vertcat(X[:, 0] - ca.DM(x0), ca.vec(defects))
+    w = ca.vertcat(ca.vec(X), ca.vec(U))
+    opts = {
+        "ipopt.tol": tol,
+        "ipopt.max_iter": max_iter,
+        "ipopt.print_level": print_level,
+        "print_time": False,
+        "ipopt.sb": "yes",
+    }
+    solver = ca.nlpsol("ocp", "ipopt", {"x": w, "f": J, "g": g}, opts)
+    w0 = np.concatenate([np.asarray(x_init, dtype=float).ravel(), np.asarray(u_init, dtype=float)])
+    t1 = time.perf_counter()
+    sol = solver(x0=w0, lbg=0, ubg=0)
+    t2 = time.perf_counter()
+    stats = solver.stats()
+    w_opt = np.asarray(sol["x"]).ravel()
+    x = w_opt[: NX * N].reshape(N, NX)
+    u = w_opt[NX * N :]
+    return IpoptResult(
+        x=x,
+        u=u,
+        cost=float(sol["f"]),
+        status=stats["return_status"],
+        success=bool(stats["success"]),
+        iterations=int(stats["iter_count"]),
+        solve_time_s=t2 - t1,
+        build_time_s=t1 - t0,
+    )
