@@ -69,7 +69,7 @@ class TrackingCost:
             if np.linalg.eigvalsh(W).min() < -1e-12 * max(1.0, np.abs(W).max()):
                 raise ValueError(f"{name} must be positive semidefinite, got eigenvalues {np.linalg.eigvalsh(W)}")
         if R[0, 0] <= 0:
-            raise ValueError(f"R must be positive definite, got {R[0, 0]!r}")
+            raise ValueError(f"R must be positive definite, got {float(R[0, 0])!r}")
         for name, value in (("x_ref", x_ref), ("u_ref", u_ref), ("Q", Q), ("R", R), ("QT", QT)):
             object.__setattr__(self, name, value)
 

@@ -38,6 +38,9 @@ from ltv_solver_LQR import lqr_rollout, solve_lqr
 
 HESSIANS = ("gauss-newton", "exact")
 STATUSES = ("converged", "max_iter", "line_search_failed", "diverged")
+# Rounding in a closed-loop rollout moves J by about 1e-15 |J|: Armijo cannot
+# resolve predicted decreases below this fraction of J.
+ROUNDING = 1e-13
 
 
 @dataclasses.dataclass(frozen=True)
@@ -259,7 +262,8 @@ def solve(
     zero_K = np.zeros((T, NX))
 
     x, _ = mdl.rollout(x0, np.zeros((T, NX)), u, zero_K)
-    J = cost.total(x, u)
+    with np.errstate(over="ignore", invalid="ignore"):
+        J = cost.total(x, u)
     hist = dict(cost=[J], norm=[], dJ=[], gamma=[], trials=[], x=[x], u=[u], directions=[], clipped=[])
     status, message = None, ""
     if not np.isfinite(J):
@@ -303,7 +307,9 @@ def solve(
         accepted = None
         for _ in range(armijo.max_backtracks + 1):
             x_new, u_new = mdl.rollout(x0, x, u + gamma * sigma, sol.K)
-            decrease = cost.difference(x_new, u_new, x, u) if np.all(np.isfinite(x_new)) else np.inf
+            with np.errstate(over="ignore", invalid="ignore"):
+                decrease = cost.difference(x_new, u_new, x, u) if np.all(np.isfinite(x_new)) else np.inf
+            decrease = decrease if np.isfinite(decrease) else np.inf
             J_new = J + decrease
             trials.append((gamma, J_new))
             if decrease <= armijo.c * gamma * dJ:
@@ -314,8 +320,13 @@ def solve(
         if accepted is None:
             status = "line_search_failed"
             message = f"Armijo found no step in {len(trials)} trials at iteration {k} (dJ = {dJ:.3e})"
+            if abs(dJ) < ROUNDING * abs(J):
+                message += (
+                    "; the predicted decrease is below the rounding level of J, so this iterate is optimal "
+                    "to double precision: ask for a larger tol"
+                )
             break
-        x, u, J = x_new, u_new, J_new
+        x, u, J = x_new, u_new, cost.total(x_new, u_new)
         k += 1
         hist["cost"].append(J)
         hist["gamma"].append(accepted)
