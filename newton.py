@@ -10,13 +10,14 @@ One iteration at the feasible trajectory ``(x^k, u^k)``:
    gradient of the reduced cost is ``grad_t = r_t + B_t' lambda_{t+1}``.
 3. Descent direction: the affine LQR with the cost's Hessians ``Q, R, QT``
    (Gauss-Newton, the default) or, with ``hessian="exact"``, the Hessian of
-   the Lagrangian ``Q + sum lambda_{t+1}' d2f_t`` with each stage block
-   projected onto ``eig >= reg`` so that every Riccati step is well posed.
+   the Lagrangian ``Q + sum lambda_{t+1}' d2f_t``, its second-order term
+   scaled down only where the Riccati recursion would not be well posed.
    It gives gains ``K_t``, feed-forward ``sigma_t`` and, rolled out from
    ``dx_0 = 0``, the direction ``du``; ``dJ = sum_t grad_t du_t < 0``.
 4. Armijo line search on the closed-loop rollout of the non-linear model,
    ``u_t = u_t^k + gamma sigma_t + K_t (x_t - x_t^k)``: from ``gamma0 = 1``,
-   multiply by ``beta`` until ``J(gamma) <= J + c gamma dJ``.
+   multiply by ``beta`` until ``J(gamma) <= J + c gamma dJ`` (relaxed by
+   ``ROUNDING_SLACK |J|`` for rounding, see there).
 
 It stops when ``||du||_2 <= tol`` (``converged``), after ``max_iter`` steps
 (``max_iter``), when Armijo fails in ``max_backtracks`` trials
@@ -38,9 +39,13 @@ from ltv_solver_LQR import lqr_rollout, solve_lqr
 
 HESSIANS = ("gauss-newton", "exact")
 STATUSES = ("converged", "max_iter", "line_search_failed", "diverged")
-# Rounding in a closed-loop rollout moves J by about 1e-15 |J|: Armijo cannot
-# resolve predicted decreases below this fraction of J.
-ROUNDING = 1e-13
+ALPHA_TRIALS = 5  # halvings of the second-order term before the exact Hessian falls back to Gauss-Newton
+# Rounding in a closed-loop rollout moves J by about 1e-15 |J| (each state is
+# rounded at every step and weighed by the cost gradient). As IPOPT does
+# (Waechter and Biegler 2006, section 3.9), the Armijo test is relaxed by
+# ROUNDING_SLACK |J|, so that near the optimum the full step is not rejected
+# for noise alone; ||du|| then falls to about 1e-13 instead of stalling near 1e-6.
+ROUNDING_SLACK = 1e-14
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,6 +95,7 @@ class NewtonResult:
     x_history: list  # iterates x^k, (N, 4) each
     u_history: list  # iterates u^k, (N-1,) each
     directions: list  # Direction at each iterate where it was computed
+    hessian_scale: np.ndarray  # exact Hessian only: the alpha of each direction (1 = exact, 0 = Gauss-Newton)
     solve_time_s: float
     hessian: str
 
@@ -148,24 +154,6 @@ def reduced_gradient(cost, x, u, params=PARAMETER_SETS[1], dt=DT, method="euler"
     return grad
 
 
-def _regularized_blocks(Q, R, H, reg):
-    """Stage blocks ``[[Q + Hxx, Hxu], [Hux, R + Huu]]`` with eigenvalues clipped at ``reg``.
-
-    ``H (T, 5, 5)`` are the Hessians of ``lambda_{t+1}' f``. Returns
-    ``(Q_t (T, 4, 4), R_t (T, 1, 1), S_t (T, 1, 4), clipped)`` where
-    ``clipped`` counts the stages whose block was modified.
-    """
-    W = H.copy()
-    W[:, :NX, :NX] += Q
-    W[:, NX:, NX:] += R
-    eig, V = np.linalg.eigh(W)
-    low = eig.min(axis=1) < reg
-    if np.any(low):
-        e = np.maximum(eig[low], reg)
-        W[low] = np.einsum("tij,tj,tkj->tik", V[low], e, V[low])
-    return W[:, :NX, :NX], W[:, NX:, NX:], W[:, NX:, :NX], int(np.count_nonzero(low))
-
-
 def default_armijo(hessian):
     """The line-search parameters used when ``solve`` is given none.
 
@@ -184,24 +172,29 @@ def default_armijo(hessian):
 def _exact_newton_lqr(A, B, cost, grads, H, reg):
     """The LQR of the exact Newton step, regularized only where it must be.
 
-    With the exact stage blocks the Riccati recursion is well posed exactly
-    when the reduced Hessian is positive definite (every ``R + B' P B > 0``),
-    which holds near a strict local minimum even where single stage blocks
-    are indefinite. Only when it is not are the stage blocks projected onto
-    ``eig >= reg``. Returns ``(LQRSolution, number of projected stages)``.
+    The stage blocks are ``[[Q, 0], [0, R]] + alpha H_t`` with ``H_t`` the
+    Hessian of ``lambda_{t+1}' f_t``. With ``alpha = 1`` (exact) the Riccati
+    recursion is well posed exactly when the reduced Hessian is positive
+    definite (every ``R + B' P B > 0``), which holds near a strict local
+    minimum even where single stage blocks are indefinite. Far from it,
+    ``alpha`` is halved until the recursion is well posed, and is 0 (the
+    Gauss-Newton step, always well posed) after ``ALPHA_TRIALS`` halvings.
+    Returns ``(LQRSolution, alpha)``.
     """
-    W = H.copy()
-    W[:, :NX, :NX] += cost.Q
-    W[:, NX:, NX:] += cost.R
-    try:
-        sol = solve_lqr(A, B, W[:, :NX, :NX], W[:, NX:, NX:], cost.QT, q=grads.q, r=grads.r,
-                        S=W[:, NX:, :NX], qT=grads.qT)
-        if sol.min_Huu_eig >= reg:
-            return sol, 0
-    except ValueError:
-        pass
-    Qt, Rt, St, clipped = _regularized_blocks(cost.Q, cost.R, H, reg)
-    return solve_lqr(A, B, Qt, Rt, cost.QT, q=grads.q, r=grads.r, S=St, qT=grads.qT), clipped
+    alpha = 1.0
+    for _ in range(ALPHA_TRIALS):
+        W = alpha * H
+        W[:, :NX, :NX] += cost.Q
+        W[:, NX:, NX:] += cost.R
+        try:
+            sol = solve_lqr(A, B, W[:, :NX, :NX], W[:, NX:, NX:], cost.QT, q=grads.q, r=grads.r,
+                            S=W[:, NX:, :NX], qT=grads.qT)
+            if sol.min_Huu_eig >= reg:
+                return sol, alpha
+        except ValueError:
+            pass
+        alpha /= 2
+    return solve_lqr(A, B, cost.Q, cost.R, cost.QT, q=grads.q, r=grads.r, qT=grads.qT), 0.0
 
 
 def solve(
@@ -233,7 +226,7 @@ def solve(
     armijo : line-search parameters; default ``Armijo()`` (``gamma0 = 1``,
         ``beta = 0.7``, ``c = 0.5``) for Gauss-Newton and ``default_armijo``
         of the exact Hessian (``c = 0.25``, see there).
-    reg : smallest eigenvalue kept in each stage block of the exact Hessian.
+    reg : smallest ``R + B' P B`` accepted with the exact Hessian.
     log : optional callable taking one line per iteration.
 
     Returns
@@ -264,7 +257,7 @@ def solve(
     x, _ = mdl.rollout(x0, np.zeros((T, NX)), u, zero_K)
     with np.errstate(over="ignore", invalid="ignore"):
         J = cost.total(x, u)
-    hist = dict(cost=[J], norm=[], dJ=[], gamma=[], trials=[], x=[x], u=[u], directions=[], clipped=[])
+    hist = dict(cost=[J], norm=[], dJ=[], gamma=[], trials=[], x=[x], u=[u], directions=[], alpha=[])
     status, message = None, ""
     if not np.isfinite(J):
         status, message = "diverged", "the rollout of u_init is not finite"
@@ -278,8 +271,8 @@ def solve(
         try:
             if hessian == "exact":
                 (H,) = hess(x[:-1], u, lam[1:])
-                sol, clipped = _exact_newton_lqr(A, B, cost, grads, H.reshape(T, NX + NU, NX + NU), reg)
-                hist["clipped"].append(clipped)
+                sol, alpha = _exact_newton_lqr(A, B, cost, grads, H.reshape(T, NX + NU, NX + NU), reg)
+                hist["alpha"].append(alpha)
             else:
                 sol = solve_lqr(A, B, cost.Q, cost.R, cost.QT, q=grads.q, r=grads.r, qT=grads.qT)
         except ValueError as err:
@@ -312,7 +305,7 @@ def solve(
             decrease = decrease if np.isfinite(decrease) else np.inf
             J_new = J + decrease
             trials.append((gamma, J_new))
-            if decrease <= armijo.c * gamma * dJ:
+            if decrease <= armijo.c * gamma * dJ + ROUNDING_SLACK * abs(J):
                 accepted = gamma
                 break
             gamma *= armijo.beta
@@ -320,11 +313,6 @@ def solve(
         if accepted is None:
             status = "line_search_failed"
             message = f"Armijo found no step in {len(trials)} trials at iteration {k} (dJ = {dJ:.3e})"
-            if abs(dJ) < ROUNDING * abs(J):
-                message += (
-                    "; the predicted decrease is below the rounding level of J, so this iterate is optimal "
-                    "to double precision: ask for a larger tol"
-                )
             break
         x, u, J = x_new, u_new, cost.total(x_new, u_new)
         k += 1
@@ -352,6 +340,7 @@ def solve(
         x_history=hist["x"],
         u_history=hist["u"],
         directions=hist["directions"],
+        hessian_scale=np.array(hist["alpha"]),
         solve_time_s=time.perf_counter() - t_start,
         hessian=hessian,
     )

@@ -71,16 +71,18 @@ def test_every_accepted_step_satisfies_armijo_and_the_cost_decreases(hessian):
     arm = newton.default_armijo(hessian)
     assert res.converged
     J = res.cost_history
-    assert np.all(np.diff(J) < 0), "cost not monotonically decreasing"
+    slack = newton.ROUNDING_SLACK * np.abs(J[:-1])
+    assert np.all(np.diff(J) <= slack), "cost not monotonically decreasing"
+    assert J[-1] < 0.5 * J[0]
     for k, (gamma, trials) in enumerate(zip(res.step_sizes, res.armijo_trials)):
         dJ = res.dJ_history[k]
         assert dJ < 0, f"not a descent direction at iteration {k}"
-        assert J[k + 1] <= J[k] + arm.c * gamma * dJ + 1e-9 * abs(J[k])
+        assert J[k + 1] <= J[k] + arm.c * gamma * dJ + slack[k] * (1 + 1e-12)
         # trials are gamma0 beta^j, all rejected but the last
         np.testing.assert_allclose(trials[:, 0], arm.gamma0 * arm.beta ** np.arange(len(trials)))
         assert trials[-1, 0] == gamma and trials[-1, 1] == pytest.approx(J[k + 1], rel=1e-13)
         for g, Jg in trials[:-1]:
-            assert Jg > J[k] + arm.c * g * dJ
+            assert Jg > J[k] + arm.c * g * dJ + slack[k] * (1 - 1e-12)
     # every recorded iterate is a feasible trajectory of the model
     from dynamics import step
     for x, u in zip(res.x_history, res.u_history):
@@ -125,15 +127,15 @@ def test_line_search_failure_is_reported_with_the_best_iterate():
     assert res.status == "line_search_failed"
     assert res.iterations == 0 and len(res.armijo_trials) == 1
     np.testing.assert_array_equal(res.u, u_init)
-    assert "rounding level" not in res.message
 
 
-def test_line_search_at_the_rounding_level_says_so():
+@pytest.mark.parametrize("hessian", newton.HESSIANS)
+def test_newton_converges_close_to_machine_precision(hessian):
     cost, x0, u_init, p = short_problem("step", Q=(100.0, 100.0, 0.1, 0.1), R=0.1)
-    res = newton.solve(cost, x0, u_init, params=p, tol=1e-12, max_iter=100)
-    assert res.status == "line_search_failed"
-    assert "below the rounding level of J" in res.message
-    assert res.descent_norm_history[-1] < 1e-5
+    res = newton.solve(cost, x0, u_init, params=p, hessian=hessian, tol=1e-11, max_iter=100)
+    assert res.converged, res.message
+    grad = newton.reduced_gradient(cost, res.x, res.u, params=p)
+    assert np.linalg.norm(grad) < 1e-9 * np.sqrt(cost.N)
 
 
 def test_divergence_is_reported():

@@ -1,0 +1,95 @@
+"""Command-line helpers shared by the main scripts.
+
+A mistake on the command line prints one line, ``prog: error: message``, and
+exits with status 2, without a traceback.
+"""
+
+import argparse
+import math
+import sys
+
+from dynamics import DT, PARAMETER_SETS
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """``argparse`` with one-line errors (status 2)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _number(text, kind, name):
+    try:
+        value = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{name} must be {'an integer' if kind is int else 'a number'}, "
+                                         f"got {text!r}") from None
+    if isinstance(value, float) and not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{name} must be finite, got {text!r}")
+    return value
+
+
+def positive_float(name):
+    """An argparse type: a finite number > 0."""
+
+    def parse(text):
+        value = _number(text, float, name)
+        if value <= 0:
+            raise argparse.ArgumentTypeError(f"{name} must be positive, got {text!r}")
+        return value
+
+    return parse
+
+
+def finite_float(name):
+    """An argparse type: a finite number."""
+    return lambda text: _number(text, float, name)
+
+
+def int_at_least(name, low):
+    """An argparse type: an integer >= ``low``."""
+
+    def parse(text):
+        value = _number(text, int, name)
+        if value < low:
+            raise argparse.ArgumentTypeError(f"{name} must be at least {low}, got {text!r}")
+        return value
+
+    return parse
+
+
+def vector4(name):
+    """An argparse type: four finite numbers separated by commas."""
+
+    def parse(text):
+        parts = text.split(",")
+        try:
+            values = [float(p) for p in parts]
+        except ValueError:
+            values = []
+        if len(values) != 4 or not all(math.isfinite(v) for v in values):
+            raise argparse.ArgumentTypeError(f"{name} must be four finite numbers a,b,c,d, got {text!r}")
+        return values
+
+    return parse
+
+
+def add_common(parser, out, results):
+    """Options of every task script: parameter set, ``dt``, output folders, plotting."""
+    parser.add_argument("--set", dest="param_set", type=int, choices=sorted(PARAMETER_SETS), default=1,
+                        help="parameter set of the SPEC (default 1)")
+    parser.add_argument("--dt", type=positive_float("--dt"), default=DT, help=f"sampling time [s] (default {DT})")
+    parser.add_argument("--out", default=out, help=f"folder of the figures (default {out})")
+    parser.add_argument("--results", default=results, help=f"folder of the result files (default {results})")
+    parser.add_argument("--no-plots", action="store_true", help="write no figures")
+    parser.add_argument("--show", action="store_true", help="also open the figures in windows")
+
+
+def run(main, argv=None):
+    """Run ``main(argv)``; a ``ValueError`` from bad input becomes a one-line error, status 2."""
+    prog = argparse.ArgumentParser().prog
+    try:
+        return main(argv)
+    except ValueError as err:
+        print(f"{prog}: error: {err}", file=sys.stderr)
+        return 2

@@ -1,0 +1,161 @@
+"""Plotting helpers shared by every task: one style, units on every axis.
+
+Colours: the reference is black dashed, the optimal trajectory blue, the
+actual (closed-loop) trajectory red, and MPC green when it is compared with
+TV-LQR. Figures are written to files; windows open only with ``show()``
+after ``setup(show=True)``.
+"""
+
+import pathlib
+
+import matplotlib
+
+STYLE = {
+    "reference": dict(color="black", linestyle="--", linewidth=1.2),
+    "optimal": dict(color="tab:blue", linewidth=1.6),
+    "actual": dict(color="tab:red", linewidth=1.3),
+    "mpc": dict(color="tab:green", linewidth=1.3),
+    "bound": dict(color="tab:gray", linestyle=":", linewidth=1.2),
+}
+STATE_LABELS = (r"$\theta_1$ [rad]", r"$\theta_2$ [rad]", r"$\dot\theta_1$ [rad/s]", r"$\dot\theta_2$ [rad/s]")
+TORQUE_LABEL = r"$\tau$ [N m]"
+TIME_LABEL = "t [s]"
+DPI = 110
+
+_show = [False]
+
+
+def setup(show=False):
+    """Choose the backend: files only (Agg) unless ``show``."""
+    if not show:
+        matplotlib.use("Agg")
+    _show[0] = show
+
+
+def _plt():
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def figure(rows, title, height=2.3, width=9.0, sharex=True):
+    """A figure with ``rows`` stacked axes and a title."""
+    plt = _plt()
+    fig, axes = plt.subplots(rows, 1, figsize=(width, 0.6 + height * rows), sharex=sharex, squeeze=False)
+    fig.suptitle(title)
+    return fig, list(axes[:, 0])
+
+
+def save(fig, folder, name):
+    """Write ``fig`` to ``folder/name.png``; close it unless windows were asked for."""
+    folder = pathlib.Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    path = folder / f"{name}.png"
+    fig.savefig(path, dpi=DPI)
+    if not _show[0]:
+        _plt().close(fig)
+    return path
+
+
+def show():
+    """Open the windows of all figures that are still open (only after ``setup(show=True)``)."""
+    if _show[0]:
+        _plt().show()
+
+
+def compare_states(t, series, rows, title, input_series=None):
+    """Axes of the states ``rows`` (indices into x) and optionally the torque.
+
+    ``series`` is a list of ``(label, x (N, 4), style_name)``;
+    ``input_series`` a list of ``(label, t_u, u, style_name)``.
+    """
+    n = len(rows) + (1 if input_series else 0)
+    fig, axes = figure(n, title)
+    for ax, i in zip(axes, rows):
+        for label, x, style in series:
+            ax.plot(t, x[:, i], label=label, **STYLE[style])
+        ax.set_ylabel(STATE_LABELS[i])
+        ax.grid(alpha=0.3)
+    if input_series:
+        ax = axes[-1]
+        for label, t_u, u, style in input_series:
+            ax.plot(t_u, u, label=label, **STYLE[style])
+        ax.set_ylabel(TORQUE_LABEL)
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel(TIME_LABEL)
+    return fig, axes
+
+
+def iteration_colors(n):
+    """``n`` distinct colours from light to dark."""
+    cmap = _plt().get_cmap("viridis")
+    return [cmap(v) for v in ([0.0] if n == 1 else [i / (n - 1) for i in range(n)])]
+
+
+def evolution(t, result, rows, title, show_input, x_ref=None, u_ref=None, max_lines=7):
+    """Trajectories of several Newton iterations: 0, 1, 2, ..., and the final one."""
+    k_final = len(result.x_history) - 1
+    picks = list(range(min(k_final, max_lines - 1))) + [k_final]
+    fig, axes = figure(len(rows) + (1 if show_input else 0), title)
+    colors = iteration_colors(len(picks))
+    for color, k in zip(colors, picks):
+        label = f"iteration {k}" + (" (final)" if k == k_final else "")
+        for ax, i in zip(axes, rows):
+            ax.plot(t, result.x_history[k][:, i], color=color, linewidth=1.2, label=label)
+        if show_input:
+            axes[-1].plot(t[:-1], result.u_history[k], color=color, linewidth=1.2)
+    if x_ref is not None:
+        for ax, i in zip(axes, rows):
+            ax.plot(t, x_ref[:, i], label="reference", **STYLE["reference"])
+    if show_input and u_ref is not None:
+        axes[-1].plot(t, u_ref, **STYLE["reference"])
+    for ax, i in zip(axes, rows):
+        ax.set_ylabel(STATE_LABELS[i])
+        ax.grid(alpha=0.3)
+    if show_input:
+        axes[-1].set_ylabel(TORQUE_LABEL)
+        axes[-1].grid(alpha=0.3)
+    axes[0].legend(loc="best", fontsize=7, ncol=2)
+    axes[-1].set_xlabel(TIME_LABEL)
+    return fig
+
+
+def log_history(values, title, ylabel, tol=None):
+    """A semilog plot of a history against the iteration."""
+    fig, (ax,) = figure(1, title, height=3.4, width=7.0)
+    ax.semilogy(range(len(values)), values, "o-", color=STYLE["optimal"]["color"])
+    if tol is not None:
+        ax.axhline(tol, label=f"tol = {tol:g}", **STYLE["bound"])
+        ax.legend(loc="best", fontsize=8)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3, which="both")
+    return fig
+
+
+def armijo(gammas, J_grid, J0, dJ, c, trials, accepted, title):
+    """The line search of one iteration: true cost, Armijo line, tangent, trials."""
+    import numpy as np
+
+    fig, (ax,) = figure(1, title, height=3.8, width=7.5)
+    ax.plot(gammas, J_grid, color="tab:green", linewidth=1.8, label=r"$J(\gamma)$ (closed-loop rollouts)")
+    ax.plot(gammas, J0 + c * gammas * dJ, "--", color="tab:purple", label=rf"Armijo line $J + c\,\gamma\,dJ$, c = {c:g}")
+    ax.plot(gammas, J0 + gammas * dJ, ":", color="black", label=r"tangent $J + \gamma\,dJ$")
+    tried = trials[trials[:, 0] != accepted] if accepted is not None else trials
+    if len(tried):
+        ax.plot(tried[:, 0], tried[:, 1], "o", color="tab:orange", label="rejected steps")
+    if accepted is not None:
+        J_acc = trials[trials[:, 0] == accepted][0, 1]
+        ax.plot([accepted], [J_acc], "o", color="tab:red", markersize=8, label=rf"accepted $\gamma$ = {accepted:.4g}")
+    finite = J_grid[np.isfinite(J_grid)]
+    lo = min(finite.min(), J0 + c * dJ) if len(finite) else J0 + dJ
+    hi = max(J0, finite.max() if len(finite) else J0)
+    span = hi - lo if hi > lo else abs(J0) * 1e-12 + 1e-300
+    ax.set_ylim(lo - 0.1 * span, hi + 0.1 * span)
+    ax.set_xlabel(r"step size $\gamma$ [-]")
+    ax.set_ylabel("cost J [-]")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    return fig
