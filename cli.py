@@ -93,3 +93,28 @@ def run(main, argv=None):
     except ValueError as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
         return 2
+
+
+def perturbation_arg(text):
+    """``report``, ``random`` or four finite numbers ``a,b,c,d`` [rad, rad, rad/s, rad/s]."""
+    if text in ("report", "random"):
+        return text
+    return vector4("--perturbation")(text)
+
+
+def add_tracking(parser, task):
+    """Options of the tracking scripts (Tasks 3 and 4)."""
+    parser.add_argument("--T", type=positive_float("--T"), default=30.5,
+                        help="horizon of the nominal (Task 2) trajectory [s] (default 30.5)")
+    parser.add_argument("--seed", type=int_at_least("--seed", 0), default=0,
+                        help="seed of the random perturbation and of the trials (default 0)")
+    parser.add_argument("--perturbation", type=perturbation_arg, default="report",
+                        help=f"initial perturbation delta: 'report' (the report's vector for {task}, default), "
+                             "'random' (U[0, 0.5]^4 from --seed) or a,b,c,d")
+    parser.add_argument("--trials", type=int_at_least("--trials", 0), default=0,
+                        help="robustness study: N seeded perturbations from U[0, 0.5]^4 (default 0: none)")
+    parser.add_argument("--pulse", action="store_true",
+                        help="scenario: a +3 N m torque pulse for 0.2 s at t = 13 s")
+    parser.add_argument("--mass-mismatch", type=finite_float("--mass-mismatch"), default=None, nargs="?",
+                        const=0.1, metavar="FRACTION",
+                        help="scenario: plant masses and inertias larger by FRACTION (default 0.1)")

@@ -1,7 +1,8 @@
 """Task 2: optimal transition tracking a smooth trapezoidal-velocity reference.
 
 The reference rests at eq1 until 13 s, moves to eq2 with a trapezoidal
-velocity profile on [13, 17.5] s and rests there until T = 30.5 s. Newton's
+velocity profile on [13, 17.5] s and rests there until T = 30.5 s (for
+another --T, the window keeps the same fractions of the horizon). Newton's
 method in closed-loop form (Q = diag(100, 100, 1, 1), R = 1) gives the optimal
 trajectory that Tasks 3 to 5 track. Figures go to images/Task2/, results to
 results/task2.npz.

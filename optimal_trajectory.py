@@ -38,12 +38,19 @@ class Case:
     armijo_iterations: tuple  # iterations whose line search is plotted
 
 
+def smooth_window(T):
+    """Transition window [s] of the smooth reference: the report's [13, 17.5] s of 30.5 s,
+    at the same fractions of the horizon for another ``T``."""
+    scale = T / reference_curve.T_DEFAULT
+    return reference_curve.T_START * scale, reference_curve.T_END * scale
+
+
 def build_problem(reference, T, dt, params, Q, R):
     """The tracking cost, ``x0 = x_eq1`` and the constant initial inputs ``u_eq1``."""
     if reference == "step":
         x_ref, u_ref = reference_curve.step_reference(T, dt, params)
     elif reference == "smooth":
-        x_ref, u_ref = reference_curve.smooth_reference(T, dt, params)
+        x_ref, u_ref = reference_curve.smooth_reference(T, dt, params, *smooth_window(T))
     else:
         raise ValueError(f"reference must be 'step' or 'smooth', got {reference!r}")
     (x_eq1, u_eq1), _ = equilibria(params)

@@ -159,3 +159,62 @@ def armijo(gammas, J_grid, J0, dJ, c, trials, accepted, title):
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     return fig
+
+
+def tracking_figures(folder, tag, nominal, closed, bounds=None, correction_name="torque_error"):
+    """The tracking figures of Tasks 3 and 4 for one closed loop ``closed`` (``tracking.Closed``)."""
+    import numpy as np
+
+    t = nominal.t
+    series = [("optimal", nominal.x, "optimal"), ("actual", closed.x, "actual")]
+    inputs = [("optimal", t[:-1], nominal.u, "optimal"), ("actual", t[:-1], closed.u, "actual")]
+    fig, axes = compare_states(t, series, (0, 1), f"{tag}: tracking vs optimal, positions and torque", inputs)
+    if bounds is not None:
+        for b, name in zip(bounds, ("u_min", "u_max")):
+            axes[-1].axhline(b, label=f"{name} = {b:g} N m", **STYLE["bound"])
+        axes[-1].legend(loc="best", fontsize=8)
+    paths = [save(fig, folder, "tracking_positions_torque")]
+    fig, _ = compare_states(t, series, (2, 3), f"{tag}: tracking vs optimal, velocities")
+    paths.append(save(fig, folder, "tracking_velocities"))
+    e = closed.x - nominal.x
+    for rows, name, what in (((0, 1), "position_errors", "position"), ((2, 3), "velocity_errors", "velocity")):
+        fig, axes = figure(len(rows), f"{tag}: {what} tracking errors")
+        for ax, i in zip(axes, rows):
+            ax.plot(t, e[:, i], **STYLE["actual"])
+            ax.axhline(0.0, **STYLE["reference"])
+            ax.set_ylabel("error " + STATE_LABELS[i])
+            ax.grid(alpha=0.3)
+        axes[-1].set_xlabel(TIME_LABEL)
+        paths.append(save(fig, folder, name))
+    fig, (ax,) = figure(1, f"{tag}: torque correction " + r"$\Delta u = u - u^{opt}$", height=3.2)
+    ax.plot(t[:-1], closed.u - nominal.u, **STYLE["actual"])
+    ax.axhline(0.0, **STYLE["reference"])
+    if bounds is not None:
+        ax.plot(t[:-1], bounds[0] - nominal.u, label="u_min - u_opt", **STYLE["bound"])
+        ax.plot(t[:-1], bounds[1] - nominal.u, label="u_max - u_opt", **STYLE["bound"])
+        du = closed.u - nominal.u
+        span = max(np.abs(du).max(), 1e-3)
+        ax.set_ylim(-1.3 * span, 1.3 * span)
+        ax.legend(loc="best", fontsize=8)
+    ax.set_ylabel(r"$\Delta u$ [N m]")
+    ax.set_xlabel(TIME_LABEL)
+    ax.grid(alpha=0.3)
+    paths.append(save(fig, folder, correction_name))
+    return paths
+
+
+def trial_error_norms(t, summaries, title):
+    """The error norm of every trial on a log scale, one panel per controller."""
+    import numpy as np
+
+    fig, axes = figure(len(summaries), title, height=3.0)
+    for ax, s in zip(axes, summaries):
+        floor = np.finfo(float).tiny
+        for norms in s.error_norms:
+            ax.semilogy(t, np.maximum(norms, floor), color=STYLE["actual"]["color"], alpha=0.15, linewidth=0.8)
+        ax.set_ylim(1e-12, None)
+        ax.set_title(f"{s.name}: {len(s.error_norms)} trials, success {100 * s.success_rate:.0f} %", fontsize=9)
+        ax.set_ylabel(r"$\|x - x^{opt}\|_\infty$ [rad, rad/s]")
+        ax.grid(alpha=0.3, which="both")
+    axes[-1].set_xlabel(TIME_LABEL)
+    return fig

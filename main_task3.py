@@ -1,0 +1,111 @@
+"""Task 3: TV-LQR tracking of Task 2's optimal trajectory from a perturbed state.
+
+The gains come from the Riccati recursion along (x_opt, u_opt) with Task 2's
+weights, backward from P_{N-1} = QT; the plant is the non-linear model,
+started at x_opt_0 + delta. Figures go to images/Task3/, results to
+results/task3.npz.
+
+    python main_task3.py [--perturbation report|random|a,b,c,d] [--trials 200] [--pulse] [--mass-mismatch]
+"""
+
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+import cli
+import optimal_trajectory
+import plotting
+import results_io
+import tracking
+from reference_curve import horizon_samples
+
+W = optimal_trajectory.TASK2_WEIGHTS
+
+
+def parse(argv):
+    parser = cli.ArgumentParser(description=__doc__.split("\n\n")[0])
+    cli.add_common(parser, "images", "results")
+    cli.add_tracking(parser, "Task 3")
+    return parser.parse_args(argv)
+
+
+def controller(nominal):
+    """The TV-LQR gains of Task 3 along ``nominal``: ``K (N-1, 1, 4)``."""
+    Q = np.diag(W["Q"])
+    return tracking.tvlqr_gains(nominal, Q, np.array([[W["R"]]]), Q)
+
+
+def delta_of(args, task):
+    if isinstance(args.perturbation, list):
+        return np.array(args.perturbation)
+    return tracking.perturbation(task if args.perturbation == "report" else "random", args.seed)
+
+
+def scenarios(args, nominal, simulate, u_min=-np.inf, u_max=np.inf, log=print):
+    """The optional pulse and mass-mismatch scenarios; ``simulate(delta, plant, w) -> Closed``."""
+    delta = np.zeros(4)
+    if args.pulse:
+        w = tracking.torque_pulse(nominal)
+        m = tracking.metrics(nominal, simulate(delta, None, w), u_min, u_max)
+        log(f"  torque pulse +3 N m on [13, 13.2) s from x_opt_0: {m.line()}")
+    if args.mass_mismatch is not None:
+        plant = nominal.params.scaled_masses(1 + args.mass_mismatch)
+        m = tracking.metrics(nominal, simulate(delta, plant, None), u_min, u_max)
+        log(f"  plant masses and inertias x{1 + args.mass_mismatch:g}: {m.line()}")
+
+
+def main(argv=None):
+    args = parse(argv)
+    plotting.setup(args.show)
+    t_start = time.perf_counter()
+    data, _ = optimal_trajectory.nominal(args.results, args.param_set, args.dt, args.T)
+    nominal = tracking.Nominal.from_results(data)
+    K = controller(nominal)
+    delta = delta_of(args, "task3")
+    closed = tracking.simulate_gains(nominal, K, delta)
+    m = tracking.metrics(nominal, closed)
+    print(f"Task 3, TV-LQR from delta = {np.round(delta, 4).tolist()}: {m.line()}")
+    scenarios(args, nominal, lambda d, plant, w: tracking.simulate_gains(nominal, K, d, plant, w))
+    if args.trials:
+        (summary,) = tracking.robustness(nominal, {"TV-LQR": lambda d: tracking.simulate_gains(nominal, K, d)},
+                                         args.trials, args.seed)
+        if not args.no_plots:
+            fig = plotting.trial_error_norms(nominal.t, [summary], f"Task 3: {args.trials} perturbed starts")
+            plotting.save(fig, pathlib.Path(args.out) / "Task3", "robustness")
+    if not args.no_plots:
+        plotting.tracking_figures(pathlib.Path(args.out) / "Task3", "Task 3 (TV-LQR)", nominal, closed)
+    save(pathlib.Path(args.results) / "task3.npz", nominal, closed, delta, K, m, time.perf_counter() - t_start)
+    plotting.show()
+    return 0
+
+
+def save(path, nominal, closed, delta, K, m, wall_time):
+    results_io.save(
+        path, t=nominal.t, x=closed.x, u=closed.u, dt=nominal.dt, param_set=nominal.param_set,
+        params=nominal.params.as_array(), wall_time_s=wall_time, x_opt=nominal.x, u_opt=nominal.u, delta=delta,
+        K=K, max_error=m.max_error, final_error=m.final_error, settling_time_s=m.settling_time,
+    )
+
+
+def load_or_run(results_dir, param_set=1, dt=0.005, T=30.5, log=print):
+    """Task 3's result arrays for the animation; rerun (report perturbation, no figures) when missing or stale."""
+    path = pathlib.Path(results_dir) / "task3.npz"
+    N = horizon_samples(T, dt)
+    data, reason = results_io.load(path, results_io.TRACKING_KEYS, param_set, dt, N)
+    nominal_data, recomputed = optimal_trajectory.nominal(results_dir, param_set, dt, T, log)
+    if data is not None and (recomputed or not np.array_equal(data["x_opt"], nominal_data["x"])):
+        data, reason = None, f"{path} tracks another nominal than {pathlib.Path(results_dir) / 'task2.npz'}"
+    if data is None:
+        log(f"rerunning Task 3: {reason}")
+        main(["--set", str(param_set), "--dt", repr(dt), "--T", repr(T), "--results", str(results_dir),
+              "--no-plots"])
+        data, reason = results_io.load(path, results_io.TRACKING_KEYS, param_set, dt, N)
+        if data is None:
+            raise RuntimeError(f"could not read back {path}: {reason}")
+    return data
+
+
+if __name__ == "__main__":
+    sys.exit(cli.run(main))
