@@ -21,8 +21,6 @@ import results_io
 import tracking
 from reference_curve import horizon_samples
 
-W = optimal_trajectory.TASK2_WEIGHTS
-
 
 def parse(argv):
     parser = cli.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -31,43 +29,19 @@ def parse(argv):
     return parser.parse_args(argv)
 
 
-def controller(nominal):
-    """The TV-LQR gains of Task 3 along ``nominal``: ``K (N-1, 1, 4)``."""
-    Q = np.diag(W["Q"])
-    return tracking.tvlqr_gains(nominal, Q, np.array([[W["R"]]]), Q)
-
-
-def delta_of(args, task):
-    if isinstance(args.perturbation, list):
-        return np.array(args.perturbation)
-    return tracking.perturbation(task if args.perturbation == "report" else "random", args.seed)
-
-
-def scenarios(args, nominal, simulate, u_min=-np.inf, u_max=np.inf, log=print):
-    """The optional pulse and mass-mismatch scenarios; ``simulate(delta, plant, w) -> Closed``."""
-    delta = np.zeros(4)
-    if args.pulse:
-        w = tracking.torque_pulse(nominal)
-        m = tracking.metrics(nominal, simulate(delta, None, w), u_min, u_max)
-        log(f"  torque pulse +3 N m on [13, 13.2) s from x_opt_0: {m.line()}")
-    if args.mass_mismatch is not None:
-        plant = nominal.params.scaled_masses(1 + args.mass_mismatch)
-        m = tracking.metrics(nominal, simulate(delta, plant, None), u_min, u_max)
-        log(f"  plant masses and inertias x{1 + args.mass_mismatch:g}: {m.line()}")
-
-
 def main(argv=None):
     args = parse(argv)
     plotting.setup(args.show)
     t_start = time.perf_counter()
     data, _ = optimal_trajectory.nominal(args.results, args.param_set, args.dt, args.T)
     nominal = tracking.Nominal.from_results(data)
-    K = controller(nominal)
-    delta = delta_of(args, "task3")
+    K = tracking.task3_gains(nominal)
+    delta = tracking.perturbation(args.perturbation, "task3", args.seed)
     closed = tracking.simulate_gains(nominal, K, delta)
     m = tracking.metrics(nominal, closed)
     print(f"Task 3, TV-LQR from delta = {np.round(delta, 4).tolist()}: {m.line()}")
-    scenarios(args, nominal, lambda d, plant, w: tracking.simulate_gains(nominal, K, d, plant, w))
+    tracking.run_scenarios(nominal, {"TV-LQR": lambda d, plant, w: tracking.simulate_gains(nominal, K, d, plant, w)},
+                           args.pulse, args.mass_mismatch)
     if args.trials:
         (summary,) = tracking.robustness(nominal, {"TV-LQR": lambda d: tracking.simulate_gains(nominal, K, d)},
                                          args.trials, args.seed)

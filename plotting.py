@@ -218,3 +218,30 @@ def trial_error_norms(t, summaries, title):
         ax.grid(alpha=0.3, which="both")
     axes[-1].set_xlabel(TIME_LABEL)
     return fig
+
+
+def controller_comparison(nominal, closed_lqr, closed_mpc, bounds):
+    """MPC against TV-LQR from the same perturbation: error norms, position errors, torques vs bounds."""
+    import numpy as np
+
+    t = nominal.t
+    fig, axes = figure(4, "Task 4: MPC vs TV-LQR from the same perturbation")
+    runs = (("TV-LQR", closed_lqr, "actual"), ("MPC", closed_mpc, "mpc"))
+    for name, closed, style in runs:
+        e = closed.x - nominal.x
+        axes[0].semilogy(t, np.maximum(np.abs(e).max(axis=1), np.finfo(float).tiny), label=name, **STYLE[style])
+        axes[1].plot(t, e[:, 0], label=name, **STYLE[style])
+        axes[2].plot(t, e[:, 1], label=name, **STYLE[style])
+        axes[3].plot(t[:-1], closed.u, label=name, **STYLE[style])
+    axes[3].plot(t[:-1], nominal.u, label="optimal", **STYLE["reference"])
+    for b, name in zip(bounds, ("u_min", "u_max")):
+        axes[3].axhline(b, label=f"{name} = {b:g} N m", **STYLE["bound"])
+    axes[0].set_ylabel(r"$\|x - x^{opt}\|_\infty$" + "\n[rad, rad/s]")
+    axes[1].set_ylabel("error " + STATE_LABELS[0])
+    axes[2].set_ylabel("error " + STATE_LABELS[1])
+    axes[3].set_ylabel(TORQUE_LABEL)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel(TIME_LABEL)
+    return fig

@@ -22,6 +22,7 @@ import dynamics
 from dynamics import NX, PARAMETER_SETS
 from equilibrium import equilibria
 from ltv_solver_LQR import solve_lqr
+from optimal_trajectory import TASK2_WEIGHTS
 
 REPORT_PERTURBATIONS = {
     "task3": np.array([0.441, 0.055, 0.413, 0.123]),
@@ -32,6 +33,8 @@ SUCCESS_TOL = 1e-3  # success: largest |e| over the last SUCCESS_WINDOW seconds 
 SUCCESS_WINDOW = 5.0  # [s]
 SETTLING_FRACTION = 0.02  # settling: |e| stays below 2 % of its largest value
 U_BOUNDS_SET1 = (-1.5, 15.0)  # torque bounds of the report for Set 1 [N m]
+TASK3_WEIGHTS = TASK2_WEIGHTS  # the report retains Task 2's weights for the TV-LQR
+MPC_WEIGHTS = dict(Q=(200.0, 200.0, 1.0, 1.0), R=0.1)
 
 
 @dataclasses.dataclass
@@ -60,6 +63,11 @@ class Nominal:
         """Number of steps ``N - 1``."""
         return self.u.shape[0]
 
+    def head(self, steps):
+        """The first ``steps`` steps of this nominal (its Jacobians included)."""
+        part = dataclasses.replace(self, t=self.t[: steps + 1], x=self.x[: steps + 1], u=self.u[:steps])
+        return part
+
 
 def default_bounds(param_set):
     """Torque bounds ``(u_min, u_max)``: the report's for Set 1, scaled with ``u_eq2`` for the others."""
@@ -74,11 +82,27 @@ def tvlqr_gains(nominal, Q, R, QT):
     return solve_lqr(nominal.A, nominal.B, Q, R, QT).K
 
 
-def perturbation(kind, seed=0):
-    """``delta (4,)``: a report's vector (``"task3"``, ``"task4"``) or a seeded draw (``"random"``)."""
-    if kind == "random":
+def task3_gains(nominal):
+    """Task 3's TV-LQR: Task 2's weights, ``P_{N-1} = QT = Q``. ``K (N-1, 1, 4)``."""
+    Q = np.diag(TASK3_WEIGHTS["Q"])
+    return tvlqr_gains(nominal, Q, np.array([[TASK3_WEIGHTS["R"]]]), Q)
+
+
+def perturbation(choice, task, seed=0):
+    """``delta (4,)`` of a command line's ``--perturbation``.
+
+    ``choice`` is ``"report"`` (the report's vector of ``task``, ``"task3"``
+    or ``"task4"``), ``"random"`` (a draw from ``U[0, 0.5]^4`` with ``seed``)
+    or four numbers.
+    """
+    if choice == "report":
+        return REPORT_PERTURBATIONS[task].copy()
+    if choice == "random":
         return np.random.default_rng(seed).uniform(0.0, PERTURBATION_HIGH, NX)
-    return REPORT_PERTURBATIONS[kind].copy()
+    delta = np.asarray(choice, dtype=float)
+    if delta.shape != (NX,) or not np.all(np.isfinite(delta)):
+        raise ValueError(f"perturbation must be four finite numbers, got {choice!r}")
+    return delta
 
 
 def trial_perturbations(n, seed=0):
@@ -116,9 +140,9 @@ def simulate_gains(nominal, K, delta, plant=None, disturbance=None):
 def simulate_controller(nominal, controller, delta, plant=None, disturbance=None):
     """Closed loop of a step-by-step controller on the non-linear plant.
 
-    ``controller(t, dx) -> (du, status)`` gives the correction at step ``t``
-    from the error ``dx = x_t - x_opt_t``; the plant receives ``u_opt_t + du
-    + w_t``. Each call is timed.
+    ``controller(t, dx) -> (u, status)`` gives the torque at step ``t`` from
+    the error ``dx = x_t - x_opt_t``; the plant receives ``u + w_t``. Each
+    call is timed.
     """
     plant = nominal.params if plant is None else plant
     step = dynamics.model(plant, nominal.dt).buffered("step")
@@ -133,9 +157,8 @@ def simulate_controller(nominal, controller, delta, plant=None, disturbance=None
     for t in range(T):
         dx = x[t] - nominal.x[t]
         t0 = clock()
-        du, status[t] = controller(t, dx)
+        u[t], status[t] = controller(t, dx)
         times[t] = clock() - t0
-        u[t] = nominal.u[t] + du
         (x[t + 1],) = step(x[t], u[t] + w[t])
     return Closed(x, u, times, status)
 
@@ -215,4 +238,29 @@ def robustness(nominal, controllers, n, seed=0, u_min=-np.inf, u_max=np.inf, log
         )
         log(summary.line() + f" ({n} trials, {time.perf_counter() - t0:.2f} s)")
         out.append(summary)
+    return out
+
+
+def run_scenarios(nominal, simulators, pulse=False, mass_mismatch=None, u_min=-np.inf, u_max=np.inf, log=print):
+    """The optional disturbance scenarios, from ``x_opt_0`` (no initial perturbation).
+
+    ``simulators`` maps a controller name to ``simulate(delta, plant, w) ->
+    Closed``. ``pulse``: +3 N m for 0.2 s at t = 13 s (scaled with the
+    horizon). ``mass_mismatch``: the plant's masses and inertias are larger by
+    this fraction. Returns ``{(scenario, name): Metrics}``.
+    """
+    out = {}
+    cases = []
+    if pulse:
+        start = 13.0 * len(nominal.t) * nominal.dt / 30.5
+        cases.append((f"torque pulse +3 N m on [{start:.2f}, {start + 0.2:.2f}) s",
+                      None, torque_pulse(nominal, start=start)))
+    if mass_mismatch is not None:
+        cases.append((f"plant masses and inertias x{1 + mass_mismatch:g}",
+                      nominal.params.scaled_masses(1 + mass_mismatch), None))
+    for label, plant, w in cases:
+        for name, simulate in simulators.items():
+            m = metrics(nominal, simulate(np.zeros(NX), plant, w), u_min, u_max)
+            log(f"  {label}, {name}: {m.line()}")
+            out[(label, name)] = m
     return out
