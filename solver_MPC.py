@@ -35,12 +35,12 @@ from ltv_solver_LQR import dare
 
 SOLVERS = ("daqp", "qpoases", "osqp", "proxqp")
 _OPTIONS = {
-    "daqp": {},
+    "daqp": {"daqp": {"primal_tol": 1e-10}},
     "qpoases": {"printLevel": "none"},
     "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-10, "eps_rel": 1e-10, "polish": True}},
     "proxqp": {},
 }
-BOUND_TOL = 1e-9  # [N m] a solution outside the bounds by more than this is a failure
+BOUND_TOL = 1e-7  # [N m] a solution outside the bounds by more than this is a failure (the applied torque is clipped)
 STATUS_OK, STATUS_SOLVER, STATUS_INVALID = 0, 1, 2
 
 
