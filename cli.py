@@ -74,14 +74,18 @@ def vector4(name):
     return parse
 
 
-def add_common(parser, out, results):
-    """Options of every task script: parameter set, ``dt``, output folders, plotting."""
+def add_common(parser, out, results, plots=True):
+    """Options of every task script: parameter set, ``dt``, output folders, plotting.
+
+    ``plots=False`` leaves out ``--no-plots`` (for a script whose output is a figure).
+    """
     parser.add_argument("--set", dest="param_set", type=int, choices=sorted(PARAMETER_SETS), default=1,
                         help="parameter set of the SPEC (default 1)")
     parser.add_argument("--dt", type=positive_float("--dt"), default=DT, help=f"sampling time [s] (default {DT})")
     parser.add_argument("--out", default=out, help=f"folder of the figures (default {out})")
     parser.add_argument("--results", default=results, help=f"folder of the result files (default {results})")
-    parser.add_argument("--no-plots", action="store_true", help="write no figures")
+    if plots:
+        parser.add_argument("--no-plots", action="store_true", help="write no figures")
     parser.add_argument("--show", action="store_true", help="also open the figures in windows")
 
 

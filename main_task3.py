@@ -19,7 +19,6 @@ import optimal_trajectory
 import plotting
 import results_io
 import tracking
-from reference_curve import horizon_samples
 
 
 def parse(argv):
@@ -64,21 +63,8 @@ def save(path, nominal, closed, delta, K, m, wall_time):
 
 
 def load_or_run(results_dir, param_set=1, dt=0.005, T=30.5, log=print):
-    """Task 3's result arrays for the animation; rerun (report perturbation, no figures) when missing or stale."""
-    path = pathlib.Path(results_dir) / "task3.npz"
-    N = horizon_samples(T, dt)
-    data, reason = results_io.load(path, results_io.TRACKING_KEYS, param_set, dt, N)
-    nominal_data, recomputed = optimal_trajectory.nominal(results_dir, param_set, dt, T, log)
-    if data is not None and (recomputed or not np.array_equal(data["x_opt"], nominal_data["x"])):
-        data, reason = None, f"{path} tracks another nominal than {pathlib.Path(results_dir) / 'task2.npz'}"
-    if data is None:
-        log(f"rerunning Task 3: {reason}")
-        main(["--set", str(param_set), "--dt", repr(dt), "--T", repr(T), "--results", str(results_dir),
-              "--no-plots"])
-        data, reason = results_io.load(path, results_io.TRACKING_KEYS, param_set, dt, N)
-        if data is None:
-            raise RuntimeError(f"could not read back {path}: {reason}")
-    return data
+    """Task 3's result arrays; rerun with the defaults (no figures) when missing or stale."""
+    return tracking.load_or_rerun("task3", results_io.TRACKING_KEYS, main, results_dir, param_set, dt, T, log)
 
 
 if __name__ == "__main__":

@@ -17,7 +17,7 @@ import animation
 import cli
 import optimal_trajectory
 import plotting
-from dynamics import DT, PARAMETER_SETS
+from dynamics import PARAMETER_SETS
 
 SOURCES = {"task3": ("main_task3", "TV-LQR"), "task4": ("main_task4", "MPC")}
 
@@ -32,9 +32,7 @@ def fps_arg(text):
 
 def parse(argv):
     parser = cli.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--set", dest="param_set", type=int, choices=sorted(PARAMETER_SETS), default=1,
-                        help="parameter set of the SPEC (default 1)")
-    parser.add_argument("--dt", type=cli.positive_float("--dt"), default=DT, help=f"sampling time [s] (default {DT})")
+    cli.add_common(parser, "images", "results", plots=False)
     parser.add_argument("--T", type=cli.positive_float("--T"), default=30.5,
                         help="horizon of the nominal (Task 2) trajectory [s] (default 30.5)")
     parser.add_argument("--source", choices=sorted(SOURCES), default="task3",
@@ -46,9 +44,6 @@ def parse(argv):
                         help="frame rate (default: real time, 1 / (K dt); stored as whole 1/100 s per frame)")
     parser.add_argument("--dpi", type=cli.int_at_least("--dpi", 10), default=animation.DPI,
                         help=f"resolution of the GIF (default {animation.DPI})")
-    parser.add_argument("--out", default="images", help="folder of the figures (default images)")
-    parser.add_argument("--results", default="results", help="folder of the result files (default results)")
-    parser.add_argument("--show", action="store_true", help="also open the animation in a window")
     return parser.parse_args(argv)
 
 

@@ -13,16 +13,20 @@ Errors are ``e_t = x_t - x_opt_t`` ``(N, 4)`` and ``du_t = u_t - u_opt_t`` ``(N-
 """
 
 import dataclasses
+import pathlib
 import time
 from typing import NamedTuple
 
 import numpy as np
 
 import dynamics
+import optimal_trajectory
+import results_io
 from dynamics import NX, PARAMETER_SETS
 from equilibrium import equilibria
 from ltv_solver_LQR import solve_lqr
 from optimal_trajectory import TASK2_WEIGHTS
+from reference_curve import horizon_samples
 
 REPORT_PERTURBATIONS = {
     "task3": np.array([0.441, 0.055, 0.413, 0.123]),
@@ -264,3 +268,27 @@ def run_scenarios(nominal, simulators, pulse=False, mass_mismatch=None, u_min=-n
             log(f"  {label}, {name}: {m.line()}")
             out[(label, name)] = m
     return out
+
+
+def load_or_rerun(name, keys, rerun, results_dir, param_set=1, dt=0.005, T=30.5, log=print):
+    """The arrays of ``results_dir/<name>.npz`` (Task 3 or 4), for the animation.
+
+    When the file is missing, corrupt, made for another parameter set, ``dt``
+    or horizon, or tracks another nominal than the current ``task2.npz``, it
+    says so in one line and calls ``rerun(argv)`` (the task's ``main``) with
+    the defaults and no figures.
+    """
+    path = pathlib.Path(results_dir) / f"{name}.npz"
+    N = horizon_samples(T, dt)
+    data, reason = results_io.load(path, keys, param_set, dt, N)
+    nominal_data, recomputed = optimal_trajectory.nominal(results_dir, param_set, dt, T, log)
+    if data is not None and (recomputed or not np.array_equal(data["x_opt"], nominal_data["x"])):
+        data, reason = None, f"{path} tracks another nominal than {pathlib.Path(results_dir) / 'task2.npz'}"
+    if data is None:
+        log(f"rerunning {name}: {reason}")
+        rerun(["--set", str(param_set), "--dt", repr(dt), "--T", repr(T), "--results", str(results_dir),
+               "--no-plots"])
+        data, reason = results_io.load(path, keys, param_set, dt, N)
+        if data is None:
+            raise RuntimeError(f"could not read back {path}: {reason}")
+    return data

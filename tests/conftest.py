@@ -1,6 +1,8 @@
-"""Shared fixtures: a short nominal trajectory (Task 2 on a 3.05 s horizon)."""
+"""Shared fixtures and helpers: a short nominal trajectory, command-line runs."""
 
 import pytest
+
+import cli
 
 import optimal_trajectory
 import tracking
@@ -21,3 +23,12 @@ def short_nominal(short_results):
     data, recomputed = optimal_trajectory.nominal(short_results, 1, 0.005, T_SHORT)
     assert not recomputed
     return tracking.Nominal.from_results(data)
+
+
+def cli_error(main, args, capsys):
+    """Run ``main(args)`` as the command line does; returns ``(status, stderr lines)``."""
+    try:
+        status = cli.run(main, args)
+    except SystemExit as stop:
+        status = stop.code
+    return status, capsys.readouterr().err.strip().splitlines()

@@ -15,7 +15,6 @@ import pytest
 from PIL import Image, ImageSequence
 
 import animation
-import cli
 import main_task3
 import main_task5
 from dynamics import PARAMETER_SETS
@@ -23,6 +22,7 @@ from dynamics import PARAMETER_SETS
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 T, DT = 3.05, 0.005
 N = round(T / DT)  # 610 samples
+from conftest import cli_error
 
 
 @pytest.fixture(scope="module")
@@ -186,12 +186,8 @@ def test_arm_scene_places_links_and_joints_by_forward_kinematics():
     ],
 )
 def test_command_line_mistakes_print_one_line_and_exit_2(args, message, tmp_path, capsys):
-    try:
-        status = cli.run(main_task5.main, [*args, "--results", str(tmp_path), "--out", str(tmp_path)])
-    except SystemExit as stop:
-        status = stop.code
+    status, lines = cli_error(main_task5.main, [*args, "--results", str(tmp_path), "--out", str(tmp_path)], capsys)
     assert status == 2
-    lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], lines
 
 

@@ -5,11 +5,10 @@ import shutil
 import numpy as np
 import pytest
 
-import cli
 import main_task3
 import main_task4
 import results_io
-from conftest import T_SHORT
+from conftest import T_SHORT, cli_error
 
 N = round(T_SHORT / 0.005)
 
@@ -79,10 +78,6 @@ def test_stale_nominal_is_recomputed_and_said(results, tmp_path, capsys):
     ],
 )
 def test_command_line_mistakes_exit_2_with_one_line(script, args, message, tmp_path, capsys):
-    try:
-        status = cli.run(script.main, [*args, "--results", str(tmp_path)])
-    except SystemExit as stop:
-        status = stop.code
+    status, lines = cli_error(script.main, [*args, "--results", str(tmp_path)], capsys)
     assert status == 2
-    lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], lines

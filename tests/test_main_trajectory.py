@@ -6,13 +6,13 @@ import sys
 import numpy as np
 import pytest
 
-import cli
 import main_task1
 import main_task2
 import results_io
 
 FIGURES = ["optimal_positions_torque", "optimal_velocities", "evolution_positions_torque", "evolution_velocities",
            "cost", "descent_norm"]
+from conftest import cli_error
 
 
 def test_smoke_main_task1_writes_figures_and_results(tmp_path):
@@ -61,12 +61,8 @@ def test_a_run_that_does_not_converge_exits_1(tmp_path, capsys):
 )
 @pytest.mark.parametrize("script", [main_task1, main_task2])
 def test_command_line_mistakes_print_one_line_and_exit_2(script, args, message, tmp_path, capsys):
-    try:
-        status = cli.run(script.main, [*args, "--results", str(tmp_path)])
-    except SystemExit as stop:
-        status = stop.code
+    status, lines = cli_error(script.main, [*args, "--results", str(tmp_path)], capsys)
     assert status == 2
-    lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], lines
 
 
