@@ -80,7 +80,7 @@ def main(argv=None):
 
     simulators = {
         "TV-LQR": lambda d, plant, w: tracking.simulate_gains(nominal, K, d, plant, w),
-        "MPC": lambda d, plant, w: tracking.simulate_controller(nominal, mpc, d, plant, w),
+        f"MPC (terminal {args.terminal})": lambda d, plant, w: tracking.simulate_controller(nominal, mpc, d, plant, w),
     }
     tracking.run_scenarios(nominal, simulators, args.pulse, args.mass_mismatch, *bounds)
     folder = pathlib.Path(args.out) / "Task4"

@@ -212,7 +212,7 @@ def trial_error_norms(t, summaries, title):
         floor = np.finfo(float).tiny
         for norms in s.error_norms:
             ax.semilogy(t, np.maximum(norms, floor), color=STYLE["actual"]["color"], alpha=0.15, linewidth=0.8)
-        ax.set_ylim(1e-12, None)
+        ax.set_ylim(max(1e-12, 0.3 * s.error_norms[:, -1].min()), None)
         ax.set_title(f"{s.name}: {len(s.error_norms)} trials, success {100 * s.success_rate:.0f} %", fontsize=9)
         ax.set_ylabel(r"$\|x - x^{opt}\|_\infty$ [rad, rad/s]")
         ax.grid(alpha=0.3, which="both")

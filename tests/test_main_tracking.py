@@ -52,7 +52,7 @@ def test_smoke_main_task4(results, tmp_path, capsys):
     assert float(data["u_min"]) == -1.5 and float(data["u_max"]) == 15.0 and int(data["horizon"]) == 25
     assert data["u"].min() >= -1.5 and data["u"].max() <= 15.0
     out = capsys.readouterr().out
-    assert "MPC step time: median" in out and "MPC: success" in out and "TV-LQR: success" in out
+    assert "MPC step time: median" in out and "MPC (terminal Q): success" in out and "TV-LQR: success" in out
 
 
 def test_stale_nominal_is_recomputed_and_said(results, tmp_path, capsys):
