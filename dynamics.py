@@ -82,8 +82,8 @@ class Params:
         )
 
 
-def _symmetric_set(m, l, lc, inertia, k):
-    return Params(m1=m, m2=m, l1=l, l2=l, lc1=lc, lc2=lc, I1=inertia, I2=inertia, f1=1.0, f2=1.0, k=k)
+def _symmetric_set(mass, length, lc, inertia, k):
+    return Params(m1=mass, m2=mass, l1=length, l2=length, lc1=lc, lc2=lc, I1=inertia, I2=inertia, f1=1.0, f2=1.0, k=k)
 
 
 PARAMETER_SETS = {

@@ -22,6 +22,7 @@ from dynamics import PARAMETER_SETS, check_params, symbolic_model
 
 TOL = 1e-12  # residual tolerance of the root finding [N m]
 MAX_ITER = 50
+Q_START = (math.radians(45.0), 0.0)  # the report's start of the search for x_eq1 [rad]
 
 
 class RootResult(NamedTuple):
@@ -45,7 +46,7 @@ def _static_functions(params):
     return (lambda qv: np.asarray(G(*qv), dtype=float).reshape(2)), (lambda qv: np.asarray(dG(*qv), dtype=float))
 
 
-def static_equilibrium(u=0.0, q0=(math.radians(45.0), 0.0), params=PARAMETER_SETS[1], tol=TOL, max_iter=MAX_ITER):
+def static_equilibrium(u=0.0, q0=Q_START, params=PARAMETER_SETS[1], tol=TOL, max_iter=MAX_ITER):
     """Newton root finding on ``G(q) = [u, 0]`` from ``q0``.
 
     Returns a ``RootResult``. Raises ``ValueError`` when the iteration does not
@@ -122,7 +123,7 @@ def equilibria(params=PARAMETER_SETS[1]):
     deg``. ``x_eq2``: ``th1 = 90 deg``, ``th2`` from ``G2 = 0``, ``u`` from
     ``G1``. States are ``(4,)``, torques in N m.
     """
-    root = static_equilibrium(0.0, (math.radians(45.0), 0.0), params)
+    root = static_equilibrium(0.0, Q_START, params)
     x_eq1 = np.array([root.q[0], root.q[1], 0.0, 0.0])
     x_eq2, u_eq2 = equilibrium_at(math.radians(90.0), params)
     return (x_eq1, 0.0), (x_eq2, u_eq2)

@@ -59,7 +59,8 @@ def _riccati_step(n, m):
     P, p = mat(Pp[: n * n], n, n), Pp[n * n :]
     sizes = [n * n, n * m, n * n, m * m, m * n, n, m, n]
     parts = ca.vertsplit(data, list(np.cumsum([0] + sizes)))
-    A, B, Q, R, S = mat(parts[0], n, n), mat(parts[1], n, m), mat(parts[2], n, n), mat(parts[3], m, m), mat(parts[4], m, n)
+    A, B, Q = mat(parts[0], n, n), mat(parts[1], n, m), mat(parts[2], n, n)
+    R, S = mat(parts[3], m, m), mat(parts[4], m, n)
     q, r, c = parts[5], parts[6], parts[7]
     Huu = R + B.T @ P @ B
     Hux = S + B.T @ P @ A

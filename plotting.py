@@ -141,7 +141,8 @@ def armijo(gammas, J_grid, J0, dJ, c, trials, accepted, title):
 
     fig, (ax,) = figure(1, title, height=3.8, width=7.5)
     ax.plot(gammas, J_grid, color="tab:green", linewidth=1.8, label=r"$J(\gamma)$ (closed-loop rollouts)")
-    ax.plot(gammas, J0 + c * gammas * dJ, "--", color="tab:purple", label=rf"Armijo line $J + c\,\gamma\,dJ$, c = {c:g}")
+    ax.plot(gammas, J0 + c * gammas * dJ, "--", color="tab:purple",
+            label=rf"Armijo line $J + c\,\gamma\,dJ$, c = {c:g}")
     ax.plot(gammas, J0 + gammas * dJ, ":", color="black", label=r"tangent $J + \gamma\,dJ$")
     tried = trials[trials[:, 0] != accepted] if accepted is not None else trials
     if len(tried):

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import dynamics
-from dynamics import DT, PARAMETER_SETS, Params
+from dynamics import DT, PARAMETER_SETS
 
 SETS = sorted(PARAMETER_SETS)
 rng = np.random.default_rng(0)

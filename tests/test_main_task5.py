@@ -18,11 +18,11 @@ import animation
 import main_task3
 import main_task5
 from dynamics import PARAMETER_SETS
+from conftest import cli_error
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 T, DT = 3.05, 0.005
 N = round(T / DT)  # 610 samples
-from conftest import cli_error
 
 
 @pytest.fixture(scope="module")
@@ -140,9 +140,9 @@ def test_pillow_writer_stores_the_intended_delay(cs, tmp_path):
     assert played.durations_ms == [10 * cs] * 3 and played.total_s == pytest.approx(0.03 * cs)
 
 
-def elbow_and_tip(th1, th2, l=1.5):
-    elbow = l * np.array([np.sin(th1), -np.cos(th1)])
-    return elbow, elbow + l * np.array([np.sin(th1 + th2), -np.cos(th1 + th2)])
+def elbow_and_tip(th1, th2, length=1.5):
+    elbow = length * np.array([np.sin(th1), -np.cos(th1)])
+    return elbow, elbow + length * np.array([np.sin(th1 + th2), -np.cos(th1 + th2)])
 
 
 def test_arm_scene_places_links_and_joints_by_forward_kinematics():

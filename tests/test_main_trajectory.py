@@ -9,10 +9,10 @@ import pytest
 import main_task1
 import main_task2
 import results_io
+from conftest import cli_error
 
 FIGURES = ["optimal_positions_torque", "optimal_velocities", "evolution_positions_torque", "evolution_velocities",
            "cost", "descent_norm"]
-from conftest import cli_error
 
 
 def test_smoke_main_task1_writes_figures_and_results(tmp_path):
