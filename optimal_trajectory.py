@@ -71,7 +71,7 @@ def run_case(case, param_set=1, dt=DT, tol=1e-6, max_iter=50, hessian="gauss-new
                           log=log)
     t = np.arange(cost.N) * dt
     if plots:
-        write_figures(case, result, cost, t, params, dt)
+        write_figures(case, result, cost, t, params, dt, tol)
     results_io.save(
         case.results,
         t=t, x=result.x, u=result.u, dt=dt, param_set=param_set, params=params.as_array(),
@@ -84,7 +84,7 @@ def run_case(case, param_set=1, dt=DT, tol=1e-6, max_iter=50, hessian="gauss-new
     return result
 
 
-def write_figures(case, result, cost, t, params, dt):
+def write_figures(case, result, cost, t, params, dt, tol):
     """The report's figures of one run: optimum, evolution, convergence, line searches."""
     folder, tag = case.figures, case.title
     fig, _ = plotting.compare_states(
@@ -106,7 +106,7 @@ def write_figures(case, result, cost, t, params, dt):
     fig = plotting.log_history(result.cost_history, f"{tag}: cost", "cost J [-]")
     plotting.save(fig, folder, "cost")
     fig = plotting.log_history(result.descent_norm_history, f"{tag}: norm of the descent direction",
-                               r"$\|\Delta u\|_2$ [N m]", tol=None)
+                               r"$\|\Delta u\|_2$ [N m]", tol=tol)
     plotting.save(fig, folder, "descent_norm")
     armijo = newton.default_armijo(result.hessian)
     gammas = np.linspace(0.0, 1.0, 101)

@@ -129,6 +129,9 @@ def log_history(values, title, ylabel, tol=None):
     if tol is not None:
         ax.axhline(tol, label=f"tol = {tol:g}", **STYLE["bound"])
         ax.legend(loc="best", fontsize=8)
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("iteration")
     ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3, which="both")
