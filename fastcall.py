@@ -58,7 +58,9 @@ class Buffered:
 
     Calling the object with one array-like per input (in the order and with
     the number of elements of the function's inputs) returns a list with a
-    fresh copy of every output, each as a flat float array.
+    fresh copy of every output, each as a flat float array. A caller on a hot
+    path may instead write into ``input(name)``, call ``evaluate()`` and read
+    ``output(name)``, without copies.
     """
 
     def __init__(self, fn):
@@ -74,13 +76,29 @@ class Buffered:
         for i, arr in enumerate(self.outputs):
             self._buffer.set_res(i, memoryview(arr))
 
+    def input(self, name):
+        """The bound buffer of the input ``name`` (write into it)."""
+        return self.inputs[self.fn.index_in(name)]
+
+    def output(self, name):
+        """The bound buffer of the output ``name`` (overwritten by each evaluation)."""
+        return self.outputs[self.fn.index_out(name)]
+
+    def evaluate(self):
+        """Run the function on the bound buffers; returns CasADi's return code (0 = success)."""
+        self._evaluate()
+        return self._buffer.ret()
+
+    def stats(self):
+        """The statistics of the last evaluation (a solver's ``success``, ``return_status``, ...)."""
+        return self._buffer.stats()
+
     def __call__(self, *args):
         if len(args) != len(self.inputs):
             raise ValueError(f"{self.fn.name()} takes {len(self.inputs)} inputs, got {len(args)}")
         for buf, a in zip(self.inputs, args):
             buf[:] = np.ravel(a)
-        self._evaluate()
-        status = self._buffer.ret()
+        status = self.evaluate()
         if status != 0:
             raise RuntimeError(f"CasADi function {self.fn.name()} failed with return code {status}")
         return [out.copy() for out in self.outputs]

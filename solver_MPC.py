@@ -31,6 +31,7 @@ import casadi as ca
 import numpy as np
 
 from dynamics import NX
+from fastcall import Buffered
 from ltv_solver_LQR import dare
 
 SOLVERS = ("daqp", "qpoases", "osqp", "proxqp")
@@ -125,15 +126,10 @@ class LTVMPC:
         opts.update(solver_options or {})
         self.solver_name = solver
         self.solver = ca.conic("mpc_qp", solver, {"h": ca.Sparsity.dense(H, H), "a": ca.Sparsity(0, H)}, opts)
-        self._buffer, self._evaluate = self.solver.buffer()
-        self._in = {self.solver.name_in(i): np.zeros(self.solver.nnz_in(i)) for i in range(self.solver.n_in())}
-        self._out = [np.zeros(self.solver.nnz_out(i)) for i in range(self.solver.n_out())]
-        for i in range(self.solver.n_in()):
-            self._buffer.set_arg(i, memoryview(self._in[self.solver.name_in(i)]))
-        for i, arr in enumerate(self._out):
-            self._buffer.set_res(i, memoryview(arr))
-        self._h, self._g = self._in["h"], self._in["g"]
-        self._lbx, self._ubx, self._x0 = self._in["lbx"], self._in["ubx"], self._in["x0"]
+        self._qp = Buffered(self.solver)
+        self._h, self._g = self._qp.input("h"), self._qp.input("g")
+        self._lbx, self._ubx, self._x0 = self._qp.input("lbx"), self._qp.input("ubx"), self._qp.input("x0")
+        self._dU = self._qp.output("x")
 
     def solve(self, t, dx):
         """The optimal correction sequence ``dU (H,)`` at step ``t`` and the QP status (0 = solved)."""
@@ -143,11 +139,11 @@ class LTVMPC:
         self._lbx[:] = qp.lb[t]
         self._ubx[:] = qp.ub[t]
         # warm start from the previous solution, shifted by one step
-        self._x0[:-1] = self._out[0][1:]
+        self._x0[:-1] = self._dU[1:]
         self._x0[-1] = 0.0
-        self._evaluate()
-        dU = self._out[0]
-        if self._buffer.ret() != 0 or not self._buffer.stats()["success"]:
+        code = self._qp.evaluate()
+        dU = self._dU
+        if code != 0 or not self._qp.stats()["success"]:
             return dU.copy(), STATUS_SOLVER
         if not np.all(np.isfinite(dU)) or np.any(dU < qp.lb[t] - BOUND_TOL) or np.any(dU > qp.ub[t] + BOUND_TOL):
             return dU.copy(), STATUS_INVALID
@@ -165,7 +161,7 @@ class LTVMPC:
             du = dU[0]
         else:
             self.fallbacks += 1
-            self._out[0][:] = 0.0  # do not warm start from a failed solution
+            self._dU[:] = 0.0  # do not warm start from a failed solution
             du = self.fallback_K[t] @ dx
         return min(max(self.u_nom[t] + du, self.u_min), self.u_max), status
 
