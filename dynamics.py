@@ -257,19 +257,13 @@ class Model:
             "closed_loop_step", [x, ca.vertcat(x_nom, u_ff, K, w)], [self.step(x, u_cl + w), u_cl]
         )
 
-    def buffered(self, name, n=None):
-        """The function ``name`` (mapped over ``n`` samples if given) bound to buffers."""
-        key = (name, n)
+    def buffered(self, name, n=None, accumulate=False):
+        """The function ``name`` bound to buffers; mapped (or, with ``accumulate``,
+        ``mapaccum``-ed) over ``n`` samples if given. Built once and cached."""
+        key = (name, n, accumulate)
         if key not in self._buffered:
             fn = getattr(self, name)
-            self._buffered[key] = Buffered(fn) if n is None else buffered_sweep(fn, n)
-        return self._buffered[key]
-
-    def rollout_kernel(self, T):
-        """The closed loop over ``T`` steps as one compiled, buffered ``mapaccum``."""
-        key = ("closed_loop", T)
-        if key not in self._buffered:
-            self._buffered[key] = buffered_sweep(self.closed_loop_step, T, accumulate=True)
+            self._buffered[key] = Buffered(fn) if n is None else buffered_sweep(fn, n, accumulate)
         return self._buffered[key]
 
     def rollout(self, x0, x_nom, u_ff, K, w=None):
@@ -284,7 +278,7 @@ class Model:
         data[:, NX] = u_ff
         data[:, NX + 1 : 2 * NX + 1] = K.reshape(T, NX)
         data[:, -1] = 0.0 if w is None else w
-        xs, us = self.rollout_kernel(T)(x0, data)
+        xs, us = self.buffered("closed_loop_step", T, accumulate=True)(x0, data)
         x = np.empty((T + 1, NX))
         x[0] = x0
         x[1:] = xs.reshape(T, NX)

@@ -169,6 +169,20 @@ def default_armijo(hessian):
     return Armijo() if hessian == "gauss-newton" else Armijo(c=0.25)
 
 
+def _update(mdl, cost, x, u, K, sigma, gamma):
+    """The closed-loop update ``u_t = u_t + gamma sigma_t + K_t (x_t^new - x_t)`` rolled out on the model.
+
+    Returns ``(x_new (N, 4), u_new (N-1,), J_new - J)``; the difference is
+    ``inf`` when the rollout blows up.
+    """
+    x_new, u_new = mdl.rollout(x[0], x, u + gamma * sigma, K)
+    if not np.all(np.isfinite(x_new)):
+        return x_new, u_new, np.inf
+    with np.errstate(over="ignore", invalid="ignore"):
+        decrease = cost.difference(x_new, u_new, x, u)
+    return x_new, u_new, decrease if np.isfinite(decrease) else np.inf
+
+
 def _exact_newton_lqr(A, B, cost, grads, H, reg):
     """The LQR of the exact Newton step, regularized only where it must be.
 
@@ -299,10 +313,7 @@ def solve(
         trials = []
         accepted = None
         for _ in range(armijo.max_backtracks + 1):
-            x_new, u_new = mdl.rollout(x0, x, u + gamma * sigma, sol.K)
-            with np.errstate(over="ignore", invalid="ignore"):
-                decrease = cost.difference(x_new, u_new, x, u) if np.all(np.isfinite(x_new)) else np.inf
-            decrease = decrease if np.isfinite(decrease) else np.inf
+            x_new, u_new, decrease = _update(mdl, cost, x, u, sol.K, sigma, gamma)
             J_new = J + decrease
             trials.append((gamma, J_new))
             if decrease <= armijo.c * gamma * dJ + ROUNDING_SLACK * abs(J):
@@ -357,8 +368,5 @@ def line_search_profile(result, iteration, cost, gammas, params=PARAMETER_SETS[1
     d = result.directions[iteration]
     x, u = result.x_history[iteration], result.u_history[iteration]
     mdl = dynamics.model(params, dt, method)
-    out = np.empty(len(gammas))
-    for i, gamma in enumerate(gammas):
-        x_new, u_new = mdl.rollout(x[0], x, u + gamma * d.sigma, d.K)
-        out[i] = cost.total(x_new, u_new) if np.all(np.isfinite(x_new)) else np.inf
-    return out
+    J = result.cost_history[iteration]
+    return np.array([J + _update(mdl, cost, x, u, d.K, d.sigma, gamma)[2] for gamma in gammas])
