@@ -6,6 +6,7 @@ exits with status 2, without a traceback.
 
 import argparse
 import math
+import pathlib
 import sys
 
 from dynamics import DT, PARAMETER_SETS
@@ -91,11 +92,10 @@ def add_common(parser, out, results, plots=True):
 
 def run(main, argv=None):
     """Run ``main(argv)``; a ``ValueError`` from bad input becomes a one-line error, status 2."""
-    prog = argparse.ArgumentParser().prog
     try:
         return main(argv)
     except ValueError as err:
-        print(f"{prog}: error: {err}", file=sys.stderr)
+        print(f"{pathlib.Path(sys.argv[0]).name}: error: {err}", file=sys.stderr)
         return 2
 
 

@@ -15,7 +15,6 @@ import time
 import numpy as np
 
 import cli
-import optimal_trajectory
 import plotting
 import results_io
 import tracking
@@ -32,8 +31,7 @@ def main(argv=None):
     args = parse(argv)
     plotting.setup(args.show)
     t_start = time.perf_counter()
-    data, _ = optimal_trajectory.nominal(args.results, args.param_set, args.dt, args.T)
-    nominal = tracking.Nominal.from_results(data)
+    nominal = tracking.Nominal.load(args.results, args.param_set, args.dt, args.T)
     K = tracking.task3_gains(nominal)
     delta = tracking.perturbation(args.perturbation, "task3", args.seed)
     closed = tracking.simulate_gains(nominal, K, delta)

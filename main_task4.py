@@ -19,7 +19,6 @@ import numpy as np
 
 import cli
 import dynamics
-import optimal_trajectory
 import plotting
 import results_io
 import tracking
@@ -61,8 +60,7 @@ def main(argv=None):
     args = parse(argv)
     plotting.setup(args.show)
     t_start = time.perf_counter()
-    data, _ = optimal_trajectory.nominal(args.results, args.param_set, args.dt, args.T)
-    nominal = tracking.Nominal.from_results(data)
+    nominal = tracking.Nominal.load(args.results, args.param_set, args.dt, args.T)
     K = tracking.task3_gains(nominal)
     mpc = build_mpc(nominal, args, K)
     delta = tracking.perturbation(args.perturbation, "task4", args.seed)

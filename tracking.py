@@ -50,8 +50,8 @@ class Nominal:
     u: np.ndarray
     param_set: int
     dt: float
-    A: np.ndarray = None  # (N-1, 4, 4)
-    B: np.ndarray = None  # (N-1, 4, 1)
+    A: np.ndarray = dataclasses.field(init=False)  # (N-1, 4, 4)
+    B: np.ndarray = dataclasses.field(init=False)  # (N-1, 4, 1)
 
     def __post_init__(self):
         self.params = PARAMETER_SETS[self.param_set]
@@ -61,6 +61,13 @@ class Nominal:
     def from_results(cls, data):
         """From a Task 2 result file's arrays."""
         return cls(t=data["t"], x=data["x"], u=data["u"], param_set=int(data["param_set"]), dt=float(data["dt"]))
+
+    @classmethod
+    def load(cls, results_dir, param_set=1, dt=0.005, T=30.5, log=print):
+        """Task 2's optimum from ``results_dir/task2.npz``, recomputed when missing or stale
+        (``optimal_trajectory.nominal``)."""
+        data, _ = optimal_trajectory.nominal(results_dir, param_set, dt, T, log)
+        return cls.from_results(data)
 
     @property
     def T(self):
@@ -256,7 +263,7 @@ def run_scenarios(nominal, simulators, pulse=False, mass_mismatch=None, u_min=-n
     out = {}
     cases = []
     if pulse:
-        start = 13.0 * len(nominal.t) * nominal.dt / 30.5
+        start = optimal_trajectory.smooth_window(len(nominal.t) * nominal.dt)[0]  # 13 s of 30.5 s
         cases.append((f"torque pulse +3 N m on [{start:.2f}, {start + 0.2:.2f}) s",
                       None, torque_pulse(nominal, start=start)))
     if mass_mismatch is not None:

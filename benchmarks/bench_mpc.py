@@ -22,7 +22,6 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import main_task4  # noqa: E402
-import optimal_trajectory  # noqa: E402
 import tracking  # noqa: E402
 
 
@@ -56,8 +55,7 @@ def main():
     parser.add_argument("--naive-steps", type=int, default=100)
     args = parser.parse_args()
     run_args = main_task4.parse(["--results", str(ROOT / "results")])
-    data, _ = optimal_trajectory.nominal(run_args.results)
-    nominal = tracking.Nominal.from_results(data)
+    nominal = tracking.Nominal.load(run_args.results)
     K = tracking.task3_gains(nominal)
     t0 = time.perf_counter()
     mpc = main_task4.build_mpc(nominal, run_args, K)
