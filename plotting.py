@@ -10,12 +10,18 @@ import pathlib
 
 import matplotlib
 
+# Okabe and Ito's colour-blind-safe palette (Okabe and Ito 2008, "Color Universal Design").
+PALETTE = dict(black="#000000", orange="#E69F00", sky="#56B4E9", green="#009E73", yellow="#F0E442",
+               blue="#0072B2", vermillion="#D55E00", purple="#CC79A7", grey="#7F7F7F")
 STYLE = {
-    "reference": dict(color="black", linestyle="--", linewidth=1.2),
-    "optimal": dict(color="tab:blue", linewidth=1.6),
-    "actual": dict(color="tab:red", linewidth=1.3),
-    "mpc": dict(color="tab:green", linewidth=1.3),
-    "bound": dict(color="tab:gray", linestyle=":", linewidth=1.2),
+    "reference": dict(color=PALETTE["black"], linestyle="--", linewidth=1.2),
+    "optimal": dict(color=PALETTE["blue"], linewidth=1.6),
+    "nominal": dict(color=PALETTE["black"], linestyle="--", linewidth=1.3),  # the optimum tracked in Tasks 3, 4
+    "actual": dict(color=PALETTE["vermillion"], linewidth=1.4),
+    "tvlqr": dict(color=PALETTE["orange"], linewidth=1.4),
+    "mpc": dict(color=PALETTE["blue"], linewidth=1.4),
+    "estimate": dict(color=PALETTE["green"], linewidth=1.1),
+    "bound": dict(color=PALETTE["purple"], linestyle=":", linewidth=1.3),
 }
 STATE_LABELS = (r"$\theta_1$ [rad]", r"$\theta_2$ [rad]", r"$\dot\theta_1$ [rad/s]", r"$\dot\theta_2$ [rad/s]")
 TORQUE_LABEL = r"$\tau$ [N m]"

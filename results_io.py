@@ -9,7 +9,7 @@ horizon; otherwise it says why, so that the caller can recompute.
 
 import os
 import pathlib
-import tempfile
+import secrets
 import zipfile
 
 import numpy as np
@@ -23,19 +23,67 @@ TRACKING_KEYS = COMMON_KEYS + ("x_opt", "u_opt", "delta")
 MPC_KEYS = TRACKING_KEYS + ("u_min", "u_max", "horizon", "qp_time_s", "qp_status", "fallbacks")
 
 
-def save(path, **arrays):
-    """Write ``arrays`` to ``path`` (``.npz``) atomically. Returns the path."""
+TMP_SUFFIX = ".tmp"
+
+
+def _temporary_name(path):
+    """``.name.<pid>.<random>.tmp`` beside ``path``: hidden, unique, and naming its writer."""
+    return path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}{TMP_SUFFIX}")
+
+
+def _pid_alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_temporaries(path):
+    """Delete the temporary files that killed writers of ``path`` left behind.
+
+    A temporary file names the process that wrote it; it is stale when that
+    process no longer runs. Returns the paths removed.
+    """
+    path = pathlib.Path(path)
+    removed = []
+    for tmp in path.parent.glob(f".{path.name}.*{TMP_SUFFIX}"):
+        parts = tmp.name[len(path.name) + 2 : -len(TMP_SUFFIX)].split(".")
+        if len(parts) == 2 and parts[0].isdigit() and not _pid_alive(int(parts[0])):
+            tmp.unlink(missing_ok=True)
+            removed.append(tmp)
+    return removed
+
+
+def atomic_write(path, write):
+    """Write ``path`` atomically: ``write(fh)`` fills a temporary file beside it, which is then renamed.
+
+    A reader never sees a half-written file; a failed or interrupted write
+    removes its temporary file (and one killed outright leaves it for the
+    next writer to remove, see ``remove_stale_temporaries``). The file gets
+    the permissions ``0o666`` minus the umask, like any file the user creates.
+    Returns the path.
+    """
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp.npz", dir=path.parent)
+    remove_stale_temporaries(path)
+    tmp = _temporary_name(path)
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
         with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
+            write(fh)
         os.replace(tmp, path)
     except BaseException:
-        os.unlink(tmp)
+        tmp.unlink(missing_ok=True)
         raise
     return path
+
+
+def save(path, **arrays):
+    """Write ``arrays`` to ``path`` (``.npz``) atomically. Returns the path."""
+    return atomic_write(path, lambda fh: np.savez(fh, **arrays))
 
 
 def load(path, keys, param_set=None, dt=None, N=None):
