@@ -1,15 +1,34 @@
-"""Command-line helpers shared by the main scripts.
+"""The command line of every script: flags, configuration, output paths, and exit statuses.
 
-A mistake on the command line prints one line, ``prog: error: message``, and
-exits with status 2, without a traceback.
+Every flag that changes a result sets one field of ``config.Config`` (its
+``path``); the configuration is the defaults, then ``--config FILE.toml``,
+then the flags (``config.build``). Output flags (``--out``, ``--results``,
+``--format``, ``--dpi``, ``--no-plots``, ``--show``) are not part of it.
+
+Exit statuses (``run``):
+
+- 0: done;
+- 2: bad input (``errors.InputError``, or an argparse mistake): one line
+  ``prog: error: ...`` naming the flag or field and the value, no traceback,
+  before any computing;
+- 1: a numerical failure (``errors.NumericalError``): one line
+  ``prog: failed: status: ...``.
 """
 
 import argparse
 import math
+import os
 import pathlib
+import signal
 import sys
+import tempfile
+from typing import NamedTuple
 
-from dynamics import DT, PARAMETER_SETS
+import config
+from errors import InputError, NumericalError
+
+FORMATS = ("png", "pdf", "svg")
+DPI = 110  # of the static figures
 
 
 class ArgumentParser(argparse.ArgumentParser):
@@ -19,106 +38,241 @@ class ArgumentParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def _number(text, kind, name):
-    try:
-        value = kind(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{name} must be {'an integer' if kind is int else 'a number'}, "
-                                         f"got {text!r}") from None
-    if isinstance(value, float) and not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"{name} must be finite, got {text!r}")
-    return value
+# --------------------------------------------------------------------------
+# Text to values. Range checks live in config; these only parse.
+# --------------------------------------------------------------------------
 
 
-def positive_float(name):
-    """An argparse type: a finite number > 0."""
-
+def _number(flag, kind=float):
     def parse(text):
-        value = _number(text, float, name)
-        if value <= 0:
-            raise argparse.ArgumentTypeError(f"{name} must be positive, got {text!r}")
-        return value
-
-    return parse
-
-
-def finite_float(name):
-    """An argparse type: a finite number."""
-    return lambda text: _number(text, float, name)
-
-
-def int_at_least(name, low):
-    """An argparse type: an integer >= ``low``."""
-
-    def parse(text):
-        value = _number(text, int, name)
-        if value < low:
-            raise argparse.ArgumentTypeError(f"{name} must be at least {low}, got {text!r}")
-        return value
-
-    return parse
-
-
-def vector4(name):
-    """An argparse type: four finite numbers separated by commas."""
-
-    def parse(text):
-        parts = text.split(",")
         try:
-            values = [float(p) for p in parts]
+            value = kind(text)
         except ValueError:
-            values = []
-        if len(values) != 4 or not all(math.isfinite(v) for v in values):
-            raise argparse.ArgumentTypeError(f"{name} must be four finite numbers a,b,c,d, got {text!r}")
+            raise argparse.ArgumentTypeError(
+                f"{flag} must be {'an integer' if kind is int else 'a number'}, got {text!r}") from None
+        if isinstance(value, float) and not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{flag} must be finite, got {text!r}")
+        return value
+
+    return parse
+
+
+def _numbers(flag, count):
+    def parse(text):
+        try:
+            values = tuple(float(p) for p in text.split(","))
+        except ValueError:
+            values = ()
+        if len(values) != count or not all(math.isfinite(v) for v in values):
+            names = ",".join("abcdefgh"[:count])
+            raise argparse.ArgumentTypeError(f"{flag} must be {count} finite numbers {names}, got {text!r}")
         return values
 
     return parse
 
 
-def add_common(parser, out, results, plots=True):
-    """Options of every task script: parameter set, ``dt``, output folders, plotting.
+def _perturbation(text):
+    return text if text in ("report", "random") else _numbers("--perturbation", 4)(text)
 
-    ``plots=False`` leaves out ``--no-plots`` (for a script whose output is a figure).
-    """
-    parser.add_argument("--set", dest="param_set", type=int, choices=sorted(PARAMETER_SETS), default=1,
-                        help="parameter set of the SPEC (default 1)")
-    parser.add_argument("--dt", type=positive_float("--dt"), default=DT, help=f"sampling time [s] (default {DT})")
-    parser.add_argument("--out", default=out, help=f"folder of the figures (default {out})")
-    parser.add_argument("--results", default=results, help=f"folder of the result files (default {results})")
-    if plots:
-        parser.add_argument("--no-plots", action="store_true", help="write no figures")
-    parser.add_argument("--show", action="store_true", help="also open the figures in windows")
+
+def _params(text):
+    """``KEY=VALUE[,KEY=VALUE...]`` or a TOML file: a list of ``(path, value, source)``."""
+    if "=" not in text:
+        return config.read_params_file(text)
+    items = []
+    for part in text.split(","):
+        key, sep, value = part.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise InputError(f"--params: expected KEY=VALUE, got {part!r}")
+        try:
+            number = float(value)
+        except ValueError:
+            raise InputError(f"--params: {key} must be a number, got {value!r}") from None
+        items.append((f"params.{key}", number, "--params"))
+    return items
+
+
+class Flag(NamedTuple):
+    """A flag that sets the configuration field ``path``."""
+
+    name: str
+    path: str
+    type: object  # text -> value; None for a switch (store_true)
+    help: str
+    metavar: str = None
+
+
+def _default_text(path):
+    value = config._lookup(config.DEFAULT.to_dict(), path if path != "param_set" else "set")
+    if value is None:
+        return None
+    if isinstance(value, list):
+        return ",".join(f"{v:g}" for v in value)
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def weight_flags(section, what):
+    """``--Q``, ``--R``, ``--QT`` setting the diagonal weights of ``section`` (e.g. ``"mpc"``)."""
+    return [
+        Flag("--Q", f"{section}.Q", _numbers("--Q", 4), f"diagonal of Q of {what}", "a,b,c,d"),
+        Flag("--R", f"{section}.R", _number("--R"), f"R of {what}", "r"),
+        Flag("--QT", f"{section}.QT", _numbers("--QT", 4), f"diagonal of QT of {what} (default: Q)", "a,b,c,d"),
+    ]
+
+
+COMMON = [
+    Flag("--set", "set", _number("--set", int), "parameter set: 1, 2 or 3"),
+    Flag("--dt", "dt", _number("--dt"), "sampling time [s]"),
+    Flag("--method", "method", str, "discretization: euler or rk4"),
+]
+NEWTON = [
+    Flag("--max-iter", "newton.max_iter", _number("--max-iter", int), "at most this many Newton iterations"),
+    Flag("--tol", "newton.tol", _number("--tol"), "stop when ||du||_2 <= tol [N m]"),
+    Flag("--hessian", "newton.hessian", str, "gauss-newton or exact"),
+]
+NOMINAL = [Flag("--T", "task2.T", _number("--T"), "horizon of the nominal (Task 2) trajectory [s]")]
+TRACKING = [
+    Flag("--perturbation", "tracking.perturbation", _perturbation,
+         "initial perturbation delta: report (the report's vector), random (U[0, 0.5]^4 from --seed) or a,b,c,d",
+         "report|random|a,b,c,d"),
+    Flag("--seed", "tracking.seed", _number("--seed", int), "seed of the random perturbation and the trials"),
+    Flag("--settle-tol", "tracking.settle_tol", _number("--settle-tol"),
+         "settled: largest |e| over the last 5 s below this [rad, rad/s]"),
+    Flag("--trials", "tracking.trials", _number("--trials", int),
+         "robustness study: N seeded perturbations from U[0, 0.5]^4 (0: none)", "N"),
+    Flag("--pulse", "tracking.pulse", None, "scenario: a +3 N m torque pulse for 0.2 s at the transition start"),
+    Flag("--mass-mismatch", "tracking.mass_mismatch", _number("--mass-mismatch"),
+         "scenario: plant masses and inertias larger by FRACTION", "FRACTION"),
+]
+MPC = [
+    Flag("--horizon", "mpc.horizon", _number("--horizon", int), "prediction horizon [steps]", "H"),
+    Flag("--terminal", "mpc.terminal", str, "terminal weight: cost-to-go, Q (the report's code) or dare"),
+    Flag("--u-min", "mpc.u_min", _number("--u-min"), "lower torque bound [N m] (default -1.5 for Set 1, "
+         "scaled with u_eq2 for the other sets)"),
+    Flag("--u-max", "mpc.u_max", _number("--u-max"), "upper torque bound [N m] (default 15 for Set 1, scaled)"),
+    Flag("--solver", "mpc.solver", str, "CasADi QP plugin: daqp, qpoases, osqp or proxqp"),
+]
+
+
+def build_parser(doc, flags, *, outputs=True, plots=True):
+    """A parser with ``--config``, ``--params``, the configuration ``flags`` and the output flags."""
+    parser = ArgumentParser(description=doc.strip().split("\n\n")[0],
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
+    group = parser.add_argument_group("configuration (defaults, then --config, then these flags)")
+    group.add_argument("--config", metavar="FILE.toml", default=None,
+                       help="settings from a TOML file, in the tables of the configuration")
+    group.add_argument("--params", metavar="KEY=VALUE,...|FILE.toml", default=None,
+                       help="override fields of the parameter set (m1 m2 l1 l2 lc1 lc2 I1 I2 f1 f2 k g), "
+                            "e.g. f1=0.5,k=0, or read them from a TOML file")
+    for flag in flags:
+        default = _default_text(flag.path)
+        text = flag.help + (f" (default {default})" if default is not None and flag.type is not None else "")
+        if flag.type is None:
+            group.add_argument(flag.name, dest=_dest(flag), action="store_const", const=True, default=None, help=text)
+        else:
+            group.add_argument(flag.name, dest=_dest(flag), type=flag.type, default=None, metavar=flag.metavar,
+                               help=text)
+    if outputs:
+        out = parser.add_argument_group("outputs (not part of the configuration)")
+        out.add_argument("--out", default="images", help="root folder of the figures (default images)")
+        out.add_argument("--results", default="results", help="root folder of the result files (default results)")
+        if plots:
+            out.add_argument("--no-plots", action="store_true", help="write no figures")
+        out.add_argument("--format", default="png", metavar="png[,pdf,svg]", type=_formats,
+                         help="file formats of the figures, several separated by commas (default png)")
+        out.add_argument("--dpi", type=_number("--dpi", int), default=DPI,
+                         help=f"resolution of the raster figures (default {DPI})")
+        out.add_argument("--show", action="store_true", help="also open the figures in windows")
+    return parser
+
+
+def _dest(flag):
+    return "cfg_" + flag.name.lstrip("-").replace("-", "_")
+
+
+def _formats(text):
+    formats = tuple(dict.fromkeys(p.strip().lower() for p in text.split(",") if p.strip()))
+    bad = [f for f in formats if f not in FORMATS]
+    if not formats or bad:
+        raise argparse.ArgumentTypeError(f"--format must be one or more of {', '.join(FORMATS)}, got {text!r}")
+    return formats
+
+
+class Outputs(NamedTuple):
+    """Where and how a script writes (none of it changes a result)."""
+
+    out: pathlib.Path
+    results: pathlib.Path
+    plots: bool
+    formats: tuple
+    dpi: int
+    show: bool
+
+
+def configuration(args, flags, extra=()):
+    """The ``Config`` of parsed ``args``: defaults, ``--config``, ``--params``, the flags, then ``extra``
+    ``(path, value, source)`` settings (a script's own, e.g. ``--fast``). Raises ``InputError``."""
+    settings = _params(args.params) if args.params is not None else []
+    for flag in flags:
+        value = getattr(args, _dest(flag))
+        if value is not None:
+            settings.append((flag.path, value, flag.name))
+    return config.build(settings + list(extra), toml=args.config)
+
+
+def check_folder(flag, path):
+    """Create ``path`` if needed and prove it writable; raise ``InputError`` naming ``flag`` otherwise."""
+    path = pathlib.Path(path)
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{flag}: {path} is a file, not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".write-check."):
+            pass
+    except OSError as err:
+        raise InputError(f"{flag}: cannot write to {path} ({err.strerror or err})") from None
+    return path
+
+
+def outputs(args, plots=True):
+    """The ``Outputs`` of parsed ``args``; the folders are checked before any computing."""
+    draw = plots and not getattr(args, "no_plots", False)
+    if not 10 <= args.dpi <= 2400:
+        raise InputError(f"--dpi must be between 10 and 2400, got {args.dpi}")
+    out = check_folder("--out", args.out) if draw else pathlib.Path(args.out)
+    return Outputs(out, check_folder("--results", args.results), draw, args.format, args.dpi, args.show)
+
+
+def program():
+    return pathlib.Path(sys.argv[0]).name or "flexlink"
+
+
+def _terminate(signum, frame):
+    # SIGTERM ends the run like Ctrl-C: temporary files are removed on the way out
+    raise KeyboardInterrupt
 
 
 def run(main, argv=None):
-    """Run ``main(argv)``; a ``ValueError`` from bad input becomes a one-line error, status 2."""
+    """Run ``main(argv)`` and turn the two kinds of failure into one line and an exit status.
+
+    ``InputError`` -> 2, ``NumericalError`` -> 1. Anything else is a bug and keeps its traceback.
+    """
+    previous = signal.signal(signal.SIGTERM, _terminate) if _main_thread() else None
     try:
         return main(argv)
-    except ValueError as err:
-        print(f"{pathlib.Path(sys.argv[0]).name}: error: {err}", file=sys.stderr)
+    except InputError as err:
+        print(f"{program()}: error: {err}", file=sys.stderr)
         return 2
+    except NumericalError as err:
+        print(f"{program()}: failed: {err}", file=sys.stderr)
+        return 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
-def perturbation_arg(text):
-    """``report``, ``random`` or four finite numbers ``a,b,c,d`` [rad, rad, rad/s, rad/s]."""
-    if text in ("report", "random"):
-        return text
-    return vector4("--perturbation")(text)
+def _main_thread():
+    import threading
 
-
-def add_tracking(parser, task):
-    """Options of the tracking scripts (Tasks 3 and 4)."""
-    parser.add_argument("--T", type=positive_float("--T"), default=30.5,
-                        help="horizon of the nominal (Task 2) trajectory [s] (default 30.5)")
-    parser.add_argument("--seed", type=int_at_least("--seed", 0), default=0,
-                        help="seed of the random perturbation and of the trials (default 0)")
-    parser.add_argument("--perturbation", type=perturbation_arg, default="report",
-                        help=f"initial perturbation delta: 'report' (the report's vector for {task}, default), "
-                             "'random' (U[0, 0.5]^4 from --seed) or a,b,c,d")
-    parser.add_argument("--trials", type=int_at_least("--trials", 0), default=0,
-                        help="robustness study: N seeded perturbations from U[0, 0.5]^4 (default 0: none)")
-    parser.add_argument("--pulse", action="store_true",
-                        help="scenario: a +3 N m torque pulse for 0.2 s at t = 13 s")
-    parser.add_argument("--mass-mismatch", type=finite_float("--mass-mismatch"), default=None, nargs="?",
-                        const=0.1, metavar="FRACTION",
-                        help="scenario: plant masses and inertias larger by FRACTION (default 0.1)")
+    return threading.current_thread() is threading.main_thread() and os.name == "posix"

@@ -14,6 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from dynamics import NU, NX
+from errors import InputError
 
 Q_DEFAULT = np.diag([100.0, 100.0, 1.0, 1.0])
 R_DEFAULT = 1.0
@@ -30,11 +31,11 @@ class CostGradients(NamedTuple):
 def _weight(name, value, size):
     W = np.atleast_2d(np.asarray(value, dtype=float))
     if W.shape != (size, size):
-        raise ValueError(f"{name} must have shape ({size}, {size}), got {W.shape}")
+        raise InputError(f"{name} must have shape ({size}, {size}), got {W.shape}")
     if not np.all(np.isfinite(W)):
-        raise ValueError(f"{name} must be finite")
+        raise InputError(f"{name} must be finite")
     if not np.allclose(W, W.T, rtol=0, atol=1e-12 * max(1.0, np.abs(W).max())):
-        raise ValueError(f"{name} must be symmetric")
+        raise InputError(f"{name} must be symmetric")
     return W
 
 
@@ -57,19 +58,19 @@ class TrackingCost:
         x_ref = np.asarray(self.x_ref, dtype=float)
         u_ref = np.asarray(self.u_ref, dtype=float).reshape(-1)
         if x_ref.ndim != 2 or x_ref.shape[1] != NX or x_ref.shape[0] < 2:
-            raise ValueError(f"x_ref must have shape (N, 4) with N >= 2, got {x_ref.shape}")
+            raise InputError(f"x_ref must have shape (N, 4) with N >= 2, got {x_ref.shape}")
         if u_ref.shape != (x_ref.shape[0],):
-            raise ValueError(f"u_ref must have shape ({x_ref.shape[0]},), got {u_ref.shape}")
+            raise InputError(f"u_ref must have shape ({x_ref.shape[0]},), got {u_ref.shape}")
         if not (np.all(np.isfinite(x_ref)) and np.all(np.isfinite(u_ref))):
-            raise ValueError("x_ref and u_ref must be finite")
+            raise InputError("x_ref and u_ref must be finite")
         Q = _weight("Q", self.Q, NX)
         R = _weight("R", self.R, NU)
         QT = Q.copy() if self.QT is None else _weight("QT", self.QT, NX)
         for name, W in (("Q", Q), ("QT", QT)):
             if np.linalg.eigvalsh(W).min() < -1e-12 * max(1.0, np.abs(W).max()):
-                raise ValueError(f"{name} must be positive semidefinite, got eigenvalues {np.linalg.eigvalsh(W)}")
+                raise InputError(f"{name} must be positive semidefinite, got eigenvalues {np.linalg.eigvalsh(W)}")
         if R[0, 0] <= 0:
-            raise ValueError(f"R must be positive definite, got {float(R[0, 0])!r}")
+            raise InputError(f"R must be positive definite, got {float(R[0, 0])!r}")
         for name, value in (("x_ref", x_ref), ("u_ref", u_ref), ("Q", Q), ("R", R), ("QT", QT)):
             object.__setattr__(self, name, value)
 
@@ -83,9 +84,9 @@ class TrackingCost:
         x = np.asarray(x, dtype=float)
         u = np.asarray(u, dtype=float).reshape(-1)
         if x.shape != (self.N, NX):
-            raise ValueError(f"x must have shape ({self.N}, 4), got {x.shape}")
+            raise InputError(f"x must have shape ({self.N}, 4), got {x.shape}")
         if u.shape != (self.N - 1,):
-            raise ValueError(f"u must have shape ({self.N - 1},), got {u.shape}")
+            raise InputError(f"u must have shape ({self.N - 1},), got {u.shape}")
         return x, u
 
     def stage_costs(self, x, u):

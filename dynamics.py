@@ -32,7 +32,8 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from fastcall import Buffered, buffered_sweep, flat
+from fastcall import Buffered, Sweep, flat
+from errors import InputError
 
 DT = 5e-3  # default sampling time [s]
 NX = 4  # state dimension
@@ -61,14 +62,14 @@ class Params:
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-                raise ValueError(f"Params.{field.name} must be a real number, got {value!r}")
+                raise InputError(f"Params.{field.name} must be a real number, got {value!r}")
             if not math.isfinite(value):
-                raise ValueError(f"Params.{field.name} must be finite, got {value!r}")
+                raise InputError(f"Params.{field.name} must be finite, got {value!r}")
             if field.name in ("f1", "f2", "k"):
                 if value < 0:
-                    raise ValueError(f"Params.{field.name} must be non-negative, got {value!r}")
+                    raise InputError(f"Params.{field.name} must be non-negative, got {value!r}")
             elif value <= 0:
-                raise ValueError(f"Params.{field.name} must be positive, got {value!r}")
+                raise InputError(f"Params.{field.name} must be positive, got {value!r}")
             object.__setattr__(self, field.name, float(value))
 
     def as_array(self):
@@ -189,23 +190,23 @@ def _sympy_to_casadi(exprs, params, x, u, dt=None):
 def check_dt(dt):
     """Return ``dt`` as a float, or raise ``ValueError`` naming it."""
     if isinstance(dt, bool) or not isinstance(dt, (int, float, np.floating, np.integer)):
-        raise ValueError(f"dt must be a real number, got {dt!r}")
+        raise InputError(f"dt must be a real number, got {dt!r}")
     if not math.isfinite(dt) or dt <= 0:
-        raise ValueError(f"dt must be positive and finite, got {dt!r}")
+        raise InputError(f"dt must be positive and finite, got {dt!r}")
     return float(dt)
 
 
 def check_params(params):
     """Return ``params`` if it is a ``Params``, else raise ``ValueError``."""
     if not isinstance(params, Params):
-        raise ValueError(f"params must be a dynamics.Params, got {type(params).__name__}")
+        raise InputError(f"params must be a dynamics.Params, got {type(params).__name__}")
     return params
 
 
 def check_method(method):
     """Return ``method`` if it is a known discretization, else raise ``ValueError``."""
     if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        raise InputError(f"method must be one of {METHODS}, got {method!r}")
     return method
 
 
@@ -250,6 +251,8 @@ class Model:
         self.jac = ca.Function("jacobians", [x, u], [ca.densify(A_flat), ca.densify(B)], ["x", "u"], ["A", "B"])
         self.hess = ca.Function("hessian", [x, u, lam], [ca.densify(flat(H))], ["x", "u", "lam"], ["H"])
         self._buffered = {}
+        self._rollout = None
+        self._batch = {}
         x_nom, K = ca.SX.sym("x_nom", NX), ca.SX.sym("K", NX)
         u_ff, w = ca.SX.sym("u_ff"), ca.SX.sym("w")
         u_cl = u_ff + ca.dot(K, x - x_nom)
@@ -257,14 +260,15 @@ class Model:
             "closed_loop_step", [x, ca.vertcat(x_nom, u_ff, K, w)], [self.step(x, u_cl + w), u_cl]
         )
 
-    def buffered(self, name, n=None, accumulate=False):
-        """The function ``name`` bound to buffers; mapped (or, with ``accumulate``,
-        ``mapaccum``-ed) over ``n`` samples if given. Built once and cached."""
-        key = (name, n, accumulate)
-        if key not in self._buffered:
-            fn = getattr(self, name)
-            self._buffered[key] = Buffered(fn) if n is None else buffered_sweep(fn, n, accumulate)
-        return self._buffered[key]
+    def buffered(self, name):
+        """The function ``name`` bound to buffers, for one sample. Built once and cached."""
+        if name not in self._buffered:
+            self._buffered[name] = Buffered(getattr(self, name))
+        return self._buffered[name]
+
+    def sweep(self, name, accumulate=False):
+        """A new ``fastcall.Sweep`` of the function ``name`` along a batch or a trajectory (its own buffers)."""
+        return Sweep(getattr(self, name), accumulate)
 
     def rollout(self, x0, x_nom, u_ff, K, w=None):
         """Closed-loop rollout without validation (see ``closed_loop_rollout``).
@@ -278,11 +282,13 @@ class Model:
         data[:, NX] = u_ff
         data[:, NX + 1 : 2 * NX + 1] = K.reshape(T, NX)
         data[:, -1] = 0.0 if w is None else w
-        xs, us = self.buffered("closed_loop_step", T, accumulate=True)(x0, data)
+        if self._rollout is None:
+            self._rollout = self.sweep("closed_loop_step", accumulate=True)
+        xs, us = self._rollout(x0, data)
         x = np.empty((T + 1, NX))
         x[0] = x0
-        x[1:] = xs.reshape(T, NX)
-        return x, us
+        x[1:] = xs
+        return x, us[:, 0]
 
 
 @functools.lru_cache(maxsize=32)
@@ -305,15 +311,15 @@ def _check_state_input(x, u):
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
     if x.ndim not in (1, 2) or x.shape[-1] != NX:
-        raise ValueError(f"x must have shape (4,) or (n, 4), got {x.shape}")
+        raise InputError(f"x must have shape (4,) or (n, 4), got {x.shape}")
     if x.ndim == 1 and u.size != 1:
-        raise ValueError(f"u must be a scalar for a single state, got shape {u.shape}")
+        raise InputError(f"u must be a scalar for a single state, got shape {u.shape}")
     if x.ndim == 2 and u.shape not in ((x.shape[0],), (x.shape[0], 1)):
-        raise ValueError(f"u must have shape ({x.shape[0]},) for x of shape {x.shape}, got {u.shape}")
+        raise InputError(f"u must have shape ({x.shape[0]},) for x of shape {x.shape}, got {u.shape}")
     if not np.all(np.isfinite(x)):
-        raise ValueError("x must be finite, got NaN or Inf")
+        raise InputError("x must be finite, got NaN or Inf")
     if not np.all(np.isfinite(u)):
-        raise ValueError("u must be finite, got NaN or Inf")
+        raise InputError("u must be finite, got NaN or Inf")
     return x, u.reshape(-1)
 
 
@@ -322,7 +328,9 @@ def _evaluate(name, x, u, params, dt, method):
     mdl = model(params, dt, method)
     if x.ndim == 1:
         return True, mdl.buffered(name)(x, u)
-    return False, mdl.buffered(name, x.shape[0])(x, u)
+    if name not in mdl._batch:
+        mdl._batch[name] = mdl.sweep(name)
+    return False, mdl._batch[name](x, u)
 
 
 def step(x, u, params=PARAMETER_SETS[1], dt=DT, method="euler"):
@@ -351,10 +359,10 @@ def step_hessian(x, u, lam, params=PARAMETER_SETS[1], dt=DT, method="euler"):
     """Hessian ``(5, 5)`` of ``lam' f(x, u)`` in ``z = [x, u]`` for one sample."""
     lam = np.asarray(lam, dtype=float)
     if lam.shape != (NX,):
-        raise ValueError(f"lam must have shape (4,), got {lam.shape}")
+        raise InputError(f"lam must have shape (4,), got {lam.shape}")
     x, u = _check_state_input(x, u)
     if x.ndim != 1:
-        raise ValueError(f"x must have shape (4,), got {x.shape}")
+        raise InputError(f"x must have shape (4,), got {x.shape}")
     (H,) = model(params, dt, method).buffered("hess")(x, u, lam)
     return H.reshape(NX + NU, NX + NU)
 
@@ -378,18 +386,18 @@ def closed_loop_rollout(x0, x_nom, u_ff, K, params=PARAMETER_SETS[1], dt=DT, met
     x_nom = np.asarray(x_nom, dtype=float)
     K = np.asarray(K, dtype=float)
     if T < 1:
-        raise ValueError("u_ff must hold at least one step")
+        raise InputError("u_ff must hold at least one step")
     if x0.shape != (NX,) or not np.all(np.isfinite(x0)):
-        raise ValueError(f"x0 must be a finite array of shape (4,), got {x0.shape}")
+        raise InputError(f"x0 must be a finite array of shape (4,), got {x0.shape}")
     if x_nom.shape not in ((T, NX), (T + 1, NX)):
-        raise ValueError(f"x_nom must have shape ({T}, 4) or ({T + 1}, 4), got {x_nom.shape}")
+        raise InputError(f"x_nom must have shape ({T}, 4) or ({T + 1}, 4), got {x_nom.shape}")
     if K.shape not in ((T, NU, NX), (T, NX)):
-        raise ValueError(f"K must have shape ({T}, 1, 4) or ({T}, 4), got {K.shape}")
+        raise InputError(f"K must have shape ({T}, 1, 4) or ({T}, 4), got {K.shape}")
     w = None
     if disturbance is not None:
         w = np.asarray(disturbance, dtype=float).reshape(-1)
         if w.shape != (T,):
-            raise ValueError(f"disturbance must have shape ({T},), got {w.shape}")
+            raise InputError(f"disturbance must have shape ({T},), got {w.shape}")
     return model(params, dt, method).rollout(x0, x_nom, u_ff, K, w)
 
 
@@ -410,7 +418,7 @@ def _numpy_matrices(params):
 def _matrix(name, x, params):
     x = np.asarray(x, dtype=float)
     if x.shape != (NX,):
-        raise ValueError(f"x must have shape (4,), got {x.shape}")
+        raise InputError(f"x must have shape (4,), got {x.shape}")
     return np.asarray(_numpy_matrices(check_params(params))[name](*x), dtype=float)
 
 

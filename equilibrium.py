@@ -19,6 +19,7 @@ import numpy as np
 import sympy as sp
 
 from dynamics import PARAMETER_SETS, check_params, symbolic_model
+from errors import InputError, NumericalError
 
 TOL = 1e-12  # residual tolerance of the root finding [N m]
 MAX_ITER = 50
@@ -55,22 +56,24 @@ def static_equilibrium(u=0.0, q0=Q_START, params=PARAMETER_SETS[1], tol=TOL, max
     G, dG = _static_functions(check_params(params))
     q = np.array(q0, dtype=float)
     if q.shape != (2,) or not np.all(np.isfinite(q)):
-        raise ValueError(f"q0 must be two finite angles, got {q0!r}")
+        raise InputError(f"q0 must be two finite angles, got {q0!r}")
     if not math.isfinite(u):
-        raise ValueError(f"u must be finite, got {u!r}")
+        raise InputError(f"u must be finite, got {u!r}")
     target = np.array([u, 0.0])
     history = [q.copy()]
     residual = np.linalg.norm(G(q) - target)
     for it in range(1, max_iter + 1):
         J = dG(q)
         if abs(np.linalg.det(J)) < 1e-14:
-            raise ValueError(f"static equilibrium: singular Jacobian at q = {q} after {it - 1} iterations")
+            raise NumericalError("singular", f"static equilibrium: singular Jacobian at q = {q} after {it - 1} iterations")
         q = q - np.linalg.solve(J, G(q) - target)
         history.append(q.copy())
         residual = np.linalg.norm(G(q) - target)
         if residual <= tol:
             return RootResult(q, float(u), it, float(residual), np.array(history))
-    raise ValueError(f"static equilibrium: Newton did not converge in {max_iter} iterations (residual {residual:.3e})")
+    raise NumericalError(
+        "not_converged", f"static equilibrium: Newton did not converge in {max_iter} iterations (residual {residual:.3e})"
+    )
 
 
 def equilibrium_at(theta1, params=PARAMETER_SETS[1], theta2_guess=None, theta2=None, tol=TOL, max_iter=MAX_ITER):
@@ -86,11 +89,11 @@ def equilibrium_at(theta1, params=PARAMETER_SETS[1], theta2_guess=None, theta2=N
     """
     G, dG = _static_functions(check_params(params))
     if not math.isfinite(theta1):
-        raise ValueError(f"theta1 must be finite, got {theta1!r}")
+        raise InputError(f"theta1 must be finite, got {theta1!r}")
     if theta2 is not None:
         residual = abs(G((theta1, theta2))[1])
         if residual > 1e-9:
-            raise ValueError(
+            raise InputError(
                 f"(theta1, theta2) = ({theta1!r}, {theta2!r}) is no equilibrium: G2 = {residual:.3e} N m"
             )
         th2 = float(theta2)
@@ -100,18 +103,19 @@ def equilibrium_at(theta1, params=PARAMETER_SETS[1], theta2_guess=None, theta2=N
         it = 0
         while residual > tol:
             if it == max_iter:
-                raise ValueError(
+                raise NumericalError(
+                    "not_converged",
                     f"equilibrium_at(theta1={theta1!r}): Newton on G2 did not converge in {max_iter} "
                     f"iterations (residual {residual:.3e} N m)"
                 )
             slope = dG((theta1, th2))[1, 1]
             if abs(slope) < 1e-14:
-                raise ValueError(f"equilibrium_at(theta1={theta1!r}): dG2/dth2 vanishes at th2 = {th2!r}")
+                raise NumericalError("singular", f"equilibrium_at(theta1={theta1!r}): dG2/dth2 vanishes at th2 = {th2!r}")
             th2 -= G((theta1, th2))[1] / slope
             residual = abs(G((theta1, th2))[1])
             it += 1
             if not math.isfinite(residual):
-                raise ValueError(f"equilibrium_at(theta1={theta1!r}): Newton diverged")
+                raise NumericalError("diverged", f"equilibrium_at(theta1={theta1!r}): Newton diverged")
     u = G((theta1, th2))[0]
     return np.array([theta1, th2, 0.0, 0.0]), float(u)
 

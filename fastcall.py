@@ -8,10 +8,35 @@ call copies the arguments in and runs the compiled graph.
 
 Long kernels (6100-step sweeps) are also compiled to C once: ``compiled``
 generates the C code of a function with CasADi, builds it with the system C
-compiler into a cache folder keyed by a hash of the code, and loads it back
-as a CasADi ``external``. A sweep then runs about ten times faster than in
-CasADi's virtual machine. Without a compiler, or with ``FLEXLINK_JIT=0``,
-the virtual machine is used and the results are the same.
+compiler into a cache folder and loads it back as a CasADi ``external``. A
+sweep then runs about ten times faster than in CasADi's virtual machine.
+Whenever compiling is off or impossible, the virtual machine is used and the
+results are the same.
+
+The cache of compiled kernels:
+
+* Location: ``$FLEXLINK_CACHE`` if set (``FLEXLINK_JIT_CACHE`` is an older
+  alias), else ``$XDG_CACHE_HOME/flexlink``, else ``~/.cache/flexlink``.
+  ``FLEXLINK_JIT=0`` switches compiling off; ``CC`` chooses the compiler
+  (default ``cc``, then ``gcc``).
+* One file ``<function>_<key>.so`` per kernel, where the key hashes the
+  generated C code, the compiler (resolved path and first line of
+  ``--version``), ``CFLAGS`` and ``casadi.__version__``: a new sweep length,
+  compiler or CasADi gives a new file, never a stale one. Old files are never
+  deleted; removing the folder is always safe.
+* Concurrency: several processes may compile the same kernel at once. Each
+  writes its C source and library under unique temporary names (``.tmp-*``)
+  and renames the finished library into place atomically, so a library under
+  its final name is always complete. Temporaries are removed on failure (and
+  those of killed processes after an hour).
+* Corruption: each library ends with the SHA-256 of its contents, checked
+  before loading because loading a truncated library can crash the process.
+  A library that fails this check, fails to load or fails a first evaluation
+  is rebuilt once; if that fails too the kernel runs in the virtual machine.
+* Messages: the first compile of a process prints one line to stderr (cache
+  hits print nothing); a failure (no compiler, compiler error, unwritable
+  folder) prints one warning line per process and falls back to the virtual
+  machine.
 
 Layout: CasADi stores matrices column-major. A mapped input of CasADi shape
 ``(k, n)`` is therefore the numpy array ``(n, k)`` in C order, which is the
@@ -20,22 +45,34 @@ matrix arguments as flat vectors in row-major order (see ``mat``), so a numpy
 ``(n, 4, 4)`` stack of matrices is passed as it is.
 """
 
+import contextlib
+import functools
 import hashlib
 import os
 import pathlib
+import shlex
 import shutil
 import subprocess
 import sys
 import tempfile
+import time
 
 import casadi as ca
 import numpy as np
 
 JIT_ENV = "FLEXLINK_JIT"  # set to 0 to evaluate every kernel in CasADi's virtual machine
-CACHE_ENV = "FLEXLINK_JIT_CACHE"  # folder of compiled kernels (default: .jit_cache/ here)
+CACHE_ENV = "FLEXLINK_CACHE"  # folder of compiled kernels (default: ~/.cache/flexlink)
+OLD_CACHE_ENV = "FLEXLINK_JIT_CACHE"  # earlier name of CACHE_ENV, still honoured
 CFLAGS = ("-O3", "-shared", "-fPIC")
 JIT_MIN_STEPS = 500  # shorter sweeps run in the virtual machine: compiling would cost more
-_warned = []
+COMPILE_TIMEOUT = 600  # s; a hung compiler must not hang the program
+_TMP = ".tmp-"  # prefix of the temporaries in the cache folder
+_STALE_AFTER = 3600  # s; a live temporary is younger than COMPILE_TIMEOUT
+_SEAL = b"\nflexlink-fastcall-sha256\n"  # followed by the SHA-256 of everything before it
+_DIGEST = hashlib.sha256().digest_size
+
+_printed = set()  # kinds of message ("warning", "compiling") already printed by this process
+_versions = {}  # compiler path -> first line of its --version, asked once per process
 
 
 def mat(v, rows, cols):
@@ -104,49 +141,229 @@ class Buffered:
         return [out.copy() for out in self.outputs]
 
 
-def _cache_dir():
-    folder = os.environ.get(CACHE_ENV) or pathlib.Path(__file__).resolve().parent / ".jit_cache"
-    folder = pathlib.Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
+class _Fallback(Exception):
+    """Why a kernel runs in the virtual machine (one line, printed once per process)."""
+
+
+def _reset_for_tests():
+    """Forget what this process has printed and asked, as if it had just started."""
+    _printed.clear()
+    _versions.clear()
+
+
+def _print_once(kind, line):
+    if kind not in _printed:
+        _printed.add(kind)
+        print(f"fastcall: {line}", file=sys.stderr)
+
+
+def _summary(text, limit=160):
+    """The most telling line of a (compiler's) message, shortened: warnings stay one line."""
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    line = next((line for line in lines if "error" in line.lower()), lines[0] if lines else "")
+    return line if len(line) <= limit else line[: limit - 3] + "..."
+
+
+def cache_folder():
+    """The folder of compiled kernels (see the module docstring); not created here."""
+    for name in (CACHE_ENV, OLD_CACHE_ENV):
+        if os.environ.get(name):
+            return pathlib.Path(os.environ[name]).expanduser()
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    # The XDG specification says to ignore relative paths.
+    base = pathlib.Path(xdg) if os.path.isabs(xdg) else pathlib.Path.home() / ".cache"
+    return base / "flexlink"
+
+
+def _existing_cache_folder():
+    try:
+        folder = cache_folder()
+    except RuntimeError as err:  # no home directory to put ~/.cache in
+        raise _Fallback(f"no cache folder ({err}); set {CACHE_ENV}") from None
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise _Fallback(f"cannot create the cache folder {folder} ({err.strerror or err})") from None
     return folder
 
 
-def _warn_once(message):
-    if not _warned:
-        _warned.append(message)
-        print(f"fastcall: {message}; using CasADi's virtual machine", file=sys.stderr)
+def _compiler():
+    """The compiler command as a list, its program resolved to a path."""
+    chosen = os.environ.get("CC", "")
+    try:
+        words = shlex.split(chosen) or ["cc"]
+    except ValueError:
+        raise _Fallback(f"cannot parse CC={chosen!r}") from None
+    path = shutil.which(words[0])
+    if path is None and not chosen:
+        path = shutil.which("gcc")
+    if path is None:
+        raise _Fallback(f"no C compiler found ({words[0]})")
+    return [path, *words[1:]]
+
+
+def _version_line(path):
+    """The first line of ``path --version``, "" when it has none (``/bin/false``)."""
+    if path not in _versions:
+        try:
+            done = subprocess.run([path, "--version"], capture_output=True, text=True,
+                                  errors="replace", timeout=30)
+            lines = done.stdout.splitlines() if done.returncode == 0 else []
+        except (OSError, subprocess.SubprocessError):
+            lines = []
+        _versions[path] = lines[0].strip() if lines else ""
+    return _versions[path]
+
+
+def _cache_key(code, compiler):
+    # realpath: switching /usr/bin/cc to another compiler must change the key.
+    identity = [os.path.realpath(compiler[0]), *compiler[1:], _version_line(compiler[0])]
+    parts = [code, *identity, *CFLAGS, ca.__version__]
+    return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:20]
+
+
+def _c_source(fn):
+    try:
+        gen = ca.CodeGenerator(fn.name(), {"with_header": False})
+        gen.add(fn)
+        return gen.dump()
+    except RuntimeError as err:
+        raise _Fallback(f"CasADi cannot generate C code for {fn.name()} ({_summary(str(err))})") from None
+
+
+def _seal(path):
+    with open(path, "r+b") as f:
+        digest = hashlib.sha256(f.read()).digest()
+        f.write(_SEAL + digest)
+
+
+def _is_sealed(path):
+    """Whether ``path`` is a complete library as written by ``_build`` (False if absent)."""
+    try:
+        data = pathlib.Path(path).read_bytes()
+    except OSError:
+        return False
+    split = len(data) - len(_SEAL) - _DIGEST
+    return split >= 0 and data[split:] == _SEAL + hashlib.sha256(data[:split]).digest()
+
+
+def _evaluates(ext, fn):
+    """Whether the loaded ``ext`` has the signature of ``fn`` and runs (on zeros)."""
+    if (ext.n_in(), ext.n_out()) != (fn.n_in(), fn.n_out()):
+        return False
+    if any(ext.sparsity_in(i) != fn.sparsity_in(i) for i in range(fn.n_in())):
+        return False
+    if any(ext.sparsity_out(i) != fn.sparsity_out(i) for i in range(fn.n_out())):
+        return False
+    try:
+        ext.call([ca.DM(ext.sparsity_in(i), 0) for i in range(ext.n_in())])
+    except RuntimeError:
+        return False
+    return True
+
+
+def _load(fn, library):
+    """The external of ``fn`` in ``library``, or None if it is absent or broken."""
+    # Checked first: a truncated library can kill the process (SIGBUS) in dlopen.
+    if not _is_sealed(library):
+        return None
+    try:
+        ext = ca.external(fn.name(), str(library))
+    except RuntimeError:
+        return None
+    return ext if _evaluates(ext, fn) else None
+
+
+def _remove(path):
+    # Cleaning up must never turn a fallback into a traceback.
+    with contextlib.suppress(OSError):
+        path.unlink()
+
+
+def _remove_stale_temporaries(folder):
+    """Remove the temporaries of processes killed while compiling."""
+    cutoff = time.time() - _STALE_AFTER
+    for tmp in folder.glob(f"{_TMP}*"):
+        with contextlib.suppress(OSError):  # removed meanwhile by another process
+            if tmp.stat().st_mtime < cutoff:
+                _remove(tmp)
+
+
+def _run_compiler(compiler, source, output, name):
+    command = [*compiler, *CFLAGS, "-o", str(output), str(source)]
+    try:
+        done = subprocess.run(command, capture_output=True, text=True, errors="replace",
+                              timeout=COMPILE_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        raise _Fallback(f"compiling {name} took more than {COMPILE_TIMEOUT} s") from None
+    except OSError as err:
+        raise _Fallback(f"cannot run {compiler[0]} ({err.strerror or err})") from None
+    if done.returncode != 0:
+        detail = _summary(done.stderr) or f"exit status {done.returncode}"
+        raise _Fallback(f"compiling {name} with {compiler[0]} failed ({detail})")
+    if not output.is_file() or output.stat().st_size == 0:
+        raise _Fallback(f"compiling {name} with {compiler[0]} wrote no library")
+
+
+def _build(compiler, code, library, name):
+    """Compile ``code`` into ``library``, which only ever holds a complete library."""
+    folder = library.parent
+    _remove_stale_temporaries(folder)
+    try:
+        fd, source = tempfile.mkstemp(prefix=f"{_TMP}{library.stem}-", suffix=".c", dir=folder)
+    except OSError as err:
+        raise _Fallback(f"cannot write into the cache folder {folder} ({err.strerror or err})") from None
+    source = pathlib.Path(source)
+    # Named after the unique source, so concurrent builds never share an output.
+    output = source.with_suffix(".so")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(code)
+        _run_compiler(compiler, source, output, name)
+        _seal(output)
+        os.replace(output, library)
+    except OSError as err:
+        raise _Fallback(f"cannot write {library.name} into {folder} ({err.strerror or err})") from None
+    finally:
+        # The output first: while the source exists, no other build can take its name.
+        _remove(output)
+        _remove(source)
+
+
+def _compiled(fn):
+    compiler = _compiler()
+    folder = _existing_cache_folder()
+    code = _c_source(fn)
+    library = folder / f"{fn.name()}_{_cache_key(code, compiler)}.so"
+    ext = _load(fn, library)
+    if ext is not None:
+        return ext
+    # Absent, or broken: rebuilt once, which also replaces a corrupt file.
+    _build(compiler, code, library, fn.name())
+    ext = _load(fn, library)
+    if ext is None:
+        _remove(library)
+        raise _Fallback(f"the compiled {fn.name()} in {folder} does not load or run")
+    # After the build, not before: a failed compile prints only its warning.
+    _print_once("compiling", f"compiling kernels to C into {folder} "
+                f"(once per kernel; {JIT_ENV}=0 turns this off)")
+    return ext
 
 
 def compiled(fn):
     """``fn`` compiled to C and loaded as a CasADi ``external``, cached on disk.
 
-    Falls back to ``fn`` itself (with one warning per process) when
-    ``FLEXLINK_JIT=0``, when no C compiler is found, or when compiling fails.
+    Falls back to ``fn`` itself, with one warning line per process, when
+    ``FLEXLINK_JIT=0`` (no warning then), when no C compiler is found, when
+    compiling fails or when the cache folder cannot be written. The cache is
+    described in the module docstring.
     """
     if os.environ.get(JIT_ENV, "1") == "0":
         return fn
-    cc = shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
-    if cc is None:
-        _warn_once("no C compiler found")
-        return fn
-    gen = ca.CodeGenerator(fn.name(), {"with_header": False})
-    gen.add(fn)
-    code = gen.dump()
-    key = hashlib.sha256((code + " ".join(CFLAGS) + ca.__version__).encode()).hexdigest()[:20]
     try:
-        folder = _cache_dir()
-        library = folder / f"{fn.name()}_{key}.so"
-        if not library.exists():
-            source = folder / f"{fn.name()}_{key}.c"
-            source.write_text(code)
-            fd, tmp = tempfile.mkstemp(suffix=".so", dir=folder)
-            os.close(fd)
-            subprocess.run([cc, *CFLAGS, "-o", tmp, str(source)], check=True, capture_output=True)
-            os.replace(tmp, library)  # atomic: a concurrent process never loads half a file
-            source.unlink()
-        return ca.external(fn.name(), str(library))
-    except (OSError, subprocess.CalledProcessError, RuntimeError) as err:
-        _warn_once(f"compiling {fn.name()} failed ({err})")
+        return _compiled(fn)
+    except _Fallback as reason:
+        _print_once("warning", f"{reason}; using CasADi's virtual machine")
         return fn
 
 
@@ -157,3 +374,132 @@ def buffered_sweep(fn, n, accumulate=False):
     """
     swept = fn.mapaccum(n) if accumulate else fn.map(n)
     return Buffered(compiled(swept) if n >= JIT_MIN_STEPS else swept)
+
+
+# --------------------------------------------------------------------------
+# Sweeps of any length with one compiled kernel per function.
+# --------------------------------------------------------------------------
+
+CHUNKS = (64, 256, 1024)  # steps per call of a compiled sweep kernel; a sweep uses the smallest that fits
+
+
+@functools.lru_cache(maxsize=None)
+def _chunk_kernel(fn, length, accumulate):
+    """``fn`` mapped (or ``mapaccum``-ed) over ``length`` steps, compiled; and whether it is compiled."""
+    swept = fn.mapaccum(length) if accumulate else fn.map(length)
+    kernel = compiled(swept)
+    return kernel, kernel is not swept
+
+
+class Sweep:
+    """A CasADi stage function applied along a sequence of any length.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        One stage. With ``accumulate``, ``fn(carry, *stage_inputs) ->
+        (carry_next, *stage_outputs)`` and the carry passes from stage to
+        stage (``mapaccum``); otherwise ``fn(*stage_inputs) -> stage_outputs``
+        (``map``).
+    accumulate : bool
+    constant : tuple of int
+        Indices (into ``fn``'s inputs) of inputs that are the same at every
+        stage; give them once with ``set_constant`` instead of with each call.
+
+    Calling the sweep with the carry (if any) and one array per non-constant
+    stage input, each with one row per stage (``(n, k)``, or ``(n,)`` when
+    ``k = 1``), returns one array ``(n, k)`` per output (for ``accumulate``
+    the first is the carry after each stage). The returned arrays are fresh.
+
+    Why chunks: a compiled ``map`` has its length built in, and compiling
+    costs about a second. A sweep instead calls a kernel of a fixed length
+    (the smallest of ``CHUNKS`` that holds ``n``, else the largest) as often
+    as needed, passing the carry from call to call and padding the last call
+    (the padded stages' outputs are dropped), so each function is compiled
+    once for all lengths. Without a compiler the virtual machine sweeps
+    exactly ``n`` stages in one call. The buffers belong to this object.
+    """
+
+    def __init__(self, fn, accumulate=False, constant=()):
+        self.fn, self.accumulate = fn, accumulate
+        self.constant = tuple(constant)
+        first = 1 if accumulate else 0
+        if any(i < first or i >= fn.n_in() for i in self.constant):
+            raise ValueError(f"constant inputs of {fn.name()} must be stage inputs, got {self.constant}")
+        self._mapped = [i for i in range(first, fn.n_in()) if i not in self.constant]
+        self._values = {}
+        self._kernels = {}  # length -> Buffered
+
+    def set_constant(self, index, value):
+        """Set the constant stage input ``index`` (written into every stage of the buffers)."""
+        if index not in self.constant:
+            raise ValueError(f"input {index} of {self.fn.name()} is not a constant input")
+        value = np.asarray(value, dtype=float).ravel()
+        if value.size != self.fn.nnz_in(index):
+            raise ValueError(f"input {index} of {self.fn.name()} takes {self.fn.nnz_in(index)} numbers, "
+                             f"got {value.size}")
+        self._values[index] = value
+        for length, kernel in self._kernels.items():
+            kernel.inputs[index].reshape(length, -1)[:] = value
+
+    def _length(self, n):
+        fits = [c for c in CHUNKS if c >= n]
+        length = fits[0] if fits else CHUNKS[-1]
+        if not _chunk_kernel(self.fn, length, self.accumulate)[1]:
+            return n  # the virtual machine: no compile cost, so no padding either
+        return length
+
+    def _kernel(self, length):
+        if length not in self._kernels:
+            if length in CHUNKS:
+                kernel = _chunk_kernel(self.fn, length, self.accumulate)[0]
+            else:  # the virtual machine, exactly n stages
+                kernel = self.fn.mapaccum(length) if self.accumulate else self.fn.map(length)
+            bound = Buffered(kernel)
+            for index, value in self._values.items():
+                bound.inputs[index].reshape(length, -1)[:] = value
+            self._kernels[length] = bound
+        return self._kernels[length]
+
+    def prepare(self, n):
+        """Build (compile, or load) and bind the kernel that sweeps of ``n`` stages use, now."""
+        self._kernel(self._length(n))
+        return self
+
+    def __call__(self, *args, carries=True):
+        """Sweep ``n`` stages; with ``carries=False`` the first output is only the final carry ``(k,)``."""
+        carry, stage = (args[0], args[1:]) if self.accumulate else (None, args)
+        if len(stage) != len(self._mapped):
+            raise ValueError(f"{self.fn.name()} sweep takes {len(self._mapped)} stage inputs, got {len(stage)}")
+        missing = [i for i in self.constant if i not in self._values]
+        if missing:
+            raise ValueError(f"constant inputs {missing} of {self.fn.name()} are not set")
+        n = len(stage[0])
+        length = self._length(n)
+        kernel = self._kernel(length)
+        ins = [kernel.inputs[i].reshape(length, -1) for i in self._mapped]
+        outs_k = [o.reshape(length, -1) for o in kernel.outputs]
+        keep_all = carries or not self.accumulate
+        outs = [np.empty((n, o.shape[1])) for o in (outs_k if keep_all else outs_k[1:])]
+        copies = list(zip(outs_k if keep_all else outs_k[1:], outs))
+        if self.accumulate:
+            kernel.inputs[0][:] = np.ravel(carry)
+        for start in range(0, n, length):
+            m = min(length, n - start)
+            for view, a in zip(ins, stage):
+                if a.ndim == 1:
+                    view[:m, 0] = a[start : start + m]
+                elif a.ndim == 2:
+                    view[:m] = a[start : start + m]
+                else:
+                    view[:m] = np.reshape(a[start : start + m], (m, -1))
+            status = kernel.evaluate()
+            if status != 0:
+                raise RuntimeError(f"CasADi function {kernel.fn.name()} failed with return code {status}")
+            for view, out in copies:
+                out[start : start + m] = view[:m]
+            if self.accumulate:
+                kernel.inputs[0][:] = outs_k[0][m - 1]
+        if self.accumulate and not carries:
+            return [kernel.inputs[0].copy()] + outs
+        return outs

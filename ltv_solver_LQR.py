@@ -32,7 +32,8 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
-from fastcall import buffered_sweep, flat, mat
+from errors import InputError, NumericalError
+from fastcall import Sweep, flat, mat
 
 
 class LQRSolution(NamedTuple):
@@ -78,8 +79,8 @@ def _riccati_step(n, m):
 
 
 @functools.lru_cache(maxsize=16)
-def _riccati_sweep(n, m, T):
-    return buffered_sweep(_riccati_step(n, m), T, accumulate=True)
+def _riccati_sweep(n, m):
+    return Sweep(_riccati_step(n, m), accumulate=True)
 
 
 def _forward_step(n, m):
@@ -93,8 +94,8 @@ def _forward_step(n, m):
 
 
 @functools.lru_cache(maxsize=16)
-def _forward_sweep(n, m, T):
-    return buffered_sweep(_forward_step(n, m), T, accumulate=True)
+def _forward_sweep(n, m):
+    return Sweep(_forward_step(n, m), accumulate=True)
 
 
 def _stage_array(name, value, T, shape):
@@ -103,14 +104,14 @@ def _stage_array(name, value, T, shape):
     if value.shape == shape:
         return np.broadcast_to(value, (T,) + shape)
     if value.shape != (T,) + shape:
-        raise ValueError(f"{name} must have shape {shape} or {(T,) + shape}, got {value.shape}")
+        raise InputError(f"{name} must have shape {shape} or {(T,) + shape}, got {value.shape}")
     return value
 
 
 def _check_finite(**arrays):
     for name, value in arrays.items():
         if not np.all(np.isfinite(value)):
-            raise ValueError(f"{name} must be finite, got NaN or Inf")
+            raise InputError(f"{name} must be finite, got NaN or Inf")
 
 
 def solve_lqr(A, B, Q, R, QT, q=None, r=None, S=None, qT=None, c=None):
@@ -124,12 +125,12 @@ def solve_lqr(A, B, Q, R, QT, q=None, r=None, S=None, qT=None, c=None):
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float)
     if A.ndim != 3 or A.shape[1] != A.shape[2]:
-        raise ValueError(f"A must have shape (T, n, n), got {A.shape}")
+        raise InputError(f"A must have shape (T, n, n), got {A.shape}")
     T, n = A.shape[0], A.shape[1]
     if T < 1:
-        raise ValueError("A must hold at least one stage, got T = 0")
+        raise InputError("A must hold at least one stage, got T = 0")
     if B.ndim != 3 or B.shape[:2] != (T, n):
-        raise ValueError(f"B must have shape ({T}, {n}, m), got {B.shape}")
+        raise InputError(f"B must have shape ({T}, {n}, m), got {B.shape}")
     m = B.shape[2]
     Q = _stage_array("Q", Q, T, (n, n))
     R = _stage_array("R", R, T, (m, m))
@@ -140,9 +141,9 @@ def solve_lqr(A, B, Q, R, QT, q=None, r=None, S=None, qT=None, c=None):
     QT = np.asarray(QT, dtype=float)
     qT = np.zeros(n) if qT is None else np.asarray(qT, dtype=float)
     if QT.shape != (n, n):
-        raise ValueError(f"QT must have shape ({n}, {n}), got {QT.shape}")
+        raise InputError(f"QT must have shape ({n}, {n}), got {QT.shape}")
     if qT.shape != (n,):
-        raise ValueError(f"qT must have shape ({n},), got {qT.shape}")
+        raise InputError(f"qT must have shape ({n},), got {qT.shape}")
     _check_finite(A=A, B=B, Q=Q, R=R, S=S, q=q, r=r, c=c, QT=QT, qT=qT)
 
     # The sweep runs backward: stage T-1 first.
@@ -150,7 +151,7 @@ def solve_lqr(A, B, Q, R, QT, q=None, r=None, S=None, qT=None, c=None):
         [arr[::-1].reshape(T, -1) for arr in (A, B, Q, R, S, q, r, c)], axis=1
     )
     terminal = np.concatenate([QT.ravel(), qT])
-    Pp, policy = _riccati_sweep(n, m, T)(terminal, data)
+    Pp, policy = _riccati_sweep(n, m)(terminal, data)
     Pp = Pp.reshape(T, n * n + n)[::-1]
     policy = policy.reshape(T, m * n + m + m * m)[::-1]
     P = np.concatenate([Pp[:, : n * n].reshape(T, n, n), QT[None]], axis=0)
@@ -160,9 +161,9 @@ def solve_lqr(A, B, Q, R, QT, q=None, r=None, S=None, qT=None, c=None):
     Huu = policy[:, m * n + m :].reshape(T, m, m)
     min_eig = float(Huu[:, 0, 0].min()) if m == 1 else float(np.linalg.eigvalsh(Huu).min())
     if not min_eig > 0:
-        raise ValueError(f"LQR not well posed: R + B' P B has eigenvalue {min_eig:.3e} <= 0")
+        raise NumericalError("not_well_posed", f"LQR not well posed: R + B' P B has eigenvalue {min_eig:.3e} <= 0")
     if not (np.all(np.isfinite(K)) and np.all(np.isfinite(P))):
-        raise ValueError("LQR recursion produced NaN or Inf")
+        raise NumericalError("not_finite", "LQR recursion produced NaN or Inf")
     return LQRSolution(K=K, sigma=sigma, P=P, p=p, min_Huu_eig=min_eig)
 
 
@@ -176,12 +177,12 @@ def lqr_rollout(solution, A, B, x0, c=None):
     T, n, m = B.shape
     x0 = np.asarray(x0, dtype=float)
     if x0.shape != (n,):
-        raise ValueError(f"x0 must have shape ({n},), got {x0.shape}")
+        raise InputError(f"x0 must have shape ({n},), got {x0.shape}")
     c = _stage_array("c", np.zeros(n) if c is None else c, T, (n,))
     data = np.concatenate(
         [A.reshape(T, -1), B.reshape(T, -1), solution.K.reshape(T, -1), solution.sigma.reshape(T, -1), c], axis=1
     )
-    xs, us = _forward_sweep(n, m, T)(x0, data)
+    xs, us = _forward_sweep(n, m)(x0, data)
     return LQRTrajectory(x=np.vstack([x0, xs.reshape(T, n)]), u=us.reshape(T, m))
 
 
@@ -199,7 +200,7 @@ def dare(A, B, Q, R, tol=1e-13, max_iter=100):
     A, B, Q, R = (np.atleast_2d(np.asarray(v, dtype=float)) for v in (A, B, Q, R))
     n, m = B.shape
     if A.shape != (n, n) or Q.shape != (n, n) or R.shape != (m, m):
-        raise ValueError(f"dare: shapes A {A.shape}, B {B.shape}, Q {Q.shape}, R {R.shape} do not fit")
+        raise InputError(f"dare: shapes A {A.shape}, B {B.shape}, Q {Q.shape}, R {R.shape} do not fit")
     Ak, Gk, Hk = A.copy(), B @ np.linalg.solve(R, B.T), Q.copy()
     eye = np.eye(n)
     for _ in range(max_iter):
@@ -213,4 +214,4 @@ def dare(A, B, Q, R, tol=1e-13, max_iter=100):
         if done:
             BtP = B.T @ Hk
             return Hk, -np.linalg.solve(R + BtP @ B, BtP @ A)
-    raise ValueError(f"dare: doubling did not converge in {max_iter} iterations")
+    raise NumericalError("not_converged", f"dare: doubling did not converge in {max_iter} iterations")

@@ -2,37 +2,55 @@
 
 The reference rests at eq1 until 13 s, moves to eq2 with a trapezoidal
 velocity profile on [13, 17.5] s and rests there until T = 30.5 s (for
-another --T, the window keeps the same fractions of the horizon). Newton's
-method in closed-loop form (Q = diag(100, 100, 1, 1), R = 1) gives the optimal
-trajectory that Tasks 3 to 5 track. Figures go to images/Task2/, results to
-results/task2.npz.
+another --T the window keeps these fractions of the horizon; --window sets
+it). Newton's method in closed-loop form (Q = diag(100, 100, 1, 1), R = 1)
+gives the optimal trajectory that Tasks 3 to 5 track. Figures go to
+images/Task2/, results to results/task2.npz (under a sub-folder named after
+the settings when they differ from the defaults).
 
-    python main_task2.py [--set 1] [--T 30.5] [--hessian exact] [--show]
+    python main_task2.py [--set 1] [--T 30.5] [--window 13,17.5] [--hessian exact] [--Q 100,100,1,1]
 """
 
-import pathlib
 import sys
 
 import cli
-import main_task1
+import console
 import optimal_trajectory
+import pipeline
 import plotting
+from errors import NumericalError
 
-W = optimal_trajectory.TASK2_WEIGHTS
+FLAGS = cli.COMMON + [
+    cli.Flag("--T", "task2.T", cli._number("--T"), "horizon [s]"),
+    cli.Flag("--window", "task2.window", cli._numbers("--window", 2),
+             "transition window t_start,t_end [s] (default: [13, 17.5] s scaled to T)", "a,b"),
+] + cli.NEWTON + cli.weight_flags("task2", "the problem")
+
+
+def run(config, out, log=print):
+    """Solve Task 2, save its result file and figures. Returns ``(TrajectoryRun, files)``."""
+    trajectory, path = pipeline.compute_trajectory(config, "task2", out.results, log=log)
+    log(optimal_trajectory.summary_line(trajectory))
+    files = [path]
+    if out.plots:
+        writer = plotting.Writer(config.folder(out.out, "task2", "Task2"), out.formats, out.dpi)
+        optimal_trajectory.draw(trajectory, config, writer)
+        files += writer.paths
+    return trajectory, files
 
 
 def main(argv=None):
-    args = main_task1.parse(argv)
-    plotting.setup(args.show)
-    case = optimal_trajectory.Case(f"Task 2, T = {args.T:g} s", "smooth", args.T, W["Q"], W["R"],
-                                   pathlib.Path(args.out) / "Task2", pathlib.Path(args.results) / "task2.npz",
-                                   (0, 1, 2))
-    result = optimal_trajectory.run_case(case, args.param_set, args.dt, args.tol, args.max_iter, args.hessian,
-                                         plots=not args.no_plots)
-    print(f"{case.title}: {result.status} after {result.iterations} iterations, "
-          f"||du|| = {result.descent_norm_history[-1]:.3e}, J = {result.cost:.10g}, {result.solve_time_s:.3f} s")
+    args = cli.build_parser(__doc__, FLAGS).parse_args(argv)
+    config = cli.configuration(args, FLAGS)
+    out = cli.outputs(args)
+    plotting.setup(out.show)
+    print(config.summary("task2"))
+    trajectory, files = run(config, out)
     plotting.show()
-    return 0 if result.converged else 1
+    console.files_written(map(pipeline.relative, files))
+    if not trajectory.result.converged:
+        raise NumericalError(trajectory.result.status, f"{trajectory.title}: {trajectory.result.message}")
+    return 0
 
 
 if __name__ == "__main__":

@@ -1,70 +1,70 @@
 """Task 5: the closed loop of Task 3 (TV-LQR) or Task 4 (MPC) animated as a planar arm.
 
-Replays results/task3.npz (or task4.npz; recomputed when missing or stale),
-draws the arm with its optimal ghost and the end-effector trace, and writes
+Replays the closed loop of results/task3.npz (or task4.npz with --source
+task4; computed when missing or made with other settings), draws the arm with
+its optimal ghost and the end-effector trace, and writes
 images/Task5/task5_animation.gif (real-time playback by default) and three
-stills: frame_start.png, frame_transition.png, frame_end.png.
+stills: frame_start, frame_transition, frame_end. --size and --gif-dpi make a
+larger animation for slides; --torque-bar adds the torque beside the arm.
 
-    python main_task5.py [--source task3|task4] [--set 1] [--skip K] [--fps F] [--dpi 80] [--show]
+    python main_task5.py [--source task3|task4] [--set 1] [--skip K] [--fps F] [--size 8,6] [--torque-bar]
 """
 
-import argparse
-import importlib
-import pathlib
 import sys
 
 import animation
 import cli
-import optimal_trajectory
+import console
+import pipeline
 import plotting
-from dynamics import PARAMETER_SETS
 
-SOURCES = {"task3": ("main_task3", "TV-LQR"), "task4": ("main_task4", "MPC")}
+FLAGS = cli.COMMON + cli.NOMINAL + [
+    cli.Flag("--source", "animation.source", str, "closed loop to replay: task3 (TV-LQR) or task4 (MPC)"),
+    cli.Flag("--skip", "animation.skip", cli._number("--skip", int),
+             "use every K-th sample (default: real-time frames of whole 1/100 s)", "K"),
+    cli.Flag("--fps", "animation.fps", cli._number("--fps"),
+             "frame rate, at most 100 (default: real time; stored as whole 1/100 s per frame)", "F"),
+    cli.Flag("--gif-dpi", "animation.dpi", cli._number("--gif-dpi", int), "resolution of the GIF"),
+    cli.Flag("--size", "animation.size", cli._numbers("--size", 2), "size of the GIF [in]", "W,H"),
+    cli.Flag("--torque-bar", "animation.torque_bar", None, "draw the torque as a bar beside the arm"),
+]
+CONTROLLERS = {"task3": "TV-LQR", "task4": "MPC"}
 
 
-def fps_arg(text):
-    fps = cli.positive_float("--fps")(text)
-    if fps > animation.MAX_FPS:
-        raise argparse.ArgumentTypeError(
-            f"--fps must be at most {animation.MAX_FPS} (GIF delays are whole 1/100 s), got {text!r}")
-    return fps
-
-
-def parse(argv):
-    parser = cli.ArgumentParser(description=__doc__.split("\n\n")[0])
-    cli.add_common(parser, "images", "results", plots=False)
-    parser.add_argument("--T", type=cli.positive_float("--T"), default=30.5,
-                        help="horizon of the nominal (Task 2) trajectory [s] (default 30.5)")
-    parser.add_argument("--source", choices=sorted(SOURCES), default="task3",
-                        help="closed loop to replay: task3 (TV-LQR, default) or task4 (MPC)")
-    parser.add_argument("--skip", type=cli.int_at_least("--skip", 1), default=None, metavar="K",
-                        help="use every K-th sample (default: real-time frames of whole 1/100 s, at most "
-                             f"{animation.MAX_FRAMES} frames)")
-    parser.add_argument("--fps", type=fps_arg, default=None, metavar="F",
-                        help="frame rate (default: real time, 1 / (K dt); stored as whole 1/100 s per frame)")
-    parser.add_argument("--dpi", type=cli.int_at_least("--dpi", 10), default=animation.DPI,
-                        help=f"resolution of the GIF (default {animation.DPI})")
-    return parser.parse_args(argv)
+def run(config, out, log=print):
+    """Animate the source closed loop; returns ``(animation.Rendered, files)``."""
+    s = config.animation
+    data = pipeline.ensure_tracking(config, s.source, out.results, log)
+    t, dt = data["t"], float(data["dt"])
+    transition = config.task2.transition
+    stills = {"frame_start": t[0], "frame_transition": sum(transition) / 2, "frame_end": t[-1]}
+    torque = None
+    if s.torque_bar:
+        bounds = (float(data["u_min"]), float(data["u_max"])) if "u_min" in data else (None, None)
+        torque = (data["u"], data["u_opt"], *bounds)
+    controller = CONTROLLERS[s.source]
+    rendered = animation.animate(
+        t, data["x"], data["x_opt"], config.params, dt, f"Task 5: {controller} closed loop, parameter set "
+        f"{config.param_set}", config.folder(out.out, "task5", "Task5"), stills=stills, skip=s.skip, fps=s.fps,
+        dpi=s.dpi, size=tuple(s.size), torque=torque, formats=out.formats, still_dpi=out.dpi,
+        actual_label=f"actual ({controller})", log=log)
+    played = animation.read_playback(rendered.gif)
+    T = len(t) * dt
+    log(f"GIF: {len(played.durations_ms)} frames of {rendered.frame_ms} ms, {rendered.gif.stat().st_size / 1e6:.2f} MB, "
+        f"rendered in {rendered.render_time_s:.1f} s; plays {played.total_s:.2f} s for {T:.2f} s simulated "
+        f"({100 * (played.total_s / T - 1):+.1f} %)")
+    files = [rendered.gif] + [p for paths in rendered.still_files.values() for p in paths]
+    return rendered, files
 
 
 def main(argv=None):
-    args = parse(argv)
-    plotting.setup(args.show)
-    module, controller = SOURCES[args.source]
-    data = importlib.import_module(module).load_or_run(args.results, args.param_set, args.dt, args.T, log=print)
-    t, dt = data["t"], float(data["dt"])
-    T = len(t) * dt
-    stills = {"frame_start": t[0], "frame_transition": sum(optimal_trajectory.smooth_window(T)) / 2,
-              "frame_end": t[-1]}
-    r = animation.animate(t, data["x"], data["x_opt"], PARAMETER_SETS[args.param_set], dt,
-                          f"Task 5: {controller} closed loop, parameter set {args.param_set}",
-                          pathlib.Path(args.out) / "Task5", stills=stills, skip=args.skip, fps=args.fps,
-                          dpi=args.dpi, actual_label=f"actual ({controller})")
-    played = animation.read_playback(r.gif)
-    print(f"wrote {r.gif}: {len(played.durations_ms)} frames of {r.frame_ms} ms, {r.gif.stat().st_size / 1e6:.2f} MB, "
-          f"rendered in {r.render_time_s:.1f} s")
-    print(f"  plays {played.total_s:.2f} s for {T:.2f} s simulated ({100 * (played.total_s / T - 1):+.1f} %)")
-    print(f"  stills: {', '.join(str(p) for p in r.stills.values())}")
+    args = cli.build_parser(__doc__, FLAGS, plots=False).parse_args(argv)
+    config = cli.configuration(args, FLAGS)
+    out = cli.outputs(args)
+    plotting.setup(out.show)
+    print(config.summary("task5"))
+    _, files = run(config, out)
+    console.files_written(map(pipeline.relative, files))
     return 0
 
 

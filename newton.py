@@ -1,23 +1,53 @@
 """Newton's method for optimal control in closed-loop form (Tasks 1 and 2).
 
-Problem (SPEC section 3): minimize the tracking cost ``J(x, u)`` of
-``cost.TrackingCost`` subject to ``x_{k+1} = f(x_k, u_k)``, ``x_0`` given.
+Problem: minimize the tracking cost ``J(x, u)`` of ``cost.TrackingCost``
+subject to ``x_{t+1} = f(x_t, u_t)``, ``x_0`` given (see ``docs/model.md``).
 
-One iteration at the feasible trajectory ``(x^k, u^k)``:
+One iteration at the feasible trajectory ``(x^k, u^k)``, ``N`` samples:
 
-1. Linearize: ``A_t, B_t`` of the step along ``(x^k, u^k)``.
-2. Costates ``lambda_{N-1} = qT``, ``lambda_t = q_t + A_t' lambda_{t+1}``; the
-   gradient of the reduced cost is ``grad_t = r_t + B_t' lambda_{t+1}``.
-3. Descent direction: the affine LQR with the cost's Hessians ``Q, R, QT``
+1. Backward sweep: the Jacobians ``A_t, B_t`` along the trajectory, the cost
+   gradients ``q_t = Q (x_t - xr_t)``, ``r_t = R (u_t - ur_t)``,
+   ``qT = QT (x_{N-1} - xr_{N-1})``, and the affine LQR of the descent
+   direction by the Riccati recursion: gains ``K_t`` and feed-forward
+   ``sigma_t``. Its weights are the cost's Hessians ``Q, R, QT``
    (Gauss-Newton, the default) or, with ``hessian="exact"``, the Hessian of
-   the Lagrangian ``Q + sum lambda_{t+1}' d2f_t``, its second-order term
-   scaled down only where the Riccati recursion would not be well posed.
-   It gives gains ``K_t``, feed-forward ``sigma_t`` and, rolled out from
-   ``dx_0 = 0``, the direction ``du``; ``dJ = sum_t grad_t du_t < 0``.
-4. Armijo line search on the closed-loop rollout of the non-linear model,
+   the Lagrangian ``[[Q, 0], [0, R]] + alpha sum lambda_{t+1}' d2f_t``.
+2. Forward sweep of the direction: the linearized closed loop
+   ``dx_0 = 0``, ``du_t = sigma_t + K_t dx_t``, ``dx_{t+1} = A_t dx_t + B_t du_t``,
+   its norm ``||du||_2`` and the slope of the cost along the closed-loop
+   update ``dJ = sum_t (q_t' dx_t + r_t du_t) + qT' dx_{N-1}``.
+3. Armijo line search on the closed-loop rollout of the non-linear model,
    ``u_t = u_t^k + gamma sigma_t + K_t (x_t - x_t^k)``: from ``gamma0 = 1``,
    multiply by ``beta`` until ``J(gamma) <= J + c gamma dJ`` (relaxed by
    ``ROUNDING_SLACK |J|`` for rounding, see there).
+
+Why this slope. The textbook slope ``sum_t (r_t + B_t' lambda_{t+1}) du_t``
+with the open-loop costates ``lambda_t = q_t + A_t' lambda_{t+1}`` is the same
+number in exact arithmetic, but those costates grow like the open-loop
+dynamics backward in time: an iterate that overshoots the goal has a truly
+unstable mode (about +0.7 1/s on Set 1, grown from the neutral direction of
+eq2), and on Sets 2 and 3 Forward Euler also pushes the lightly damped
+elastic mode just outside the unit circle. Over long horizons they reach
+1e26 and the sum cancels to noise (``dJ = -2e10`` for a true slope of
+``-6e4`` at T = 200 s).
+The forward sweep above only propagates the stabilized closed loop, so its
+accuracy does not depend on the horizon.
+
+The exact Hessian needs costates too. It uses the closed-loop costates
+``lambda_t = q_t + K_t' r_t + (A_t + B_t K_t)' lambda_{t+1}``,
+``lambda_{N-1} = qT``, with the Gauss-Newton gains ``K_t`` of the same
+iterate (computed in the same sweep). At a stationary point
+``r_t + B_t' lambda_{t+1} = 0`` and they equal the open-loop costates, so the
+method keeps Newton's quadratic convergence, while away from it they stay
+bounded. Where the Riccati recursion with ``alpha = 1`` is not well posed
+(some ``R + B' P B < reg``), ``alpha`` is halved up to ``ALPHA_TRIALS``
+times and then set to 0 (the Gauss-Newton step) for that iteration.
+
+Every sweep is one compiled kernel (``fastcall.Sweep``) reading the
+trajectory, the references and the weights from preallocated buffers; one
+iteration is a few kernel calls. The kernels and buffers of a model and size
+belong to a ``Workspace``; building it (compiling, or loading the compiled
+kernels) is timed apart from the solve.
 
 It stops when ``||du||_2 <= tol`` (``converged``), after ``max_iter`` steps
 (``max_iter``), when Armijo fails in ``max_backtracks`` trials
@@ -32,10 +62,9 @@ import time
 import casadi as ca
 import numpy as np
 
-import dynamics
-from dynamics import DT, NU, NX, PARAMETER_SETS
-from fastcall import buffered_sweep, mat
-from ltv_solver_LQR import lqr_rollout, solve_lqr
+from dynamics import NU, NX, Model
+from errors import InputError
+from fastcall import Sweep, mat
 
 HESSIANS = ("gauss-newton", "exact")
 STATUSES = ("converged", "max_iter", "line_search_failed", "diverged")
@@ -46,6 +75,7 @@ ALPHA_TRIALS = 5  # halvings of the second-order term before the exact Hessian f
 # ROUNDING_SLACK |J|, so that near the optimum the full step is not rejected
 # for noise alone; ||du|| then falls to about 1e-13 instead of stalling near 1e-6.
 ROUNDING_SLACK = 1e-14
+NW = NX * NX + 1  # the weights of a stage, Q row-major and R, as one kernel input
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,13 +89,13 @@ class Armijo:
 
     def __post_init__(self):
         if not 0 < self.gamma0 <= 1:
-            raise ValueError(f"Armijo.gamma0 must be in (0, 1], got {self.gamma0!r}")
+            raise InputError(f"Armijo.gamma0 must be in (0, 1], got {self.gamma0!r}")
         if not 0 < self.beta < 1:
-            raise ValueError(f"Armijo.beta must be in (0, 1), got {self.beta!r}")
+            raise InputError(f"Armijo.beta must be in (0, 1), got {self.beta!r}")
         if not 0 < self.c < 1:
-            raise ValueError(f"Armijo.c must be in (0, 1), got {self.c!r}")
+            raise InputError(f"Armijo.c must be in (0, 1), got {self.c!r}")
         if int(self.max_backtracks) != self.max_backtracks or self.max_backtracks < 0:
-            raise ValueError(f"Armijo.max_backtracks must be a non-negative integer, got {self.max_backtracks!r}")
+            raise InputError(f"Armijo.max_backtracks must be a non-negative integer, got {self.max_backtracks!r}")
 
 
 @dataclasses.dataclass
@@ -74,8 +104,8 @@ class Direction:
 
     K: np.ndarray  # (N-1, 1, 4) gains
     sigma: np.ndarray  # (N-1,) feed-forward
-    du: np.ndarray  # (N-1,) input direction of the linearized problem
-    dJ: float  # directional derivative of J along du
+    du: np.ndarray  # (N-1,) input direction of the linearized closed loop
+    dJ: float  # slope of J along the closed-loop update
 
 
 @dataclasses.dataclass
@@ -96,7 +126,8 @@ class NewtonResult:
     u_history: list  # iterates u^k, (N-1,) each
     directions: list  # Direction at each iterate where it was computed
     hessian_scale: np.ndarray  # exact Hessian only: the alpha of each direction (1 = exact, 0 = Gauss-Newton)
-    solve_time_s: float
+    solve_time_s: float  # the iterations, without building the workspace
+    setup_time_s: float  # building the workspace: compiling its kernels or loading them
     hessian: str
 
     @property
@@ -109,7 +140,329 @@ class NewtonResult:
 
 
 # --------------------------------------------------------------------------
-# Compiled costate sweep.
+# Kernels: one stage of each sweep, as CasADi functions of the model.
+# --------------------------------------------------------------------------
+
+
+def _stage_cost_terms(x, u, xr, ur, w):
+    Q, R = mat(w[: NX * NX], NX, NX), w[NX * NX]
+    return Q, R, Q @ (x - xr), R * (u - ur)
+
+
+def _riccati(A, B, Wxx, Wuu, Wux, q, r, P, p):
+    """One backward step of the affine LQR (scalar input). Returns K, sigma, Huu, P_t, p_t."""
+    Huu = Wuu + B.T @ P @ B
+    Hux = Wux + B.T @ P @ A
+    hu = r + B.T @ p
+    K = -Hux / Huu
+    sigma = -hu / Huu
+    P_new = Wxx + A.T @ P @ A + Hux.T @ K
+    P_new = (P_new + P_new.T) / 2
+    p_new = q + A.T @ p + Hux.T @ sigma
+    return K, sigma, Huu, P_new, p_new
+
+
+def _backward_kernel(model, exact):
+    """Backward stage ``t``: carried ``(P, p)`` (and, exact, the closed-loop costate and the exact
+    ``(P, p)``) at ``t+1`` to ``t``; per stage ``K, sigma, Huu, A, B, q, r``."""
+    x, u, xr, ur = ca.SX.sym("x", NX), ca.SX.sym("u"), ca.SX.sym("xr", NX), ca.SX.sym("ur")
+    w, alpha = ca.SX.sym("w", NW), ca.SX.sym("alpha")
+    A_flat, B = model.jac(x, u)
+    A = mat(A_flat, NX, NX)
+    Q, R, q, r = _stage_cost_terms(x, u, xr, ur, w)
+    n_gn = NX * NX + NX
+    carry = ca.SX.sym("carry", n_gn + (NX + n_gn if exact else 0))
+    P, p = mat(carry[: NX * NX], NX, NX), carry[NX * NX : n_gn]
+    K, sigma, Huu, P_new, p_new = _riccati(A, B, Q, R, ca.SX.zeros(1, NX), q, r, P, p)
+    carry_new = [ca.vec(P_new.T), p_new]
+    if exact:
+        lam = carry[n_gn : n_gn + NX]
+        Pe, pe = mat(carry[n_gn + NX : n_gn + NX + NX * NX], NX, NX), carry[n_gn + NX + NX * NX :]
+        H = mat(model.hess(x, u, lam), NX + NU, NX + NU)
+        lam_new = q + K.T @ r + (A + B @ K).T @ lam
+        K, sigma, Huu, Pe_new, pe_new = _riccati(A, B, Q + alpha * H[:NX, :NX], R + alpha * H[NX, NX],
+                                                 alpha * H[NX:, :NX], q, r, Pe, pe)
+        carry_new += [lam_new, ca.vec(Pe_new.T), pe_new]
+    outputs = [ca.vertcat(*carry_new), ca.vertcat(ca.vec(K.T), sigma, Huu, A_flat, B, q, r)]
+    inputs = [carry, x, u, xr, ur, w] + ([alpha] if exact else [])
+    return ca.Function("newton_backward" + ("_exact" if exact else ""), inputs, outputs)
+
+
+def _direction_kernel():
+    """Forward stage of the direction: ``du = K dx + sigma``, ``dx+ = A dx + B du``; the slope term."""
+    dx, data = ca.SX.sym("dx", NX), ca.SX.sym("data", NX + 2 + NX * NX + NX + NX + 1)
+    K, sigma = data[:NX].T, data[NX]
+    A, B = mat(data[NX + 2 : NX + 2 + NX * NX], NX, NX), data[NX + 2 + NX * NX : NX + 2 + NX * NX + NX]
+    q, r = data[NX + 2 + NX * NX + NX : -1], data[-1]
+    du = K @ dx + sigma
+    return ca.Function("newton_direction", [dx, data], [A @ dx + B * du, ca.vertcat(du, ca.dot(q, dx) + r * du)])
+
+
+def _update_kernel(model):
+    """Forward stage of the closed-loop update: the new state and input, and the stage's cost and
+    its accurate difference ``1/2 (a - b)' W (a + b - 2 ref)`` from the old stage."""
+    xn, x, u, xr, ur = ca.SX.sym("xn", NX), ca.SX.sym("x", NX), ca.SX.sym("u"), ca.SX.sym("xr", NX), ca.SX.sym("ur")
+    K, sigma, w, gamma = ca.SX.sym("K", NX), ca.SX.sym("sigma"), ca.SX.sym("w", NW), ca.SX.sym("gamma")
+    Q, R = mat(w[: NX * NX], NX, NX), w[NX * NX]
+    un = u + gamma * sigma + ca.dot(K, xn - x)
+    diff = 0.5 * ca.dot(xn - x, Q @ (xn + x - 2 * xr)) + 0.5 * R * (un - u) * (un + u - 2 * ur)
+    stage = 0.5 * ca.dot(xn - xr, Q @ (xn - xr)) + 0.5 * R * (un - ur) ** 2
+    return ca.Function("newton_update", [xn, x, u, K, sigma, xr, ur, w, gamma],
+                       [model.step(xn, un), ca.vertcat(un, stage, diff)])
+
+
+@functools.lru_cache(maxsize=32)
+def _kernels(model, hessian):
+    """The compiled kernels of a model (size-independent, see ``fastcall.Sweep``)."""
+    return dict(backward=_backward_kernel(model, hessian == "exact"), direction=_direction_kernel(),
+                update=_update_kernel(model))
+
+
+class Workspace:
+    """The kernels and buffers of Newton's method for one model, horizon and Hessian.
+
+    ``Workspace(model, N, hessian)`` compiles (or loads) the kernels; ``solve``
+    builds one when it is given none. Reusing a workspace for several solves
+    of the same size saves that time; its buffers are overwritten by each.
+    """
+
+    def __init__(self, model, N, hessian="gauss-newton"):
+        if hessian not in HESSIANS:
+            raise InputError(f"hessian must be one of {HESSIANS}, got {hessian!r}")
+        t0 = time.perf_counter()
+        self.model, self.N, self.hessian = model, int(N), hessian
+        kernels = _kernels(model, hessian)
+        self.backward = Sweep(kernels["backward"], accumulate=True, constant=(5,) + ((6,) if hessian == "exact" else ()))
+        self.direction = Sweep(kernels["direction"], accumulate=True)
+        self.update = Sweep(kernels["update"], accumulate=True, constant=(7, 8))
+        for sweep in (self.backward, self.direction, self.update):
+            sweep.prepare(self.N - 1)
+        self.setup_time_s = time.perf_counter() - t0
+        self._weights = None
+
+    def bind(self, cost):
+        """Write the cost's references and weights into the buffers (once per solve)."""
+        T = self.N - 1
+        if cost.N != self.N:
+            raise InputError(f"cost has {cost.N} samples, the workspace {self.N}")
+        w = np.concatenate([cost.Q.ravel(), cost.R.ravel()])
+        self.backward.set_constant(5, w)
+        self.update.set_constant(7, w)
+        self.cost = cost
+        self.xr_rev = np.ascontiguousarray(cost.x_ref[T - 1 :: -1])
+        self.ur_rev = np.ascontiguousarray(cost.u_ref[T - 1 :: -1])
+        self.xr = cost.x_ref[:T]
+        self.ur = cost.u_ref[:T]
+
+    def rollout(self, x, u, K, sigma, gamma):
+        """The closed-loop update of ``(x, u)`` with step ``gamma`` on the model.
+
+        Returns ``(x_new (N, 4), u_new (N-1,), J_new, J_new - J_old)``; both costs are ``inf`` when
+        the rollout blows up.
+        """
+        cost = self.cost
+        self.update.set_constant(8, gamma)
+        xs, out = self.update(x[0], x[:-1], u, K, sigma, self.xr, self.ur)
+        x_new = np.empty_like(x)
+        x_new[0] = x[0]
+        x_new[1:] = xs
+        u_new = out[:, 0].copy()
+        with np.errstate(all="ignore"):
+            e_end = x_new[-1] - cost.x_ref[-1]
+            total = float(out[:, 1].sum() + 0.5 * e_end @ cost.QT @ e_end)
+            ddx = x_new[-1] - x[-1]
+            diff = float(out[:, 2].sum() + 0.5 * ddx @ cost.QT @ (x_new[-1] + x[-1] - 2 * cost.x_ref[-1]))
+        if not (np.isfinite(total) and np.isfinite(diff)):
+            return x_new, u_new, np.inf, np.inf
+        return x_new, u_new, total, diff
+
+    def direction_of(self, x, u, alpha=1.0):
+        """Backward and forward sweeps at ``(x, u)``: ``(K (N-1, 4), sigma, du, dJ, min Huu)``."""
+        cost = self.cost
+        T = self.N - 1
+        e_end = x[-1] - cost.x_ref[-1]
+        qT = cost.QT @ e_end
+        carry = [cost.QT.ravel(), qT]
+        if self.hessian == "exact":
+            carry += [qT, cost.QT.ravel(), qT]
+            self.backward.set_constant(6, alpha)
+        _, stages = self.backward(np.concatenate(carry), x[T - 1 :: -1], u[::-1], self.xr_rev, self.ur_rev,
+                                  carries=False)
+        stages = stages[::-1]
+        K, sigma, Huu = stages[:, :NX], stages[:, NX], stages[:, NX + 1]
+        min_huu = float(np.min(Huu)) if np.all(np.isfinite(Huu)) else -np.inf
+        # the direction kernel reads K, sigma, (Huu, unused), A, B, q, r of each stage as one block
+        dx_end, out = self.direction(np.zeros(NX), stages, carries=False)
+        du = out[:, 0]
+        dJ = float(out[:, 1].sum() + qT @ dx_end)
+        return K, sigma, du, dJ, min_huu
+
+
+def default_armijo(hessian):
+    """The line-search parameters used when ``solve`` is given none.
+
+    Gauss-Newton uses ``c = 0.5`` (the report's value). For the exact
+    Hessian the full step satisfies ``J(1) = J + dJ / 2 + O(|du|^3)``: with
+    ``c = 1/2`` it sits on the Armijo boundary to second order, and
+    third-order terms decide whether the quadratic tail appears. Any
+    ``c < 1/2`` accepts the full step near the optimum (Nocedal and Wright,
+    Theorem 3.6), so the exact Hessian uses ``c = 0.25``.
+    """
+    if hessian not in HESSIANS:
+        raise InputError(f"hessian must be one of {HESSIANS}, got {hessian!r}")
+    return Armijo() if hessian == "gauss-newton" else Armijo(c=0.25)
+
+
+def _check_solve_args(model, cost, x0, u_init, tol, max_iter, hessian):
+    if not isinstance(model, Model):
+        raise InputError(f"model must be a dynamics.Model, got {type(model).__name__}")
+    if hessian not in HESSIANS:
+        raise InputError(f"hessian must be one of {HESSIANS}, got {hessian!r}")
+    if isinstance(tol, bool) or not (isinstance(tol, (int, float)) and np.isfinite(tol) and tol > 0):
+        raise InputError(f"tol must be a positive number, got {tol!r}")
+    if isinstance(max_iter, bool) or int(max_iter) != max_iter or max_iter < 0:
+        raise InputError(f"max_iter must be a non-negative integer, got {max_iter!r}")
+    x0 = np.asarray(x0, dtype=float)
+    if x0.shape != (NX,) or not np.all(np.isfinite(x0)):
+        raise InputError(f"x0 must be a finite array of shape (4,), got {x0!r}")
+    u = np.asarray(u_init, dtype=float).reshape(-1)
+    if u.shape != (cost.N - 1,) or not np.all(np.isfinite(u)):
+        raise InputError(f"u_init must be a finite array of shape ({cost.N - 1},), got shape {u.shape}")
+    return x0, u.copy()
+
+
+def _direction(ws, x, u, reg, hist):
+    """The direction of one iteration; with the exact Hessian, ``alpha`` is halved until well posed."""
+    if ws.hessian == "gauss-newton":
+        return ws.direction_of(x, u)
+    alpha = 1.0
+    for _ in range(ALPHA_TRIALS):
+        K, sigma, du, dJ, min_huu = ws.direction_of(x, u, alpha)
+        if min_huu >= reg:
+            break
+        alpha /= 2
+    else:
+        alpha = 0.0
+        K, sigma, du, dJ, min_huu = ws.direction_of(x, u, alpha)
+    hist["alpha"].append(alpha)
+    return K, sigma, du, dJ, min_huu
+
+
+def _line_search(ws, armijo, x, u, J, K, sigma, dJ):
+    """Armijo backtracking. Returns ``(accepted gamma or None, trials (n, 2), x_new, u_new, J_new)``."""
+    gamma = armijo.gamma0
+    trials = []
+    for _ in range(armijo.max_backtracks + 1):
+        x_new, u_new, J_new, decrease = ws.rollout(x, u, K, sigma, gamma)
+        trials.append((gamma, J + decrease))
+        if decrease <= armijo.c * gamma * dJ + ROUNDING_SLACK * abs(J):
+            return gamma, np.array(trials), x_new, u_new, J_new
+        gamma *= armijo.beta
+    return None, np.array(trials), None, None, None
+
+
+def solve(model, cost, x0, u_init, tol=1e-6, max_iter=20, hessian="gauss-newton", armijo=None, reg=1e-8,
+          log=None, workspace=None):
+    """Newton's method in closed-loop form for the tracking problem ``cost`` on ``model``.
+
+    Parameters
+    ----------
+    model : dynamics.Model
+        The discrete model (parameters, ``dt`` and method).
+    cost : cost.TrackingCost
+        Weights and references over ``N`` samples.
+    x0 : (4,) initial state.
+    u_init : (N-1,) initial inputs; the initial trajectory is their rollout,
+        so every iterate is feasible.
+    tol : stop when ``||du||_2 <= tol``.
+    max_iter : at most this many Newton steps.
+    hessian : ``"gauss-newton"`` or ``"exact"``.
+    armijo : line-search parameters; default ``default_armijo(hessian)``.
+    reg : smallest ``R + B' P B`` accepted with the exact Hessian.
+    log : optional callable taking one line per iteration.
+    workspace : a ``Workspace`` of this model, size and Hessian to reuse.
+
+    Returns
+    -------
+    NewtonResult
+    """
+    x0, u = _check_solve_args(model, cost, x0, u_init, tol, max_iter, hessian)
+    armijo = default_armijo(hessian) if armijo is None else armijo
+    if workspace is None:
+        workspace = Workspace(model, cost.N, hessian)
+    elif (workspace.model, workspace.N, workspace.hessian) != (model, cost.N, hessian):
+        raise InputError("workspace was built for another model, size or Hessian")
+    ws = workspace
+    t_start = time.perf_counter()
+    ws.bind(cost)
+    T = cost.N - 1
+    x = np.zeros((cost.N, NX))
+    x[0] = x0
+    x, u, J, _ = ws.rollout(x, u, np.zeros((T, NX)), np.zeros(T), 0.0)
+    hist = dict(cost=[J], norm=[], dJ=[], gamma=[], trials=[], x=[x], u=[u], directions=[], alpha=[])
+    status, message = None, ""
+    if not np.isfinite(J):
+        status, message = "diverged", "the rollout of u_init is not finite"
+
+    k = 0
+    while status is None:
+        K, sigma, du, dJ, min_huu = _direction(ws, x, u, reg, hist)
+        norm = float(np.linalg.norm(du))
+        hist["norm"].append(norm)
+        hist["dJ"].append(dJ)
+        hist["directions"].append(Direction(K=K[:, None, :], sigma=sigma, du=du, dJ=dJ))
+        if not (min_huu > 0 and np.isfinite(dJ) and np.isfinite(norm)):
+            status, message = "diverged", f"no finite descent direction at iteration {k} (min R + B'PB = {min_huu:.3e})"
+            break
+        if norm <= tol:
+            status, message = "converged", f"||du|| = {norm:.3e} <= tol = {tol:.1e} after {k} iterations"
+            break
+        if k == max_iter:
+            status, message = "max_iter", f"||du|| = {norm:.3e} > tol = {tol:.1e} after {k} iterations"
+            break
+        gamma, trials, x_new, u_new, J_new = _line_search(ws, armijo, x, u, J, K, sigma, dJ)
+        hist["trials"].append(trials)
+        if log is not None:
+            step = "no step" if gamma is None else f"gamma = {gamma:.4f}"
+            log(f"iteration {k:2d}: J = {J:.10e}, ||du|| = {norm:.3e}, dJ = {dJ:.3e}, {step} "
+                f"({len(trials)} trial{'s' if len(trials) > 1 else ''}), t = {time.perf_counter() - t_start:.3f} s")
+        if gamma is None:
+            status = "line_search_failed"
+            message = f"Armijo found no step in {len(trials)} trials at iteration {k} (dJ = {dJ:.3e})"
+            break
+        x, u, J = x_new, u_new, J_new
+        k += 1
+        for key, value in (("cost", J), ("gamma", gamma), ("x", x), ("u", u)):
+            hist[key].append(value)
+
+    result = NewtonResult(
+        x=x, u=u, status=status, message=message, iterations=k, cost_history=np.array(hist["cost"]),
+        descent_norm_history=np.array(hist["norm"]), dJ_history=np.array(hist["dJ"]),
+        step_sizes=np.array(hist["gamma"]), armijo_trials=hist["trials"], x_history=hist["x"],
+        u_history=hist["u"], directions=hist["directions"], hessian_scale=np.array(hist["alpha"]),
+        solve_time_s=time.perf_counter() - t_start, setup_time_s=ws.setup_time_s, hessian=hessian,
+    )
+    if log is not None:
+        log(f"iteration {k:2d}: J = {result.cost:.10e}, {status}: {message}")
+    return result
+
+
+def line_search_profile(result, iteration, model, cost, gammas, workspace=None):
+    """True cost ``J(gamma)`` of the closed-loop update of ``iteration`` on the grid ``gammas``.
+
+    Returns ``J (len(gammas),)``, as ``J^k + (J(gamma) - J^k)`` with the accurate difference; what
+    the Armijo plots draw.
+    """
+    ws = Workspace(model, cost.N, result.hessian) if workspace is None else workspace
+    ws.bind(cost)
+    d = result.directions[iteration]
+    x, u = result.x_history[iteration], result.u_history[iteration]
+    J = result.cost_history[iteration]
+    return np.array([J + ws.rollout(x, u, d.K[:, 0, :], d.sigma, g)[3] for g in gammas])
+
+
+# --------------------------------------------------------------------------
+# Diagnostics: open-loop costates and the reduced gradient.
 # --------------------------------------------------------------------------
 
 
@@ -123,250 +476,32 @@ def _costate_step():
     return ca.Function("costate_step", [lam, data], [q + A.T @ lam, r + B.T @ lam])
 
 
-@functools.lru_cache(maxsize=16)
-def _costate_sweep(T):
-    return buffered_sweep(_costate_step(), T, accumulate=True)
+@functools.lru_cache(maxsize=1)
+def _costate_sweep():
+    return Sweep(_costate_step(), accumulate=True)
 
 
 def costates(A, B, grads):
-    """Costates ``lambda (N, 4)`` and the reduced gradient ``dJ/du (N-1,)``.
+    """Open-loop costates ``lambda (N, 4)`` and the reduced gradient ``dJ/du (N-1,)``.
 
     ``A (N-1, 4, 4)``, ``B (N-1, 4, 1)``, ``grads`` a ``cost.CostGradients``.
     ``lambda[N-1] = qT``, ``lambda[t] = q_t + A_t' lambda[t+1]``, and
-    ``dJ/du_t = r_t + B_t' lambda[t+1]``.
+    ``dJ/du_t = r_t + B_t' lambda[t+1]``. A diagnostic: on long horizons these
+    grow like the open-loop dynamics and lose their accuracy (module docstring).
     """
     T = A.shape[0]
     data = np.concatenate([A.reshape(T, -1), B.reshape(T, -1), grads.q, grads.r], axis=1)[::-1]
-    lam, grad = _costate_sweep(T)(grads.qT, data)
+    lam, grad = _costate_sweep()(grads.qT, data)
     lam = np.vstack([lam.reshape(T, NX)[::-1], grads.qT])
-    return lam, grad[::-1].copy()
+    return lam, grad[::-1, 0].copy()
 
 
-def reduced_gradient(cost, x, u, params=PARAMETER_SETS[1], dt=DT, method="euler"):
-    """Gradient ``dJ/du (N-1,)`` of the cost of the rollout of ``u`` from ``x[0]``.
+def reduced_gradient(model, cost, x, u):
+    """Gradient ``dJ/du (N-1,)`` of the cost of the rollout of ``u`` from ``x[0]``, by the costates.
 
-    ``x (N, 4)`` must be the rollout of ``u (N-1,)``; the gradient is that of
-    ``u -> J(rollout(u), u)``, by the costates.
+    ``x (N, 4)`` must be the rollout of ``u (N-1,)`` on ``model``.
     """
     x, u = cost.check_trajectory(x, u)
-    A, B = dynamics.model(params, dt, method).buffered("jac", len(u))(x[:-1], u)
+    A, B = model.sweep("jac")(x[:-1], u)
     lam, grad = costates(A.reshape(-1, NX, NX), B.reshape(-1, NX, NU), cost.gradients(x, u))
     return grad
-
-
-def default_armijo(hessian):
-    """The line-search parameters used when ``solve`` is given none.
-
-    Gauss-Newton uses the SPEC's ``c = 0.5``. For the exact Hessian the full
-    step satisfies ``J(1) = J + dJ / 2 + O(|du|^3)``: with ``c = 1/2`` it sits
-    on the Armijo boundary to second order, and third-order terms decide
-    whether the quadratic tail appears. Any ``c < 1/2`` accepts the full step
-    near the optimum (Nocedal and Wright, Theorem 3.6), so the exact Hessian
-    uses ``c = 0.25``.
-    """
-    if hessian not in HESSIANS:
-        raise ValueError(f"hessian must be one of {HESSIANS}, got {hessian!r}")
-    return Armijo() if hessian == "gauss-newton" else Armijo(c=0.25)
-
-
-def _update(mdl, cost, x, u, K, sigma, gamma):
-    """The closed-loop update ``u_t = u_t + gamma sigma_t + K_t (x_t^new - x_t)`` rolled out on the model.
-
-    Returns ``(x_new (N, 4), u_new (N-1,), J_new - J)``; the difference is
-    ``inf`` when the rollout blows up.
-    """
-    x_new, u_new = mdl.rollout(x[0], x, u + gamma * sigma, K)
-    if not np.all(np.isfinite(x_new)):
-        return x_new, u_new, np.inf
-    with np.errstate(over="ignore", invalid="ignore"):
-        decrease = cost.difference(x_new, u_new, x, u)
-    return x_new, u_new, decrease if np.isfinite(decrease) else np.inf
-
-
-def _exact_newton_lqr(A, B, cost, grads, H, reg):
-    """The LQR of the exact Newton step, regularized only where it must be.
-
-    The stage blocks are ``[[Q, 0], [0, R]] + alpha H_t`` with ``H_t`` the
-    Hessian of ``lambda_{t+1}' f_t``. With ``alpha = 1`` (exact) the Riccati
-    recursion is well posed exactly when the reduced Hessian is positive
-    definite (every ``R + B' P B > 0``), which holds near a strict local
-    minimum even where single stage blocks are indefinite. Far from it,
-    ``alpha`` is halved until the recursion is well posed, and is 0 (the
-    Gauss-Newton step, always well posed) after ``ALPHA_TRIALS`` halvings.
-    Returns ``(LQRSolution, alpha)``.
-    """
-    alpha = 1.0
-    for _ in range(ALPHA_TRIALS):
-        W = alpha * H
-        W[:, :NX, :NX] += cost.Q
-        W[:, NX:, NX:] += cost.R
-        try:
-            sol = solve_lqr(A, B, W[:, :NX, :NX], W[:, NX:, NX:], cost.QT, q=grads.q, r=grads.r,
-                            S=W[:, NX:, :NX], qT=grads.qT)
-            if sol.min_Huu_eig >= reg:
-                return sol, alpha
-        except ValueError:
-            pass
-        alpha /= 2
-    return solve_lqr(A, B, cost.Q, cost.R, cost.QT, q=grads.q, r=grads.r, qT=grads.qT), 0.0
-
-
-def solve(
-    cost,
-    x0,
-    u_init,
-    params=PARAMETER_SETS[1],
-    dt=DT,
-    method="euler",
-    tol=1e-6,
-    max_iter=20,
-    hessian="gauss-newton",
-    armijo=None,
-    reg=1e-8,
-    log=None,
-):
-    """Newton's method in closed-loop form for the tracking problem ``cost``.
-
-    Parameters
-    ----------
-    cost : cost.TrackingCost
-        Weights and references over ``N`` samples.
-    x0 : (4,) initial state.
-    u_init : (N-1,) initial inputs; the initial trajectory is their rollout,
-        so every iterate is feasible.
-    tol : stop when ``||du||_2 <= tol``.
-    max_iter : at most this many Newton steps.
-    hessian : ``"gauss-newton"`` or ``"exact"``.
-    armijo : line-search parameters; default ``Armijo()`` (``gamma0 = 1``,
-        ``beta = 0.7``, ``c = 0.5``) for Gauss-Newton and ``default_armijo``
-        of the exact Hessian (``c = 0.25``, see there).
-    reg : smallest ``R + B' P B`` accepted with the exact Hessian.
-    log : optional callable taking one line per iteration.
-
-    Returns
-    -------
-    NewtonResult
-    """
-    if hessian not in HESSIANS:
-        raise ValueError(f"hessian must be one of {HESSIANS}, got {hessian!r}")
-    if not (isinstance(tol, (int, float)) and np.isfinite(tol) and tol > 0):
-        raise ValueError(f"tol must be a positive number, got {tol!r}")
-    if isinstance(max_iter, bool) or int(max_iter) != max_iter or max_iter < 0:
-        raise ValueError(f"max_iter must be a non-negative integer, got {max_iter!r}")
-    x0 = np.asarray(x0, dtype=float)
-    if x0.shape != (NX,) or not np.all(np.isfinite(x0)):
-        raise ValueError(f"x0 must be a finite array of shape (4,), got {x0!r}")
-    u = np.asarray(u_init, dtype=float).reshape(-1)
-    if u.shape != (cost.N - 1,) or not np.all(np.isfinite(u)):
-        raise ValueError(f"u_init must be a finite array of shape ({cost.N - 1},), got shape {u.shape}")
-
-    armijo = default_armijo(hessian) if armijo is None else armijo
-    t_start = time.perf_counter()
-    mdl = dynamics.model(params, dt, method)
-    T = cost.N - 1
-    jac = mdl.buffered("jac", T)
-    hess = mdl.buffered("hess", T) if hessian == "exact" else None
-    zero_K = np.zeros((T, NX))
-
-    x, _ = mdl.rollout(x0, np.zeros((T, NX)), u, zero_K)
-    with np.errstate(over="ignore", invalid="ignore"):
-        J = cost.total(x, u)
-    hist = dict(cost=[J], norm=[], dJ=[], gamma=[], trials=[], x=[x], u=[u], directions=[], alpha=[])
-    status, message = None, ""
-    if not np.isfinite(J):
-        status, message = "diverged", "the rollout of u_init is not finite"
-
-    k = 0
-    while status is None:
-        A_flat, B_flat = jac(x[:-1], u)
-        A, B = A_flat.reshape(T, NX, NX), B_flat.reshape(T, NX, NU)
-        grads = cost.gradients(x, u)
-        lam, grad = costates(A, B, grads)
-        try:
-            if hessian == "exact":
-                (H,) = hess(x[:-1], u, lam[1:])
-                sol, alpha = _exact_newton_lqr(A, B, cost, grads, H.reshape(T, NX + NU, NX + NU), reg)
-                hist["alpha"].append(alpha)
-            else:
-                sol = solve_lqr(A, B, cost.Q, cost.R, cost.QT, q=grads.q, r=grads.r, qT=grads.qT)
-        except ValueError as err:
-            status, message = "diverged", f"descent direction failed at iteration {k}: {err}"
-            break
-        du = lqr_rollout(sol, A, B, np.zeros(NX)).u[:, 0]
-        dJ = float(grad @ du)
-        norm = float(np.linalg.norm(du))
-        sigma = sol.sigma[:, 0]
-        hist["norm"].append(norm)
-        hist["dJ"].append(dJ)
-        hist["directions"].append(Direction(K=sol.K, sigma=sigma, du=du, dJ=dJ))
-        if not (np.isfinite(dJ) and np.isfinite(norm)):
-            status, message = "diverged", f"non-finite descent direction at iteration {k}"
-            break
-        if norm <= tol:
-            status, message = "converged", f"||du|| = {norm:.3e} <= tol = {tol:.1e} after {k} iterations"
-            break
-        if k == max_iter:
-            status, message = "max_iter", f"||du|| = {norm:.3e} > tol = {tol:.1e} after {k} iterations"
-            break
-
-        gamma = armijo.gamma0
-        trials = []
-        accepted = None
-        for _ in range(armijo.max_backtracks + 1):
-            x_new, u_new, decrease = _update(mdl, cost, x, u, sol.K, sigma, gamma)
-            J_new = J + decrease
-            trials.append((gamma, J_new))
-            if decrease <= armijo.c * gamma * dJ + ROUNDING_SLACK * abs(J):
-                accepted = gamma
-                break
-            gamma *= armijo.beta
-        hist["trials"].append(np.array(trials))
-        if accepted is None:
-            status = "line_search_failed"
-            message = f"Armijo found no step in {len(trials)} trials at iteration {k} (dJ = {dJ:.3e})"
-            break
-        x, u, J = x_new, u_new, cost.total(x_new, u_new)
-        k += 1
-        hist["cost"].append(J)
-        hist["gamma"].append(accepted)
-        hist["x"].append(x)
-        hist["u"].append(u)
-        if log is not None:
-            log(
-                f"iter {k:2d}  J = {J:.10e}  ||du|| = {norm:.3e}  gamma = {accepted:.4f}  "
-                f"dJ = {dJ:.3e}  t = {time.perf_counter() - t_start:.3f} s"
-            )
-
-    result = NewtonResult(
-        x=x,
-        u=u,
-        status=status,
-        message=message,
-        iterations=k,
-        cost_history=np.array(hist["cost"]),
-        descent_norm_history=np.array(hist["norm"]),
-        dJ_history=np.array(hist["dJ"]),
-        step_sizes=np.array(hist["gamma"]),
-        armijo_trials=hist["trials"],
-        x_history=hist["x"],
-        u_history=hist["u"],
-        directions=hist["directions"],
-        hessian_scale=np.array(hist["alpha"]),
-        solve_time_s=time.perf_counter() - t_start,
-        hessian=hessian,
-    )
-    if log is not None:
-        log(f"{status}: {message}; J = {result.cost:.10e}; {result.solve_time_s:.3f} s")
-    return result
-
-
-def line_search_profile(result, iteration, cost, gammas, params=PARAMETER_SETS[1], dt=DT, method="euler"):
-    """True cost ``J(gamma)`` of the closed-loop update of ``iteration`` on the grid ``gammas``.
-
-    Returns ``J (len(gammas),)``; what the Armijo plots draw.
-    """
-    d = result.directions[iteration]
-    x, u = result.x_history[iteration], result.u_history[iteration]
-    mdl = dynamics.model(params, dt, method)
-    J = result.cost_history[iteration]
-    return np.array([J + _update(mdl, cost, x, u, d.K, d.sigma, gamma)[2] for gamma in gammas])

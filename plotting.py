@@ -1,14 +1,23 @@
-"""Plotting helpers shared by every task: one style, units on every axis.
+"""The figures of every task: one style, units on every axis, colour-blind-safe colours.
 
-Colours: the reference is black dashed, the optimal trajectory blue, the
-actual (closed-loop) trajectory red, and MPC green when it is compared with
-TV-LQR. Figures are written to files; windows open only with ``show()``
-after ``setup(show=True)``.
+Colours (Okabe and Ito's palette): references and the optimum being
+tracked are black and dashed, drawn on top; the optimal trajectory of Tasks
+1 and 2 is blue; a closed loop is vermillion; in comparisons the MPC is blue
+and the TV-LQR orange; bounds are purple and dotted, with the feasible band
+or the intervals where a bound is active shaded. Newton iterations 0, 1, 2
+and the final one have distinct colours, the final one bold.
+
+Figures are written with ``save`` (atomically, in every requested format);
+windows open only with ``show()`` after ``setup(show=True)``. The layouts
+are fixed (no ``tight_layout``, which costs a second rendering per figure).
 """
 
 import pathlib
 
 import matplotlib
+import numpy as np
+
+from results_io import atomic_write
 
 # Okabe and Ito's colour-blind-safe palette (Okabe and Ito 2008, "Color Universal Design").
 PALETTE = dict(black="#000000", orange="#E69F00", sky="#56B4E9", green="#009E73", yellow="#F0E442",
@@ -23,10 +32,18 @@ STYLE = {
     "estimate": dict(color=PALETTE["green"], linewidth=1.1),
     "bound": dict(color=PALETTE["purple"], linestyle=":", linewidth=1.3),
 }
+ITERATION_COLORS = (PALETTE["orange"], PALETTE["sky"], PALETTE["green"], PALETTE["purple"], PALETTE["yellow"],
+                    PALETTE["grey"])  # iterations 0, 1, 2, ...; the final one is black and bold
+BAND = dict(color=PALETTE["purple"], alpha=0.10, linewidth=0)  # feasible band / active-bound intervals
 STATE_LABELS = (r"$\theta_1$ [rad]", r"$\theta_2$ [rad]", r"$\dot\theta_1$ [rad/s]", r"$\dot\theta_2$ [rad/s]")
+ERROR_LABELS = (r"$\Delta\theta_1$ [rad]", r"$\Delta\theta_2$ [rad]", r"$\Delta\dot\theta_1$ [rad/s]",
+                r"$\Delta\dot\theta_2$ [rad/s]")
 TORQUE_LABEL = r"$\tau$ [N m]"
 TIME_LABEL = "t [s]"
+ENORM_LABEL = r"$\|x - x^{opt}\|_\infty$"
 DPI = 110
+FONT = 9
+ACTIVE_TOL = 1e-9  # [N m] a torque this close to a bound counts as on it
 
 _show = [False]
 
@@ -36,6 +53,8 @@ def setup(show=False):
     if not show:
         matplotlib.use("Agg")
     _show[0] = show
+    matplotlib.rcParams.update({"font.size": FONT, "axes.titlesize": FONT + 1, "legend.fontsize": FONT - 1,
+                                "axes.grid": True, "grid.alpha": 0.3, "axes.formatter.useoffset": False})
 
 
 def _plt():
@@ -44,24 +63,36 @@ def _plt():
     return plt
 
 
-def figure(rows, title, height=2.3, width=9.0, sharex=True):
-    """A figure with ``rows`` stacked axes and a title."""
+def figure(rows, title, height=2.1, width=9.0, sharex=True, cols=1):
+    """A figure with ``rows`` x ``cols`` axes, a title, and fixed margins."""
     plt = _plt()
-    fig, axes = plt.subplots(rows, 1, figsize=(width, 0.6 + height * rows), sharex=sharex, squeeze=False)
-    fig.suptitle(title)
-    return fig, list(axes[:, 0])
+    total = 0.75 + height * rows
+    fig, axes = plt.subplots(rows, cols, figsize=(width, total), sharex=sharex, squeeze=False)
+    fig.suptitle(title, fontsize=FONT + 2)
+    fig.subplots_adjust(left=min(0.16, 0.95 / width), right=0.98, top=1 - 0.5 / total, bottom=0.42 / total,
+                        hspace=0.28, wspace=0.28)
+    return fig, list(axes.ravel())
 
 
-def save(fig, folder, name):
-    """Write ``fig`` to ``folder/name.png``; close it unless windows were asked for."""
+def save(fig, folder, name, formats=("png",), dpi=DPI):
+    """Write ``fig`` to ``folder/name.<format>`` for each format, atomically; close it unless windows
+    were asked for. Returns the paths."""
     folder = pathlib.Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    path = folder / f"{name}.png"
-    fig.savefig(path, dpi=DPI)
+    paths = []
+    for fmt in formats:
+        path = folder / f"{name}.{fmt}"
+        options = dict(format=fmt, dpi=dpi)
+        if fmt == "png":
+            options["pil_kwargs"] = {"compress_level": 4}
+        elif fmt == "pdf":
+            options["metadata"] = {"CreationDate": None}  # the same figure gives the same bytes
+        elif fmt == "svg":
+            options["metadata"] = {"Date": None}
+        atomic_write(path, lambda fh, o=options: fig.savefig(fh, **o))
+        paths.append(path)
     if not _show[0]:
         _plt().close(fig)
-    return path
+    return paths
 
 
 def show():
@@ -70,11 +101,31 @@ def show():
         _plt().show()
 
 
+class Writer:
+    """Saves figures into one folder with the run's formats and resolution, and lists what it wrote."""
+
+    def __init__(self, folder, formats=("png",), dpi=DPI):
+        self.folder, self.formats, self.dpi = pathlib.Path(folder), tuple(formats), dpi
+        self.paths = []
+
+    def __call__(self, fig, name):
+        self.paths += save(fig, self.folder, name, self.formats, self.dpi)
+
+
+def _legend(ax, **kw):
+    ax.legend(loc=kw.pop("loc", "best"), framealpha=0.9, **kw)
+
+
+# --------------------------------------------------------------------------
+# Tasks 1 and 2.
+# --------------------------------------------------------------------------
+
+
 def compare_states(t, series, rows, title, input_series=None):
     """Axes of the states ``rows`` (indices into x) and optionally the torque.
 
-    ``series`` is a list of ``(label, x (N, 4), style_name)``;
-    ``input_series`` a list of ``(label, t_u, u, style_name)``.
+    ``series`` is a list of ``(label, x (N, 4), style_name)``, drawn in order
+    (the last on top); ``input_series`` a list of ``(label, t_u, u, style_name)``.
     """
     n = len(rows) + (1 if input_series else 0)
     fig, axes = figure(n, title)
@@ -82,176 +133,291 @@ def compare_states(t, series, rows, title, input_series=None):
         for label, x, style in series:
             ax.plot(t, x[:, i], label=label, **STYLE[style])
         ax.set_ylabel(STATE_LABELS[i])
-        ax.grid(alpha=0.3)
     if input_series:
-        ax = axes[-1]
         for label, t_u, u, style in input_series:
-            ax.plot(t_u, u, label=label, **STYLE[style])
-        ax.set_ylabel(TORQUE_LABEL)
-        ax.grid(alpha=0.3)
-    axes[0].legend(loc="best", fontsize=8)
+            axes[-1].plot(t_u, u, label=label, **STYLE[style])
+        axes[-1].set_ylabel(TORQUE_LABEL)
+    _legend(axes[0])
     axes[-1].set_xlabel(TIME_LABEL)
     return fig, axes
 
 
-def iteration_colors(n):
-    """``n`` distinct colours from light to dark."""
-    cmap = _plt().get_cmap("viridis")
-    return [cmap(v) for v in ([0.0] if n == 1 else [i / (n - 1) for i in range(n)])]
+def iteration_picks(k_final, max_lines=6):
+    """The iterations drawn in an evolution figure: 0, 1, 2, ... and the final one."""
+    return list(range(min(k_final, max_lines - 1))) + [k_final]
 
 
-def evolution(t, result, rows, title, show_input, x_ref=None, u_ref=None, max_lines=7):
-    """Trajectories of several Newton iterations: 0, 1, 2, ..., and the final one."""
+def evolution(t, result, rows, title, show_input, x_ref=None, u_ref=None):
+    """Trajectories of several Newton iterations: 0, 1, 2, ..., and the final one (bold)."""
     k_final = len(result.x_history) - 1
-    picks = list(range(min(k_final, max_lines - 1))) + [k_final]
     fig, axes = figure(len(rows) + (1 if show_input else 0), title)
-    colors = iteration_colors(len(picks))
-    for color, k in zip(colors, picks):
-        label = f"iteration {k}" + (" (final)" if k == k_final else "")
+    for j, k in enumerate(iteration_picks(k_final)):
+        final = k == k_final
+        style = dict(color=PALETTE["black"], linewidth=2.2, zorder=4) if final else \
+            dict(color=ITERATION_COLORS[j % len(ITERATION_COLORS)], linewidth=1.2)
+        label = f"iteration {k}" + (" (final)" if final else "")
         for ax, i in zip(axes, rows):
-            ax.plot(t, result.x_history[k][:, i], color=color, linewidth=1.2, label=label)
+            ax.plot(t, result.x_history[k][:, i], label=label, **style)
         if show_input:
-            axes[-1].plot(t[:-1], result.u_history[k], color=color, linewidth=1.2)
+            axes[-1].plot(t[:-1], result.u_history[k], **style)
     if x_ref is not None:
         for ax, i in zip(axes, rows):
-            ax.plot(t, x_ref[:, i], label="reference", **STYLE["reference"])
+            ax.plot(t, x_ref[:, i], label="reference", **{**STYLE["reference"], "color": PALETTE["grey"]})
     if show_input and u_ref is not None:
-        axes[-1].plot(t, u_ref, **STYLE["reference"])
+        axes[-1].plot(t, u_ref, **{**STYLE["reference"], "color": PALETTE["grey"]})
     for ax, i in zip(axes, rows):
         ax.set_ylabel(STATE_LABELS[i])
-        ax.grid(alpha=0.3)
     if show_input:
         axes[-1].set_ylabel(TORQUE_LABEL)
-        axes[-1].grid(alpha=0.3)
-    axes[0].legend(loc="best", fontsize=7, ncol=2)
+    _legend(axes[0], ncol=2)
     axes[-1].set_xlabel(TIME_LABEL)
     return fig
 
 
-def log_history(values, title, ylabel, tol=None):
-    """A semilog plot of a history against the iteration."""
-    fig, (ax,) = figure(1, title, height=3.4, width=7.0)
-    ax.semilogy(range(len(values)), values, "o-", color=STYLE["optimal"]["color"])
-    if tol is not None:
-        ax.axhline(tol, label=f"tol = {tol:g}", **STYLE["bound"])
-        ax.legend(loc="best", fontsize=8)
+def cost_history(costs, title):
+    """``J`` and ``J - J*`` (``J*`` the last) against the iteration, both on log scales."""
     from matplotlib.ticker import MaxNLocator
 
+    costs = np.asarray(costs, dtype=float)
+    J_star = costs[-1]
+    fig, axes = figure(1, f"{title}: J* = {J_star:.10g}", height=3.2, width=9.0, cols=2, sharex=False)
+    k = np.arange(len(costs))
+    axes[0].semilogy(k, costs, "o-", color=STYLE["optimal"]["color"])
+    axes[0].set_ylabel("cost J [-]")
+    gap = costs[:-1] - J_star
+    positive = gap > 0
+    axes[1].semilogy(k[:-1][positive], gap[positive], "o-", color=STYLE["optimal"]["color"])
+    axes[1].set_ylabel(r"$J - J^*$ [-]")
+    for ax in axes:
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_xlabel("iteration")
+        ax.grid(True, which="both", alpha=0.3)
+    return fig
+
+
+def descent_norm(norms, title, tol):
+    """``||du||`` against the iteration on a log scale, with the tolerance."""
+    from matplotlib.ticker import MaxNLocator
+
+    fig, (ax,) = figure(1, title, height=3.2, width=7.0)
+    ax.semilogy(range(len(norms)), norms, "o-", color=STYLE["optimal"]["color"])
+    ax.axhline(tol, label=f"tol = {tol:g}", **STYLE["bound"])
+    _legend(ax)
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("iteration")
-    ax.set_ylabel(ylabel)
-    ax.grid(alpha=0.3, which="both")
+    ax.set_ylabel(r"$\|\Delta u\|_2$ [N m]")
+    ax.grid(True, which="both", alpha=0.3)
     return fig
 
 
 def armijo(gammas, J_grid, J0, dJ, c, trials, accepted, title):
-    """The line search of one iteration: true cost, Armijo line, tangent, trials."""
-    import numpy as np
-
-    fig, (ax,) = figure(1, title, height=3.8, width=7.5)
-    ax.plot(gammas, J_grid, color="tab:green", linewidth=1.8, label=r"$J(\gamma)$ (closed-loop rollouts)")
-    ax.plot(gammas, J0 + c * gammas * dJ, "--", color="tab:purple",
-            label=rf"Armijo line $J + c\,\gamma\,dJ$, c = {c:g}")
-    ax.plot(gammas, J0 + gammas * dJ, ":", color="black", label=r"tangent $J + \gamma\,dJ$")
-    tried = trials[trials[:, 0] != accepted] if accepted is not None else trials
-    if len(tried):
-        ax.plot(tried[:, 0], tried[:, 1], "o", color="tab:orange", label="rejected steps")
+    """The line search of one iteration: ``J(gamma) - J(0)`` of closed-loop rollouts, the Armijo line,
+    the tangent, the rejected and the accepted steps (no axis offset: the values are what they say)."""
+    fig, (ax,) = figure(1, title, height=3.6, width=7.5)
+    D = J_grid - J0
+    ax.plot(gammas, D, color=PALETTE["green"], linewidth=1.8, label=r"$J(\gamma) - J(0)$ (closed-loop rollouts)")
+    ax.plot(gammas, c * gammas * dJ, "--", color=PALETTE["purple"], label=rf"Armijo line $c\,\gamma\,dJ$, c = {c:g}")
+    ax.plot(gammas, gammas * dJ, ":", color=PALETTE["black"], label=r"tangent $\gamma\,dJ$")
+    rejected = trials[trials[:, 0] != accepted] if accepted is not None else trials
+    if len(rejected):
+        ax.plot(rejected[:, 0], rejected[:, 1] - J0, "o", color=PALETTE["orange"], label="rejected steps")
     if accepted is not None:
         J_acc = trials[trials[:, 0] == accepted][0, 1]
-        ax.plot([accepted], [J_acc], "o", color="tab:red", markersize=8, label=rf"accepted $\gamma$ = {accepted:.4g}")
-    finite = J_grid[np.isfinite(J_grid)]
-    lo = min(finite.min(), J0 + c * dJ) if len(finite) else J0 + dJ
-    hi = max(J0, finite.max() if len(finite) else J0)
-    span = hi - lo if hi > lo else abs(J0) * 1e-12 + 1e-300
-    ax.set_ylim(lo - 0.1 * span, hi + 0.1 * span)
+        ax.plot([accepted], [J_acc - J0], "o", color=PALETTE["vermillion"], markersize=8,
+                label=rf"accepted $\gamma$ = {accepted:.4g}")
+    finite = D[np.isfinite(D)]
+    lo = min(finite.min() if len(finite) else dJ, c * dJ, 0.0)
+    hi = max(finite.max() if len(finite) else 0.0, 0.0)
+    hi = min(hi, abs(lo) * 1.5) if lo < 0 else hi  # a rollout that blows up must not flatten the picture
+    span = hi - lo if hi > lo else max(abs(dJ), 1e-300)
+    ax.set_ylim(lo - 0.08 * span, hi + 0.08 * span)
     ax.set_xlabel(r"step size $\gamma$ [-]")
-    ax.set_ylabel("cost J [-]")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    ax.set_ylabel(r"$J(\gamma) - J(0)$ [-]")
+    ax.set_title(f"J(0) = {J0:.10g}, dJ = {dJ:.4g}", fontsize=FONT)
+    _legend(ax)
     return fig
 
 
-def tracking_figures(folder, tag, nominal, closed, bounds=None, correction_name="torque_error"):
-    """The tracking figures of Tasks 3 and 4 for one closed loop ``closed`` (``tracking.Closed``)."""
-    import numpy as np
+def trajectory_figures(run, writer, profiles, armijo_c, tol):
+    """The report's figures of one trajectory run (``optimal_trajectory.TrajectoryRun``)."""
+    t, cost, result, tag = run.t, run.cost, run.result, run.title
+    fig, _ = compare_states(
+        t, [("reference", cost.x_ref, "reference"), ("optimal", result.x, "optimal")], (0, 1),
+        f"{tag}: optimal vs desired positions and torque",
+        input_series=[("reference", t, cost.u_ref, "reference"), ("optimal", t[:-1], result.u, "optimal")])
+    writer(fig, "optimal_positions_torque")
+    fig, _ = compare_states(t, [("reference", cost.x_ref, "reference"), ("optimal", result.x, "optimal")], (2, 3),
+                            f"{tag}: optimal vs desired velocities")
+    writer(fig, "optimal_velocities")
+    writer(evolution(t, result, (0, 1), f"{tag}: positions and torque over the iterations", True, cost.x_ref,
+                     cost.u_ref), "evolution_positions_torque")
+    writer(evolution(t, result, (2, 3), f"{tag}: velocities over the iterations", False, cost.x_ref),
+           "evolution_velocities")
+    writer(cost_history(result.cost_history, f"{tag}: cost over the iterations"), "cost")
+    writer(descent_norm(result.descent_norm_history, f"{tag}: norm of the descent direction", tol), "descent_norm")
+    gammas = None
+    for k, J_grid in profiles.items():
+        gammas = np.linspace(0.0, 1.0, len(J_grid)) if gammas is None else gammas
+        accepted = result.step_sizes[k] if k < len(result.step_sizes) else None
+        writer(armijo(gammas, J_grid, result.cost_history[k], result.dJ_history[k], armijo_c,
+                      result.armijo_trials[k], accepted, f"{tag}: Armijo line search at iteration {k}"),
+               f"armijo_iter{k}")
 
+
+# --------------------------------------------------------------------------
+# Tasks 3 and 4.
+# --------------------------------------------------------------------------
+
+
+def active_intervals(t, u, bounds):
+    """``[(t_start, t_end)]`` where ``u`` sits on a bound (within ``ACTIVE_TOL``)."""
+    if bounds is None or bounds[0] is None:
+        return []
+    on = (np.abs(u - bounds[0]) <= ACTIVE_TOL) | (np.abs(u - bounds[1]) <= ACTIVE_TOL)
+    edges = np.flatnonzero(np.diff(np.r_[0, on.astype(int), 0]))
+    dt = t[1] - t[0]
+    return [(t[a], t[b - 1] + dt) for a, b in zip(edges[::2], edges[1::2])]
+
+
+def _shade(ax, intervals, label=None):
+    for i, (a, b) in enumerate(intervals):
+        ax.axvspan(a, b, label=label if i == 0 else None, **BAND)
+
+
+def _delta_text(delta):
+    return r"$\delta$ = [" + ", ".join(f"{d:.3g}" for d in delta) + "]"
+
+
+def error_figure(t, e, rows, title, style="actual", intervals=()):
+    """The errors of the states ``rows`` (linear) and their norm ``|e|_inf`` (log)."""
+    fig, axes = figure(len(rows) + 1, title)
+    for ax, i in zip(axes, rows):
+        ax.plot(t, e[:, i], **STYLE[style])
+        ax.axhline(0.0, color=PALETTE["grey"], linewidth=0.8)
+        ax.set_ylabel(ERROR_LABELS[i])
+        _shade(ax, intervals)
+    norm = np.abs(e[:, list(rows)]).max(axis=1)
+    axes[-1].semilogy(t, np.maximum(norm, np.finfo(float).tiny), **STYLE[style])
+    axes[-1].set_ylabel(r"$\max_i |\Delta x_i|$" + "\n(these states)")
+    axes[-1].grid(True, which="both", alpha=0.3)
+    _shade(axes[-1], intervals, "a bound is active" if intervals else None)
+    if intervals:
+        _legend(axes[-1])
+    axes[-1].set_xlabel(TIME_LABEL)
+    return fig
+
+
+def tracking_figures(run, writer, name):
+    """The figures of Task 3 or 4 for ``run`` (``tracking.TrackingRun``); ``name`` e.g. "Task 4 (MPC)"."""
+    nominal, closed = run.nominal, run.closed
     t = nominal.t
-    series = [("optimal", nominal.x, "optimal"), ("actual", closed.x, "actual")]
-    inputs = [("optimal", t[:-1], nominal.u, "optimal"), ("actual", t[:-1], closed.u, "actual")]
-    fig, axes = compare_states(t, series, (0, 1), f"{tag}: tracking vs optimal, positions and torque", inputs)
+    bounds = run.bounds if run.bounds[0] is not None else None
+    tag = f"{name}, {_delta_text(run.delta)}"
+    intervals = active_intervals(t[:-1], closed.u, bounds)
+    series = [("actual", closed.x, "actual"), ("optimal (tracked)", nominal.x, "nominal")]
+    inputs = [("actual", t[:-1], closed.u, "actual"), ("optimal (tracked)", t[:-1], nominal.u, "nominal")]
+    fig, axes = compare_states(t, series, (0, 1), f"{tag}: tracking, positions and torque", inputs)
     if bounds is not None:
-        for b, name in zip(bounds, ("u_min", "u_max")):
-            axes[-1].axhline(b, label=f"{name} = {b:g} N m", **STYLE["bound"])
-        axes[-1].legend(loc="best", fontsize=8)
-    paths = [save(fig, folder, "tracking_positions_torque")]
-    fig, _ = compare_states(t, series, (2, 3), f"{tag}: tracking vs optimal, velocities")
-    paths.append(save(fig, folder, "tracking_velocities"))
+        for b, label in zip(bounds, ("u_min", "u_max")):
+            axes[-1].axhline(b, label=f"{label} = {b:g} N m", **STYLE["bound"])
+        _shade(axes[-1], intervals, f"bound active ({sum(b - a for a, b in intervals):.2f} s)")
+        _legend(axes[-1], ncol=2)
+    writer(fig, "tracking_positions_torque")
+    fig, _ = compare_states(t, series, (2, 3), f"{tag}: tracking, velocities")
+    writer(fig, "tracking_velocities")
     e = closed.x - nominal.x
-    for rows, name, what in (((0, 1), "position_errors", "position"), ((2, 3), "velocity_errors", "velocity")):
-        fig, axes = figure(len(rows), f"{tag}: {what} tracking errors")
-        for ax, i in zip(axes, rows):
-            ax.plot(t, e[:, i], **STYLE["actual"])
-            ax.axhline(0.0, **STYLE["reference"])
-            ax.set_ylabel("error " + STATE_LABELS[i])
-            ax.grid(alpha=0.3)
-        axes[-1].set_xlabel(TIME_LABEL)
-        paths.append(save(fig, folder, name))
-    fig, (ax,) = figure(1, f"{tag}: torque correction " + r"$\Delta u = u - u^{opt}$", height=3.2)
-    ax.plot(t[:-1], closed.u - nominal.u, **STYLE["actual"])
-    ax.axhline(0.0, **STYLE["reference"])
+    writer(error_figure(t, e, (0, 1), f"{tag}: position errors", intervals=intervals), "position_errors")
+    writer(error_figure(t, e, (2, 3), f"{tag}: velocity errors", intervals=intervals), "velocity_errors")
+    du = closed.u - nominal.u
+    fig, (ax,) = figure(1, f"{tag}: torque correction " + r"$\Delta u = u - u^{opt}$", height=3.0)
     if bounds is not None:
-        ax.plot(t[:-1], bounds[0] - nominal.u, label="u_min - u_opt", **STYLE["bound"])
-        ax.plot(t[:-1], bounds[1] - nominal.u, label="u_max - u_opt", **STYLE["bound"])
-        du = closed.u - nominal.u
-        span = max(np.abs(du).max(), 1e-3)
-        ax.set_ylim(-1.3 * span, 1.3 * span)
-        ax.legend(loc="best", fontsize=8)
+        lo, hi = bounds[0] - nominal.u, bounds[1] - nominal.u
+        ax.fill_between(t[:-1], lo, hi, label="feasible band (bounds - u_opt)", **BAND)
+        ax.plot(t[:-1], lo, **STYLE["bound"])
+        ax.plot(t[:-1], hi, **STYLE["bound"])
+    ax.plot(t[:-1], du, label=r"$\Delta u$", **STYLE["actual"])
+    ax.axhline(0.0, color=PALETTE["grey"], linewidth=0.8)
+    span = max(float(np.nanmax(np.abs(du))), 1e-3)
+    ax.set_ylim(-1.3 * span, 1.3 * span)
     ax.set_ylabel(r"$\Delta u$ [N m]")
     ax.set_xlabel(TIME_LABEL)
-    ax.grid(alpha=0.3)
-    paths.append(save(fig, folder, correction_name))
-    return paths
+    _legend(ax)
+    writer(fig, "torque_correction" if bounds is not None else "torque_error")
 
 
-def trial_error_norms(t, summaries, title):
-    """The error norm of every trial on a log scale, one panel per controller."""
-    import numpy as np
-
-    fig, axes = figure(len(summaries), title, height=3.0)
-    for ax, s in zip(axes, summaries):
-        floor = np.finfo(float).tiny
-        for norms in s.error_norms:
-            ax.semilogy(t, np.maximum(norms, floor), color=STYLE["actual"]["color"], alpha=0.15, linewidth=0.8)
-        ax.set_ylim(max(1e-12, 0.3 * s.error_norms[:, -1].min()), None)
-        ax.set_title(f"{s.name}: {len(s.error_norms)} trials, success {100 * s.success_rate:.0f} %", fontsize=9)
-        ax.set_ylabel(r"$\|x - x^{opt}\|_\infty$ [rad, rad/s]")
-        ax.grid(alpha=0.3, which="both")
-    axes[-1].set_xlabel(TIME_LABEL)
-    return fig
-
-
-def controller_comparison(nominal, closed_lqr, closed_mpc, bounds):
-    """MPC against TV-LQR from the same perturbation: error norms, position errors, torques vs bounds."""
-    import numpy as np
-
+def controller_comparison(run, writer, terminal):
+    """Task 4: the MPC against the TV-LQR with the same weights, from the same perturbation."""
+    nominal = run.nominal
     t = nominal.t
-    fig, axes = figure(4, "Task 4: MPC vs TV-LQR from the same perturbation")
-    runs = (("TV-LQR", closed_lqr, "actual"), ("MPC", closed_mpc, "mpc"))
-    for name, closed, style in runs:
+    fig, axes = figure(4, f"Task 4: MPC (terminal {terminal}) vs TV-LQR, same weights, {_delta_text(run.delta)}")
+    for label, closed, style in (("TV-LQR (unconstrained)", run.comparison, "tvlqr"), ("MPC", run.closed, "mpc")):
         e = closed.x - nominal.x
-        axes[0].semilogy(t, np.maximum(np.abs(e).max(axis=1), np.finfo(float).tiny), label=name, **STYLE[style])
-        axes[1].plot(t, e[:, 0], label=name, **STYLE[style])
-        axes[2].plot(t, e[:, 1], label=name, **STYLE[style])
-        axes[3].plot(t[:-1], closed.u, label=name, **STYLE[style])
-    axes[3].plot(t[:-1], nominal.u, label="optimal", **STYLE["reference"])
-    for b, name in zip(bounds, ("u_min", "u_max")):
-        axes[3].axhline(b, label=f"{name} = {b:g} N m", **STYLE["bound"])
-    axes[0].set_ylabel(r"$\|x - x^{opt}\|_\infty$" + "\n[rad, rad/s]")
-    axes[1].set_ylabel("error " + STATE_LABELS[0])
-    axes[2].set_ylabel("error " + STATE_LABELS[1])
+        axes[0].semilogy(t, np.maximum(np.abs(e).max(axis=1), np.finfo(float).tiny), label=label, **STYLE[style])
+        axes[1].plot(t, e[:, 0], label=label, **STYLE[style])
+        axes[2].plot(t, e[:, 1], label=label, **STYLE[style])
+        axes[3].plot(t[:-1], closed.u, label=label, **STYLE[style])
+    axes[3].plot(t[:-1], nominal.u, label="optimal", **STYLE["nominal"])
+    for b, label in zip(run.bounds, ("u_min", "u_max")):
+        axes[3].axhline(b, label=f"{label} = {b:g} N m", **STYLE["bound"])
+    axes[0].set_ylabel(ENORM_LABEL + "\n[rad, rad/s]")
+    axes[0].grid(True, which="both", alpha=0.3)
+    axes[1].set_ylabel(ERROR_LABELS[0])
+    axes[2].set_ylabel(ERROR_LABELS[1])
     axes[3].set_ylabel(TORQUE_LABEL)
-    for ax in axes:
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
+    _legend(axes[0])
+    _legend(axes[3], ncol=2)
+    axes[-1].set_xlabel(TIME_LABEL)
+    writer(fig, "mpc_vs_tvlqr")
+
+
+def trial_error_norms(t, summaries, title, settle_tol, settle_window):
+    """The error norm of every trial on a log scale, one panel per controller, shared limits; the
+    success threshold and the window where it is checked."""
+    fig, axes = figure(len(summaries), title, height=2.6)
+    finite = np.concatenate([s.error_norms[np.isfinite(s.error_norms)] for s in summaries])
+    lo = max(1e-12, 0.3 * finite[finite > 0].min()) if np.any(finite > 0) else 1e-12
+    hi = 3 * finite.max() if len(finite) else 1.0
+    for ax, s in zip(axes, summaries):
+        norms = np.where(np.isfinite(s.error_norms), np.maximum(s.error_norms, lo), np.nan)
+        ax.semilogy(t, norms.T, color=STYLE["actual"]["color"], alpha=0.12, linewidth=0.7)
+        ax.axhline(settle_tol, label=f"success: below {settle_tol:g} over the last {settle_window:g} s",
+                   **STYLE["bound"])
+        ax.axvspan(t[-1] - settle_window, t[-1], **BAND)
+        ax.set_ylim(lo, hi)
+        ax.set_title(f"{s.name}: {len(s.error_norms)} trials, success {100 * s.success_rate:.0f} %, "
+                     f"worst last-window error {s.worst_last_window_error:.2e}", fontsize=FONT)
+        ax.set_ylabel(ENORM_LABEL)
+        ax.grid(True, which="both", alpha=0.3)
+        _legend(ax, loc="upper right")
     axes[-1].set_xlabel(TIME_LABEL)
     return fig
+
+
+def scenario_figure(t, runs, title):
+    """A scenario (torque pulse, heavier plant, noise): error norms and torques of each controller.
+
+    ``runs`` is ``[(label, style, Closed, u_opt)]``.
+    """
+    fig, axes = figure(2, title, height=2.5)
+    for label, style, closed, x_opt in runs:
+        e = np.abs(closed.x - x_opt).max(axis=1)
+        axes[0].semilogy(t, np.maximum(e, 1e-14), label=label, **STYLE[style])
+        axes[1].plot(t[:-1], closed.u, label=label, **STYLE[style])
+    axes[0].set_ylabel(ENORM_LABEL)
+    axes[0].grid(True, which="both", alpha=0.3)
+    axes[1].set_ylabel(TORQUE_LABEL)
+    _legend(axes[0])
+    axes[-1].set_xlabel(TIME_LABEL)
+    return fig
+
+
+def study_figures(nominal, scenario_runs, summaries, config, writer, task_name):
+    """The scenario figures (one per scenario) and the robustness figure of a task's studies."""
+    for scenario in scenario_runs:
+        runs = [(name, style, closed, nominal.x) for name, style, closed, _ in scenario.runs]
+        writer(scenario_figure(nominal.t, runs, f"{task_name}: {scenario.label}, from x_opt(0)"), scenario.name)
+    if summaries:
+        s = config.tracking
+        fig = trial_error_norms(nominal.t, summaries, f"{task_name}: {s.trials} perturbed starts "
+                                f"(seed {s.seed}, U[0, {s.perturbation_high:g}]^4)", s.settle_tol, s.settle_window)
+        writer(fig, "robustness")

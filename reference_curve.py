@@ -12,21 +12,20 @@ import math
 
 import numpy as np
 
+from config import T_DEFAULT, TRANSITION
 from dynamics import DT, PARAMETER_SETS, check_dt
 from equilibrium import equilibria
-
-T_DEFAULT = 30.5  # horizon [s]
-T_START, T_END = 13.0, 17.5  # transition window of the smooth reference [s]
+from errors import InputError
 
 
 def horizon_samples(T, dt=DT):
     """``N = round(T / dt)``; raises ``ValueError`` for a horizon under two samples."""
     dt = check_dt(dt)
     if isinstance(T, bool) or not isinstance(T, (int, float, np.floating, np.integer)) or not math.isfinite(T):
-        raise ValueError(f"T must be a finite number of seconds, got {T!r}")
+        raise InputError(f"T must be a finite number of seconds, got {T!r}")
     N = round(T / dt)
     if N < 2:
-        raise ValueError(f"T must hold at least two samples of dt = {dt}, got T = {T!r}")
+        raise InputError(f"T must hold at least two samples of dt = {dt}, got T = {T!r}")
     return N
 
 
@@ -60,7 +59,7 @@ def step_reference(T=T_DEFAULT, dt=DT, params=PARAMETER_SETS[1]):
     return x_ref, u_ref
 
 
-def smooth_reference(T=T_DEFAULT, dt=DT, params=PARAMETER_SETS[1], t_start=T_START, t_end=T_END):
+def smooth_reference(T=T_DEFAULT, dt=DT, params=PARAMETER_SETS[1], t_start=TRANSITION[0], t_end=TRANSITION[1]):
     """Trapezoidal-velocity transition from eq1 to eq2 on ``[t_start, t_end]`` [s].
 
     ``q_ref = q1 + s (q2 - q1)``, ``qd_ref = ds/dt (q2 - q1)``, ``u_ref = u1 +
@@ -70,7 +69,7 @@ def smooth_reference(T=T_DEFAULT, dt=DT, params=PARAMETER_SETS[1], t_start=T_STA
     N = horizon_samples(T, dt)
     t_final = (N - 1) * dt
     if not (math.isfinite(t_start) and math.isfinite(t_end)) or not 0 <= t_start < t_end <= t_final:
-        raise ValueError(
+        raise InputError(
             f"transition window [t_start, t_end] = [{t_start!r}, {t_end!r}] s must satisfy "
             f"0 <= t_start < t_end <= {t_final:g} s (the horizon)"
         )

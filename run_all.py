@@ -1,104 +1,134 @@
 """The whole pipeline: Tasks 1 to 5 in order, then a summary table.
 
-Each task runs through its own main script and reuses the results of the one
-before (Task 3 and 4 track Task 2's results/task2.npz, Task 5 replays
-results/task3.npz). The summary reads its numbers back from the result files.
+One configuration for every task (the defaults, --config, then the flags).
+Each task runs through its script's ``run`` and reuses the result files of
+the one before (Tasks 3 and 4 track Task 2's optimum, Task 5 replays Task 3).
+Every task runs that can: a task that fails gets a FAIL row, and the exit
+status is 1 when any did.
 
-    python run_all.py [--set 1] [--fast] [--out images] [--results results]
+    python run_all.py [--set 1] [--params k=0.6] [--config FILE.toml] [--dt 0.005] [--fast] [--no-gif]
 
-``--fast`` runs short horizons (for the tests): Task 1 on 6 s and 4 s, Tasks
-2 to 5 on 10 s, and a small GIF.
+--fast runs short horizons (for the tests): Task 1 on 6 s and 4 s, Tasks 2
+to 5 on 10 s, and a small GIF.
 """
 
-import pathlib
 import sys
 import time
 
 import numpy as np
 
 import cli
+import console
 import main_task1
 import main_task2
 import main_task3
 import main_task4
 import main_task5
-import results_io
-from dynamics import PARAMETER_SETS
+import pipeline
+import plotting
 from equilibrium import equilibria
+from errors import InputError, NumericalError
+
+FLAGS = cli.COMMON
+FAST = [("task1.T", 6.0, "--fast"), ("task1_compare.T", 4.0, "--fast"), ("task2.T", 10.0, "--fast"),
+        ("animation.skip", 100, "--fast"), ("animation.dpi", 40, "--fast")]
 
 
 def parse(argv):
-    parser = cli.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--set", dest="param_set", type=int, choices=sorted(PARAMETER_SETS), default=1,
-                        help="parameter set of the SPEC (default 1)")
+    parser = cli.build_parser(__doc__, FLAGS)
     parser.add_argument("--fast", action="store_true", help="short horizons and a small GIF (for the tests)")
-    parser.add_argument("--out", default="images", help="folder of the figures (default images)")
-    parser.add_argument("--results", default="results", help="folder of the result files (default results)")
+    parser.add_argument("--no-gif", action="store_true", help="skip Task 5")
     return parser.parse_args(argv)
 
 
-def _trajectory_numbers(path):
-    data, reason = results_io.load(path, results_io.TRAJECTORY_KEYS)
-    if data is None:
-        return reason
-    return (f"J = {float(data['cost_history'][-1]):.6f}, {len(data['step_sizes'])} iterations, "
-            f"||du|| = {float(data['descent_norm_history'][-1]):.1e}, solve {float(data['solve_time_s']):.3f} s")
+def _trajectory_text(run):
+    r = run.result
+    return (f"J = {r.cost:.6f}, {r.iterations} iterations, ||du|| = {r.descent_norm_history[-1]:.1e}, "
+            f"solve {r.solve_time_s:.3f} s")
 
 
-def _tracking_numbers(path, keys):
-    data, reason = results_io.load(path, keys)
-    if data is None:
-        return reason
-    e = np.abs(data["x"] - data["x_opt"]).max(axis=1)
-    text = f"max |e| = {e.max():.3f}, final |e| = {e[-1]:.2e}"
-    if "qp_time_s" in data:
-        text += (f", MPC median step {1e6 * np.median(data['qp_time_s']):.0f} us, "
-                 f"fallbacks {int(data['fallbacks'])}")
+def _status(metrics):
+    return {"settled": "ok", "not_settled": "not settled", "diverged": "FAIL"}[metrics.status]
+
+
+def _tracking_text(run):
+    m = run.metrics
+    if m.status == "diverged":
+        return m.line()
+    text = f"max |e| = {m.max_error:.3f}, final |e| = {m.final_error:.2e}"
+    if run.mpc is not None:
+        us = 1e6 * np.median(run.closed.step_time_s)
+        text += f", QP steps {run.mpc.steps_qp}, fallbacks {run.mpc.fallbacks}, median step {us:.0f} us"
     return text
 
 
-def _gif_numbers(folder):
-    from animation import GIF_NAME, read_playback
+def tasks(config, out, args):
+    """``[(label, callable -> [(row label, status, text)], files)]`` in the order they run."""
+    def task1():
+        done = main_task1.run(config, out)
+        return [(r.title, "ok" if r.result.converged else "FAIL", _trajectory_text(r)) for r, _ in done], \
+            [p for _, files in done for p in files]
 
-    gif = pathlib.Path(folder) / "Task5" / GIF_NAME
-    if not gif.exists():
-        return f"{gif} is missing"
-    played = read_playback(gif)
-    return f"GIF {gif.stat().st_size / 1e6:.2f} MB, {len(played.durations_ms)} frames, plays {played.total_s:.2f} s"
+    def task2():
+        r, files = main_task2.run(config, out)
+        return [(r.title, "ok" if r.result.converged else "FAIL", _trajectory_text(r))], files
+
+    def task3():
+        r, files = main_task3.run(config, out)
+        return [("Task 3, TV-LQR", _status(r.metrics), _tracking_text(r))], files
+
+    def task4():
+        r, files = main_task4.run(config, out)
+        return [(f"Task 4, MPC ({r.mpc.terminal})", _status(r.metrics), _tracking_text(r))], files
+
+    def task5():
+        rendered, files = main_task5.run(config, out)
+        return [("Task 5, animation", "ok", f"GIF {rendered.gif.stat().st_size / 1e6:.2f} MB, "
+                 f"{len(rendered.frames)} frames of {rendered.frame_ms} ms")], files
+
+    items = [("Task 1", task1), ("Task 2", task2), ("Task 3", task3), ("Task 4", task4)]
+    if not args.no_gif:
+        items.append(("Task 5", task5))
+    return items
 
 
 def main(argv=None):
     args = parse(argv)
-    res, out = pathlib.Path(args.results), pathlib.Path(args.out)
-    common = ["--set", str(args.param_set), "--out", str(out), "--results", str(res)]
-    T1, T1c, T = (["--T", "6", "--T-compare", "4"], ["--T", "10"], ["--T", "10"]) if args.fast else ([], [], [])
-    gif = ["--skip", "100", "--dpi", "40"] if args.fast else []
-    tasks = [
-        ("1", main_task1, common + T1, lambda: "T1: " + _trajectory_numbers(res / "task1.npz")
-         + "; T10: " + _trajectory_numbers(res / "task1_T10.npz")),
-        ("2", main_task2, common + T1c, lambda: _trajectory_numbers(res / "task2.npz")),
-        ("3", main_task3, common + T, lambda: _tracking_numbers(res / "task3.npz", results_io.TRACKING_KEYS)),
-        ("4", main_task4, common + T, lambda: _tracking_numbers(res / "task4.npz", results_io.MPC_KEYS)),
-        ("5", main_task5, common + T + gif, lambda: _gif_numbers(out)),
-    ]
-    _, (x_eq2, u_eq2) = equilibria(PARAMETER_SETS[args.param_set])
-    rows = [("0", "ok", f"u_eq2 = {u_eq2:.6g} N m at x_eq2 = {np.round(x_eq2, 6).tolist()}", 0.0)]
+    config = cli.configuration(args, FLAGS, FAST if args.fast else ())
+    out = cli.outputs(args)
+    plotting.setup(out.show)
+    print(config.summary("task5"))
+    _, (x_eq2, u_eq2) = equilibria(config.params)
+    rows = [("Task 0, equilibria", "ok", f"u_eq2 = {u_eq2:.6g} N m at x_eq2 = {np.round(x_eq2, 6).tolist()}", 0.0)]
+    written = []
     t_all = time.perf_counter()
-    for name, module, task_args, numbers in tasks:
-        print(f"\n=== Task {name}: python {module.__name__}.py {' '.join(task_args)}", flush=True)
+    for label, job in tasks(config, out, args):
+        print(f"\n=== {label}", flush=True)
         t0 = time.perf_counter()
         try:
-            code = module.main(task_args)
-            status = "ok" if code == 0 else f"exit {code}"
-        except (RuntimeError, ValueError) as err:
-            status = f"failed: {err}"
-        rows.append((name, status, numbers(), time.perf_counter() - t0))
+            results, files = job()
+            written += files
+        except (NumericalError, InputError) as err:
+            results = [(label, "FAIL", f"{type(err).__name__}: {err}")]
+            print(f"{label} failed: {err}")
+        seconds = time.perf_counter() - t0
+        rows += [(name, status, text, seconds if i == 0 else np.nan) for i, (name, status, text) in enumerate(results)]
     total = time.perf_counter() - t_all
-    print(f"\n{'task':4s}  {'status':8s}  {'time [s]':>8s}  key numbers")
-    for name, status, text, seconds in rows:
-        print(f"{name:4s}  {status:8s}  {seconds:8.1f}  {text}")
+    print()
+    print(summary_table(rows))
     print(f"total {total:.1f} s")
-    return 0 if all(row[1] == "ok" for row in rows) else 1
+    console.files_written(map(pipeline.relative, written))
+    return 0 if all(row[1] in ("ok", "not settled") for row in rows) else 1
+
+
+def summary_table(rows):
+    """The summary as fixed-width text: case, status, time, key numbers."""
+    width = max(len(r[0]) for r in rows)
+    lines = [f"{'case':{width}s}  {'status':11s}  {'time [s]':>8s}  key numbers"]
+    for name, status, text, seconds in rows:
+        time_text = "" if np.isnan(seconds) else f"{seconds:8.1f}"
+        lines.append(f"{name:{width}s}  {status:11s}  {time_text:>8s}  {text}")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

@@ -1,28 +1,49 @@
-"""Linear time-varying MPC on the error dynamics (Task 4, SPEC section 4).
+"""Linear time-varying MPC on the error dynamics (Task 4).
 
 At step ``t`` with the measured error ``dx0 = x_t - x_opt_t``, over the window
 ``tau = t .. t+H-1`` (``H`` the horizon)::
 
-    minimize  sum_{i=0}^{H-1} 1/2 (dx_i' Q dx_i + R du_i^2) + 1/2 dx_H' QT dx_H
+    minimize  sum_{i=0}^{H-1} 1/2 (dx_i' Q dx_i + R du_i^2) + 1/2 dx_H' P_t dx_H
     subject to dx_{i+1} = A_{t+i} dx_i + B_{t+i} du_i,   dx_0 = dx0,
                u_min <= u_opt_{t+i} + du_i <= u_max,
 
 and only ``du_0`` is applied. Past the end of the trajectory the window is
 padded with the final equilibrium: its Jacobians and torque.
 
+Terminal weight ``P_t`` (``terminal``):
+
+- ``"cost-to-go"`` (default): ``P_{t+H}`` of the unconstrained tracking
+  problem with the MPC's own ``Q`` and ``R`` along the nominal, by the
+  Riccati recursion backward from the DARE solution at the final
+  equilibrium (the DARE solution for windows that end past the
+  trajectory). By the principle of optimality the MPC's first move then
+  equals the TV-LQR with the same weights wherever no bound is active, and
+  the window sees the slow elastic mode through its cost-to-go.
+- ``"Q"``: ``QT`` (default ``Q``), the report's code. The 0.125 s window
+  cannot see the slow elastic mode: on Set 1 the MPC settles in 24 s, and it
+  diverges on Sets 2 and 3.
+- ``"dare"``: the DARE solution at the final equilibrium for every window.
+
 Form: condensed. Eliminating the states, ``dx_i = Phi_i dx0 + S_i dU``, leaves
 a box-constrained QP in ``dU (H,)``::
 
     minimize 1/2 dU' Hq_t dU + (F_t dx0)' dU   s.t.  lb_t <= dU <= ub_t
 
-``Hq_t``, ``F_t``, ``lb_t`` and ``ub_t`` depend only on the nominal
-trajectory, so they are computed for every ``t`` before the loop, vectorized
-over ``t``. The CasADi QP (``casadi.conic``, DAQP by default: a dual active-set
-solver for dense QPs, about 10 us here) is built once per horizon, weights and
-bounds; each step copies ``Hq_t``, ``g = F_t dx0`` and the bounds into the
-solver's buffers and checks its status. On a failure (status or a solution
-that is not finite or not within the bounds) the step applies the TV-LQR
-correction clipped to the bounds and counts a fallback.
+``Hq_t``, ``F_t``, ``lb_t``, ``ub_t`` depend only on the nominal, so they are
+computed for every ``t`` before the loop, vectorized over ``t``, together with
+the unconstrained minimizer ``dU = G_t dx0``, ``G_t = -Hq_t^{-1} F_t``.
+
+Fast path: the QP is convex, so when ``G_t dx0`` satisfies every bound of the
+window it *is* the QP's solution, and the step costs a small matrix-vector
+product. Only when a bound would be active does the step copy ``Hq_t``,
+``g = F_t dx0`` and the bounds into the CasADi QP solver (``casadi.conic``,
+DAQP by default), built once, and check its status. On a failure (status,
+or a solution that is not finite or not within the bounds) the step applies
+the fallback TV-LQR correction clipped to the bounds and counts a fallback.
+
+The controller acts on a batch of ``n`` errors at once (``dx (n, 4)``), so
+that many closed loops (the robustness trials) advance together and the QP
+solver runs only for those whose window has an active bound.
 """
 
 from typing import NamedTuple
@@ -31,10 +52,12 @@ import casadi as ca
 import numpy as np
 
 from dynamics import NX
+from errors import InputError
 from fastcall import Buffered
-from ltv_solver_LQR import dare
+from ltv_solver_LQR import dare, solve_lqr
 
 SOLVERS = ("daqp", "qpoases", "osqp", "proxqp")
+TERMINALS = ("cost-to-go", "Q", "dare")
 _OPTIONS = {
     "daqp": {"daqp": {"primal_tol": 1e-10}},
     "qpoases": {"printLevel": "none"},
@@ -43,6 +66,8 @@ _OPTIONS = {
 }
 BOUND_TOL = 1e-7  # [N m] a solution outside the bounds by more than this is a failure (the applied torque is clipped)
 STATUS_OK, STATUS_SOLVER, STATUS_INVALID = 0, 1, 2
+PATH_UNCONSTRAINED, PATH_QP = 0, 1  # how a step was solved
+BYTES_PER_DOUBLE = 8
 
 
 class Condensed(NamedTuple):
@@ -52,17 +77,41 @@ class Condensed(NamedTuple):
     F: np.ndarray  # (T, H, 4) linear terms: g = F dx0
     lb: np.ndarray  # (T, H) lower bounds on dU
     ub: np.ndarray  # (T, H) upper bounds on dU
+    G: np.ndarray  # (T, H, 4) the unconstrained minimizer dU = G dx0
+
+
+def memory_estimate(steps, horizon):
+    """Bytes that the condensed QPs of ``steps`` windows of ``horizon`` take (``Hq``, ``F``, ``G``, the
+    bounds and the temporaries of ``condense``): about ``steps H^2`` doubles."""
+    H = horizon
+    return BYTES_PER_DOUBLE * steps * (2 * H * H + 3 * NX * H + 2 * H + 2 * NX * NX)
+
+
+def terminal_weights(A, B, Q, R, horizon, terminal, A_pad, B_pad, QT=None):
+    """The terminal weight of every window, ``(T, 4, 4)``, for ``terminal`` (module docstring)."""
+    T = A.shape[0]
+    if terminal == "Q":
+        W = np.asarray(Q if QT is None else QT, dtype=float)
+        return np.broadcast_to(W, (T, NX, NX))
+    P_inf = dare(A_pad, B_pad, Q, [[R]])[0]
+    if terminal == "dare":
+        return np.broadcast_to(P_inf, (T, NX, NX))
+    P = solve_lqr(A, B, Q, [[R]], P_inf).P  # (T+1, 4, 4), P[T] = P_inf
+    ends = np.minimum(np.arange(T) + horizon, T)
+    return P[ends]
 
 
 def condense(A, B, u_nom, Q, R, QT, horizon, u_min, u_max, A_pad, B_pad, u_pad):
     """Condensed QP data of every window, vectorized over the start ``t``.
 
     ``A (T, 4, 4)``, ``B (T, 4, 1)``, ``u_nom (T,)`` along the trajectory;
-    ``A_pad (4, 4)``, ``B_pad (4, 1)``, ``u_pad`` the final equilibrium that
-    pads windows running past ``T``. Returns ``Condensed``.
+    ``QT`` the terminal weight, ``(4, 4)`` for all windows or ``(T, 4, 4)``
+    per window; ``A_pad (4, 4)``, ``B_pad (4, 1)``, ``u_pad`` the final
+    equilibrium that pads windows running past ``T``. Returns ``Condensed``.
     """
     T = A.shape[0]
     H = horizon
+    QT = np.broadcast_to(np.asarray(QT, dtype=float), (T, NX, NX))
     A_ext = np.concatenate([A, np.broadcast_to(A_pad, (H, NX, NX))])
     B_ext = np.concatenate([B[:, :, 0], np.broadcast_to(B_pad[:, 0], (H, NX))])
     u_ext = np.concatenate([u_nom, np.full(H, u_pad)])
@@ -80,12 +129,13 @@ def condense(A, B, u_nom, Q, R, QT, horizon, u_min, u_max, A_pad, B_pad, u_pad):
         Hq += SW @ S
         F += SW @ Phi
     Hq = (Hq + Hq.transpose(0, 2, 1)) / 2
+    G = -np.linalg.solve(Hq, F)
     windows = np.arange(T)[:, None] + np.arange(H)[None, :]
-    return Condensed(Hq=Hq, F=F, lb=u_min - u_ext[windows], ub=u_max - u_ext[windows])
+    return Condensed(Hq=Hq, F=F, lb=u_min - u_ext[windows], ub=u_max - u_ext[windows], G=G)
 
 
 class LTVMPC:
-    """Receding-horizon controller on the error dynamics; call it as ``mpc(t, dx) -> (u_t, status)``.
+    """Receding-horizon controller on the error dynamics: ``mpc(t, dx) -> (u_t, status)``.
 
     Parameters
     ----------
@@ -94,33 +144,42 @@ class LTVMPC:
     Q : (4, 4); R : float; horizon : int >= 1.
     u_min, u_max : torque bounds [N m], ``u_min < u_max``.
     A_pad, B_pad, u_pad : the final equilibrium's Jacobians and torque.
-    terminal : ``"Q"`` (QT = Q, default) or ``"dare"`` (the DARE solution at the final equilibrium).
     fallback_K : (T, 1, 4) TV-LQR gains used when the QP fails.
+    terminal : ``"cost-to-go"`` (default), ``"Q"`` or ``"dare"`` (module docstring).
+    QT : (4, 4) terminal weight of ``terminal="Q"`` (default ``Q``).
     solver : a CasADi conic plugin of ``SOLVERS``.
     solver_options : extra options for the plugin.
+
+    Calling it with ``dx (4,)`` returns a float torque and an int status;
+    with ``dx (n, 4)``, arrays ``(n,)``. The counters ``steps_unconstrained``,
+    ``steps_qp`` and ``fallbacks`` add up the calls (per closed loop).
     """
 
     def __init__(self, A, B, u_nom, Q, R, horizon, u_min, u_max, A_pad, B_pad, u_pad, fallback_K,
-                 terminal="Q", solver="daqp", solver_options=None):
+                 terminal="cost-to-go", QT=None, solver="daqp", solver_options=None):
         if isinstance(horizon, bool) or int(horizon) != horizon or horizon < 1:
-            raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}")
+            raise InputError(f"horizon must be an integer >= 1, got {horizon!r}")
         if not (np.isfinite(u_min) and np.isfinite(u_max)) or not u_min < u_max:
-            raise ValueError(f"u_min must be below u_max (both finite), got u_min = {u_min!r}, u_max = {u_max!r}")
-        if terminal not in ("Q", "dare"):
-            raise ValueError(f"terminal must be 'Q' or 'dare', got {terminal!r}")
+            raise InputError(f"u_min must be below u_max (both finite), got u_min = {u_min!r}, u_max = {u_max!r}")
+        if terminal not in TERMINALS:
+            raise InputError(f"terminal must be one of {', '.join(TERMINALS)}, got {terminal!r}")
         if solver not in SOLVERS:
-            raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+            raise InputError(f"solver must be one of {SOLVERS}, got {solver!r}")
         if not (np.isfinite(R) and R > 0):
-            raise ValueError(f"R must be positive, got {R!r}")
+            raise InputError(f"R must be positive, got {R!r}")
         Q = np.asarray(Q, dtype=float)
-        self.horizon, self.u_min, self.u_max = int(horizon), float(u_min), float(u_max)
+        self.horizon, self.u_min, self.u_max, self.terminal = int(horizon), float(u_min), float(u_max), terminal
         self.A_pad, self.B_pad = np.asarray(A_pad, dtype=float), np.asarray(B_pad, dtype=float)
-        self.QT = Q if terminal == "Q" else dare(A_pad, B_pad, Q, [[R]])[0]
-        self.qp = condense(A, B, np.asarray(u_nom, dtype=float), Q, float(R), self.QT, self.horizon, u_min, u_max,
-                           A_pad, B_pad, u_pad)
+        self.QT = terminal_weights(A, B, Q, float(R), self.horizon, terminal, self.A_pad, self.B_pad, QT)
+        u_nom = np.asarray(u_nom, dtype=float)
+        self.qp = condense(A, B, u_nom, Q, float(R), self.QT, self.horizon, u_min, u_max, self.A_pad,
+                           self.B_pad, u_pad)
+        self._G0 = np.ascontiguousarray(self.qp.G[:, 0, :])  # the first move's gain, (T, 4)
+        self._lo = self.qp.lb - BOUND_TOL
+        self._hi = self.qp.ub + BOUND_TOL
         self.fallback_K = np.asarray(fallback_K, dtype=float).reshape(-1, NX)
-        self.u_nom = np.concatenate([np.asarray(u_nom, dtype=float), [u_pad]])
-        self.fallbacks = 0
+        self.u_nom = np.concatenate([u_nom, [u_pad]])
+        self.reset()
         H = self.horizon
         opts = dict(_OPTIONS[solver], error_on_fail=False)
         opts.update(solver_options or {})
@@ -131,39 +190,80 @@ class LTVMPC:
         self._lbx, self._ubx, self._x0 = self._qp.input("lbx"), self._qp.input("ubx"), self._qp.input("x0")
         self._dU = self._qp.output("x")
 
-    def solve(self, t, dx):
-        """The optimal correction sequence ``dU (H,)`` at step ``t`` and the QP status (0 = solved)."""
+    def reset(self):
+        """Zero the counters (before a new closed loop)."""
+        self.fallbacks = 0
+        self.steps_unconstrained = 0
+        self.steps_qp = 0
+
+    def first_gain(self, t):
+        """The unconstrained first move's gain ``(4,)``: ``du_0 = first_gain(t) @ dx`` with no active bound."""
+        return self._G0[t]
+
+    def solve_qp(self, t, dx, shift=0.0, warm=None):
+        """The QP of step ``t`` for the error ``dx (4,)``: ``dU (H,)`` and the status (0 = solved).
+
+        ``shift`` moves both bounds (the offset-free controller's disturbance estimate).
+        """
         qp = self.qp
         self._h[:] = qp.Hq[t].ravel()  # symmetric: row- and column-major agree
         self._g[:] = qp.F[t] @ dx
-        self._lbx[:] = qp.lb[t]
-        self._ubx[:] = qp.ub[t]
-        # warm start from the previous solution, shifted by one step
-        self._x0[:-1] = self._dU[1:]
-        self._x0[-1] = 0.0
+        self._lbx[:] = qp.lb[t] + shift
+        self._ubx[:] = qp.ub[t] + shift
+        self._x0[:] = 0.0 if warm is None else warm
         code = self._qp.evaluate()
-        dU = self._dU
+        dU = self._dU.copy()
         if code != 0 or not self._qp.stats()["success"]:
-            return dU.copy(), STATUS_SOLVER
-        if not np.all(np.isfinite(dU)) or np.any(dU < qp.lb[t] - BOUND_TOL) or np.any(dU > qp.ub[t] + BOUND_TOL):
-            return dU.copy(), STATUS_INVALID
-        return dU.copy(), STATUS_OK
+            return dU, STATUS_SOLVER
+        if not np.all(np.isfinite(dU)) or np.any(dU < self._lbx - BOUND_TOL) or np.any(dU > self._ubx + BOUND_TOL):
+            return dU, STATUS_INVALID
+        return dU, STATUS_OK
 
-    def __call__(self, t, dx):
-        """The applied torque ``u_t`` and the QP status at step ``t`` for the error ``dx (4,)``.
+    def solve(self, t, dx, shift=0.0):
+        """The optimal correction sequence ``dU (H,)`` of step ``t`` and its path.
+
+        The unconstrained minimizer when it satisfies the (shifted) bounds, else the QP's solution.
+        Returns ``(dU, status, path)``.
+        """
+        dU = self.qp.G[t] @ dx
+        if np.all(dU >= self._lo[t] + shift) and np.all(dU <= self._hi[t] + shift):
+            return dU, STATUS_OK, PATH_UNCONSTRAINED
+        dU, status = self.solve_qp(t, dx, shift)
+        return dU, status, PATH_QP
+
+    def __call__(self, t, dx, shift=None):
+        """The applied torque at step ``t`` for the error ``dx`` (``(4,)`` or ``(n, 4)``), and the status.
 
         ``u_t = u_opt_t + du_0`` clipped to ``[u_min, u_max]`` (a clip of at
-        most ``BOUND_TOL`` that removes rounding); on a failure the TV-LQR
-        correction is clipped instead and a fallback is counted.
+        most ``BOUND_TOL`` that removes rounding); on a failure the fallback
+        TV-LQR correction is clipped instead and a fallback is counted.
+        ``shift (n,)`` moves the bounds on ``du`` (``du`` is then the
+        correction on top of ``u_opt - shift``; see ``tracking``'s offset-free mode).
         """
-        dU, status = self.solve(t, dx)
-        if status == STATUS_OK:
-            du = dU[0]
-        else:
-            self.fallbacks += 1
-            self._dU[:] = 0.0  # do not warm start from a failed solution
-            du = self.fallback_K[t] @ dx
-        return min(max(self.u_nom[t] + du, self.u_min), self.u_max), status
+        single = np.ndim(dx) == 1
+        dx = np.atleast_2d(dx)
+        n = dx.shape[0]
+        shift = np.zeros(n) if shift is None else np.broadcast_to(np.asarray(shift, dtype=float), (n,))
+        dU = dx @ self.qp.G[t].T  # (n, H)
+        lo, hi = self._lo[t], self._hi[t]
+        inside = np.all((dU >= lo + shift[:, None]) & (dU <= hi + shift[:, None]), axis=1)
+        du = dU[:, 0].copy()
+        status = np.zeros(n, dtype=int)
+        n_inside = int(np.count_nonzero(inside))
+        self.steps_unconstrained += n_inside
+        if n_inside < n:
+            for i in np.flatnonzero(~inside):
+                sol, status[i] = self.solve_qp(t, dx[i], shift[i])
+                if status[i] == STATUS_OK:
+                    du[i] = sol[0]
+                else:
+                    self.fallbacks += 1
+                    du[i] = self.fallback_K[t] @ dx[i]
+            self.steps_qp += n - n_inside
+        u = np.clip(self.u_nom[t] - shift + du, self.u_min, self.u_max)
+        if single:
+            return float(u[0]), int(status[0])
+        return u, status
 
 
 def solve_condensed_qp(Hq, g, lb, ub, solver):

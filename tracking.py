@@ -1,301 +1,584 @@
-"""Tracking of Task 2's optimal trajectory (Tasks 3 to 5): shared pieces.
+"""Tracking Task 2's optimum (Tasks 3 to 5): the nominal, closed loops, metrics, statuses, studies.
 
-- ``Nominal``: the optimal trajectory ``(x_opt, u_opt)`` and its Jacobians.
-- ``tvlqr_gains``: the TV-LQR of Task 3 along it (Riccati from ``P_{N-1} = QT``).
-- ``simulate``: a closed loop on the non-linear plant, for a controller given
-  as a gain sequence (compiled rollout) or as a step-by-step callable (MPC).
-- ``metrics``: largest, final and last-5-seconds errors, settling time, and the
-  largest violation of the torque bounds.
-- Perturbations (``report`` vectors, seeded draws from ``U[0, 0.5]^4``), the
-  torque-pulse and mass-mismatch scenarios, and the robustness study.
+- ``Nominal``: plain data, the optimal trajectory ``(x_opt, u_opt)`` and the
+  model it was computed on; ``linearize(nominal)`` gives its Jacobians.
+- ``tvlqr``: the TV-LQR along it; ``GainController`` applies its gains.
+- ``simulate``: closed loops on the non-linear plant for a batch of initial
+  states, with any controller ``controller(t, dx) -> (u, status)``;
+  ``simulate_gains`` is the compiled path of a gain sequence.
+- ``metrics``: largest, final and last-window errors, settling time, bound
+  violation, and the status ``settled`` / ``not_settled`` / ``diverged``.
+- Scenarios (a torque pulse, a heavier plant) and the robustness trials.
 
-Errors are ``e_t = x_t - x_opt_t`` ``(N, 4)`` and ``du_t = u_t - u_opt_t`` ``(N-1,)``.
+Errors are ``e_t = x_t - x_opt_t`` ``(N, 4)`` and ``du_t = u_t - u_opt_t``
+``(N-1,)``; their norms are infinity norms over the state [rad, rad/s].
+
+Statuses of a closed loop:
+
+- ``diverged``: the state becomes non-finite, or ``|e_t|`` exceeds
+  ``divergence_bound(e_0) = max(pi, 10 |e_0|)`` (ten times the initial error,
+  and at least half a turn). The simulation of that loop stops there.
+- ``not_settled``: ``max |e_t|`` over the last ``settle_window`` seconds is
+  above ``settle_tol`` (default 1e-3 over 5 s): the controller works but is
+  slow for this tuning.
+- ``settled`` otherwise.
 """
 
 import dataclasses
-import pathlib
+import math
+import os
 import time
 from typing import NamedTuple
 
 import numpy as np
 
 import dynamics
-import optimal_trajectory
-import results_io
-from dynamics import NX, PARAMETER_SETS
+from dynamics import NX
 from equilibrium import equilibria
+from errors import InputError, NumericalError
 from ltv_solver_LQR import solve_lqr
-from optimal_trajectory import TASK2_WEIGHTS
-from reference_curve import horizon_samples
 
-REPORT_PERTURBATIONS = {
-    "task3": np.array([0.441, 0.055, 0.413, 0.123]),
-    "task4": np.array([0.286, 0.452, 0.402, 0.247]),
-}
-PERTURBATION_HIGH = 0.5  # delta ~ U[0, PERTURBATION_HIGH]^4
-SUCCESS_TOL = 1e-3  # success: largest |e| over the last SUCCESS_WINDOW seconds below this
-SUCCESS_WINDOW = 5.0  # [s]
-SETTLING_FRACTION = 0.02  # settling: |e| stays below 2 % of its largest value
-U_BOUNDS_SET1 = (-1.5, 15.0)  # torque bounds of the report for Set 1 [N m]
-TASK3_WEIGHTS = TASK2_WEIGHTS  # the report retains Task 2's weights for the TV-LQR
-MPC_WEIGHTS = dict(Q=(200.0, 200.0, 1.0, 1.0), R=0.1)
+STATUSES = ("settled", "not_settled", "diverged")
+SETTLING_FRACTION = 0.02  # settling time: from when |e_t| stays below 2 % of its largest value
+DIVERGENCE_FACTOR = 10.0  # diverged: |e_t| above this many times |e_0| ...
+DIVERGENCE_FLOOR = math.pi  # ... and above half a turn [rad]
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class Nominal:
-    """Task 2's optimum and its linearization. Shapes: ``x (N, 4)``, ``u (N-1,)``."""
+    """Task 2's optimum: ``t (N,)``, ``x (N, 4)``, ``u (N-1,)`` on the model ``(params, dt, method)``.
+
+    ``fingerprint`` identifies the result it came from (``results_io.content_fingerprint``).
+    """
 
     t: np.ndarray
     x: np.ndarray
     u: np.ndarray
-    param_set: int
+    params: dynamics.Params
     dt: float
-    A: np.ndarray = dataclasses.field(init=False)  # (N-1, 4, 4)
-    B: np.ndarray = dataclasses.field(init=False)  # (N-1, 4, 1)
-
-    def __post_init__(self):
-        self.params = PARAMETER_SETS[self.param_set]
-        self.A, self.B = dynamics.jacobians(self.x[:-1], self.u, self.params, self.dt)
-
-    @classmethod
-    def from_results(cls, data):
-        """From a Task 2 result file's arrays."""
-        return cls(t=data["t"], x=data["x"], u=data["u"], param_set=int(data["param_set"]), dt=float(data["dt"]))
-
-    @classmethod
-    def load(cls, results_dir, param_set=1, dt=0.005, T=30.5, log=print):
-        """Task 2's optimum from ``results_dir/task2.npz``, recomputed when missing or stale
-        (``optimal_trajectory.nominal``)."""
-        data, _ = optimal_trajectory.nominal(results_dir, param_set, dt, T, log)
-        return cls.from_results(data)
+    method: str = "euler"
+    fingerprint: str = ""
 
     @property
-    def T(self):
+    def steps(self):
         """Number of steps ``N - 1``."""
         return self.u.shape[0]
 
+    @property
+    def model(self):
+        return dynamics.model(self.params, self.dt, self.method)
+
     def head(self, steps):
-        """The first ``steps`` steps of this nominal (its Jacobians included)."""
-        part = dataclasses.replace(self, t=self.t[: steps + 1], x=self.x[: steps + 1], u=self.u[:steps])
-        return part
+        """The first ``steps`` steps of this nominal."""
+        return dataclasses.replace(self, t=self.t[: steps + 1], x=self.x[: steps + 1], u=self.u[:steps])
 
 
-def default_bounds(param_set):
-    """Torque bounds ``(u_min, u_max)``: the report's for Set 1, scaled with ``u_eq2`` for the others."""
-    _, (_, u_eq2) = equilibria(PARAMETER_SETS[param_set])
-    _, (_, u_eq2_set1) = equilibria(PARAMETER_SETS[1])
-    scale = u_eq2 / u_eq2_set1
-    return U_BOUNDS_SET1[0] * scale, U_BOUNDS_SET1[1] * scale
+class Linearization(NamedTuple):
+    """Jacobians of the step along a nominal, and the final equilibrium that pads windows past its end."""
+
+    A: np.ndarray  # (N-1, 4, 4)
+    B: np.ndarray  # (N-1, 4, 1)
+    A_end: np.ndarray  # (4, 4) at the final equilibrium (x_eq2, u_eq2)
+    B_end: np.ndarray  # (4, 1)
+    u_end: float  # u_eq2 [N m]
 
 
-def tvlqr_gains(nominal, Q, R, QT):
-    """TV-LQR gains ``K (N-1, 1, 4)`` along the nominal, ``u = u_opt + K (x - x_opt)``."""
-    return solve_lqr(nominal.A, nominal.B, Q, R, QT).K
+def linearize(nominal):
+    """The ``Linearization`` of ``nominal``."""
+    A, B = dynamics.jacobians(nominal.x[:-1], nominal.u, nominal.params, nominal.dt, nominal.method)
+    _, (x_eq2, u_eq2) = equilibria(nominal.params)
+    A_end, B_end = dynamics.jacobians(x_eq2, u_eq2, nominal.params, nominal.dt, nominal.method)
+    return Linearization(A, B, A_end, B_end, u_eq2)
 
 
-def task3_gains(nominal):
-    """Task 3's TV-LQR: Task 2's weights, ``P_{N-1} = QT = Q``. ``K (N-1, 1, 4)``."""
-    Q = np.diag(TASK3_WEIGHTS["Q"])
-    return tvlqr_gains(nominal, Q, np.array([[TASK3_WEIGHTS["R"]]]), Q)
+def tvlqr(lin, Q, R, QT):
+    """The TV-LQR ``LQRSolution`` along ``lin`` (Riccati backward from ``P_{N-1} = QT``)."""
+    return solve_lqr(lin.A, lin.B, Q, R, QT)
 
 
-def perturbation(choice, task, seed=0):
-    """``delta (4,)`` of a command line's ``--perturbation``.
+def torque_bounds(params, u_min=None, u_max=None, reference=None):
+    """``(u_min, u_max)``: the given ones, or the report's Set 1 bounds scaled with ``u_eq2``.
 
-    ``choice`` is ``"report"`` (the report's vector of ``task``, ``"task3"``
-    or ``"task4"``), ``"random"`` (a draw from ``U[0, 0.5]^4`` with ``seed``)
-    or four numbers.
+    ``reference`` is ``(u_min, u_max)`` for Set 1 (``config.U_BOUNDS_SET1``). Raises ``InputError``
+    when ``u_min >= u_max``.
     """
-    if choice == "report":
-        return REPORT_PERTURBATIONS[task].copy()
-    if choice == "random":
-        return np.random.default_rng(seed).uniform(0.0, PERTURBATION_HIGH, NX)
-    delta = np.asarray(choice, dtype=float)
-    if delta.shape != (NX,) or not np.all(np.isfinite(delta)):
-        raise ValueError(f"perturbation must be four finite numbers, got {choice!r}")
-    return delta
+    if u_min is None or u_max is None:
+        _, (_, u_eq2) = equilibria(params)
+        _, (_, u_eq2_set1) = equilibria(dynamics.PARAMETER_SETS[1])
+        scale = u_eq2 / u_eq2_set1
+        u_min = reference[0] * scale if u_min is None else u_min
+        u_max = reference[1] * scale if u_max is None else u_max
+    if not u_min < u_max:
+        raise InputError(f"u_min must be below u_max, got {u_min:g} >= {u_max:g}")
+    return float(u_min), float(u_max)
 
 
-def trial_perturbations(n, seed=0):
-    """``n`` seeded perturbations ``(n, 4)`` from ``U[0, 0.5]^4``."""
-    return np.random.default_rng(seed).uniform(0.0, PERTURBATION_HIGH, (n, NX))
+def bounds_warning(nominal, u_min, u_max, u_end=None):
+    """One line when the bounds cannot hold the nominal torque somewhere, else ``None``.
+
+    Names the first step where ``u_opt`` (or, past the end, the final equilibrium's ``u_end``)
+    lies outside ``[u_min, u_max]``, and the torque needed there.
+    """
+    u = nominal.u if u_end is None else np.append(nominal.u, u_end)
+    outside = np.flatnonzero((u < u_min) | (u > u_max))
+    if len(outside) == 0:
+        return None
+    k = int(outside[0])
+    where = f"step {k} (t = {k * nominal.dt:.3f} s)" if k < nominal.steps else "the final equilibrium"
+    return (f"warning: the bounds [{u_min:g}, {u_max:g}] N m cannot hold the nominal torque from {where}, "
+            f"which needs {u[k]:.4g} N m ({len(outside)} of {len(u)} samples are outside)")
 
 
-def torque_pulse(nominal, start=13.0, duration=0.2, amplitude=3.0):
-    """A torque disturbance ``w (N-1,)``: ``amplitude`` N m on ``[start, start + duration)`` s."""
-    t = nominal.t[:-1]
-    return np.where((t >= start) & (t < start + duration - 1e-12), amplitude, 0.0)
+def plant_params(params, mass_mismatch=None):
+    """The plant: ``params`` with masses and inertias larger by ``mass_mismatch`` (a fraction)."""
+    if mass_mismatch is None or mass_mismatch == 0:
+        return params
+    if not mass_mismatch > -1:
+        raise InputError(f"mass_mismatch must be above -1, got {mass_mismatch!r}")
+    return params.scaled_masses(1 + mass_mismatch)
+
+
+class GainController:
+    """``u_t = u_opt_t + K_t dx``, for ``dx (4,)`` or a batch ``(n, 4)``; status always 0."""
+
+    def __init__(self, u_nom, K):
+        self.u_nom = np.asarray(u_nom, dtype=float)
+        self.K = np.asarray(K, dtype=float).reshape(-1, NX)
+
+    def __call__(self, t, dx):
+        if np.ndim(dx) == 1:
+            return float(self.u_nom[t] + self.K[t] @ dx), 0
+        return self.u_nom[t] + dx @ self.K[t], np.zeros(dx.shape[0], dtype=int)
 
 
 class Closed(NamedTuple):
-    """A closed-loop simulation."""
+    """Closed loops: one (``x (N, 4)``) or a batch (``x (n, N, 4)``)."""
 
-    x: np.ndarray  # (N, 4) states
-    u: np.ndarray  # (N-1,) commanded torques
-    step_time_s: np.ndarray  # (N-1,) time of each controller call (zeros for a gain sequence)
-    status: np.ndarray  # (N-1,) controller status per step (0 = ok)
+    x: np.ndarray  # states; NaN after a loop diverged
+    u: np.ndarray  # (..., N-1) the torque that acts on the plant
+    step_time_s: np.ndarray  # (N-1,) time of each controller call (zeros for the compiled gain path)
+    status: np.ndarray  # (..., N-1) controller status per step (0 = ok)
+    diverged_at: np.ndarray  # (...) step at which the loop diverged, -1 if never
 
 
-def simulate_gains(nominal, K, delta, plant=None, disturbance=None):
-    """Closed loop of ``u_t = u_opt_t + K_t (x_t - x_opt_t)`` on the plant, compiled.
+def divergence_bound(e0_norm):
+    """``max(pi, 10 |e_0|)``: an error norm past this means the loop diverged."""
+    return max(DIVERGENCE_FLOOR, DIVERGENCE_FACTOR * float(e0_norm))
 
-    ``plant`` is the plant's ``Params`` (default: the model's); ``disturbance``
-    ``w (N-1,)`` a torque added by the plant.
+
+def simulate(nominal, controller, x0, plant=None, disturbance=None):
+    """Closed loops of ``controller(t, dx) -> (u, status)`` on the non-linear plant.
+
+    ``x0 (4,)`` or ``(n, 4)``; ``plant`` the plant's ``Params`` (default the
+    nominal's); ``disturbance`` ``w (N-1,)`` or ``(n, N-1)`` a torque the plant
+    adds. A loop whose error passes ``divergence_bound`` stops there (its
+    later states are NaN). Returns ``Closed`` with the shapes of ``x0``.
     """
+    single = np.ndim(x0) == 1
+    x0 = np.atleast_2d(np.asarray(x0, dtype=float))
+    n, T = x0.shape[0], nominal.steps
     plant = nominal.params if plant is None else plant
-    x0 = nominal.x[0] + delta
-    x, u = dynamics.closed_loop_rollout(x0, nominal.x, nominal.u, K, plant, nominal.dt, disturbance=disturbance)
-    return Closed(x, u, np.zeros(nominal.T), np.zeros(nominal.T, dtype=int))
-
-
-def simulate_controller(nominal, controller, delta, plant=None, disturbance=None):
-    """Closed loop of a step-by-step controller on the non-linear plant.
-
-    ``controller(t, dx) -> (u, status)`` gives the torque at step ``t`` from
-    the error ``dx = x_t - x_opt_t``; the plant receives ``u + w_t``. Each
-    call is timed.
-    """
-    plant = nominal.params if plant is None else plant
-    step = dynamics.model(plant, nominal.dt).buffered("step")
-    T = nominal.T
-    x = np.empty((T + 1, NX))
-    u = np.empty(T)
-    times = np.empty(T)
-    status = np.empty(T, dtype=int)
-    w = np.zeros(T) if disturbance is None else disturbance
-    x[0] = nominal.x[0] + delta
+    mdl = dynamics.model(plant, nominal.dt, nominal.method)
+    step = mdl.buffered("step") if n == 1 else mdl.sweep("step")
+    w = np.zeros((n, T)) if disturbance is None else np.broadcast_to(np.asarray(disturbance, dtype=float), (n, T))
+    x = np.full((n, T + 1, NX), np.nan)
+    u = np.full((n, T), np.nan)
+    status = np.zeros((n, T), dtype=int)
+    times = np.zeros(T)
+    diverged_at = np.full(n, -1)
+    x[:, 0] = x0
+    bound = np.array([divergence_bound(np.abs(e).max()) for e in x0 - nominal.x[0]])
+    alive = np.arange(n)
+    xt = x0.copy()
     clock = time.perf_counter
     for t in range(T):
-        dx = x[t] - nominal.x[t]
+        dx = xt - nominal.x[t]
         t0 = clock()
-        u[t], status[t] = controller(t, dx)
+        if n == 1:
+            ut, st = controller(t, dx[0])
+        else:
+            ut, st = controller(t, dx)
         times[t] = clock() - t0
-        (x[t + 1],) = step(x[t], u[t] + w[t])
-    return Closed(x, u, times, status)
+        u[alive, t] = ut
+        status[alive, t] = st
+        applied = np.atleast_1d(ut) + w[alive, t]
+        if n == 1:
+            (xn,) = step(xt[0], applied[0])
+            xn = xn[None, :]
+        else:
+            (xn,) = step(xt, applied)
+        e = np.abs(xn - nominal.x[t + 1]).max(axis=1)
+        bad = ~(e <= bound[alive])  # NaN counts as bad
+        if bad.any():
+            diverged_at[alive[bad]] = t + 1
+            x[alive[bad], t + 1] = xn[bad]
+            keep = ~bad
+            alive, xn = alive[keep], xn[keep]
+            if len(alive) == 0:
+                break
+        x[alive, t + 1] = xn
+        xt = xn
+    out = Closed(x, u + np.where(np.isnan(u), 0.0, w), times, status, diverged_at)
+    return loop(out, 0) if single else out
+
+
+def loop(closed, i):
+    """Loop ``i`` of a batch ``Closed`` (the controller times are shared)."""
+    return Closed(closed.x[i], closed.u[i], closed.step_time_s, closed.status[i], closed.diverged_at[i])
+
+
+def simulate_gains(nominal, K, x0, plant=None, disturbance=None):
+    """Closed loop of ``u_t = u_opt_t + K_t (x_t - x_opt_t)`` from ``x0 (4,)``, compiled in one sweep.
+
+    Same result as ``simulate(nominal, GainController(nominal.u, K), x0, ...)``, without the per-step
+    Python loop; divergence is marked the same way.
+    """
+    plant = nominal.params if plant is None else plant
+    x0 = np.asarray(x0, dtype=float)
+    x, u = dynamics.closed_loop_rollout(x0, nominal.x, nominal.u, K, plant, nominal.dt, nominal.method,
+                                        disturbance=disturbance)
+    e = np.abs(x - nominal.x).max(axis=1)
+    over = np.flatnonzero(~(e <= divergence_bound(e[0])))
+    diverged_at = int(over[0]) if len(over) else -1
+    if diverged_at >= 0:
+        x = x.copy()
+        x[diverged_at + 1 :] = np.nan
+        u = u.copy()
+        u[diverged_at:] = np.nan
+    w = 0.0 if disturbance is None else np.asarray(disturbance, dtype=float)
+    T = nominal.steps
+    return Closed(x, u + w, np.zeros(T), np.zeros(T, dtype=int), np.array(diverged_at))
 
 
 class Metrics(NamedTuple):
     """Tracking quality of one closed loop. Errors are infinity norms over the state [rad, rad/s]."""
 
-    max_error: float  # max_t |e_t|
-    final_error: float  # |e_{N-1}|
-    last_window_error: float  # max |e_t| over the last SUCCESS_WINDOW seconds
-    settling_time: float  # [s] from which |e_t| <= SETTLING_FRACTION max |e|; inf if never
-    bound_violation: float  # [N m] max(u - u_max, u_min - u, 0)
-    success: bool  # last_window_error < SUCCESS_TOL
+    status: str  # one of STATUSES
+    max_error: float  # max_t |e_t| (up to the divergence)
+    final_error: float  # |e_{N-1}| (inf when diverged)
+    last_window_error: float  # max |e_t| over the last settle_window seconds (inf when diverged)
+    settling_time: float  # [s] from which |e_t| <= SETTLING_FRACTION max |e|; nan when not settled
+    bound_violation: float  # [N m] max(u - u_max, u_min - u, 0); nan without bounds
+    diverged_at_s: float  # [s] when the loop diverged; nan otherwise
 
-    def line(self):
-        return (f"max |e| = {self.max_error:.4g}, final |e| = {self.final_error:.3e}, "
-                f"max |e| over the last {SUCCESS_WINDOW:g} s = {self.last_window_error:.3e}, "
-                f"settling time (2 %) = {self.settling_time:.3f} s, bound violation = {self.bound_violation:.3g} N m")
-
-
-def metrics(nominal, closed, u_min=-np.inf, u_max=np.inf):
-    """``Metrics`` of ``closed`` against the nominal."""
-    e = np.abs(closed.x - nominal.x).max(axis=1)
-    if not np.all(np.isfinite(e)):
-        return Metrics(np.inf, np.inf, np.inf, np.inf, np.inf, False)
-    t = nominal.t
-    last = e[t >= t[-1] - SUCCESS_WINDOW].max()
-    above = np.nonzero(e > SETTLING_FRACTION * e.max())[0]
-    settling = 0.0 if len(above) == 0 else (t[above[-1] + 1] if above[-1] + 1 < len(t) else np.inf)
-    violation = max(0.0, float(np.max(closed.u - u_max)), float(np.max(u_min - closed.u)))
-    return Metrics(float(e.max()), float(e[-1]), float(last), float(settling), violation, bool(last < SUCCESS_TOL))
+    def line(self, bounds_name="bound violation"):
+        """One line of the metrics; what does not apply is said in words."""
+        if self.status == "diverged":
+            return (f"DIVERGED at t = {self.diverged_at_s:.3f} s (max |e| = {self.max_error:.4g} before it)")
+        settling = "not settled" if math.isnan(self.settling_time) else f"{self.settling_time:.2f} s"
+        text = (f"max |e| = {self.max_error:.4g}, final |e| = {self.final_error:.2e}, "
+                f"last-window |e| = {self.last_window_error:.2e}, settling (2 %) {settling}")
+        if not math.isnan(self.bound_violation):
+            text += f", {bounds_name} {self.bound_violation:.3g} N m"
+        return text
 
 
 def error_norms(nominal, closed):
-    """``|e_t|_inf`` ``(N,)``."""
-    return np.abs(closed.x - nominal.x).max(axis=1)
+    """``|e_t|_inf`` ``(N,)`` (or ``(n, N)`` for a batch)."""
+    return np.abs(closed.x - nominal.x).max(axis=-1)
+
+
+def metrics(nominal, closed, u_min=None, u_max=None, settle_tol=1e-3, settle_window=5.0):
+    """``Metrics`` of one closed loop against the nominal; bounds only for a controller that has them."""
+    e = error_norms(nominal, closed)
+    t = nominal.t
+    diverged_at = int(closed.diverged_at)
+    violation = math.nan
+    if u_min is not None:
+        u = closed.u[np.isfinite(closed.u)]
+        violation = max(0.0, float(np.max(u - u_max, initial=0.0)), float(np.max(u_min - u, initial=0.0)))
+    if diverged_at >= 0:
+        before = e[:diverged_at]
+        return Metrics("diverged", float(before.max()) if len(before) else math.inf, math.inf, math.inf, math.nan,
+                       violation, float(t[diverged_at]))
+    last = float(e[t >= t[-1] - settle_window].max())
+    above = np.nonzero(e > SETTLING_FRACTION * e.max())[0]
+    status = "settled" if last <= settle_tol else "not_settled"
+    if status == "not_settled":
+        settling = math.nan
+    else:
+        settling = 0.0 if len(above) == 0 else float(t[min(above[-1] + 1, len(t) - 1)])
+    return Metrics(status, float(e.max()), float(e[-1]), last, settling, violation, math.nan)
+
+
+def torque_pulse(nominal, start, duration, amplitude):
+    """A torque disturbance ``w (N-1,)``: ``amplitude`` N m on ``[start, start + duration)`` s."""
+    t = nominal.t[:-1]
+    return np.where((t >= start - 1e-12) & (t < start + duration - 1e-12), amplitude, 0.0)
+
+
+def trial_perturbations(n, seed=0, high=0.5):
+    """``n`` seeded perturbations ``(n, 4)`` from ``U[0, high]^4``."""
+    return np.random.default_rng(seed).uniform(0.0, high, (n, NX))
 
 
 class TrialSummary(NamedTuple):
     """Robustness study of one controller over ``n`` perturbations."""
 
     name: str
-    success_rate: float  # fraction of trials with success
+    success_rate: float  # fraction of trials that settled
     worst_error: float  # max over trials of the largest error
     worst_last_window_error: float
-    max_bound_violation: float  # [N m]
-    error_norms: np.ndarray  # (n, N) |e_t| of every trial
+    max_bound_violation: float  # [N m]; nan for a controller without bounds
+    diverged: int  # trials that diverged
+    error_norms: np.ndarray  # (n, N) |e_t| of every trial (NaN after a divergence)
     fallbacks: int  # MPC fallbacks over all trials (0 for TV-LQR)
+    qp_steps: int  # MPC steps that needed the QP solver (0 for TV-LQR)
+    time_s: float
 
     def line(self):
-        return (f"{self.name}: success {100 * self.success_rate:.1f} % (max |e| over the last {SUCCESS_WINDOW:g} s "
-                f"< {SUCCESS_TOL:g}), worst max |e| = {self.worst_error:.4g}, worst last-window |e| = "
-                f"{self.worst_last_window_error:.3e}, largest bound violation = {self.max_bound_violation:.3g} N m, "
-                f"fallbacks = {self.fallbacks}")
+        violation = "" if math.isnan(self.max_bound_violation) else \
+            f", bound violation {self.max_bound_violation:.3g} N m"
+        mpc = f", QP steps {self.qp_steps}, fallbacks {self.fallbacks}" if self.qp_steps else ""
+        return (f"{self.name}: success {100 * self.success_rate:.1f} %, diverged {self.diverged}, "
+                f"worst max |e| {self.worst_error:.3g}, worst last-window |e| {self.worst_last_window_error:.2e}"
+                f"{violation}{mpc} ({self.time_s:.2f} s)")
 
 
-def robustness(nominal, controllers, n, seed=0, u_min=-np.inf, u_max=np.inf, log=print):
-    """Run every controller from ``n`` seeded perturbations ``U[0, 0.5]^4``.
+def summarize(name, nominal, closed, bounds=(None, None), settle_tol=1e-3, settle_window=5.0, fallbacks=0,
+              qp_steps=0, time_s=0.0):
+    """A ``TrialSummary`` of a batch ``closed`` (``x (n, N, 4)``)."""
+    ms = [metrics(nominal, loop(closed, i), *bounds, settle_tol, settle_window) for i in range(len(closed.x))]
+    finite = [m.last_window_error for m in ms if m.status != "diverged"]
+    return TrialSummary(
+        name=name,
+        success_rate=float(np.mean([m.status == "settled" for m in ms])),
+        worst_error=max(m.max_error for m in ms),
+        worst_last_window_error=max(finite) if len(finite) == len(ms) else math.inf,
+        max_bound_violation=max((m.bound_violation for m in ms), default=math.nan),
+        diverged=sum(m.status == "diverged" for m in ms),
+        error_norms=error_norms(nominal, closed),
+        fallbacks=int(fallbacks), qp_steps=int(qp_steps), time_s=float(time_s),
+    )
 
-    ``controllers`` maps a name to ``simulate(delta) -> Closed``. Returns a
-    list of ``TrialSummary`` in the order of ``controllers``.
-    """
-    deltas = trial_perturbations(n, seed)
+
+# --------------------------------------------------------------------------
+# The runs of Tasks 3 and 4, from a configuration.
+# --------------------------------------------------------------------------
+
+
+class TrackingRun(NamedTuple):
+    """Task 3 or 4: the main closed loop from the perturbation, and what it is compared with."""
+
+    task: str  # "task3" or "task4"
+    nominal: Nominal
+    delta: np.ndarray  # (4,)
+    closed: Closed  # the task's controller
+    metrics: Metrics
+    K: np.ndarray  # (N-1, 1, 4) TV-LQR gains (Task 3's, or Task 4's comparison with the MPC's weights)
+    bounds: tuple  # (u_min, u_max) for Task 4, (None, None) for Task 3
+    comparison: Closed = None  # Task 4: the unconstrained TV-LQR with the MPC's weights and terminal cost
+    comparison_metrics: Metrics = None
+    mpc: object = None  # Task 4: the LTVMPC (its counters)
+    wall_time_s: float = 0.0
+
+
+def _tvlqr_of(lin, settings):
+    Q, R, QT = settings.matrices()
+    return tvlqr(lin, Q, R, QT)
+
+
+def mpc_bounds(config, params):
+    """Task 4's torque bounds for ``config`` on ``params`` (``InputError`` when ``u_min >= u_max``)."""
+    from config import U_BOUNDS_SET1
+
+    return torque_bounds(params, config.mpc.u_min, config.mpc.u_max, U_BOUNDS_SET1)
+
+
+def build_mpc(config, nominal, lin):
+    """Task 4's ``LTVMPC`` along ``nominal`` and the TV-LQR with the same weights and terminal cost-to-go
+    (its fallback and its comparison). Returns ``(mpc, K)``."""
+    from ltv_solver_LQR import dare
+    from solver_MPC import LTVMPC
+
+    s = config.mpc
+    Q, R, QT = s.matrices()
+    P_end = dare(lin.A_end, lin.B_end, Q, R)[0]
+    K = solve_lqr(lin.A, lin.B, Q, R, P_end).K
+    u_min, u_max = mpc_bounds(config, nominal.params)
+    mpc = LTVMPC(lin.A, lin.B, nominal.u, Q, float(R[0, 0]), s.horizon, u_min, u_max, lin.A_end, lin.B_end,
+                 lin.u_end, K, terminal=s.terminal, QT=QT if s.QT is not None else None, solver=s.solver)
+    return mpc, K
+
+
+def run_task3(config, nominal, lin=None):
+    """Task 3: the TV-LQR with the tracking weights from ``x_opt_0 + delta``. Returns ``TrackingRun``."""
+    t0 = time.perf_counter()
+    lin = linearize(nominal) if lin is None else lin
+    K = _tvlqr_of(lin, config.tracking).K
+    delta = config.tracking.delta("task3")
+    closed = simulate_gains(nominal, K, nominal.x[0] + delta)
+    s = config.tracking
+    m = metrics(nominal, closed, settle_tol=s.settle_tol, settle_window=s.settle_window)
+    return TrackingRun("task3", nominal, delta, closed, m, K, (None, None), wall_time_s=time.perf_counter() - t0)
+
+
+def run_task4(config, nominal, lin=None):
+    """Task 4: the MPC from ``x_opt_0 + delta``, and the TV-LQR with the MPC's weights from the same state."""
+    t0 = time.perf_counter()
+    lin = linearize(nominal) if lin is None else lin
+    mpc, K = build_mpc(config, nominal, lin)
+    delta = config.tracking.delta("task4")
+    x0 = nominal.x[0] + delta
+    closed = simulate(nominal, mpc, x0)
+    lqr = simulate_gains(nominal, K, x0)
+    s = config.tracking
+    m = metrics(nominal, closed, mpc.u_min, mpc.u_max, s.settle_tol, s.settle_window)
+    m_lqr = metrics(nominal, lqr, mpc.u_min, mpc.u_max, s.settle_tol, s.settle_window)
+    return TrackingRun("task4", nominal, delta, closed, m, K, (mpc.u_min, mpc.u_max), lqr, m_lqr, mpc,
+                       time.perf_counter() - t0)
+
+
+def result_arrays(run, config):
+    """The arrays and scalars of a Task 3 (``tracking``) or Task 4 (``mpc``) result file."""
+    nominal, closed, m = run.nominal, run.closed, run.metrics
+    arrays = dict(
+        t=nominal.t, x=closed.x, u=closed.u, u_cmd=closed.u, dt=nominal.dt, param_set=config.param_set,
+        params=nominal.params.as_array(), wall_time_s=run.wall_time_s, x_opt=nominal.x, u_opt=nominal.u,
+        delta=run.delta, status=m.status, max_error=m.max_error, final_error=m.final_error,
+        last_window_error=m.last_window_error, settling_time_s=m.settling_time,
+    )
+    if run.task == "task3":
+        arrays.update(K=run.K)
+    else:
+        mpc = run.mpc
+        path = np.where(closed.status == 0, 0, 1)
+        arrays.update(u_min=mpc.u_min, u_max=mpc.u_max, horizon=mpc.horizon, qp_time_s=closed.step_time_s,
+                      qp_status=closed.status, qp_path=path, fallbacks=mpc.fallbacks, terminal=mpc.terminal,
+                      qp_solves=mpc.steps_qp, x_tvlqr=run.comparison.x, u_tvlqr=run.comparison.u)
+    return arrays
+
+
+# --------------------------------------------------------------------------
+# Scenarios and robustness trials of Tasks 3 and 4.
+# --------------------------------------------------------------------------
+
+
+def controllers(config, task, nominal, lin):
+    """Task 3: its TV-LQR. Task 4: the MPC and the TV-LQR with the MPC's weights (unconstrained)."""
+    if task == "task3":
+        K = _tvlqr_of(lin, config.tracking).K
+        return [("TV-LQR", "actual", lambda x0, plant=None, w=None: _run_gains(nominal, K, x0, plant, w),
+                 (None, None), None)]
+    mpc, K = build_mpc(config, nominal, lin)
+    bounds = (mpc.u_min, mpc.u_max)
+    name = f"MPC (terminal {mpc.terminal})"
+    return [("TV-LQR, MPC weights", "tvlqr", lambda x0, plant=None, w=None: _run_gains(nominal, K, x0, plant, w),
+             (None, None), None),
+            (name, "mpc", lambda x0, plant=None, w=None: simulate(nominal, mpc, x0, plant, w), bounds, mpc)]
+
+
+def _run_gains(nominal, K, x0, plant, w):
+    x0 = np.asarray(x0, dtype=float)
+    if x0.ndim == 1:
+        return simulate_gains(nominal, K, x0, plant, w)
+    runs = [simulate_gains(nominal, K, x, plant, w) for x in x0]
+    return Closed(np.stack([r.x for r in runs]), np.stack([r.u for r in runs]), np.zeros(nominal.steps),
+                  np.stack([r.status for r in runs]), np.array([int(r.diverged_at) for r in runs]))
+
+
+class Scenario(NamedTuple):
+    """One disturbance scenario from ``x_opt_0``: its label, file name and each controller's loop."""
+
+    label: str
+    name: str
+    runs: list  # [(controller name, style, Closed, Metrics)]
+
+
+def scenarios(config, nominal, items, log=print):
+    """The pulse and mass-mismatch scenarios that ``config`` asks for, from ``x_opt_0`` (no perturbation)."""
+    s = config.tracking
+    cases = []
+    if s.pulse:
+        start = config.task2.transition[0]
+        w = torque_pulse(nominal, start, s.pulse_duration, s.pulse_amplitude)
+        cases.append((f"torque pulse {s.pulse_amplitude:+g} N m on [{start:.2f}, {start + s.pulse_duration:.2f}) s",
+                      "scenario_pulse", None, w))
+    if s.mass_mismatch is not None:
+        cases.append((f"plant masses and inertias x{1 + s.mass_mismatch:g}", "scenario_mass_mismatch",
+                      plant_params(nominal.params, s.mass_mismatch), None))
     out = []
-    for name, simulate in controllers.items():
+    for label, name, plant, w in cases:
+        runs = []
+        for cname, style, sim, bounds, mpc in items:
+            if mpc is not None:
+                mpc.reset()
+            closed = sim(nominal.x[0], plant, w)
+            m = metrics(nominal, closed, *bounds, s.settle_tol, s.settle_window)
+            log(f"  {label}, {cname}: {m.line()}")
+            runs.append((cname, style, closed, m))
+        out.append(Scenario(label, name, runs))
+    return out
+
+
+def trials(config, nominal, items, log=print):
+    """The robustness study: ``config.tracking.trials`` seeded perturbations for every controller.
+
+    Returns ``[TrialSummary]``; the MPC advances all trials together (its QP runs only for the trials
+    whose window has an active bound).
+    """
+    s = config.tracking
+    deltas = trial_perturbations(s.trials, s.seed, s.perturbation_high)
+    out = []
+    for cname, _, sim, bounds, mpc in items:
         t0 = time.perf_counter()
-        runs = [simulate(delta) for delta in deltas]
-        ms = [metrics(nominal, run, u_min, u_max) for run in runs]
-        summary = TrialSummary(
-            name=name,
-            success_rate=float(np.mean([m.success for m in ms])),
-            worst_error=max(m.max_error for m in ms),
-            worst_last_window_error=max(m.last_window_error for m in ms),
-            max_bound_violation=max(m.bound_violation for m in ms),
-            error_norms=np.array([error_norms(nominal, run) for run in runs]),
-            fallbacks=int(sum(np.count_nonzero(run.status) for run in runs)),
-        )
-        log(summary.line() + f" ({n} trials, {time.perf_counter() - t0:.2f} s)")
+        if mpc is not None:
+            mpc.reset()
+        closed = sim(nominal.x[0] + deltas)
+        summary = summarize(cname, nominal, closed, bounds, s.settle_tol, s.settle_window,
+                            fallbacks=mpc.fallbacks if mpc else 0, qp_steps=mpc.steps_qp if mpc else 0,
+                            time_s=time.perf_counter() - t0)
+        log(f"  {summary.line()}")
         out.append(summary)
     return out
 
 
-def run_scenarios(nominal, simulators, pulse=False, mass_mismatch=None, u_min=-np.inf, u_max=np.inf, log=print):
-    """The optional disturbance scenarios, from ``x_opt_0`` (no initial perturbation).
-
-    ``simulators`` maps a controller name to ``simulate(delta, plant, w) ->
-    Closed``. ``pulse``: +3 N m for 0.2 s at t = 13 s (scaled with the
-    horizon). ``mass_mismatch``: the plant's masses and inertias are larger by
-    this fraction. Returns ``{(scenario, name): Metrics}``.
-    """
-    out = {}
-    cases = []
-    if pulse:
-        start = optimal_trajectory.smooth_window(len(nominal.t) * nominal.dt)[0]  # 13 s of 30.5 s
-        cases.append((f"torque pulse +3 N m on [{start:.2f}, {start + 0.2:.2f}) s",
-                      None, torque_pulse(nominal, start=start)))
-    if mass_mismatch is not None:
-        cases.append((f"plant masses and inertias x{1 + mass_mismatch:g}",
-                      nominal.params.scaled_masses(1 + mass_mismatch), None))
-    for label, plant, w in cases:
-        for name, simulate in simulators.items():
-            m = metrics(nominal, simulate(np.zeros(NX), plant, w), u_min, u_max)
-            log(f"  {label}, {name}: {m.line()}")
-            out[(label, name)] = m
-    return out
+def exit_status(m, name):
+    """The script's exit: 0 when settled or not settled (said in one line), ``NumericalError`` when diverged."""
+    if m.status == "diverged":
+        raise NumericalError("diverged", f"{name}'s closed loop {m.line()}")
+    if m.status == "not_settled":
+        print(f"{name}: not settled: the largest error over the last window is {m.last_window_error:.2e}, "
+              f"above the tolerance (the controller works but is slow for this tuning)")
+    return 0
 
 
-def load_or_rerun(name, keys, rerun, results_dir, param_set=1, dt=0.005, T=30.5, log=print):
-    """The arrays of ``results_dir/<name>.npz`` (Task 3 or 4), for the animation.
+def available_memory():
+    """Bytes of memory available to a new allocation (``MemAvailable``), or ``None`` when unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
 
-    When the file is missing, corrupt, made for another parameter set, ``dt``
-    or horizon, or tracks another nominal than the current ``task2.npz``, it
-    says so in one line and calls ``rerun(argv)`` (the task's ``main``) with
-    the defaults and no figures.
-    """
-    path = pathlib.Path(results_dir) / f"{name}.npz"
-    N = horizon_samples(T, dt)
-    data, reason = results_io.load(path, keys, param_set, dt, N)
-    nominal_data, recomputed = optimal_trajectory.nominal(results_dir, param_set, dt, T, log)
-    if data is not None and (recomputed or not np.array_equal(data["x_opt"], nominal_data["x"])):
-        data, reason = None, f"{path} tracks another nominal than {pathlib.Path(results_dir) / 'task2.npz'}"
-    if data is None:
-        log(f"rerunning {name}: {reason}")
-        rerun(["--set", str(param_set), "--dt", repr(dt), "--T", repr(T), "--results", str(results_dir),
-               "--no-plots"])
-        data, reason = results_io.load(path, keys, param_set, dt, N)
-        if data is None:
-            raise RuntimeError(f"could not read back {path}: {reason}")
-    return data
+
+def check_mpc_size(config, available=None, fraction=0.5):
+    """Raise ``InputError`` (flag ``--horizon``) when the condensed QPs would not fit in ``fraction`` of
+    the available memory, with the estimate and the largest horizon that fits."""
+    from solver_MPC import memory_estimate
+
+    steps = round(config.task2.T / config.dt) - 1
+    H = config.mpc.horizon
+    available = available_memory() if available is None else available
+    if available is None:
+        return
+    need = memory_estimate(steps, H)
+    budget = fraction * available
+    if need <= budget:
+        return
+    fits = 1
+    while memory_estimate(steps, fits * 2) <= budget:
+        fits *= 2
+    lo, hi = fits, fits * 2
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (mid, hi) if memory_estimate(steps, mid) <= budget else (lo, mid)
+    raise InputError(f"--horizon: the condensed QPs of {steps} windows of H = {H} steps need about "
+                     f"{need / 2**30:.1f} GiB, more than half of the {available / 2**30:.1f} GiB available; "
+                     f"the largest horizon that fits is H = {lo}")
