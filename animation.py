@@ -40,6 +40,8 @@ delay; the time label (two decimals) makes frames at least 0.01 s apart
 differ. ``writer_fps`` is only for code that still saves through
 matplotlib's ``PillowWriter``.
 
+Bad arguments raise ``errors.InputError`` (a ``ValueError``) naming the argument.
+
 Files: the GIF and the stills (``savefig`` in any of ``STILL_FORMATS``) are
 written atomically (``results_io.atomic_write``). ``animate`` logs one line
 before rendering and shows a progress bar only on a terminal.
@@ -56,6 +58,7 @@ import console
 import dynamics
 import plotting
 import results_io
+from errors import InputError
 
 MAX_FRAMES = 350  # keeps the GIF small and the rendering short
 MIN_DELAY_CS = 2  # browsers play shorter GIF delays (0 or 1 cs) as 10 cs
@@ -118,7 +121,7 @@ def default_skip(N, dt, max_frames=MAX_FRAMES):
 def frame_delay_cs(fps):
     """The GIF frame delay [cs] nearest to ``1 / fps``; ``fps`` in ``(0, MAX_FPS]``."""
     if not (isinstance(fps, (int, float, np.floating, np.integer)) and math.isfinite(fps) and 0 < fps <= MAX_FPS):
-        raise ValueError(f"fps must be a number in (0, {MAX_FPS}] (GIF delays are whole 1/100 s), got {fps!r}")
+        raise InputError(f"fps must be a number in (0, {MAX_FPS}] (GIF delays are whole 1/100 s), got {fps!r}")
     return max(1, round(100 / fps))
 
 
@@ -168,14 +171,14 @@ class Torque(NamedTuple):
         try:
             u, u_opt, u_min, u_max = torque
         except (TypeError, ValueError):
-            raise ValueError("torque must be a tuple (u, u_opt, u_min, u_max)") from None
+            raise InputError("torque must be a tuple (u, u_opt, u_min, u_max)") from None
 
         def samples(a, name):
             a = np.asarray(a, dtype=float)
             if a.shape == (N - 1,):
                 a = np.append(a, a[-1])
             if a.shape != (N,):
-                raise ValueError(f"torque {name} must have shape ({N - 1},) or ({N},), got {a.shape}")
+                raise InputError(f"torque {name} must have shape ({N - 1},) or ({N},), got {a.shape}")
             return a
 
         def bound(b, name):
@@ -184,17 +187,17 @@ class Torque(NamedTuple):
             if np.ndim(b) == 0:
                 b = float(b)
                 if math.isnan(b):
-                    raise ValueError(f"torque {name} must be a number, None or an array, got {b!r}")
+                    raise InputError(f"torque {name} must be a number, None or an array, got {b!r}")
                 return None if math.isinf(b) else b
             b = samples(b, name)
             if not np.all(np.isfinite(b)):
-                raise ValueError(f"torque {name} must be finite where it is an array")
+                raise InputError(f"torque {name} must be finite where it is an array")
             return float(b[0]) if np.all(b == b[0]) else b
 
         u, u_opt = samples(u, "u"), samples(u_opt, "u_opt")
         for name, a in (("u", u), ("u_opt", u_opt)):
             if not np.all(np.isfinite(a)):
-                raise ValueError(f"torque {name} must be finite")
+                raise InputError(f"torque {name} must be finite")
         return cls(u, u_opt, bound(u_min, "u_min"), bound(u_max, "u_max"))
 
     def span(self):
@@ -490,14 +493,14 @@ def _check(t, x, x_opt, dt):
     t, x, x_opt = (np.asarray(a, dtype=float) for a in (t, x, x_opt))
     N = t.shape[0] if t.ndim == 1 else -1
     if N < 2:
-        raise ValueError(f"t must have shape (N,) with N >= 2, got {t.shape}")
+        raise InputError(f"t must have shape (N,) with N >= 2, got {t.shape}")
     for name, a in (("x", x), ("x_opt", x_opt)):
         if a.shape != (N, 4):
-            raise ValueError(f"{name} must have shape ({N}, 4) like t, got {a.shape}")
+            raise InputError(f"{name} must have shape ({N}, 4) like t, got {a.shape}")
         if not np.all(np.isfinite(a)):
-            raise ValueError(f"{name} must be finite")
+            raise InputError(f"{name} must be finite")
     if not (math.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+        raise InputError(f"dt must be a positive number of seconds, got {dt!r}")
     return t, x, x_opt
 
 
@@ -505,7 +508,7 @@ def _check_formats(formats):
     formats = (formats,) if isinstance(formats, str) else tuple(formats)
     bad = [f for f in formats if f not in STILL_FORMATS]
     if not formats or bad:
-        raise ValueError(f"formats must be one or more of {', '.join(STILL_FORMATS)}, got {formats!r}")
+        raise InputError(f"formats must be one or more of {', '.join(STILL_FORMATS)}, got {formats!r}")
     return tuple(dict.fromkeys(formats))
 
 
@@ -513,22 +516,32 @@ def _check_size(size):
     try:
         w, h = (float(v) for v in size)
     except (TypeError, ValueError):
-        raise ValueError(f"size must be (width, height) in inches, got {size!r}") from None
+        raise InputError(f"size must be (width, height) in inches, got {size!r}") from None
     if not (math.isfinite(w) and math.isfinite(h) and w > 0 and h > 0):
-        raise ValueError(f"size must be positive finite inches, got {size!r}")
+        raise InputError(f"size must be positive finite inches, got {size!r}")
     return w, h
 
 
 def _check_dpi(dpi, name):
     if isinstance(dpi, bool) or not isinstance(dpi, (int, float, np.integer, np.floating)) or not (
             math.isfinite(dpi) and dpi > 0):
-        raise ValueError(f"{name} must be a positive number, got {dpi!r}")
+        raise InputError(f"{name} must be a positive number, got {dpi!r}")
     return dpi
 
 
 def _sample_positions(n, count=PALETTE_SAMPLES):
     """Up to ``count`` frame positions spread evenly over ``n`` frames, the first and the last among them."""
     return sorted(set(np.linspace(0, n - 1, min(count, n)).round().astype(int).tolist()))
+
+
+def check_skip(skip, dt, fps=None):
+    """Raise ``InputError`` when ``skip`` is no integer >= 1, or its frames would be shorter than a GIF
+    can show (0.01 s) while the frame rate is real time (``fps`` None)."""
+    if isinstance(skip, bool) or not isinstance(skip, (int, np.integer)) or skip < 1:
+        raise InputError(f"skip must be an integer >= 1, got {skip!r}")
+    if fps is None and 100 * skip * dt < 1 - 1e-9:
+        raise InputError(f"skip = {skip} gives frames of {skip * dt:g} s, shorter than the 0.01 s a GIF can show; "
+                         f"choose skip >= {math.ceil(0.01 / dt - 1e-9)} or an fps")
 
 
 def animate(t, x, x_opt, params, dt, title, folder, *, stills=None, skip=None, fps=None, dpi=DPI, size=FIGSIZE,
@@ -552,11 +565,7 @@ def animate(t, x, x_opt, params, dt, title, folder, *, stills=None, skip=None, f
     t, x, x_opt = _check(t, x, x_opt, dt)
     N = t.shape[0]
     skip = default_skip(N, dt) if skip is None else skip
-    if isinstance(skip, bool) or not isinstance(skip, (int, np.integer)) or skip < 1:
-        raise ValueError(f"skip must be an integer >= 1, got {skip!r}")
-    if fps is None and 100 * skip * dt < 1 - 1e-9:
-        raise ValueError(f"skip = {skip} gives frames of {skip * dt:g} s, shorter than the 0.01 s a GIF can show; "
-                         f"choose skip >= {math.ceil(0.01 / dt - 1e-9)} or an fps")
+    check_skip(skip, dt, fps)
     delay_cs = frame_delay_cs(1 / (skip * dt) if fps is None else fps)
     size = _check_size(size)
     dpi = _check_dpi(dpi, "dpi")
@@ -567,7 +576,7 @@ def animate(t, x, x_opt, params, dt, title, folder, *, stills=None, skip=None, f
     still_samples = {}
     for name, time_s in (stills or {}).items():
         if not t[0] <= time_s <= t[-1]:
-            raise ValueError(f"still {name!r} at t = {time_s!r} s is outside [{t[0]:g}, {t[-1]:g}] s")
+            raise InputError(f"still {name!r} at t = {time_s!r} s is outside [{t[0]:g}, {t[-1]:g}] s")
         still_samples[name] = int(np.argmin(np.abs(t - time_s)))
 
     folder = pathlib.Path(folder)

@@ -51,6 +51,7 @@ REPORT_PERTURBATIONS = {  # the report's initial perturbations of Tasks 3 and 4 
 }
 U_BOUNDS_SET1 = (-1.5, 15.0)  # the report's torque bounds for Set 1 [N m]; scaled with u_eq2 for other sets
 MAX_TAG = 80  # longest sub-folder name; longer ones are cut and end with a hash
+WIDTH = 100  # columns of a printed line
 Q_TASK2, R_TASK2 = (100.0, 100.0, 1.0, 1.0), 1.0  # Tasks 1 and 2; Task 3's TV-LQR keeps them (as the report does)
 
 
@@ -324,7 +325,13 @@ class Config:
         """
         if other is None:
             other = dataclasses.replace(DEFAULT, params=PARAMETER_SETS[self.param_set])
-        return _diff(self.slice(task), other.slice(task))
+        extra = []
+        if task == "task5" and self.animation.source != other.animation.source:
+            # compare the source's own settings with the defaults of that source; the source is one difference
+            extra = [("animation.source", self.animation.source)]
+            other = dataclasses.replace(other, animation=dataclasses.replace(other.animation,
+                                                                             source=self.animation.source))
+        return sorted(_diff(self.slice(task), other.slice(task)) + extra)
 
     def tag(self, task):
         """The sub-folder of ``task``'s results and figures: ``""`` for the default slice, else the
@@ -344,9 +351,14 @@ class Config:
     def summary(self, task):
         """One short line: the fingerprint and what differs from the defaults."""
         diffs = self.differences(task)
-        changed = ", ".join(f"{k}={_short(v)}" for k, v in diffs) if diffs else "defaults"
-        return (f"config {self.fingerprint(task)[:8]}: {changed} "
-                f"(set {self.param_set}, dt = {self.dt:g} s, {self.method})")
+        head, tail = f"config {self.fingerprint(task)[:8]}: ", f" (set {self.param_set}, dt = {self.dt:g} s)"
+        items = [f"{k}={_short(v)}" for k, v in diffs] or ["defaults"]
+        room = WIDTH - len(head) - len(tail)
+        text = ", ".join(items)
+        while len(text) > room and len(items) > 1:
+            items = items[:-1]
+            text = ", ".join(items) + f", +{len(diffs) - len(items)} more"
+        return head + text[:room] + tail
 
 
 DEFAULT = Config()

@@ -21,8 +21,10 @@ The cache of compiled kernels:
   (default ``cc``, then ``gcc``).
 * One file ``<function>_<key>.so`` per kernel, where the key hashes the
   generated C code, the compiler (resolved path and first line of
-  ``--version``), ``CFLAGS`` and ``casadi.__version__``: a new sweep length,
-  compiler or CasADi gives a new file, never a stale one. Old files are never
+  ``--version``), ``CFLAGS`` and ``casadi.__version__``: a new kernel,
+  compiler or CasADi gives a new file, never a stale one. A ``Sweep`` uses
+  kernels of a few fixed lengths (``CHUNKS``) for sequences of any length, so
+  a function is compiled once, not once per horizon. Old files are never
   deleted; removing the folder is always safe.
 * Concurrency: several processes may compile the same kernel at once. Each
   writes its C source and library under unique temporary names (``.tmp-*``)
@@ -64,7 +66,6 @@ JIT_ENV = "FLEXLINK_JIT"  # set to 0 to evaluate every kernel in CasADi's virtua
 CACHE_ENV = "FLEXLINK_CACHE"  # folder of compiled kernels (default: ~/.cache/flexlink)
 OLD_CACHE_ENV = "FLEXLINK_JIT_CACHE"  # earlier name of CACHE_ENV, still honoured
 CFLAGS = ("-O3", "-shared", "-fPIC")
-JIT_MIN_STEPS = 500  # shorter sweeps run in the virtual machine: compiling would cost more
 COMPILE_TIMEOUT = 600  # s; a hung compiler must not hang the program
 _TMP = ".tmp-"  # prefix of the temporaries in the cache folder
 _STALE_AFTER = 3600  # s; a live temporary is younger than COMPILE_TIMEOUT
@@ -365,15 +366,6 @@ def compiled(fn):
     except _Fallback as reason:
         _print_once("warning", f"{reason}; using CasADi's virtual machine")
         return fn
-
-
-def buffered_sweep(fn, n, accumulate=False):
-    """``fn`` mapped (or, with ``accumulate``, ``mapaccum``-ed) over ``n`` samples.
-
-    Compiled when ``n >= JIT_MIN_STEPS``, and bound to buffers.
-    """
-    swept = fn.mapaccum(n) if accumulate else fn.map(n)
-    return Buffered(compiled(swept) if n >= JIT_MIN_STEPS else swept)
 
 
 # --------------------------------------------------------------------------

@@ -17,6 +17,7 @@ import cli
 import console
 import pipeline
 import plotting
+from errors import InputError
 
 FLAGS = cli.COMMON + cli.NOMINAL + [
     cli.Flag("--source", "animation.source", str, "closed loop to replay: task3 (TV-LQR) or task4 (MPC)"),
@@ -34,6 +35,11 @@ CONTROLLERS = {"task3": "TV-LQR", "task4": "MPC"}
 def run(config, out, log=print):
     """Animate the source closed loop; returns ``(animation.Rendered, files)``."""
     s = config.animation
+    if s.skip is not None:
+        try:
+            animation.check_skip(s.skip, config.dt, s.fps)
+        except InputError as err:
+            raise InputError(f"--skip: {err}") from None
     data = pipeline.ensure_tracking(config, s.source, out.results, log)
     t, dt = data["t"], float(data["dt"])
     transition = config.task2.transition

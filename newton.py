@@ -348,6 +348,11 @@ def _direction(ws, x, u, reg, hist):
     return K, sigma, du, dJ, min_huu
 
 
+def armijo_accepts(decrease, gamma, dJ, J, c):
+    """The Armijo test ``J(gamma) - J <= c gamma dJ``, relaxed by ``ROUNDING_SLACK |J|`` for rounding."""
+    return decrease <= c * gamma * dJ + ROUNDING_SLACK * abs(J)
+
+
 def _line_search(ws, armijo, x, u, J, K, sigma, dJ):
     """Armijo backtracking. Returns ``(accepted gamma or None, trials (n, 2), x_new, u_new, J_new)``."""
     gamma = armijo.gamma0
@@ -355,7 +360,7 @@ def _line_search(ws, armijo, x, u, J, K, sigma, dJ):
     for _ in range(armijo.max_backtracks + 1):
         x_new, u_new, J_new, decrease = ws.rollout(x, u, K, sigma, gamma)
         trials.append((gamma, J + decrease))
-        if decrease <= armijo.c * gamma * dJ + ROUNDING_SLACK * abs(J):
+        if armijo_accepts(decrease, gamma, dJ, J, armijo.c):
             return gamma, np.array(trials), x_new, u_new, J_new
         gamma *= armijo.beta
     return None, np.array(trials), None, None, None
@@ -415,17 +420,17 @@ def solve(model, cost, x0, u_init, tol=1e-6, max_iter=20, hessian="gauss-newton"
             status, message = "diverged", f"no finite descent direction at iteration {k} (min R + B'PB = {min_huu:.3e})"
             break
         if norm <= tol:
-            status, message = "converged", f"||du|| = {norm:.3e} <= tol = {tol:.1e} after {k} iterations"
+            status, message = "converged", f"||du|| {norm:.2e} <= tol {tol:.1e} after {k} iterations"
             break
         if k == max_iter:
-            status, message = "max_iter", f"||du|| = {norm:.3e} > tol = {tol:.1e} after {k} iterations"
+            status, message = "max_iter", f"||du|| {norm:.2e} > tol {tol:.1e} after {k} iterations"
             break
         gamma, trials, x_new, u_new, J_new = _line_search(ws, armijo, x, u, J, K, sigma, dJ)
         hist["trials"].append(trials)
         if log is not None:
-            step = "no step" if gamma is None else f"gamma = {gamma:.4f}"
-            log(f"iteration {k:2d}: J = {J:.10e}, ||du|| = {norm:.3e}, dJ = {dJ:.3e}, {step} "
-                f"({len(trials)} trial{'s' if len(trials) > 1 else ''}), t = {time.perf_counter() - t_start:.3f} s")
+            step = "no step" if gamma is None else f"gamma {gamma:.4f}"
+            log(f"iteration {k:2d}: J = {J:.10e}  ||du|| {norm:.2e}  dJ {dJ:.2e}  {step} "
+                f"({len(trials)} trial{'s' if len(trials) > 1 else ''})  {time.perf_counter() - t_start:.3f} s")
         if gamma is None:
             status = "line_search_failed"
             message = f"Armijo found no step in {len(trials)} trials at iteration {k} (dJ = {dJ:.3e})"
@@ -443,7 +448,7 @@ def solve(model, cost, x0, u_init, tol=1e-6, max_iter=20, hessian="gauss-newton"
         solve_time_s=time.perf_counter() - t_start, setup_time_s=ws.setup_time_s, hessian=hessian,
     )
     if log is not None:
-        log(f"iteration {k:2d}: J = {result.cost:.10e}, {status}: {message}")
+        log(f"iteration {k:2d}: J = {result.cost:.10e}  {status}: {message}")
     return result
 
 

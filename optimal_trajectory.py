@@ -97,7 +97,7 @@ def draw(run, config, writer):
 
 
 def summary_line(run):
-    """``Task 2, T = 30.5 s: converged after 13 iterations, ||du|| = ..., J = ..., 0.04 s``."""
+    """``Task 2, T = 30.5 s: converged, 13 iterations, ||du|| = ..., J = ..., 0.04 s`` (the solve's time)."""
     r = run.result
-    return (f"{run.title}: {r.status} after {r.iterations} iterations, ||du|| = {r.descent_norm_history[-1]:.2e}, "
-            f"J = {r.cost:.10g}, solve {r.solve_time_s:.3f} s (+ {r.setup_time_s:.2f} s kernels)")
+    return (f"{run.title}: {r.status}, {r.iterations} iterations, ||du|| = {r.descent_norm_history[-1]:.1e}, "
+            f"J = {r.cost:.10g}, {r.solve_time_s:.3f} s")

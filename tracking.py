@@ -266,8 +266,8 @@ class Metrics(NamedTuple):
         if self.status == "diverged":
             return (f"DIVERGED at t = {self.diverged_at_s:.3f} s (max |e| = {self.max_error:.4g} before it)")
         settling = "not settled" if math.isnan(self.settling_time) else f"{self.settling_time:.2f} s"
-        text = (f"max |e| = {self.max_error:.4g}, final |e| = {self.final_error:.2e}, "
-                f"last-window |e| = {self.last_window_error:.2e}, settling (2 %) {settling}")
+        text = (f"max |e| {self.max_error:.4g}, final {self.final_error:.1e}, "
+                f"last 5 s {self.last_window_error:.1e}, settling {settling}")
         if not math.isnan(self.bound_violation):
             text += f", {bounds_name} {self.bound_violation:.3g} N m"
         return text

@@ -1,28 +1,33 @@
-"""Shared fixtures and helpers: a short nominal trajectory, command-line runs."""
+"""Shared fixtures and helpers: short configurations and nominals, command-line runs."""
 
 import pytest
 
 import cli
-
-import optimal_trajectory
-import tracking
+import config
+import pipeline
 
 T_SHORT = 10.0  # 2000 samples; the transition keeps the report's fractions of the horizon
 
 
+def short_config(*settings, T=T_SHORT):
+    """The default configuration with Task 2 on ``T`` seconds and ``settings`` ``(path, value)`` applied."""
+    return config.build([("task2.T", T, "test")] + [(path, value, "test") for path, value in settings])
+
+
 @pytest.fixture(scope="session")
 def short_results(tmp_path_factory):
-    """A results folder holding Task 2's optimum for T_SHORT (Set 1)."""
+    """A results root holding Task 2's optimum for T_SHORT (Set 1)."""
     folder = tmp_path_factory.mktemp("results")
-    optimal_trajectory.nominal(folder, 1, 0.005, T_SHORT, log=lambda line: None)
+    pipeline.ensure_nominal(short_config(), folder, log=lambda line: None)
     return folder
 
 
 @pytest.fixture(scope="session")
 def short_nominal(short_results):
-    data, recomputed = optimal_trajectory.nominal(short_results, 1, 0.005, T_SHORT)
-    assert not recomputed
-    return tracking.Nominal.from_results(data)
+    lines = []
+    nominal = pipeline.ensure_nominal(short_config(), short_results, log=lines.append)
+    assert lines == []  # read back, not recomputed
+    return nominal
 
 
 def cli_error(main, args, capsys):

@@ -13,6 +13,8 @@ import pytest
 from PIL import Image, ImageSequence
 
 import animation
+import errors
+import plotting
 from dynamics import PARAMETER_SETS
 
 PARAMS = PARAMETER_SETS[1]
@@ -256,7 +258,7 @@ def test_stills_in_every_format_with_their_headers(default_gif):
         for path in paths:
             assert path.read_bytes().startswith(headers[path.suffix[1:]]), path
     with Image.open(r.stills["start"]) as im:
-        assert im.size == (550, 550)  # 5 x 5 in at plotting.DPI = 110
+        assert im.size == (5 * plotting.DPI,) * 2  # 5 x 5 in at plotting.DPI, the default still_dpi
 
 
 def test_still_dpi_and_bad_formats(tmp_path):
@@ -266,7 +268,7 @@ def test_still_dpi_and_bad_formats(tmp_path):
     for formats in [("jpg",), (), "gif"]:
         with pytest.raises(ValueError, match="formats must be one or more of png, pdf, svg"):
             render(tmp_path, skip=100, stills={"a": 0.0}, formats=formats)
-    with pytest.raises(ValueError, match="size must be"):
+    with pytest.raises(errors.InputError, match="size must be"):  # a ValueError too
         render(tmp_path, size=(5, 0))
 
 

@@ -7,6 +7,7 @@ import pytest
 
 import dynamics
 import equilibrium
+from errors import InputError, NumericalError
 from dynamics import PARAMETER_SETS
 
 SETS = sorted(PARAMETER_SETS)
@@ -63,16 +64,17 @@ def test_equilibrium_at_any_angle_is_a_fixed_point(theta1_deg):
 
 
 def test_a_pair_that_is_no_equilibrium_is_an_error():
-    with pytest.raises(ValueError, match=r"is no equilibrium: G2 = "):
+    with pytest.raises(InputError, match=r"is no equilibrium: G2 = "):
         equilibrium.equilibrium_at(math.radians(30), theta2=-math.radians(30))
     x_eq, u_eq = equilibrium.equilibrium_at(math.pi / 2, theta2=-math.pi / 2)
     assert u_eq == pytest.approx(14.715)
 
 
 def test_root_finding_stops_at_its_iteration_cap():
-    with pytest.raises(ValueError, match="did not converge in 1 iterations"):
+    with pytest.raises(NumericalError, match="did not converge in 1 iterations") as err:
         equilibrium.static_equilibrium(0.0, (math.radians(45), 0.0), max_iter=1)
-    with pytest.raises(ValueError, match="Newton on G2 did not converge in 2 iterations"):
+    assert err.value.status == "not_converged"
+    with pytest.raises(NumericalError, match="Newton on G2 did not converge in 2 iterations"):
         equilibrium.equilibrium_at(math.radians(30), max_iter=2, tol=1e-300)
 
 

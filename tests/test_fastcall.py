@@ -17,7 +17,7 @@ import pytest
 import fastcall
 
 ROOT = pathlib.Path(fastcall.__file__).resolve().parent
-N = fastcall.JIT_MIN_STEPS + 100
+N = 600  # samples of the test sweeps
 SYSTEM_CC = shutil.which("cc") or shutil.which("gcc")
 needs_cc = pytest.mark.skipif(SYSTEM_CC is None, reason="no C compiler")
 
@@ -118,15 +118,15 @@ def test_compiled_sweep_equals_virtual_machine(cache, monkeypatch, capsys, accum
     u = rng.uniform(0.5, 1.5, N)
     args = (x[0], u) if accumulate else (x, u)
 
-    fast = fastcall.buffered_sweep(kernel(), N, accumulate)
+    fast = swept(kernel(), N, accumulate)
     assert fast.fn.class_name() == "External"
     monkeypatch.setenv("FLEXLINK_JIT", "0")
-    slow = fastcall.buffered_sweep(kernel(), N, accumulate)
+    slow = swept(kernel(), N, accumulate)
     assert slow.fn.class_name() != "External"
 
     np.testing.assert_allclose(fast(*args)[0], slow(*args)[0], rtol=0, atol=1e-12)
     assert capsys.readouterr().err == (
-        f"fastcall: compiling kernels to C into {cache} (once per kernel size; "
+        f"fastcall: compiling kernels to C into {cache} (once per kernel; "
         "FLEXLINK_JIT=0 turns this off)\n")
 
 
@@ -280,7 +280,7 @@ def test_broken_compiler_falls_back_with_one_line(cache, tmp_path, monkeypatch, 
     monkeypatch.setenv("CC", str(partial_cc(tmp_path)) if compiler == "partial" else compiler)
     u = np.linspace(0.5, 1.5, N)
     for accumulate in (True, False):  # the second failure stays silent
-        sweep = fastcall.buffered_sweep(kernel(), N, accumulate)
+        sweep = swept(kernel(), N, accumulate)
         assert sweep.fn.class_name() != "External"
         expected = (kernel().mapaccum(N)(0.3, u) if accumulate else kernel().map(N)(0.3, u))
         assert sweep(0.3, u)[0].tolist() == np.array(expected).ravel().tolist()
@@ -317,3 +317,30 @@ def test_cache_location(monkeypatch, tmp_path):
     assert fastcall.cache_folder() == tmp_path / "old"
     monkeypatch.setenv("FLEXLINK_CACHE", str(tmp_path / "new"))
     assert fastcall.cache_folder() == tmp_path / "new"
+
+
+def swept(fn, n, accumulate):
+    """``fn`` mapped (or mapaccum-ed) over ``n`` samples, compiled when possible, bound to buffers."""
+    return fastcall.Buffered(fastcall.compiled(fn.mapaccum(n) if accumulate else fn.map(n)))
+
+
+@pytest.mark.parametrize("n", [1, 63, 64, 65, 700, 2500])
+def test_sweep_of_any_length_equals_one_exact_map(n, cache):
+    x, c, w = ca.SX.sym("x"), ca.SX.sym("c"), ca.SX.sym("w", 2)
+    stage = ca.Function("stage", [x, c, w], [ca.sin(x) * c + w[0], x * w[1] + c])
+    rng = np.random.default_rng(n)
+    cs = rng.uniform(-1, 1, n)
+    w0 = np.array([0.3, -0.7])
+    acc = fastcall.Sweep(stage, accumulate=True, constant=(2,))
+    acc.set_constant(2, w0)
+    carries, out = acc(0.25, cs)
+    ref_c, ref_o = stage.mapaccum(n)(0.25, cs, ca.repmat(w0, 1, n))
+    np.testing.assert_allclose(carries[:, 0], np.array(ref_c).ravel(), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(out[:, 0], np.array(ref_o).ravel(), rtol=0, atol=1e-13)
+    final, out2 = acc(0.25, cs, carries=False)
+    assert final[0] == carries[-1, 0] and np.array_equal(out2, out)
+    plain = fastcall.Sweep(stage, accumulate=False)
+    a, b = plain(cs, cs, np.tile(w0, (n, 1)))
+    ref_a, ref_b = stage.map(n)(cs, cs, ca.repmat(w0, 1, n))
+    np.testing.assert_allclose(a[:, 0], np.array(ref_a).ravel(), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(b[:, 0], np.array(ref_b).ravel(), rtol=0, atol=1e-13)

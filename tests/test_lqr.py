@@ -5,6 +5,9 @@ import pytest
 
 import dynamics
 import equilibrium
+import scipy.linalg
+
+from errors import NumericalError
 from ltv_solver_LQR import dare, lqr_rollout, solve_lqr
 
 
@@ -131,8 +134,9 @@ def test_tvlqr_gain_converges_to_dare_of_the_arm():
 def test_ill_posed_and_malformed_problems_are_rejected():
     T = 3
     A, B = np.tile(np.eye(2), (T, 1, 1)), np.ones((T, 2, 1))
-    with pytest.raises(ValueError, match="LQR not well posed"):
+    with pytest.raises(NumericalError, match="LQR not well posed") as err:
         solve_lqr(A, B, np.eye(2), [[-10.0]], np.zeros((2, 2)))
+    assert err.value.status == "not_well_posed"
     with pytest.raises(ValueError, match=r"Q must have shape \(2, 2\) or \(3, 2, 2\), got \(3, 3\)"):
         solve_lqr(A, B, np.eye(3), [[1.0]], np.eye(2))
     with pytest.raises(ValueError, match=r"B must have shape \(3, 2, m\)"):
@@ -141,3 +145,33 @@ def test_ill_posed_and_malformed_problems_are_rejected():
         solve_lqr(A, B, np.eye(2), [[1.0]], np.eye(2), q=np.full((T, 2), np.nan))
     with pytest.raises(ValueError, match=r"x0 must have shape \(2,\)"):
         lqr_rollout(solve_lqr(A, B, np.eye(2), [[1.0]], np.eye(2)), A, B, np.zeros(3))
+
+
+@pytest.mark.parametrize("param_set", [1, 2, 3])
+@pytest.mark.parametrize("weights", [((100.0, 100.0, 1.0, 1.0), 1.0), ((200.0, 200.0, 1.0, 1.0), 0.1)])
+def test_dare_matches_scipy_at_the_final_equilibrium(param_set, weights):
+    p = dynamics.PARAMETER_SETS[param_set]
+    _, (x_eq2, u_eq2) = equilibrium.equilibria(p)
+    A, B = dynamics.jacobians(x_eq2, u_eq2, p)
+    Q, R = np.diag(weights[0]), np.array([[weights[1]]])
+    P, K = dare(A, B, Q, R)
+    P_ref = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    np.testing.assert_allclose(P, P_ref, rtol=1e-8, atol=1e-8 * np.abs(P_ref).max())
+    K_ref = -np.linalg.solve(R + B.T @ P_ref @ B, B.T @ P_ref @ A)
+    np.testing.assert_allclose(K, K_ref, rtol=1e-7, atol=1e-9 * np.abs(K_ref).max())
+    assert np.abs(np.linalg.eigvals(A + B @ K)).max() < 1  # stabilizing
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_dare_matches_scipy_on_random_stabilizable_pairs(seed):
+    rng = np.random.default_rng(seed)
+    n, m = rng.integers(2, 6), rng.integers(1, 3)
+    A = rng.normal(size=(n, n))  # often unstable
+    B = rng.normal(size=(n, m))  # a random B makes (A, B) controllable almost surely
+    L = rng.normal(size=(n, n))
+    Q = L @ L.T + 0.1 * np.eye(n)
+    M = rng.normal(size=(m, m))
+    R = M @ M.T + 0.1 * np.eye(m)
+    P, _ = dare(A, B, Q, R)
+    P_ref = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    np.testing.assert_allclose(P, P_ref, rtol=1e-7, atol=1e-9 * np.abs(P_ref).max())

@@ -15,10 +15,10 @@ import pytest
 from PIL import Image, ImageSequence
 
 import animation
-import main_task3
 import main_task5
+import pipeline
+from conftest import cli_error, short_config
 from dynamics import PARAMETER_SETS
-from conftest import cli_error
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 T, DT = 3.05, 0.005
@@ -29,8 +29,13 @@ N = round(T / DT)  # 610 samples
 def results(tmp_path_factory):
     """A results folder holding Task 2 and Task 3 for the short horizon, computed once."""
     folder = tmp_path_factory.mktemp("results")
-    main_task3.load_or_run(folder, 1, DT, T, log=lambda line: None)
+    pipeline.ensure_tracking(short_config(T=T), "task3", folder, log=lambda line: None)
     return folder
+
+
+def gif_folder(root, *settings):
+    """Where main_task5 writes for the short horizon and ``settings``."""
+    return short_config(*settings, T=T).folder(root, "task5", "Task5")
 
 
 def gif_timing(path):
@@ -48,7 +53,7 @@ def test_smoke_main_task5_default_fps_plays_in_real_time(results, tmp_path, caps
     skip = 12  # 0.06 s of simulation per frame
     assert main_task5.main(["--T", str(T), "--skip", str(skip), "--results", str(results),
                             "--out", str(tmp_path)]) == 0
-    folder = tmp_path / "Task5"
+    folder = gif_folder(tmp_path, ("animation.skip", skip))
     size, durations = gif_timing(folder / "task5_animation.gif")
     assert size == (400, 400)  # 5 x 5 in at 80 dpi
     assert len(durations) == len(shown_samples(N, skip)) == 52
@@ -58,26 +63,29 @@ def test_smoke_main_task5_default_fps_plays_in_real_time(results, tmp_path, caps
         assert (folder / f"{name}.png").stat().st_size > 10_000, name
     out = capsys.readouterr().out
     assert "52 frames of 60 ms" in out and "plays 3.12 s for 3.05 s simulated (+2.3 %)" in out
+    assert "recomputing" not in out  # Task 3's closed loop came from its result file
 
 
 def test_explicit_fps_sets_the_nearest_whole_centisecond(results, tmp_path):
     fps, skip = 15, 60
     assert main_task5.main(["--T", str(T), "--skip", str(skip), "--fps", str(fps), "--results", str(results),
                             "--out", str(tmp_path)]) == 0
-    _, durations = gif_timing(tmp_path / "Task5" / "task5_animation.gif")
+    _, durations = gif_timing(gif_folder(tmp_path, ("animation.skip", skip), ("animation.fps", 15.0))
+                              / "task5_animation.gif")
     assert len(durations) == len(shown_samples(N, skip)) == 12
     # 1/15 s = 6.67 cs is stored as 7 cs; PillowWriter's own int(1000 / fps) would give 66 ms, i.e. 6 cs
     assert set(durations) == {70}
 
 
-def test_smoke_main_task5_replays_task4_when_it_exists(tmp_path):
-    spec = importlib.util.find_spec("main_task4")
-    if spec is None or not hasattr(importlib.import_module("main_task4"), "load_or_run"):
-        pytest.skip("main_task4.load_or_run does not exist yet")
-    assert main_task5.main(["--source", "task4", "--T", str(T), "--skip", "60", "--results", str(tmp_path / "res"),
-                            "--out", str(tmp_path / "img")]) == 0
-    _, durations = gif_timing(tmp_path / "img" / "Task5" / "task5_animation.gif")
+def test_smoke_main_task5_replays_task4_with_a_torque_bar(tmp_path, capsys):
+    assert main_task5.main(["--source", "task4", "--T", str(T), "--skip", "60", "--torque-bar",
+                            "--results", str(tmp_path / "res"), "--out", str(tmp_path / "img")]) == 0
+    folder = gif_folder(tmp_path / "img", ("animation.source", "task4"), ("animation.skip", 60),
+                        ("animation.torque_bar", True))
+    _, durations = gif_timing(folder / "task5_animation.gif")
     assert len(durations) == len(shown_samples(N, 60)) and set(durations) == {300}
+    out = capsys.readouterr().out
+    assert "recomputing Task 2's optimum" in out and "recomputing Task 4's closed loop" in out
 
 
 @pytest.mark.parametrize("N_, skip, expected", [(10, 3, [0, 3, 6, 9]), (10, 4, [0, 4, 8, 9]), (5, 10, [0, 4]),
@@ -174,26 +182,27 @@ def test_arm_scene_places_links_and_joints_by_forward_kinematics():
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["--skip", "0"], "argument --skip: --skip must be at least 1, got '0'"),
-        (["--fps", "-1"], "argument --fps: --fps must be positive, got '-1'"),
-        (["--fps", "500"], "argument --fps: --fps must be at most 100 (GIF delays are whole 1/100 s), got '500'"),
-        (["--source", "task9"], "argument --source: invalid choice: 'task9'"),
-        (["--dpi", "x"], "argument --dpi: --dpi must be an integer, got 'x'"),
-        (["--set", "4"], "argument --set: invalid choice: 4"),
-        (["--T", "0.001"], "error: T must hold at least two samples of dt = 0.005, got T = 0.001"),
+        (["--skip", "0"], "--skip: animation.skip must be at least 1, got 0"),
+        (["--fps", "-1"], "--fps: animation.fps must be > 0, got -1.0"),
+        (["--fps", "500"], "--fps: animation.fps must be <= 100, got 500.0"),
+        (["--source", "task9"], "--source: animation.source must be one of task3, task4, got 'task9'"),
+        (["--gif-dpi", "x"], "argument --gif-dpi: --gif-dpi must be an integer, got 'x'"),
+        (["--size", "1,2,3"], "argument --size: --size must be 2 finite numbers a,b, got '1,2,3'"),
+        (["--set", "4"], "--set: set must be one of 1, 2, 3, got 4"),
+        (["--T", "0.001"], "--T: T must hold at least two samples of dt = 0.005 s, got T = 0.001"),
         (["--T", "0.05", "--skip", "1"],
-         "error: skip = 1 gives frames of 0.005 s, shorter than the 0.01 s a GIF can show; choose skip >= 2 or an fps"),
+         "--skip: skip = 1 gives frames of 0.005 s, shorter than the 0.01 s a GIF can show; choose skip >= 2 or an fps"),
     ],
 )
 def test_command_line_mistakes_print_one_line_and_exit_2(args, message, tmp_path, capsys):
     status, lines = cli_error(main_task5.main, [*args, "--results", str(tmp_path), "--out", str(tmp_path)], capsys)
     assert status == 2
     assert len(lines) == 1 and message in lines[0], lines
+    assert not any(tmp_path.iterdir())  # nothing was computed or written
 
 
 def test_command_line_mistake_from_the_shell_has_no_traceback(tmp_path):
     proc = subprocess.run([sys.executable, "main_task5.py", "--skip", "0", "--results", str(tmp_path)],
                           capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines() == [
-        "main_task5.py: error: argument --skip: --skip must be at least 1, got '0'"]
+    assert proc.stderr.strip().splitlines() == ["main_task5.py: error: --skip: animation.skip must be at least 1, got 0"]

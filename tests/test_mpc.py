@@ -8,7 +8,9 @@ import dynamics
 import tracking
 from equilibrium import equilibria
 from ltv_solver_LQR import dare, solve_lqr
-from solver_MPC import STATUS_OK, STATUS_SOLVER, LTVMPC, condense, solve_condensed_qp
+import scipy.linalg
+
+from solver_MPC import PATH_QP, PATH_UNCONSTRAINED, STATUS_OK, STATUS_SOLVER, LTVMPC, condense, solve_condensed_qp
 
 Q = np.diag([200.0, 200.0, 1.0, 1.0])
 R = 0.1
@@ -45,11 +47,27 @@ def test_unconstrained_first_correction_equals_finite_horizon_lqr(t, terminal):
     dx = np.array([0.3, -0.2, 0.5, 0.1])
     Aw, Bw = padded(A, B, A_pad, B_pad, t)
     K0 = solve_lqr(Aw, Bw, Q, [[R]], QT).K[0]
-    dU, status = mpc.solve(t, dx)
-    assert status == STATUS_OK
+    dU, status, path = mpc.solve(t, dx)
+    assert status == STATUS_OK and path == PATH_UNCONSTRAINED
     assert dU[0] == pytest.approx((K0 @ dx)[0], abs=1e-8)
     u, status = mpc(t, dx)
     assert u == pytest.approx(u_nom[t] + (K0 @ dx)[0], abs=1e-8)
+    qp, status = mpc.solve_qp(t, dx)  # the QP solver agrees with the unconstrained minimizer
+    assert status == STATUS_OK
+    np.testing.assert_allclose(qp, dU, atol=1e-9)
+
+
+@pytest.mark.parametrize("t", [0, 20, 35, 59])
+def test_cost_to_go_terminal_makes_the_first_move_the_tvlqr_with_the_same_weights(t):
+    A, B, u_nom, A_pad, B_pad, u_pad = random_ltv()
+    mpc = make_mpc(A, B, u_nom, A_pad, B_pad, u_pad)  # terminal="cost-to-go" is the default
+    assert mpc.terminal == "cost-to-go"
+    P_end = scipy.linalg.solve_discrete_are(A_pad, B_pad, Q, [[R]])  # independent of the project's dare
+    K = solve_lqr(A, B, Q, [[R]], P_end).K  # TV-LQR over the whole trajectory, cost-to-go P_end at its end
+    np.testing.assert_allclose(mpc.first_gain(t), K[t, 0], rtol=1e-10, atol=1e-10 * np.abs(K[t]).max())
+    dx = np.array([0.3, -0.2, 0.5, 0.1])
+    u, status = mpc(t, dx)
+    assert status == STATUS_OK and u == pytest.approx(u_nom[t] + K[t, 0] @ dx, abs=1e-10)
 
 
 def test_condensed_cost_equals_the_simulated_cost():
@@ -96,10 +114,10 @@ def stagewise_qp(Aw, Bw, dx0, lb, ub, QT):
 def test_active_bounds_are_respected_and_match_second_solvers(t):
     A, B, u_nom, A_pad, B_pad, u_pad = random_ltv()
     u_min, u_max = 0.5, 4.0
-    mpc = make_mpc(A, B, u_nom, A_pad, B_pad, u_pad, u_min=u_min, u_max=u_max)
+    mpc = make_mpc(A, B, u_nom, A_pad, B_pad, u_pad, u_min=u_min, u_max=u_max, terminal="Q")
     dx = np.array([3.0, -2.0, 4.0, 1.0])
-    dU, status = mpc.solve(t, dx)
-    assert status == STATUS_OK
+    dU, status, path = mpc.solve(t, dx)
+    assert status == STATUS_OK and path == PATH_QP
     lb, ub = mpc.qp.lb[t], mpc.qp.ub[t]
     active = (dU <= lb + 1e-9) | (dU >= ub - 1e-9)
     assert active.sum() >= 3, "the test needs active bounds"
@@ -129,16 +147,45 @@ def test_solver_failure_falls_back_to_clipped_tvlqr():
 
 def test_mpc_closed_loop_converges_within_bounds(short_nominal):
     nom = short_nominal
-    _, (x_eq2, u_eq2) = equilibria(nom.params)
-    A_pad, B_pad = dynamics.jacobians(x_eq2, u_eq2, nom.params)
-    K = tracking.task3_gains(nom)
-    mpc = LTVMPC(nom.A, nom.B, nom.u, Q, R, H, -1.5, 15.0, A_pad, B_pad, u_eq2, K, terminal="dare")
-    delta = np.array([0.3, 0.2, 0.3, 0.2])
-    closed = tracking.simulate_controller(nom, mpc, delta)
+    lin = tracking.linearize(nom)
+    K = tracking.tvlqr(lin, Q, [[R]], Q).K
+    mpc = LTVMPC(lin.A, lin.B, nom.u, Q, R, H, -1.5, 15.0, lin.A_end, lin.B_end, lin.u_end, K)
+    closed = tracking.simulate(nom, mpc, nom.x[0] + np.array([0.3, 0.2, 0.3, 0.2]))
     m = tracking.metrics(nom, closed, -1.5, 15.0)
-    assert m.bound_violation == 0.0 and mpc.fallbacks == 0
+    assert m.bound_violation == 0.0 and mpc.fallbacks == 0 and m.status != "diverged"
     assert m.final_error < 0.05 * m.max_error
     assert np.all(closed.status == 0) and np.all(closed.step_time_s > 0)
+    assert mpc.steps_unconstrained + mpc.steps_qp == nom.steps and mpc.steps_qp > 0
+
+
+def test_fast_path_gives_the_qp_solvers_torques_on_every_step(short_nominal):
+    nom = short_nominal
+    lin = tracking.linearize(nom)
+    K = tracking.tvlqr(lin, Q, [[R]], Q).K
+    mpc = LTVMPC(lin.A, lin.B, nom.u, Q, R, H, -1.5, 15.0, lin.A_end, lin.B_end, lin.u_end, K)
+    closed = tracking.simulate(nom, mpc, nom.x[0] + np.array([0.3, 0.2, 0.3, 0.2]))
+    dx = closed.x[:-1] - nom.x[:-1]
+    for t in range(0, nom.steps, 7):  # the QP solver on the same errors, whichever path the loop took
+        dU, status = mpc.solve_qp(t, dx[t])
+        assert status == STATUS_OK
+        u_qp = min(max(nom.u[t] + dU[0], -1.5), 15.0)
+        assert closed.u[t] == pytest.approx(u_qp, abs=1e-12), f"step {t}"
+
+
+def test_batch_of_loops_equals_the_loops_one_by_one(short_nominal):
+    nom = short_nominal
+    lin = tracking.linearize(nom)
+    K = tracking.tvlqr(lin, Q, [[R]], Q).K
+    mpc = LTVMPC(lin.A, lin.B, nom.u, Q, R, H, -1.5, 15.0, lin.A_end, lin.B_end, lin.u_end, K)
+    deltas = tracking.trial_perturbations(5, seed=3)
+    batch = tracking.simulate(nom, mpc, nom.x[0] + deltas)
+    qp_batch = mpc.steps_qp
+    mpc.reset()
+    for i, d in enumerate(deltas):
+        one = tracking.simulate(nom, mpc, nom.x[0] + d)
+        np.testing.assert_allclose(batch.x[i], one.x, atol=1e-12)
+        np.testing.assert_allclose(batch.u[i], one.u, atol=1e-12)
+    assert mpc.steps_qp == qp_batch > 0
 
 
 @pytest.mark.parametrize(
@@ -146,7 +193,7 @@ def test_mpc_closed_loop_converges_within_bounds(short_nominal):
     [
         (dict(horizon=0), "horizon must be an integer >= 1, got 0"),
         (dict(u_min=2.0, u_max=1.0), "u_min must be below u_max"),
-        (dict(terminal="P"), "terminal must be 'Q' or 'dare', got 'P'"),
+        (dict(terminal="P"), "terminal must be one of cost-to-go, Q, dare, got 'P'"),
         (dict(solver="gurobi"), "solver must be one of"),
         (dict(R=0.0), "R must be positive, got 0.0"),
     ],
@@ -158,3 +205,36 @@ def test_invalid_mpc_arguments_are_rejected(kwargs, message):
     args.update(kwargs)
     with pytest.raises(ValueError, match=message):
         LTVMPC(**args)
+
+
+@pytest.fixture(scope="module")
+def full_results(tmp_path_factory):
+    return tmp_path_factory.mktemp("full")
+
+
+@pytest.mark.parametrize("param_set", [1, 2, 3])
+def test_cost_to_go_mpc_holds_the_bounds_and_matches_the_unconstrained_tvlqr(param_set, full_results):
+    import config
+    import pipeline
+
+    cfg = config.build([("set", param_set, "test")])
+    nominal = pipeline.ensure_nominal(cfg, full_results, log=lambda line: None)
+    run = tracking.run_task4(cfg, nominal)
+    m, m_lqr = run.metrics, run.comparison_metrics
+    assert m.status != "diverged" and m.bound_violation == 0.0 and run.mpc.fallbacks == 0
+    assert m.last_window_error <= 1.2 * m_lqr.last_window_error
+    assert m.max_error <= 1.05 * m_lqr.max_error
+    if param_set == 1:
+        assert m.last_window_error < 1e-5 and m.status == "settled"
+        assert m.settling_time == pytest.approx(m_lqr.settling_time, rel=0.1)
+        assert m_lqr.bound_violation > 1.0  # the unconstrained TV-LQR would leave the bounds
+
+
+def test_report_terminal_weight_q_leaves_the_set_1_mpc_slow(full_results):
+    import config
+    import pipeline
+
+    cfg = config.build([("mpc.terminal", "Q", "test")])
+    nominal = pipeline.ensure_nominal(cfg, full_results, log=lambda line: None)
+    run = tracking.run_task4(cfg, nominal)
+    assert run.metrics.status == "not_settled" and run.metrics.last_window_error > 1e-3

@@ -1,30 +1,52 @@
-"""The whole pipeline in its fast mode (short horizons, a small GIF)."""
+"""The whole pipeline in its fast mode (short horizons, a small GIF), and its FAIL rows."""
 
 import re
 
 import numpy as np
 
+import config
+import pipeline
 import results_io
 import run_all
+
+FAST = config.build([(path, value, "--fast") for path, value, _ in run_all.FAST])
+
+
+def summary_rows(text):
+    table = text[text.index("case  "):]
+    return {line.split("  ")[0].strip(): line for line in table.splitlines()[1:] if line.startswith("Task ")}
 
 
 def test_fast_pipeline_runs_every_task_and_summarizes(tmp_path, capsys):
     out, res = tmp_path / "img", tmp_path / "res"
     assert run_all.main(["--fast", "--out", str(out), "--results", str(res)]) == 0
     text = capsys.readouterr().out
-    table = text[text.index("task  status"):]
-    rows = {line.split()[0]: line for line in table.splitlines()[1:] if re.match(r"^[0-5] ", line)}
-    assert sorted(rows) == ["0", "1", "2", "3", "4", "5"]
-    assert all(line.split()[1] == "ok" for line in rows.values()), table
-    assert "u_eq2 = 14.715 N m" in rows["0"]
-    assert "MPC median step" in rows["4"] and "fallbacks 0" in rows["4"]
-    assert re.search(r"GIF [0-9.]+ MB, \d+ frames", rows["5"])
-    assert re.search(r"total [0-9.]+ s", table)
+    rows = summary_rows(text)
+    assert sorted(rows) == ["Task 0, equilibria", "Task 1, T = 4 s", "Task 1, T = 6 s", "Task 2, T = 10 s",
+                            "Task 3, TV-LQR", "Task 4, MPC (cost-to-go)", "Task 5, animation"]
+    assert all(re.search(r"  (ok|not settled) ", line) for line in rows.values()), rows
+    assert "u_eq2 = 14.715 N m" in rows["Task 0, equilibria"]
+    assert "QP steps" in rows["Task 4, MPC (cost-to-go)"] and "fallbacks 0" in rows["Task 4, MPC (cost-to-go)"]
+    assert re.search(r"GIF [0-9.]+ MB, \d+ frames", rows["Task 5, animation"])
+    assert re.search(r"total [0-9.]+ s", text)
     # each task reused the one before: Tasks 3 and 4 track Task 2's optimum, Task 5 replays Task 3
-    task2, _ = results_io.load(res / "task2.npz", results_io.TRAJECTORY_KEYS)
-    task3, _ = results_io.load(res / "task3.npz", results_io.TRACKING_KEYS)
-    task4, _ = results_io.load(res / "task4.npz", results_io.MPC_KEYS)
-    np.testing.assert_array_equal(task3["x_opt"], task2["x"])
-    np.testing.assert_array_equal(task4["x_opt"], task2["x"])
-    assert "rerunning" not in text and text.count("recomputing") == 0
-    assert (out / "Task5" / "task5_animation.gif").exists() and (out / "Task1_10s" / "cost.png").exists()
+    task2 = np.load(pipeline.result_path(FAST, "task2", res))
+    for task, kind in (("task3", "tracking"), ("task4", "mpc")):
+        data, reason = results_io.read(pipeline.result_path(FAST, task, res), kind, FAST.slice(task),
+                                       results_io.content_fingerprint(task2))
+        assert reason is None, reason
+        np.testing.assert_array_equal(data["x_opt"], task2["x"])
+    assert "recomputing" not in text
+    assert (FAST.folder(out, "task5", "Task5") / "task5_animation.gif").exists()
+    assert (FAST.folder(out, "task1_compare", "Task1_10s") / "cost.png").exists()
+
+
+def test_a_failing_task_gets_a_fail_row_and_the_others_still_run(tmp_path, capsys):
+    toml = tmp_path / "bad.toml"
+    toml.write_text("[mpc]\nu_min = 20.0\n")  # above the default u_max of 15 N m: Task 4 cannot run
+    code = run_all.main(["--fast", "--no-gif", "--config", str(toml), "--no-plots", "--out", str(tmp_path / "img"),
+                         "--results", str(tmp_path / "res")])
+    rows = summary_rows(capsys.readouterr().out)
+    assert code == 1
+    assert "  FAIL  " in rows["Task 4"] and "u_min must be below u_max" in rows["Task 4"]
+    assert re.search(r"  ok +\d", rows["Task 2, T = 10 s"]) and "Task 3, TV-LQR" in rows

@@ -1,20 +1,29 @@
-"""Tracking pieces of Tasks 3 and 4: closed loops, metrics, perturbations, scenarios."""
+"""Tracking pieces of Tasks 3 and 4: closed loops, metrics, statuses, perturbations, scenarios."""
+
+import math
 
 import numpy as np
 import pytest
 
+import config
 import dynamics
 import tracking
 from equilibrium import equilibria
+from errors import InputError
+
+
+def task3_gains(nom):
+    Q, R, QT = config.DEFAULT.tracking.matrices()
+    return tracking.tvlqr(tracking.linearize(nom), Q, R, QT).K
 
 
 def test_tvlqr_closed_loop_from_a_perturbation_converges(short_nominal):
     nom = short_nominal
-    K = tracking.task3_gains(nom)
-    closed = tracking.simulate_gains(nom, K, np.array([0.3, 0.2, 0.3, 0.2]))
+    K = task3_gains(nom)
+    closed = tracking.simulate_gains(nom, K, nom.x[0] + np.array([0.3, 0.2, 0.3, 0.2]))
     m = tracking.metrics(nom, closed)
     e = tracking.error_norms(nom, closed)
-    assert m.final_error < 0.02 * m.max_error
+    assert m.final_error < 0.02 * m.max_error and m.status != "diverged"
     assert e[-200:].max() < 0.1 * e[:200].max()
     # the commanded torque is the TV-LQR law
     np.testing.assert_allclose(closed.u, nom.u + np.einsum("ti,ti->t", K[:, 0], closed.x[:-1] - nom.x[:-1]))
@@ -22,66 +31,123 @@ def test_tvlqr_closed_loop_from_a_perturbation_converges(short_nominal):
 
 def test_gain_simulation_equals_step_by_step_simulation(short_nominal):
     nom = short_nominal
-    K = tracking.task3_gains(nom)
-    delta = np.array([0.2, -0.1, 0.0, 0.3])
-    fast = tracking.simulate_gains(nom, K, delta)
-    slow = tracking.simulate_controller(nom, lambda t, dx: (nom.u[t] + K[t, 0] @ dx, 0), delta)
+    K = task3_gains(nom)
+    x0 = nom.x[0] + np.array([0.2, -0.1, 0.0, 0.3])
+    fast = tracking.simulate_gains(nom, K, x0)
+    slow = tracking.simulate(nom, tracking.GainController(nom.u, K), x0)
     np.testing.assert_allclose(fast.x, slow.x, atol=1e-12)
+    batch = tracking.simulate(nom, tracking.GainController(nom.u, K), np.stack([x0, nom.x[0]]))
+    np.testing.assert_allclose(batch.x[0], slow.x, atol=1e-12)
 
 
 def test_on_the_nominal_without_perturbation_the_error_stays_zero(short_nominal):
     nom = short_nominal
-    closed = tracking.simulate_gains(nom, tracking.task3_gains(nom), np.zeros(4))
+    closed = tracking.simulate_gains(nom, task3_gains(nom), nom.x[0])
     assert tracking.metrics(nom, closed).max_error < 1e-10
 
 
+def hand_made(e_of_t, u=None, N=2001, dt=0.005):
+    t = np.arange(N) * dt
+    nom = tracking.Nominal(t=t, x=np.zeros((N, 4)), u=np.zeros(N - 1), params=dynamics.PARAMETER_SETS[1], dt=dt)
+    x = np.zeros((N, 4))
+    x[:, 0] = e_of_t(t)
+    u = np.zeros(N - 1) if u is None else u
+    return nom, tracking.Closed(x, u, np.zeros(N - 1), np.zeros(N - 1, dtype=int), np.array(-1))
+
+
 def test_metrics_against_a_hand_made_error():
-    N = 2001
-    t = np.arange(N) * 0.005
-    x_opt = np.zeros((N, 4))
-    nom = tracking.Nominal.__new__(tracking.Nominal)
-    nom.t, nom.x, nom.u, nom.dt = t, x_opt, np.zeros(N - 1), 0.005
-    x = x_opt.copy()
-    x[:, 0] = np.exp(-t)  # |e| = exp(-t): 2 % of the maximum at t = ln 50
-    closed = tracking.Closed(x, np.linspace(-2, 3, N - 1), None, None)
+    nom, closed = hand_made(lambda t: np.exp(-t), u=np.linspace(-2, 3, 2000))  # 2 % of the maximum at ln 50
     m = tracking.metrics(nom, closed, u_min=-1.5, u_max=2.0)
     assert m.max_error == 1.0 and m.final_error == pytest.approx(np.exp(-10.0))
     assert m.last_window_error == pytest.approx(np.exp(-5.0), rel=1e-3)
-    assert m.settling_time == pytest.approx(np.log(50), abs=0.006)
     assert m.bound_violation == pytest.approx(1.0)
-    assert not m.success
+    assert m.status == "not_settled" and math.isnan(m.settling_time)
+    assert "settling not settled" in m.line() and "inf" not in m.line()
+    settled = tracking.metrics(nom, closed, settle_tol=0.01)
+    assert settled.status == "settled" and settled.settling_time == pytest.approx(np.log(50), abs=0.006)
+    assert math.isnan(settled.bound_violation) and "bound" not in settled.line()  # no bounds, no violation
+
+
+def test_divergence_is_detected_past_the_bound_and_stops_the_loop(short_nominal):
+    nom = short_nominal
+    K = task3_gains(nom)
+    closed = tracking.simulate_gains(nom, K, nom.x[0] + np.array([1e6, 0.0, 0.0, 0.0]))
+    m = tracking.metrics(nom, closed)
+    assert m.status == "diverged" and "DIVERGED" in m.line() and "inf" not in m.line()
+    spin = tracking.simulate(nom, lambda t, dx: (200.0, 0), nom.x[0] + np.array([3.0, 0, 0, 0]))  # spins the arm
+    e = tracking.error_norms(nom, spin)
+    k = int(spin.diverged_at)
+    bound = tracking.divergence_bound(3.0)
+    assert bound == pytest.approx(30.0) and 0 < k < nom.steps
+    assert e[k] > bound and np.all(e[:k] <= bound)
+    assert np.all(np.isnan(spin.x[k + 1 :]))
+    assert tracking.metrics(nom, spin).status == "diverged"
+
+
+def test_divergence_bound_is_ten_times_the_initial_error_and_at_least_pi():
+    assert tracking.divergence_bound(0.0) == math.pi
+    assert tracking.divergence_bound(1.0) == 10.0
 
 
 def test_perturbations():
-    np.testing.assert_array_equal(tracking.perturbation("report", "task3"), [0.441, 0.055, 0.413, 0.123])
-    np.testing.assert_array_equal(tracking.perturbation("report", "task4"), [0.286, 0.452, 0.402, 0.247])
-    a, b = tracking.perturbation("random", "task3", 7), tracking.perturbation("random", "task3", 7)
+    cfg = config.DEFAULT
+    np.testing.assert_array_equal(cfg.tracking.delta("task3"), [0.441, 0.055, 0.413, 0.123])
+    np.testing.assert_array_equal(cfg.tracking.delta("task4"), [0.286, 0.452, 0.402, 0.247])
+    random = config.build([("tracking.perturbation", "random", "t"), ("tracking.seed", 7, "t")])
+    a, b = random.tracking.delta("task3"), random.tracking.delta("task4")
     np.testing.assert_array_equal(a, b)
     assert np.all((0 <= a) & (a <= 0.5))
     trials = tracking.trial_perturbations(200, seed=1)
     assert trials.shape == (200, 4) and trials.min() >= 0 and trials.max() <= 0.5
-    with pytest.raises(ValueError, match="perturbation must be four finite numbers"):
-        tracking.perturbation([1.0, np.nan, 0, 0], "task3")
+    with pytest.raises(InputError, match="perturbation must be 4 numbers"):
+        config.build([("tracking.perturbation", (1.0, 2.0), "--perturbation")])
 
 
 def test_torque_pulse_lasts_0_2_s(short_nominal):
     w = tracking.torque_pulse(short_nominal, start=1.0, duration=0.2, amplitude=3.0)
-    assert w.shape == (short_nominal.T,) and w.max() == 3.0
+    assert w.shape == (short_nominal.steps,) and w.max() == 3.0
     assert np.count_nonzero(w) == 40  # 0.2 s / 0.005 s
 
 
 def test_default_bounds_scale_with_the_equilibrium_torque():
-    assert tracking.default_bounds(1) == (-1.5, 15.0)
-    lo, hi = tracking.default_bounds(2)
+    assert tracking.mpc_bounds(config.DEFAULT, dynamics.PARAMETER_SETS[1]) == (-1.5, 15.0)
+    lo, hi = tracking.mpc_bounds(config.DEFAULT, dynamics.PARAMETER_SETS[2])
     _, (_, u_eq2) = equilibria(dynamics.PARAMETER_SETS[2])
     assert hi == pytest.approx(15.0 * u_eq2 / 14.715) and lo == pytest.approx(-1.5 * u_eq2 / 14.715)
+    with pytest.raises(InputError, match="u_min must be below u_max, got 20 >= 15"):
+        tracking.mpc_bounds(config.build([("mpc.u_min", 20.0, "t")]), dynamics.PARAMETER_SETS[1])
+
+
+def test_bounds_that_cannot_hold_the_nominal_are_named(short_nominal):
+    nom = short_nominal
+    assert tracking.bounds_warning(nom, -1.5, 16.0, 14.715) is None  # this 10 s optimum peaks at 15.01 N m
+    line = tracking.bounds_warning(nom, -1.5, 5.0, 14.715)
+    k = int(np.flatnonzero(nom.u > 5.0)[0])
+    assert line.startswith("warning: the bounds [-1.5, 5] N m cannot hold the nominal torque from step")
+    assert f"step {k} " in line and f"{nom.u[k]:.4g} N m" in line and "\n" not in line
 
 
 def test_heavier_plant_leaves_a_steady_offset_under_tvlqr(short_nominal):
     nom = short_nominal
-    K = tracking.task3_gains(nom)
-    out = tracking.run_scenarios(nom, {"TV-LQR": lambda d, plant, w: tracking.simulate_gains(nom, K, d, plant, w)},
-                                 pulse=True, mass_mismatch=0.1, log=lambda line: None)
-    (pulse, heavy) = out.values()
-    assert pulse.max_error > 0.01 and pulse.final_error < pulse.max_error
-    assert heavy.final_error > 0.01  # proportional feedback cannot hold a heavier arm without offset
+    cfg = config.build([("task2.T", 10.0, "t"), ("tracking.pulse", True, "t"), ("tracking.mass_mismatch", 0.1, "t")])
+    items = tracking.controllers(cfg, "task3", nom, tracking.linearize(nom))
+    pulse, heavy = tracking.scenarios(cfg, nom, items, log=lambda line: None)
+    (_, _, _, m_pulse), (_, _, _, m_heavy) = pulse.runs[0], heavy.runs[0]
+    assert m_pulse.max_error > 0.01 and m_pulse.final_error < m_pulse.max_error
+    assert m_heavy.final_error > 0.01  # proportional feedback cannot hold a heavier arm without offset
+
+
+def test_mpc_memory_estimate_limits_the_horizon():
+    cfg = config.build([("mpc.horizon", 2000, "--horizon")])
+    with pytest.raises(InputError, match=r"--horizon: .* need about .* GiB.* largest horizon that fits is H = \d+"):
+        tracking.check_mpc_size(cfg, available=24 * 2**30)
+    tracking.check_mpc_size(config.DEFAULT, available=24 * 2**30)  # the default fits
+    from solver_MPC import memory_estimate
+
+    message = ""
+    try:
+        tracking.check_mpc_size(cfg, available=24 * 2**30)
+    except InputError as err:
+        message = str(err)
+    H = int(message.rsplit("H = ", 1)[1])
+    assert memory_estimate(6099, H) <= 12 * 2**30 < memory_estimate(6099, H + 1)
