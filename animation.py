@@ -1,4 +1,4 @@
-"""Task 5: the closed loop drawn as a planar two-link arm (SPEC section 5).
+"""Task 5: the closed loop drawn as a planar two-link arm (docs/model.md, "Forward kinematics").
 
 Notation: ``t (N,)`` are the sample times ``k dt``, ``x (N, 4)`` the actual
 closed-loop states, ``x_opt (N, 4)`` the optimal nominal. A frame is a sample

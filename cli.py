@@ -71,6 +71,19 @@ def _numbers(flag, count):
     return parse
 
 
+def _sigmas(flag):
+    def parse(text):
+        try:
+            values = tuple(float(p) for p in text.split(","))
+        except ValueError:
+            values = ()
+        if not values or not all(math.isfinite(v) for v in values):
+            raise argparse.ArgumentTypeError(f"{flag} must be one or more finite numbers a[,b,...], got {text!r}")
+        return values
+
+    return parse
+
+
 def _perturbation(text):
     return text if text in ("report", "random") else _numbers("--perturbation", 4)(text)
 
@@ -143,7 +156,26 @@ TRACKING = [
          "robustness study: N seeded perturbations from U[0, 0.5]^4 (0: none)", "N"),
     Flag("--pulse", "tracking.pulse", None, "scenario: a +3 N m torque pulse for 0.2 s at the transition start"),
     Flag("--mass-mismatch", "tracking.mass_mismatch", _number("--mass-mismatch"),
-         "scenario: plant masses and inertias larger by FRACTION", "FRACTION"),
+         "plant masses and inertias larger by FRACTION than the model's (every closed loop)", "FRACTION"),
+    Flag("--stiffness-mismatch", "tracking.stiffness_mismatch", _number("--stiffness-mismatch"),
+         "plant stiffness k larger by FRACTION", "FRACTION"),
+    Flag("--friction-mismatch", "tracking.friction_mismatch", _number("--friction-mismatch"),
+         "plant frictions f1, f2 larger by FRACTION", "FRACTION"),
+    Flag("--measure", "tracking.measure", str, "what the controller measures: full (the state) or positions"),
+    Flag("--noise", "tracking.noise", _sigmas("--noise"),
+         "sigma of the seeded measurement noise [rad, rad/s]: one number or one per measured state", "SIGMA"),
+    Flag("--torque-noise", "tracking.torque_noise", _number("--torque-noise"),
+         "sigma of a seeded noise on the applied torque [N m]", "SIGMA"),
+    Flag("--estimator", "tracking.estimator", str,
+         "Kalman filter on the error: on, off or auto (on with --measure positions or --offset-free)"),
+    Flag("--offset-free", "tracking.offset_free", None,
+         "estimate a constant input disturbance and cancel it (integral action)"),
+    Flag("--kf-noise", "tracking.kf_noise", _sigmas("--kf-noise"),
+         "the filter's measurement sigma (default: --noise, at least 1e-6)", "SIGMA"),
+    Flag("--kf-process", "tracking.kf_process", _number("--kf-process"),
+         "the filter's process-noise sigma on the velocities per step [rad/s]", "SIGMA"),
+    Flag("--kf-disturbance", "tracking.kf_disturbance", _number("--kf-disturbance"),
+         "the filter's random-walk sigma of the disturbance per step [N m]", "SIGMA"),
 ]
 MPC = [
     Flag("--horizon", "mpc.horizon", _number("--horizon", int), "prediction horizon [steps]", "H"),

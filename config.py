@@ -42,6 +42,7 @@ REFERENCES = ("step", "smooth")
 TERMINALS = ("cost-to-go", "Q", "dare")
 QP_SOLVERS = ("daqp", "qpoases", "osqp", "proxqp")
 MEASUREMENTS = ("full", "positions")
+KF_NOISE_FLOOR = 1e-6  # [rad] the filter's smallest assumed measurement sigma
 SOURCES = ("task3", "task4")
 T_DEFAULT = 30.5  # horizon of Tasks 1 and 2 [s]
 TRANSITION = (13.0, 17.5)  # the report's transition window of the smooth reference, on T_DEFAULT [s]
@@ -176,7 +177,17 @@ class TrackingSettings(_WeightsMixin):
     pulse: bool = False  # scenario: a torque pulse on the plant
     pulse_amplitude: float = 3.0  # [N m]
     pulse_duration: float = 0.2  # [s], starting with the transition window
-    mass_mismatch: float = None  # scenario: plant masses and inertias larger by this fraction
+    mass_mismatch: float = None  # plant masses and inertias larger by this fraction (every closed loop)
+    stiffness_mismatch: float = None  # plant stiffness k larger by this fraction
+    friction_mismatch: float = None  # plant frictions f1, f2 larger by this fraction
+    measure: str = "full"  # what the controller sees: "full" (the state) or "positions" (th1, th2)
+    noise: tuple = None  # sigma of the measurement noise [rad, rad/s]: one number, or one per measured state
+    torque_noise: float = 0.0  # sigma of a noise on the applied torque [N m]
+    estimator: str = "auto"  # "on", "off", or "auto": on with --measure positions or --offset-free
+    offset_free: bool = False  # estimate a constant input disturbance and cancel it
+    kf_noise: tuple = None  # the filter's measurement sigma(s) (default: noise, at least KF_NOISE_FLOOR)
+    kf_process: float = 1e-4  # the filter's process-noise sigma on each velocity per step [rad/s]
+    kf_disturbance: float = 1e-3  # the filter's random-walk sigma of the disturbance per step [N m]
 
     def __post_init__(self):
         _weights(self, "tracking.")
@@ -193,8 +204,41 @@ class TrackingSettings(_WeightsMixin):
             raise InputError(f"pulse must be true or false, got {self.pulse!r}")
         object.__setattr__(self, "pulse_amplitude", _real("pulse_amplitude", self.pulse_amplitude))
         object.__setattr__(self, "pulse_duration", _real("pulse_duration", self.pulse_duration, 0.0, low_open=True))
-        object.__setattr__(self, "mass_mismatch",
-                           _optional(_real, "mass_mismatch", self.mass_mismatch, -1.0, low_open=True))
+        for name in ("mass_mismatch", "stiffness_mismatch", "friction_mismatch"):
+            object.__setattr__(self, name, _optional(_real, name, getattr(self, name), -1.0, low_open=True))
+        _choice("measure", self.measure, MEASUREMENTS)
+        measured = 4 if self.measure == "full" else 2
+        for name in ("noise", "kf_noise"):
+            value = getattr(self, name)
+            if value is not None:
+                value = (value,) if isinstance(value, (int, float)) and not isinstance(value, bool) else value
+                if len(value) not in (1, measured):
+                    raise InputError(f"{name} must be 1 or {measured} numbers for measure = {self.measure}, "
+                                     f"got {value!r}")
+                object.__setattr__(self, name, _vector(name, value, len(value), low=0.0))
+        object.__setattr__(self, "torque_noise", _real("torque_noise", self.torque_noise, 0.0))
+        _choice("estimator", self.estimator, ("auto", "on", "off"))
+        if not isinstance(self.offset_free, bool):
+            raise InputError(f"offset_free must be true or false, got {self.offset_free!r}")
+        if self.estimator == "off" and (self.measure == "positions" or self.offset_free):
+            raise InputError("estimator = off needs measure = full and no offset_free: the controller must see "
+                             "the whole state")
+        object.__setattr__(self, "kf_process", _real("kf_process", self.kf_process, 0.0, low_open=True))
+        object.__setattr__(self, "kf_disturbance", _real("kf_disturbance", self.kf_disturbance, 0.0, low_open=True))
+
+    @property
+    def uses_estimator(self):
+        """Whether the loop runs the Kalman filter (``estimator``, or its "auto" rule)."""
+        return self.estimator == "on" or (self.estimator == "auto" and (self.measure == "positions"
+                                                                         or self.offset_free))
+
+    def sigmas(self, name="noise"):
+        """Per measured state: the measurement noise (``noise``) or the filter's assumption (``kf_noise``)."""
+        measured = 4 if self.measure == "full" else 2
+        value = getattr(self, name)
+        if value is None:
+            return np.zeros(measured)
+        return np.broadcast_to(np.array(value, dtype=float), (measured,)).copy()
 
     def delta(self, task):
         """The initial perturbation ``(4,)`` of ``task`` ("task3" or "task4")."""

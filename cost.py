@@ -1,4 +1,4 @@
-"""Quadratic tracking cost of the optimal control problem (SPEC section 3).
+"""Quadratic tracking cost of the optimal control problem (docs/model.md, "The optimal control problem").
 
 For ``x (N, 4)`` and ``u (N-1,)``::
 

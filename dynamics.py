@@ -14,7 +14,7 @@ Notation, used by every module of the project:
   ``(N-1, 4, 1)``. Gains ``K`` are ``(N-1, 1, 4)``.
 
 The equations of motion are ``M(q) qdd + C(q, qd) qd + F qd + G(q) = [u, 0]``
-(see ``../shared/spec/SPEC.md``, section 1). SymPy derives ``M``, ``C``,
+(see ``docs/model.md``). SymPy derives ``M``, ``C``,
 ``G``, the continuous dynamics, the Forward Euler step and its Jacobians once
 (``symbolic_model``). Every numeric function is generated from that single
 derivation: CasADi functions for the solvers (``model``), compiled once per

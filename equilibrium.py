@@ -1,4 +1,4 @@
-"""Equilibria of the flexible link (SPEC section 2).
+"""Equilibria of the flexible link (docs/model.md, "Equilibria").
 
 At rest (``qd = 0``) the equations of motion reduce to the static equations
 ``G(q) = [u, 0]``. Two ways to solve them:

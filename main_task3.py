@@ -27,16 +27,24 @@ def run(config, out, log=print):
     nominal = pipeline.ensure_nominal(config, out.results, log)
     lin = tracking.linearize(nominal)
     result, path = pipeline.compute_tracking(config, "task3", out.results, nominal)
+    conditions = tracking.conditions(config)
     log(f"Task 3, TV-LQR, delta = {result.delta.round(4).tolist()}: {result.metrics.status}")
+    if conditions:
+        log(f"  conditions: {conditions}")
     log(f"  {result.metrics.line()}")
+    if conditions:
+        log(f"  {result.metrics.noise_line()}")
     items = tracking.controllers(config, "task3", nominal, lin)
     scenario_runs = tracking.scenarios(config, nominal, items, log)
     summaries = tracking.trials(config, nominal, items, log) if config.tracking.trials else []
     written = [path]
     if out.plots:
         writer = plotting.Writer(config.folder(out.out, "task3", "Task3"), out.formats, out.dpi)
-        plotting.tracking_figures(result, writer, "Task 3 (TV-LQR)")
+        name = "Task 3 (TV-LQR" + (f", {conditions})" if conditions else ")")
+        plotting.tracking_figures(result, writer, name)
         plotting.study_figures(nominal, scenario_runs, summaries, config, writer, "Task 3")
+        if result.closed.e_hat is not None:
+            plotting.estimation_figure(result, writer, "Task 3" + (f" ({conditions})" if conditions else ""))
         written += writer.paths
     return result, written
 

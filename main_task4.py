@@ -40,7 +40,12 @@ def run(config, out, log=print):
     us = result.closed.step_time_s * 1e6
     log(f"Task 4, MPC (H = {mpc.horizon}, terminal {mpc.terminal}, {mpc.solver_name}, bounds [{u_min:g}, "
         f"{u_max:g}] N m), delta = {result.delta.round(4).tolist()}: {result.metrics.status}")
+    conditions = tracking.conditions(config)
+    if conditions:
+        log(f"  conditions: {conditions}")
     log(f"  MPC:    {result.metrics.line()}")
+    if conditions:
+        log(f"          {result.metrics.noise_line()}")
     log(f"  TV-LQR, same weights, no bounds: {result.comparison_metrics.line('exceeds the bounds by')}")
     log(f"  MPC steps: {mpc.steps_unconstrained} unconstrained, {mpc.steps_qp} with the QP solver, "
         f"{mpc.fallbacks} fallbacks; controller median {np.median(us):.1f} us, max {us.max():.0f} us")
@@ -50,9 +55,12 @@ def run(config, out, log=print):
     written = [path]
     if out.plots:
         writer = plotting.Writer(config.folder(out.out, "task4", "Task4"), out.formats, out.dpi)
-        plotting.tracking_figures(result, writer, f"Task 4 (MPC, terminal {mpc.terminal})")
+        plotting.tracking_figures(result, writer, f"Task 4 (MPC, terminal {mpc.terminal}"
+                                  + (f", {conditions})" if conditions else ")"))
         plotting.controller_comparison(result, writer, mpc.terminal)
         plotting.study_figures(nominal, scenario_runs, summaries, config, writer, "Task 4")
+        if result.closed.e_hat is not None:
+            plotting.estimation_figure(result, writer, "Task 4" + (f" ({conditions})" if conditions else ""))
         written += writer.paths
     return result, written
 

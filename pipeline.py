@@ -47,8 +47,15 @@ def nominal_from(data, config):
 
 
 def _read(config, task, path, source=""):
-    return results_io.read(path, KINDS[task], config.slice(task), source_fingerprint=source,
-                           params=config.params, method=config.method)
+    # a closed loop ran on the plant, which may differ from the model (mismatch settings)
+    plant = tracking.plant_of(config, config.params) if task in ("task3", "task4") else config.params
+    return results_io.read(path, KINDS[task], config.slice(task), source_fingerprint=source, params=plant,
+                           method=config.method)
+
+
+def read(config, task, results_root, source=""):
+    """``results_io.Loaded`` of ``task``'s result file for ``config`` (``source``: the nominal's fingerprint)."""
+    return _read(config, task, result_path(config, task, results_root), source)
 
 
 def ensure_nominal(config, results_root, log=print):

@@ -421,3 +421,32 @@ def study_figures(nominal, scenario_runs, summaries, config, writer, task_name):
         fig = trial_error_norms(nominal.t, summaries, f"{task_name}: {s.trials} perturbed starts "
                                 f"(seed {s.seed}, U[0, {s.perturbation_high:g}]^4)", s.settle_tol, s.settle_window)
         writer(fig, "robustness")
+
+
+def estimation_figure(run, writer, title):
+    """The Kalman filter of a run: estimated against true errors, the estimation error, and the
+    estimated input disturbance (offset-free mode)."""
+    nominal, closed = run.nominal, run.closed
+    t = nominal.t[:-1]
+    e = (closed.x - nominal.x)[:-1]
+    rows = 4 if closed.d_hat is not None else 3
+    fig, axes = figure(rows, f"{title}: state estimation, {_delta_text(run.delta)}", height=2.0)
+    for ax, i in zip(axes[:2], (0, 1)):
+        ax.plot(t, e[:, i], label="true error", **STYLE["actual"])
+        ax.plot(t, closed.e_hat[:, i], label="estimated", **{**STYLE["estimate"], "linestyle": "--"})
+        ax.set_ylabel(ERROR_LABELS[i])
+    _legend(axes[0])
+    miss = np.abs(closed.e_hat - e)
+    for i, name in enumerate((r"$\theta_1$", r"$\theta_2$", r"$\dot\theta_1$", r"$\dot\theta_2$")):
+        axes[2].semilogy(t, np.maximum(miss[:, i], 1e-16), linewidth=0.9, label=name,
+                         color=(PALETTE["vermillion"], PALETTE["blue"], PALETTE["green"], PALETTE["orange"])[i])
+    axes[2].set_ylabel(r"$|\hat e - e|$")
+    axes[2].grid(True, which="both", alpha=0.3)
+    _legend(axes[2], ncol=4)
+    if closed.d_hat is not None:
+        axes[3].plot(t, closed.d_hat, label=r"$\hat d$", **STYLE["estimate"])
+        axes[3].axhline(0.0, color=PALETTE["grey"], linewidth=0.8)
+        axes[3].set_ylabel(r"$\hat d$ [N m]")
+        _legend(axes[3])
+    axes[-1].set_xlabel(TIME_LABEL)
+    writer(fig, "estimation")

@@ -1,4 +1,4 @@
-"""Reference trajectories between the two equilibria (SPEC section 3).
+"""Reference trajectories between the two equilibria (docs/model.md, "The optimal control problem").
 
 Both generators return ``x_ref (N, 4)`` and ``u_ref (N,)`` sampled at
 ``t_k = k dt``, ``k = 0 .. N-1``, ``N = round(T / dt)``.

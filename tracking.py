@@ -129,36 +129,124 @@ def bounds_warning(nominal, u_min, u_max, u_end=None):
             f"which needs {u[k]:.4g} N m ({len(outside)} of {len(u)} samples are outside)")
 
 
-def plant_params(params, mass_mismatch=None):
-    """The plant: ``params`` with masses and inertias larger by ``mass_mismatch`` (a fraction)."""
-    if mass_mismatch is None or mass_mismatch == 0:
-        return params
-    if not mass_mismatch > -1:
-        raise InputError(f"mass_mismatch must be above -1, got {mass_mismatch!r}")
-    return params.scaled_masses(1 + mass_mismatch)
+def plant_params(params, mass_mismatch=None, stiffness_mismatch=None, friction_mismatch=None):
+    """The plant: ``params`` with masses and inertias, the stiffness ``k`` and the frictions ``f1, f2``
+    larger by the given fractions (``None`` or 0: as modelled)."""
+    for name, value in (("mass_mismatch", mass_mismatch), ("stiffness_mismatch", stiffness_mismatch),
+                        ("friction_mismatch", friction_mismatch)):
+        if value is not None and not value > -1:
+            raise InputError(f"{name} must be above -1, got {value!r}")
+    plant = params
+    if mass_mismatch:
+        plant = plant.scaled_masses(1 + mass_mismatch)
+    if stiffness_mismatch:
+        plant = dataclasses.replace(plant, k=plant.k * (1 + stiffness_mismatch))
+    if friction_mismatch:
+        plant = dataclasses.replace(plant, f1=plant.f1 * (1 + friction_mismatch), f2=plant.f2 * (1 + friction_mismatch))
+    return plant
+
+
+def plant_of(config, params):
+    """The plant of ``config``'s closed loops (its mismatch settings applied to ``params``)."""
+    s = config.tracking
+    return plant_params(params, s.mass_mismatch, s.stiffness_mismatch, s.friction_mismatch)
+
+
+def sensing_of(config, nominal, lin):
+    """The ``Sensing`` of ``config`` (measurement, noises, Kalman filter), or ``None`` for exact states."""
+    from config import KF_NOISE_FLOOR
+    from estimator import kalman_gains, output_matrix
+
+    s = config.tracking
+    if s.measure == "full" and s.noise is None and s.torque_noise == 0 and not s.uses_estimator:
+        return None
+    C = output_matrix(s.measure)
+    gains = None
+    if s.uses_estimator:
+        assumed = s.sigmas("kf_noise") if s.kf_noise is not None else s.sigmas("noise")
+        V = np.diag(np.maximum(assumed, KF_NOISE_FLOOR) ** 2)
+        W = np.diag([(1e-2 * s.kf_process) ** 2] * 2 + [s.kf_process ** 2] * 2)
+        W = W + s.torque_noise ** 2 * lin.B_end @ lin.B_end.T
+        m = C.shape[0]
+        # the first estimate takes the measured states from y0 (their sigma) and the others at the nominal
+        # (the perturbation's range)
+        P0_state = np.full(NX, s.perturbation_high ** 2)
+        P0_state[:m] = np.maximum(assumed, KF_NOISE_FLOOR) ** 2
+        if s.offset_free:
+            W = np.block([[W, np.zeros((NX, 1))], [np.zeros((1, NX)), np.array([[s.kf_disturbance ** 2]])]])
+            P0 = np.diag(np.append(P0_state, 1.0))
+        else:
+            P0 = np.diag(P0_state)
+        gains = kalman_gains(lin.A, lin.B, C, W, V, P0, disturbance=s.offset_free)
+    return Sensing(C, s.sigmas("noise"), s.torque_noise, gains, nominal.model, s.seed)
+
+
+def conditions(config):
+    """A short text of the non-default measurement and plant settings, for titles ("" when none)."""
+    s = config.tracking
+    parts = []
+    if s.measure != "full":
+        parts.append(f"measured: {s.measure}")
+    if s.noise is not None:
+        parts.append("noise " + ",".join(f"{v:g}" for v in s.noise))
+    if s.torque_noise:
+        parts.append(f"torque noise {s.torque_noise:g} N m")
+    for name, label in (("mass_mismatch", "masses"), ("stiffness_mismatch", "k"), ("friction_mismatch", "f")):
+        value = getattr(s, name)
+        if value:
+            parts.append(f"plant {label} x{1 + value:g}")
+    if s.uses_estimator:
+        parts.append("offset-free KF" if s.offset_free else "KF")
+    return ", ".join(parts)
 
 
 class GainController:
-    """``u_t = u_opt_t + K_t dx``, for ``dx (4,)`` or a batch ``(n, 4)``; status always 0."""
+    """``u_t = u_opt_t + K_t dx - shift``, for ``dx (4,)`` or a batch ``(n, 4)``; status always 0.
+
+    ``shift`` is the offset-free filter's estimate of the input disturbance (default 0).
+    """
 
     def __init__(self, u_nom, K):
         self.u_nom = np.asarray(u_nom, dtype=float)
         self.K = np.asarray(K, dtype=float).reshape(-1, NX)
 
-    def __call__(self, t, dx):
+    def __call__(self, t, dx, shift=None):
         if np.ndim(dx) == 1:
-            return float(self.u_nom[t] + self.K[t] @ dx), 0
-        return self.u_nom[t] + dx @ self.K[t], np.zeros(dx.shape[0], dtype=int)
+            return float(self.u_nom[t] + self.K[t] @ dx - (0.0 if shift is None else shift)), 0
+        u = self.u_nom[t] + dx @ self.K[t]
+        return (u if shift is None else u - shift), np.zeros(dx.shape[0], dtype=int)
 
 
 class Closed(NamedTuple):
     """Closed loops: one (``x (N, 4)``) or a batch (``x (n, N, 4)``)."""
 
     x: np.ndarray  # states; NaN after a loop diverged
-    u: np.ndarray  # (..., N-1) the torque that acts on the plant
+    u: np.ndarray  # (..., N-1) the torque that acts on the plant (commanded + disturbance + torque noise)
     step_time_s: np.ndarray  # (N-1,) time of each controller call (zeros for the compiled gain path)
     status: np.ndarray  # (..., N-1) controller status per step (0 = ok)
     diverged_at: np.ndarray  # (...) step at which the loop diverged, -1 if never
+    u_cmd: np.ndarray = None  # (..., N-1) the torque the controller commanded (default: u)
+    e_hat: np.ndarray = None  # (..., N-1, 4) the estimated error the controller acted on (estimator only)
+    d_hat: np.ndarray = None  # (..., N-1) the estimated input disturbance [N m] (offset-free only)
+
+
+class Sensing(NamedTuple):
+    """What the controller sees and what else disturbs the plant (issue of real conditions).
+
+    ``C (m, 4)`` the measured states; ``noise (m,)`` the sigma of their noise;
+    ``torque_noise`` the sigma [N m] of a noise the plant adds to the torque;
+    ``gains`` the Kalman filter's ``estimator.FilterGains`` or ``None`` (the
+    controller then sees the measured state itself, which needs ``C = I``);
+    ``model`` the controller's model, which the filter predicts with; ``seed``
+    of the noises (loop ``i`` of a batch draws from ``(seed, i)``).
+    """
+
+    C: np.ndarray
+    noise: np.ndarray
+    torque_noise: float
+    gains: object
+    model: object
+    seed: int = 0
 
 
 def divergence_bound(e0_norm):
@@ -166,13 +254,27 @@ def divergence_bound(e0_norm):
     return max(DIVERGENCE_FLOOR, DIVERGENCE_FACTOR * float(e0_norm))
 
 
-def simulate(nominal, controller, x0, plant=None, disturbance=None):
-    """Closed loops of ``controller(t, dx) -> (u, status)`` on the non-linear plant.
+def _noises(sensing, n, T):
+    """Seeded measurement noises ``(n, T, m)`` and torque noises ``(n, T)``, loop ``i`` from ``(seed, i)``."""
+    m = sensing.C.shape[0]
+    v, w = np.zeros((n, T, m)), np.zeros((n, T))
+    for i in range(n):
+        rng = np.random.default_rng([sensing.seed, i])
+        v[i] = rng.standard_normal((T, m)) * sensing.noise
+        w[i] = rng.standard_normal(T) * sensing.torque_noise
+    return v, w
+
+
+def simulate(nominal, controller, x0, plant=None, disturbance=None, sensing=None):
+    """Closed loops of ``controller(t, dx, shift) -> (u, status)`` on the non-linear plant.
 
     ``x0 (4,)`` or ``(n, 4)``; ``plant`` the plant's ``Params`` (default the
     nominal's); ``disturbance`` ``w (N-1,)`` or ``(n, N-1)`` a torque the plant
-    adds. A loop whose error passes ``divergence_bound`` stops there (its
-    later states are NaN). Returns ``Closed`` with the shapes of ``x0``.
+    adds; ``sensing`` a ``Sensing`` (default: the controller sees the exact
+    state). The controller gets the (estimated) error and, with the offset-free
+    filter, the estimated input disturbance as ``shift``. A loop whose error
+    passes ``divergence_bound`` stops there (its later states are NaN).
+    Returns ``Closed`` with the shapes of ``x0``.
     """
     single = np.ndim(x0) == 1
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))
@@ -182,25 +284,53 @@ def simulate(nominal, controller, x0, plant=None, disturbance=None):
     step = mdl.buffered("step") if n == 1 else mdl.sweep("step")
     w = np.zeros((n, T)) if disturbance is None else np.broadcast_to(np.asarray(disturbance, dtype=float), (n, T))
     x = np.full((n, T + 1, NX), np.nan)
-    u = np.full((n, T), np.nan)
+    u_cmd = np.full((n, T), np.nan)
     status = np.zeros((n, T), dtype=int)
     times = np.zeros(T)
     diverged_at = np.full(n, -1)
     x[:, 0] = x0
     bound = np.array([divergence_bound(np.abs(e).max()) for e in x0 - nominal.x[0]])
+    estimating = sensing is not None and sensing.gains is not None
+    if sensing is not None:
+        v, w_noise = _noises(sensing, n, T)
+        w = w + w_noise
+        C = sensing.C
+        if not estimating and C.shape[0] != NX:
+            raise InputError("without the estimator the controller must measure the whole state")
+    e_hat = np.full((n, T, NX), np.nan) if estimating else None
+    d_hat = np.full((n, T), np.nan) if estimating and sensing.gains.disturbance else None
+    filt = None
+    if estimating:
+        from estimator import Estimator
+
+        filt = Estimator(sensing.model, nominal.x, sensing.gains).start(x0 @ C.T + v[:, 0])
     alive = np.arange(n)
     xt = x0.copy()
     clock = time.perf_counter
     for t in range(T):
-        dx = xt - nominal.x[t]
+        shift = None
+        if sensing is None:
+            dx = xt - nominal.x[t]
+        else:
+            y = xt @ C.T + v[alive, t]
+            if filt is None:
+                dx = y - nominal.x[t]
+            else:
+                dx, d = filt.correct(t, y)
+                e_hat[alive, t] = dx
+                if d_hat is not None:
+                    d_hat[alive, t] = d
+                    shift = d
         t0 = clock()
         if n == 1:
-            ut, st = controller(t, dx[0])
+            ut, st = controller(t, dx[0], None if shift is None else shift[0])
         else:
-            ut, st = controller(t, dx)
+            ut, st = controller(t, dx, shift)
         times[t] = clock() - t0
-        u[alive, t] = ut
+        u_cmd[alive, t] = ut
         status[alive, t] = st
+        if filt is not None:
+            filt.predict(t, ut)
         applied = np.atleast_1d(ut) + w[alive, t]
         if n == 1:
             (xn,) = step(xt[0], applied[0])
@@ -214,17 +344,21 @@ def simulate(nominal, controller, x0, plant=None, disturbance=None):
             x[alive[bad], t + 1] = xn[bad]
             keep = ~bad
             alive, xn = alive[keep], xn[keep]
+            if filt is not None:
+                filt.keep(keep)
             if len(alive) == 0:
                 break
         x[alive, t + 1] = xn
         xt = xn
-    out = Closed(x, u + np.where(np.isnan(u), 0.0, w), times, status, diverged_at)
+    u = u_cmd + np.where(np.isnan(u_cmd), 0.0, w)
+    out = Closed(x, u, times, status, diverged_at, u_cmd, e_hat, d_hat)
     return loop(out, 0) if single else out
 
 
 def loop(closed, i):
     """Loop ``i`` of a batch ``Closed`` (the controller times are shared)."""
-    return Closed(closed.x[i], closed.u[i], closed.step_time_s, closed.status[i], closed.diverged_at[i])
+    pick = [None if a is None else a[i] for a in (closed.u_cmd, closed.e_hat, closed.d_hat)]
+    return Closed(closed.x[i], closed.u[i], closed.step_time_s, closed.status[i], closed.diverged_at[i], *pick)
 
 
 def simulate_gains(nominal, K, x0, plant=None, disturbance=None):
@@ -258,8 +392,10 @@ class Metrics(NamedTuple):
     final_error: float  # |e_{N-1}| (inf when diverged)
     last_window_error: float  # max |e_t| over the last settle_window seconds (inf when diverged)
     settling_time: float  # [s] from which |e_t| <= SETTLING_FRACTION max |e|; nan when not settled
-    bound_violation: float  # [N m] max(u - u_max, u_min - u, 0); nan without bounds
+    bound_violation: float  # [N m] max(u - u_max, u_min - u, 0) of the commanded torque; nan without bounds
     diverged_at_s: float  # [s] when the loop diverged; nan otherwise
+    rms_last_window: float = math.nan  # RMS of |e_t|_2 over the last settle_window seconds
+    estimator_rms: float = math.nan  # RMS of |e_hat_t - e_t|_2 over the same window; nan without estimator
 
     def line(self, bounds_name="bound violation"):
         """One line of the metrics; what does not apply is said in words."""
@@ -270,6 +406,13 @@ class Metrics(NamedTuple):
                 f"last 5 s {self.last_window_error:.1e}, settling {settling}")
         if not math.isnan(self.bound_violation):
             text += f", {bounds_name} {self.bound_violation:.3g} N m"
+        return text
+
+    def noise_line(self):
+        """The RMS errors, for runs with noise or an estimator."""
+        text = f"RMS |e| over the last window {self.rms_last_window:.2e}"
+        if not math.isnan(self.estimator_rms):
+            text += f", estimator RMS error {self.estimator_rms:.2e}"
         return text
 
 
@@ -285,20 +428,28 @@ def metrics(nominal, closed, u_min=None, u_max=None, settle_tol=1e-3, settle_win
     diverged_at = int(closed.diverged_at)
     violation = math.nan
     if u_min is not None:
-        u = closed.u[np.isfinite(closed.u)]
+        u = closed.u if closed.u_cmd is None else closed.u_cmd
+        u = u[np.isfinite(u)]
         violation = max(0.0, float(np.max(u - u_max, initial=0.0)), float(np.max(u_min - u, initial=0.0)))
     if diverged_at >= 0:
         before = e[:diverged_at]
         return Metrics("diverged", float(before.max()) if len(before) else math.inf, math.inf, math.inf, math.nan,
                        violation, float(t[diverged_at]))
-    last = float(e[t >= t[-1] - settle_window].max())
+    window = t >= t[-1] - settle_window
+    last = float(e[window].max())
+    err = closed.x - nominal.x
+    rms = float(np.sqrt(np.mean(np.sum(err[window] ** 2, axis=1))))
+    est = math.nan
+    if closed.e_hat is not None:
+        miss = closed.e_hat - err[:-1]
+        est = float(np.sqrt(np.mean(np.sum(miss[window[:-1]] ** 2, axis=1))))
     above = np.nonzero(e > SETTLING_FRACTION * e.max())[0]
     status = "settled" if last <= settle_tol else "not_settled"
     if status == "not_settled":
         settling = math.nan
     else:
         settling = 0.0 if len(above) == 0 else float(t[min(above[-1] + 1, len(t) - 1)])
-    return Metrics(status, float(e.max()), float(e[-1]), last, settling, violation, math.nan)
+    return Metrics(status, float(e.max()), float(e[-1]), last, settling, violation, math.nan, rms, est)
 
 
 def torque_pulse(nominal, start, duration, amplitude):
@@ -401,13 +552,22 @@ def build_mpc(config, nominal, lin):
     return mpc, K
 
 
+def _closed_loop(nominal, controller, K, x0, plant, sensing, disturbance=None):
+    """The gain path is compiled when the controller sees the exact state; else the stepped loop."""
+    if controller is None and sensing is None:
+        return simulate_gains(nominal, K, x0, plant, disturbance)
+    controller = GainController(nominal.u, K) if controller is None else controller
+    return simulate(nominal, controller, x0, plant, disturbance, sensing)
+
+
 def run_task3(config, nominal, lin=None):
     """Task 3: the TV-LQR with the tracking weights from ``x_opt_0 + delta``. Returns ``TrackingRun``."""
     t0 = time.perf_counter()
     lin = linearize(nominal) if lin is None else lin
     K = _tvlqr_of(lin, config.tracking).K
     delta = config.tracking.delta("task3")
-    closed = simulate_gains(nominal, K, nominal.x[0] + delta)
+    closed = _closed_loop(nominal, None, K, nominal.x[0] + delta, plant_of(config, nominal.params),
+                          sensing_of(config, nominal, lin))
     s = config.tracking
     m = metrics(nominal, closed, settle_tol=s.settle_tol, settle_window=s.settle_window)
     return TrackingRun("task3", nominal, delta, closed, m, K, (None, None), wall_time_s=time.perf_counter() - t0)
@@ -420,8 +580,9 @@ def run_task4(config, nominal, lin=None):
     mpc, K = build_mpc(config, nominal, lin)
     delta = config.tracking.delta("task4")
     x0 = nominal.x[0] + delta
-    closed = simulate(nominal, mpc, x0)
-    lqr = simulate_gains(nominal, K, x0)
+    plant, sensing = plant_of(config, nominal.params), sensing_of(config, nominal, lin)
+    closed = simulate(nominal, mpc, x0, plant, sensing=sensing)
+    lqr = _closed_loop(nominal, None, K, x0, plant, sensing)
     s = config.tracking
     m = metrics(nominal, closed, mpc.u_min, mpc.u_max, s.settle_tol, s.settle_window)
     m_lqr = metrics(nominal, lqr, mpc.u_min, mpc.u_max, s.settle_tol, s.settle_window)
@@ -433,11 +594,17 @@ def result_arrays(run, config):
     """The arrays and scalars of a Task 3 (``tracking``) or Task 4 (``mpc``) result file."""
     nominal, closed, m = run.nominal, run.closed, run.metrics
     arrays = dict(
-        t=nominal.t, x=closed.x, u=closed.u, u_cmd=closed.u, dt=nominal.dt, param_set=config.param_set,
+        t=nominal.t, x=closed.x, u=closed.u, u_cmd=closed.u if closed.u_cmd is None else closed.u_cmd,
+        dt=nominal.dt, param_set=config.param_set,
         params=nominal.params.as_array(), wall_time_s=run.wall_time_s, x_opt=nominal.x, u_opt=nominal.u,
         delta=run.delta, status=m.status, max_error=m.max_error, final_error=m.final_error,
-        last_window_error=m.last_window_error, settling_time_s=m.settling_time,
+        last_window_error=m.last_window_error, settling_time_s=m.settling_time, rms_last_window=m.rms_last_window,
+        estimator_rms=m.estimator_rms,
     )
+    if closed.e_hat is not None:
+        arrays.update(e_hat=closed.e_hat)
+    if closed.d_hat is not None:
+        arrays.update(d_hat=closed.d_hat)
     if run.task == "task3":
         arrays.update(K=run.K)
     else:
@@ -455,23 +622,26 @@ def result_arrays(run, config):
 
 
 def controllers(config, task, nominal, lin):
-    """Task 3: its TV-LQR. Task 4: the MPC and the TV-LQR with the MPC's weights (unconstrained)."""
+    """The controllers of a task's studies, ``[(name, style, simulate(x0, w=None) -> Closed, bounds, mpc)]``,
+    each on ``config``'s plant and sensing. Task 3: its TV-LQR. Task 4: the TV-LQR with the MPC's weights
+    (unconstrained) and the MPC."""
+    plant, sensing = plant_of(config, nominal.params), sensing_of(config, nominal, lin)
     if task == "task3":
         K = _tvlqr_of(lin, config.tracking).K
-        return [("TV-LQR", "actual", lambda x0, plant=None, w=None: _run_gains(nominal, K, x0, plant, w),
+        return [("TV-LQR", "actual", lambda x0, w=None: _batch_gains(nominal, K, x0, plant, sensing, w),
                  (None, None), None)]
     mpc, K = build_mpc(config, nominal, lin)
     bounds = (mpc.u_min, mpc.u_max)
     name = f"MPC (terminal {mpc.terminal})"
-    return [("TV-LQR, MPC weights", "tvlqr", lambda x0, plant=None, w=None: _run_gains(nominal, K, x0, plant, w),
+    return [("TV-LQR, MPC weights", "tvlqr", lambda x0, w=None: _batch_gains(nominal, K, x0, plant, sensing, w),
              (None, None), None),
-            (name, "mpc", lambda x0, plant=None, w=None: simulate(nominal, mpc, x0, plant, w), bounds, mpc)]
+            (name, "mpc", lambda x0, w=None: simulate(nominal, mpc, x0, plant, w, sensing), bounds, mpc)]
 
 
-def _run_gains(nominal, K, x0, plant, w):
+def _batch_gains(nominal, K, x0, plant, sensing, w):
     x0 = np.asarray(x0, dtype=float)
-    if x0.ndim == 1:
-        return simulate_gains(nominal, K, x0, plant, w)
+    if sensing is not None or x0.ndim == 1:
+        return _closed_loop(nominal, None, K, x0, plant, sensing, w)
     runs = [simulate_gains(nominal, K, x, plant, w) for x in x0]
     return Closed(np.stack([r.x for r in runs]), np.stack([r.u for r in runs]), np.zeros(nominal.steps),
                   np.stack([r.status for r in runs]), np.array([int(r.diverged_at) for r in runs]))
@@ -486,28 +656,23 @@ class Scenario(NamedTuple):
 
 
 def scenarios(config, nominal, items, log=print):
-    """The pulse and mass-mismatch scenarios that ``config`` asks for, from ``x_opt_0`` (no perturbation)."""
+    """The torque-pulse scenario when ``config`` asks for it: every controller from ``x_opt_0`` (no
+    perturbation) on the run's plant, with a torque pulse at the start of the transition."""
     s = config.tracking
-    cases = []
+    out = []
     if s.pulse:
         start = config.task2.transition[0]
         w = torque_pulse(nominal, start, s.pulse_duration, s.pulse_amplitude)
-        cases.append((f"torque pulse {s.pulse_amplitude:+g} N m on [{start:.2f}, {start + s.pulse_duration:.2f}) s",
-                      "scenario_pulse", None, w))
-    if s.mass_mismatch is not None:
-        cases.append((f"plant masses and inertias x{1 + s.mass_mismatch:g}", "scenario_mass_mismatch",
-                      plant_params(nominal.params, s.mass_mismatch), None))
-    out = []
-    for label, name, plant, w in cases:
+        label = f"torque pulse {s.pulse_amplitude:+g} N m on [{start:.2f}, {start + s.pulse_duration:.2f}) s"
         runs = []
         for cname, style, sim, bounds, mpc in items:
             if mpc is not None:
                 mpc.reset()
-            closed = sim(nominal.x[0], plant, w)
+            closed = sim(nominal.x[0], w)
             m = metrics(nominal, closed, *bounds, s.settle_tol, s.settle_window)
-            log(f"  {label}, {cname}: {m.line()}")
+            log(f"  pulse, {cname}: {m.line()}")
             runs.append((cname, style, closed, m))
-        out.append(Scenario(label, name, runs))
+        out.append(Scenario(label, "scenario_pulse", runs))
     return out
 
 

@@ -2,7 +2,7 @@
 
 - M against a kinetic energy typed here from the link kinematics;
 - the energy balance dE/dt = qd' ([u, 0] - F qd), with dE/dt taken by
-  complex-step differentiation of an energy written here from the SPEC;
+  complex-step differentiation of an energy written here from docs/model.md;
 - the Jacobians and Hessians against central finite differences.
 """
 
@@ -33,7 +33,7 @@ def kinematic_mass_matrix(x, p):
 
 
 def energy(x, p):
-    """Total energy of the SPEC, written with operations that accept complex x."""
+    """Total energy of docs/model.md, written with operations that accept complex x."""
     th1, th2, dth1, dth2 = x
     qd = np.array([dth1, dth2])
     th2c = th2

@@ -1,4 +1,4 @@
-"""Equilibria: fixed points of the discrete step and the closed forms of the SPEC."""
+"""Equilibria: fixed points of the discrete step and their closed forms (docs/model.md)."""
 
 import math
 

@@ -33,19 +33,20 @@ def test_smoke_main_task3(results, tmp_path, capsys):
     folder = cfg.folder(tmp_path / "img", "task3", "Task3")
     assert folder.name == "T-10_mass-mismatch-0.1_pulse_trials-3"
     for name in ("tracking_positions_torque", "tracking_velocities", "position_errors", "velocity_errors",
-                 "torque_error", "robustness", "scenario_pulse", "scenario_mass_mismatch"):
+                 "torque_error", "robustness", "scenario_pulse"):
         assert (folder / f"{name}.png").stat().st_size > 10_000, name
     nominal = pipeline.ensure_nominal(cfg, results)
-    data, reason = results_io.read(pipeline.result_path(cfg, "task3", results), "tracking", cfg.slice("task3"),
-                                   nominal.fingerprint)
+    data, reason = pipeline.read(cfg, "task3", results, nominal.fingerprint)
     assert reason is None
     np.testing.assert_array_equal(data["delta"], [0.441, 0.055, 0.413, 0.123])
     np.testing.assert_allclose(data["x"][0], data["x_opt"][0] + data["delta"])
     assert data["u"].shape == (N - 1,) and data["u_opt"].shape == (N - 1,)
+    # the heavier plant runs every loop: proportional feedback keeps an offset (no integral action)
+    assert str(data["status"]) == "not_settled" and float(data["final_error"]) > 0.01
     out = capsys.readouterr().out
-    assert "TV-LQR: success" in out and "torque pulse" in out and "masses and inertias x1.1" in out
+    assert "TV-LQR: success" in out and "pulse, TV-LQR" in out and "plant masses x1.1" in out
     assert "recomputing" not in out  # the nominal came from task2.npz
-    assert "wrote 9 files:" in out
+    assert "wrote 8 files:" in out
 
 
 def test_smoke_main_task4(results, tmp_path, capsys):

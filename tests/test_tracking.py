@@ -74,7 +74,7 @@ def test_divergence_is_detected_past_the_bound_and_stops_the_loop(short_nominal)
     closed = tracking.simulate_gains(nom, K, nom.x[0] + np.array([1e6, 0.0, 0.0, 0.0]))
     m = tracking.metrics(nom, closed)
     assert m.status == "diverged" and "DIVERGED" in m.line() and "inf" not in m.line()
-    spin = tracking.simulate(nom, lambda t, dx: (200.0, 0), nom.x[0] + np.array([3.0, 0, 0, 0]))  # spins the arm
+    spin = tracking.simulate(nom, lambda t, dx, shift: (200.0, 0), nom.x[0] + np.array([3.0, 0, 0, 0]))  # spins the arm
     e = tracking.error_norms(nom, spin)
     k = int(spin.diverged_at)
     bound = tracking.divergence_bound(3.0)
@@ -127,14 +127,26 @@ def test_bounds_that_cannot_hold_the_nominal_are_named(short_nominal):
     assert f"step {k} " in line and f"{nom.u[k]:.4g} N m" in line and "\n" not in line
 
 
+def test_pulse_scenario_starts_from_the_nominal_and_recovers(short_nominal):
+    nom = short_nominal
+    cfg = config.build([("task2.T", 10.0, "t"), ("tracking.pulse", True, "t")])
+    items = tracking.controllers(cfg, "task3", nom, tracking.linearize(nom))
+    (pulse,) = tracking.scenarios(cfg, nom, items, log=lambda line: None)
+    (_, _, closed, m), = pulse.runs
+    assert np.all(closed.x[0] == nom.x[0])  # no initial perturbation
+    start = cfg.task2.transition[0]
+    assert tracking.error_norms(nom, closed)[nom.t <= start].max() < 1e-12  # nothing happens before the pulse
+    assert m.max_error > 0.01 and m.final_error < 0.1 * m.max_error
+
+
 def test_heavier_plant_leaves_a_steady_offset_under_tvlqr(short_nominal):
     nom = short_nominal
-    cfg = config.build([("task2.T", 10.0, "t"), ("tracking.pulse", True, "t"), ("tracking.mass_mismatch", 0.1, "t")])
-    items = tracking.controllers(cfg, "task3", nom, tracking.linearize(nom))
-    pulse, heavy = tracking.scenarios(cfg, nom, items, log=lambda line: None)
-    (_, _, _, m_pulse), (_, _, _, m_heavy) = pulse.runs[0], heavy.runs[0]
-    assert m_pulse.max_error > 0.01 and m_pulse.final_error < m_pulse.max_error
-    assert m_heavy.final_error > 0.01  # proportional feedback cannot hold a heavier arm without offset
+    cfg = config.build([("task2.T", 10.0, "t"), ("tracking.mass_mismatch", 0.1, "t")])
+    run = tracking.run_task3(cfg, nom)
+    assert run.metrics.final_error > 0.01  # proportional feedback cannot hold a heavier arm without offset
+    heavier = dynamics.PARAMETER_SETS[1].scaled_masses(1.1)
+    np.testing.assert_allclose(dynamics.step(run.closed.x[:-1], run.closed.u, heavier), run.closed.x[1:],
+                               atol=1e-12)  # the loop ran on the heavier plant
 
 
 def test_mpc_memory_estimate_limits_the_horizon():
