@@ -216,6 +216,8 @@ def build_parser(doc, flags, *, outputs=True, plots=True):
         out.add_argument("--dpi", type=_number("--dpi", int), default=DPI,
                          help=f"resolution of the raster figures (default {DPI})")
         out.add_argument("--show", action="store_true", help="also open the figures in windows")
+        out.add_argument("--jobs", type=_number("--jobs", int), default=None,
+                         help="processes for the trials and the figures (default: the cores; 1: this one only)")
     return parser
 
 
@@ -232,7 +234,7 @@ def _formats(text):
 
 
 class Outputs(NamedTuple):
-    """Where and how a script writes (none of it changes a result)."""
+    """Where and how a script writes, and how many processes it uses (none of it changes a result)."""
 
     out: pathlib.Path
     results: pathlib.Path
@@ -240,6 +242,7 @@ class Outputs(NamedTuple):
     formats: tuple
     dpi: int
     show: bool
+    jobs: int = None  # processes for trials and figures; None: the cores
 
 
 def configuration(args, flags, extra=()):
@@ -272,8 +275,11 @@ def outputs(args, plots=True):
     draw = plots and not getattr(args, "no_plots", False)
     if not 10 <= args.dpi <= 2400:
         raise InputError(f"--dpi must be between 10 and 2400, got {args.dpi}")
+    jobs = getattr(args, "jobs", None)
+    if jobs is not None and jobs < 1:
+        raise InputError(f"--jobs must be at least 1, got {jobs}")
     out = check_folder("--out", args.out) if draw else pathlib.Path(args.out)
-    return Outputs(out, check_folder("--results", args.results), draw, args.format, args.dpi, args.show)
+    return Outputs(out, check_folder("--results", args.results), draw, args.format, args.dpi, args.show, jobs)
 
 
 def program():

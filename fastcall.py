@@ -383,6 +383,27 @@ def _chunk_kernel(fn, length, accumulate):
     return kernel, kernel is not swept
 
 
+class _Bound:
+    """A kernel of ``length`` stages with its own padded scratch buffers; its arguments can be rebound to
+    other memory for one evaluation (zero-copy) and back."""
+
+    def __init__(self, kernel, length):
+        self.fn, self.length = kernel, length
+        self.buffer, self._evaluate = kernel.buffer()
+        self.inputs = [np.zeros(kernel.nnz_in(i)) for i in range(kernel.n_in())]
+        self.outputs = [np.zeros(kernel.nnz_out(i)) for i in range(kernel.n_out())]
+        for i, arr in enumerate(self.inputs):
+            self.buffer.set_arg(i, memoryview(arr))
+        for i, arr in enumerate(self.outputs):
+            self.buffer.set_res(i, memoryview(arr))
+
+    def evaluate(self):
+        self._evaluate()
+        status = self.buffer.ret()
+        if status != 0:
+            raise RuntimeError(f"CasADi function {self.fn.name()} failed with return code {status}")
+
+
 class Sweep:
     """A CasADi stage function applied along a sequence of any length.
 
@@ -447,7 +468,7 @@ class Sweep:
                 kernel = _chunk_kernel(self.fn, length, self.accumulate)[0]
             else:  # the virtual machine, exactly n stages
                 kernel = self.fn.mapaccum(length) if self.accumulate else self.fn.map(length)
-            bound = Buffered(kernel)
+            bound = _Bound(kernel, length)
             for index, value in self._values.items():
                 bound.inputs[index].reshape(length, -1)[:] = value
             self._kernels[length] = bound
@@ -458,8 +479,13 @@ class Sweep:
         self._kernel(self._length(n))
         return self
 
-    def __call__(self, *args, carries=True):
-        """Sweep ``n`` stages; with ``carries=False`` the first output is only the final carry ``(k,)``."""
+    def __call__(self, *args, carries=True, out=None):
+        """Sweep ``n`` stages; returns one ``(n, k)`` array per output.
+
+        With ``carries=False`` the first output is only the final carry ``(k,)``. ``out`` gives arrays to
+        write the (stage) outputs into, ``(>= n, k)`` each, instead of new ones. Full chunks of C-contiguous
+        float arrays are read and written in place (no copy); the rest goes through the kernel's buffers.
+        """
         carry, stage = (args[0], args[1:]) if self.accumulate else (None, args)
         if len(stage) != len(self._mapped):
             raise ValueError(f"{self.fn.name()} sweep takes {len(self._mapped)} stage inputs, got {len(stage)}")
@@ -469,29 +495,51 @@ class Sweep:
         n = len(stage[0])
         length = self._length(n)
         kernel = self._kernel(length)
-        ins = [kernel.inputs[i].reshape(length, -1) for i in self._mapped]
-        outs_k = [o.reshape(length, -1) for o in kernel.outputs]
+        widths_in = [self.fn.nnz_in(i) for i in self._mapped]
+        stage = [_rows(a, n, k) for a, k in zip(stage, widths_in)]
         keep_all = carries or not self.accumulate
-        outs = [np.empty((n, o.shape[1])) for o in (outs_k if keep_all else outs_k[1:])]
-        copies = list(zip(outs_k if keep_all else outs_k[1:], outs))
+        first_out = 0 if keep_all else 1
+        widths_out = [self.fn.nnz_out(j) for j in range(first_out, self.fn.n_out())]
+        if out is None:
+            out = [np.empty((n, k)) for k in widths_out]
+        results = [o[:n] for o in out]
+        carry_rows = kernel.outputs[0].reshape(length, -1)
         if self.accumulate:
             kernel.inputs[0][:] = np.ravel(carry)
+        buffer = kernel.buffer
         for start in range(0, n, length):
             m = min(length, n - start)
-            for view, a in zip(ins, stage):
-                if a.ndim == 1:
-                    view[:m, 0] = a[start : start + m]
-                elif a.ndim == 2:
-                    view[:m] = a[start : start + m]
+            bound = []
+            for i, a, k in zip(self._mapped, stage, widths_in):
+                if m == length and a.flags.c_contiguous:
+                    buffer.set_arg(i, memoryview(a[start : start + m]).cast("B"))
+                    bound.append(("in", i))
                 else:
-                    view[:m] = np.reshape(a[start : start + m], (m, -1))
-            status = kernel.evaluate()
-            if status != 0:
-                raise RuntimeError(f"CasADi function {kernel.fn.name()} failed with return code {status}")
-            for view, out in copies:
-                out[start : start + m] = view[:m]
+                    kernel.inputs[i].reshape(length, k)[:m] = a[start : start + m]
+            direct_out = []
+            for j, o in zip(range(first_out, self.fn.n_out()), out):
+                if m == length and o.flags.c_contiguous and o.shape[0] >= start + m:
+                    buffer.set_res(j, memoryview(o[start : start + m]).cast("B"))
+                    direct_out.append(j)
+            kernel.evaluate()
+            for j, o in zip(range(first_out, self.fn.n_out()), out):
+                if j not in direct_out:
+                    o[start : start + m] = kernel.outputs[j].reshape(length, -1)[:m]
+            for _, i in bound:  # back to the kernel's own buffers
+                buffer.set_arg(i, memoryview(kernel.inputs[i]))
+            for j in direct_out:
+                buffer.set_res(j, memoryview(kernel.outputs[j]))
             if self.accumulate:
-                kernel.inputs[0][:] = outs_k[0][m - 1]
+                last = results[0][start + m - 1] if keep_all else carry_rows[m - 1]
+                kernel.inputs[0][:] = last
         if self.accumulate and not carries:
-            return [kernel.inputs[0].copy()] + outs
-        return outs
+            return [kernel.inputs[0].copy()] + results
+        return results
+
+
+def _rows(a, n, k):
+    """``a`` as ``(n, k)`` float rows (a view when it can be one)."""
+    a = np.asarray(a, dtype=float)
+    if a.ndim == 2 and a.shape == (n, k):
+        return a
+    return a.reshape(n, k)

@@ -26,19 +26,27 @@ FLAGS = cli.COMMON + [
 CASES = (("task1", "Task1"), ("task1_compare", "Task1_10s"))
 
 
-def run(config, out, log=print):
-    """Solve both cases, save their result files and figures. Returns ``[(TrajectoryRun, files)]``."""
-    done = []
+def draw(trajectory, config, folder, out):
+    """The figures of one case; returns their paths."""
+    writer = plotting.Writer(folder, out.formats, out.dpi)
+    optimal_trajectory.draw(trajectory, config, writer)
+    return writer.paths
+
+
+def run(config, out, log=print, drawer=None):
+    """Solve both cases, save their result files and draw their figures (through ``drawer``, a
+    ``plotting.Drawer``; by default one of its own, waited for). Returns ``([TrajectoryRun], files)``."""
+    own = drawer is None
+    drawer = plotting.Drawer(None if out.jobs is None else out.jobs - 1) if own else drawer
+    runs, files = [], []
     for task, folder in CASES:
         trajectory, path = pipeline.compute_trajectory(config, task, out.results, log=log)
         log(optimal_trajectory.summary_line(trajectory))
-        files = [path]
+        files.append(path)
         if out.plots:
-            writer = plotting.Writer(config.folder(out.out, task, folder), out.formats, out.dpi)
-            optimal_trajectory.draw(trajectory, config, writer)
-            files += writer.paths
-        done.append((trajectory, files))
-    return done
+            drawer.submit(draw, trajectory, config, config.folder(out.out, task, folder), out)
+        runs.append(trajectory)
+    return runs, files + (drawer.wait() if own else [])
 
 
 def main(argv=None):
@@ -47,10 +55,10 @@ def main(argv=None):
     out = cli.outputs(args)
     plotting.setup(out.show)
     print(config.summary("task1"))
-    done = run(config, out)
+    runs, files = run(config, out)
     plotting.show()
-    console.files_written(pipeline.relative(p) for _, files in done for p in files)
-    failed = [f"{r.title}: {r.result.status}" for r, _ in done if not r.result.converged]
+    console.files_written(map(pipeline.relative, files))
+    failed = [f"{r.title}: {r.result.status}" for r in runs if not r.result.converged]
     if failed:
         raise NumericalError("not_converged", "; ".join(failed))
     return 0

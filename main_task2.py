@@ -15,6 +15,7 @@ import sys
 
 import cli
 import console
+import main_task1
 import optimal_trajectory
 import pipeline
 import plotting
@@ -27,16 +28,16 @@ FLAGS = cli.COMMON + [
 ] + cli.NEWTON + cli.weight_flags("task2", "the problem")
 
 
-def run(config, out, log=print):
-    """Solve Task 2, save its result file and figures. Returns ``(TrajectoryRun, files)``."""
+def run(config, out, log=print, drawer=None):
+    """Solve Task 2, save its result file and draw its figures (through ``drawer``, see main_task1.run).
+    Returns ``(TrajectoryRun, files)``."""
+    own = drawer is None
+    drawer = plotting.Drawer(None if out.jobs is None else out.jobs - 1) if own else drawer
     trajectory, path = pipeline.compute_trajectory(config, "task2", out.results, log=log)
     log(optimal_trajectory.summary_line(trajectory))
-    files = [path]
     if out.plots:
-        writer = plotting.Writer(config.folder(out.out, "task2", "Task2"), out.formats, out.dpi)
-        optimal_trajectory.draw(trajectory, config, writer)
-        files += writer.paths
-    return trajectory, files
+        drawer.submit(main_task1.draw, trajectory, config, config.folder(out.out, "task2", "Task2"), out)
+    return trajectory, [path] + (drawer.wait() if own else [])
 
 
 def main(argv=None):

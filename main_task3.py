@@ -22,8 +22,11 @@ from errors import NumericalError
 FLAGS = cli.COMMON + cli.NOMINAL + cli.TRACKING + cli.weight_flags("tracking", "the TV-LQR")
 
 
-def run(config, out, log=print):
-    """Task 3: its closed loop, scenarios and trials; result file and figures. Returns ``(TrackingRun, files)``."""
+def run(config, out, log=print, drawer=None):
+    """Task 3: its closed loop, scenarios and trials, its result file and its figures (drawn through
+    ``drawer``, see ``main_task1.run``). Returns ``(TrackingRun, files)``."""
+    own = drawer is None
+    drawer = plotting.Drawer(None if out.jobs is None else out.jobs - 1) if own else drawer
     nominal = pipeline.ensure_nominal(config, out.results, log)
     lin = tracking.linearize(nominal)
     result, path = pipeline.compute_tracking(config, "task3", out.results, nominal)
@@ -36,16 +39,20 @@ def run(config, out, log=print):
         log(f"  {result.metrics.noise_line()}")
     items = tracking.controllers(config, "task3", nominal, lin)
     scenario_runs = tracking.scenarios(config, nominal, items, log)
-    summaries = tracking.trials(config, nominal, items, log) if config.tracking.trials else []
-    written = [path]
-    if out.plots:
+    summaries = tracking.trials(config, nominal, items, log, out.jobs) if config.tracking.trials else []
+
+    def draw():
         writer = plotting.Writer(config.folder(out.out, "task3", "Task3"), out.formats, out.dpi)
         name = "Task 3 (TV-LQR" + (f", {conditions})" if conditions else ")")
         plotting.tracking_figures(result, writer, name)
         plotting.study_figures(nominal, scenario_runs, summaries, config, writer, "Task 3")
         if result.closed.e_hat is not None:
             plotting.estimation_figure(result, writer, "Task 3" + (f" ({conditions})" if conditions else ""))
-        written += writer.paths
+        return writer.paths
+
+    if out.plots:
+        drawer.submit(draw)
+    written = [path] + (drawer.wait() if own else [])
     return result, written
 
 

@@ -27,8 +27,11 @@ import tracking
 FLAGS = cli.COMMON + cli.NOMINAL + cli.TRACKING + cli.MPC + cli.weight_flags("mpc", "the MPC")
 
 
-def run(config, out, log=print):
-    """Task 4: its closed loop, scenarios and trials; result file and figures. Returns ``(TrackingRun, files)``."""
+def run(config, out, log=print, drawer=None):
+    """Task 4: its closed loop, scenarios and trials, its result file and its figures (drawn through
+    ``drawer``, see ``main_task1.run``). Returns ``(TrackingRun, files)``."""
+    own = drawer is None
+    drawer = plotting.Drawer(None if out.jobs is None else out.jobs - 1) if own else drawer
     nominal = pipeline.ensure_nominal(config, out.results, log)
     lin = tracking.linearize(nominal)
     u_min, u_max = tracking.mpc_bounds(config, nominal.params)
@@ -51,9 +54,9 @@ def run(config, out, log=print):
         f"{mpc.fallbacks} fallbacks; controller median {np.median(us):.1f} us, max {us.max():.0f} us")
     items = tracking.controllers(config, "task4", nominal, lin)
     scenario_runs = tracking.scenarios(config, nominal, items, log)
-    summaries = tracking.trials(config, nominal, items, log) if config.tracking.trials else []
-    written = [path]
-    if out.plots:
+    summaries = tracking.trials(config, nominal, items, log, out.jobs) if config.tracking.trials else []
+
+    def draw():
         writer = plotting.Writer(config.folder(out.out, "task4", "Task4"), out.formats, out.dpi)
         plotting.tracking_figures(result, writer, f"Task 4 (MPC, terminal {mpc.terminal}"
                                   + (f", {conditions})" if conditions else ")"))
@@ -61,7 +64,11 @@ def run(config, out, log=print):
         plotting.study_figures(nominal, scenario_runs, summaries, config, writer, "Task 4")
         if result.closed.e_hat is not None:
             plotting.estimation_figure(result, writer, "Task 4" + (f" ({conditions})" if conditions else ""))
-        written += writer.paths
+        return writer.paths
+
+    if out.plots:
+        drawer.submit(draw)
+    written = [path] + (drawer.wait() if own else [])
     return result, written
 
 

@@ -64,7 +64,7 @@ import numpy as np
 
 from dynamics import NU, NX, Model
 from errors import InputError
-from fastcall import Sweep, mat
+from fastcall import CHUNKS, Sweep, mat
 
 HESSIANS = ("gauss-newton", "exact")
 STATUSES = ("converged", "max_iter", "line_search_failed", "diverged")
@@ -149,73 +149,109 @@ def _stage_cost_terms(x, u, xr, ur, w):
     return Q, R, Q @ (x - xr), R * (u - ur)
 
 
-def _riccati(A, B, Wxx, Wuu, Wux, q, r, P, p):
-    """One backward step of the affine LQR (scalar input). Returns K, sigma, Huu, P_t, p_t."""
-    Huu = Wuu + B.T @ P @ B
-    Hux = Wux + B.T @ P @ A
+_UPPER = [(i, j) for i in range(NX) for j in range(i, NX)]  # the 10 entries of a symmetric 4 x 4 matrix
+NP = len(_UPPER)
+
+
+def _symmetric(v):
+    """The symmetric ``(4, 4)`` SX matrix of its upper triangle ``v (10,)`` (row by row)."""
+    M = ca.SX(NX, NX)
+    for k, (i, j) in enumerate(_UPPER):
+        M[i, j] = v[k]
+        M[j, i] = v[k]
+    return M
+
+
+def _upper(M):
+    return ca.vertcat(*[M[i, j] for i, j in _UPPER])
+
+
+def upper_triangle(P):
+    """The upper triangle ``(10,)`` of a symmetric numpy ``(4, 4)``, as the kernels carry it."""
+    return np.array([P[i, j] for i, j in _UPPER])
+
+
+def _riccati(A, B, Wxx, Wuu, Wux, q, r, P, p, lam):
+    """One backward step of the affine LQR (scalar input), and the closed-loop costate.
+
+    Returns ``K, sigma, Huu, P_t, p_t``, the costate ``lambda_t = q + K' r + (A + B K)' lambda_{t+1}``
+    and this stage's term ``(r + B' lambda_{t+1}) sigma`` of the slope ``dJ`` along the closed-loop update.
+    """
+    PB = P @ B
+    Huu = Wuu + B.T @ PB
+    Hux = Wux + PB.T @ A
     hu = r + B.T @ p
     K = -Hux / Huu
     sigma = -hu / Huu
-    P_new = Wxx + A.T @ P @ A + Hux.T @ K
-    P_new = (P_new + P_new.T) / 2
+    P_new = Wxx + A.T @ P @ A + Hux.T @ K  # symmetric; only its upper triangle is carried
     p_new = q + A.T @ p + Hux.T @ sigma
-    return K, sigma, Huu, P_new, p_new
+    lam_new = q + K.T @ r + (A + B @ K).T @ lam
+    slope = (r + B.T @ lam) * sigma
+    return K, sigma, Huu, P_new, p_new, lam_new, slope
 
 
 def _backward_kernel(model, exact):
-    """Backward stage ``t``: carried ``(P, p)`` (and, exact, the closed-loop costate and the exact
-    ``(P, p)``) at ``t+1`` to ``t``; per stage ``K, sigma, Huu, A, B, q, r``."""
+    """Backward stage ``t``: the carried ``(P, p, lambda)`` at ``t+1`` to ``t`` (with the exact Hessian,
+    the Gauss-Newton triple, whose costate weights the second-order term, and the exact one);
+    per stage ``K (4), sigma, Huu`` and the stage's term of ``dJ``."""
     x, u, xr, ur = ca.SX.sym("x", NX), ca.SX.sym("u"), ca.SX.sym("xr", NX), ca.SX.sym("ur")
     w, alpha = ca.SX.sym("w", NW), ca.SX.sym("alpha")
     A_flat, B = model.jac(x, u)
     A = mat(A_flat, NX, NX)
     Q, R, q, r = _stage_cost_terms(x, u, xr, ur, w)
-    n_gn = NX * NX + NX
-    carry = ca.SX.sym("carry", n_gn + (NX + n_gn if exact else 0))
-    P, p = mat(carry[: NX * NX], NX, NX), carry[NX * NX : n_gn]
-    K, sigma, Huu, P_new, p_new = _riccati(A, B, Q, R, ca.SX.zeros(1, NX), q, r, P, p)
-    carry_new = [ca.vec(P_new.T), p_new]
+    n1 = NP + 2 * NX
+    carry = ca.SX.sym("carry", n1 * (2 if exact else 1))
+    P, p, lam = _symmetric(carry[:NP]), carry[NP : NP + NX], carry[NP + NX : n1]
+    K, sigma, Huu, P_new, p_new, lam_new, slope = _riccati(A, B, Q, R, ca.SX.zeros(1, NX), q, r, P, p, lam)
+    carry_new = [_upper(P_new), p_new, lam_new]
     if exact:
-        lam = carry[n_gn : n_gn + NX]
-        Pe, pe = mat(carry[n_gn + NX : n_gn + NX + NX * NX], NX, NX), carry[n_gn + NX + NX * NX :]
-        H = mat(model.hess(x, u, lam), NX + NU, NX + NU)
-        lam_new = q + K.T @ r + (A + B @ K).T @ lam
-        K, sigma, Huu, Pe_new, pe_new = _riccati(A, B, Q + alpha * H[:NX, :NX], R + alpha * H[NX, NX],
-                                                 alpha * H[NX:, :NX], q, r, Pe, pe)
-        carry_new += [lam_new, ca.vec(Pe_new.T), pe_new]
-    outputs = [ca.vertcat(*carry_new), ca.vertcat(ca.vec(K.T), sigma, Huu, A_flat, B, q, r)]
+        Pe, pe, lame = _symmetric(carry[n1 : n1 + NP]), carry[n1 + NP : n1 + NP + NX], carry[n1 + NP + NX :]
+        H = mat(model.hess(x, u, lam), NX + NU, NX + NU)  # lam: the Gauss-Newton closed-loop costate
+        K, sigma, Huu, Pe_new, pe_new, lame_new, slope = _riccati(
+            A, B, Q + alpha * H[:NX, :NX], R + alpha * H[NX, NX], alpha * H[NX:, :NX], q, r, Pe, pe, lame)
+        carry_new += [_upper(Pe_new), pe_new, lame_new]
+    outputs = [ca.vertcat(*carry_new), ca.vertcat(ca.vec(K.T), sigma, Huu, slope)]
     inputs = [carry, x, u, xr, ur, w] + ([alpha] if exact else [])
     return ca.Function("newton_backward" + ("_exact" if exact else ""), inputs, outputs)
 
 
-def _direction_kernel():
-    """Forward stage of the direction: ``du = K dx + sigma``, ``dx+ = A dx + B du``; the slope term."""
-    dx, data = ca.SX.sym("dx", NX), ca.SX.sym("data", NX + 2 + NX * NX + NX + NX + 1)
-    K, sigma = data[:NX].T, data[NX]
-    A, B = mat(data[NX + 2 : NX + 2 + NX * NX], NX, NX), data[NX + 2 + NX * NX : NX + 2 + NX * NX + NX]
-    q, r = data[NX + 2 + NX * NX + NX : -1], data[-1]
-    du = K @ dx + sigma
-    return ca.Function("newton_direction", [dx, data], [A @ dx + B * du, ca.vertcat(du, ca.dot(q, dx) + r * du)])
+def _update_kernel(model, with_direction):
+    """Forward stage of the closed-loop update ``u_t = u_t + gamma sigma_t + K_t (x_new_t - x_t)``: the new
+    state and input, the stage's cost and its accurate difference ``1/2 (a - b)' W (a + b - 2 ref)``.
 
-
-def _update_kernel(model):
-    """Forward stage of the closed-loop update: the new state and input, and the stage's cost and
-    its accurate difference ``1/2 (a - b)' W (a + b - 2 ref)`` from the old stage."""
+    ``with_direction`` also propagates the linearized closed loop of the direction, ``du = sigma + K dx``,
+    ``dx+ = A dx + B du`` (the Jacobians recomputed from ``x_t, u_t``), for ``||du||``.
+    """
     xn, x, u, xr, ur = ca.SX.sym("xn", NX), ca.SX.sym("x", NX), ca.SX.sym("u"), ca.SX.sym("xr", NX), ca.SX.sym("ur")
     K, sigma, w, gamma = ca.SX.sym("K", NX), ca.SX.sym("sigma"), ca.SX.sym("w", NW), ca.SX.sym("gamma")
     Q, R = mat(w[: NX * NX], NX, NX), w[NX * NX]
     un = u + gamma * sigma + ca.dot(K, xn - x)
     diff = 0.5 * ca.dot(xn - x, Q @ (xn + x - 2 * xr)) + 0.5 * R * (un - u) * (un + u - 2 * ur)
     stage = 0.5 * ca.dot(xn - xr, Q @ (xn - xr)) + 0.5 * R * (un - ur) ** 2
-    return ca.Function("newton_update", [xn, x, u, K, sigma, xr, ur, w, gamma],
-                       [model.step(xn, un), ca.vertcat(un, stage, diff)])
+    carry_in, carry_out, outs = [xn], [model.step(xn, un)], [un, stage, diff]
+    if with_direction:
+        dx = ca.SX.sym("dx", NX)
+        A_flat, B = model.jac(x, u)
+        du = sigma + ca.dot(K, dx)
+        carry_in.append(dx)
+        carry_out.append(mat(A_flat, NX, NX) @ dx + B * du)
+        outs.append(du)
+    carry = ca.vertcat(*carry_in)
+    name = "newton_update" + ("_direction" if with_direction else "")
+    fn = ca.Function("stage", [xn] + carry_in[1:] + [x, u, K, sigma, xr, ur, w, gamma],
+                     [ca.vertcat(*carry_out), ca.vertcat(*outs)])
+    c = ca.SX.sym("carry", carry.numel())
+    args = [c[:NX]] + ([c[NX:]] if with_direction else [])
+    stage_in = [x, u, K, sigma, xr, ur, w, gamma]
+    result = fn(*args, *stage_in)
+    return ca.Function(name, [c] + stage_in, list(result))
 
 
 @functools.lru_cache(maxsize=32)
 def _kernels(model, hessian):
     """The compiled kernels of a model (size-independent, see ``fastcall.Sweep``)."""
-    return dict(backward=_backward_kernel(model, hessian == "exact"), direction=_direction_kernel(),
-                update=_update_kernel(model))
+    return dict(backward=_backward_kernel(model, hessian == "exact"), update=_update_kernel(model, False),
+                first=_update_kernel(model, True))
 
 
 class Workspace:
@@ -233,12 +269,17 @@ class Workspace:
         self.model, self.N, self.hessian = model, int(N), hessian
         kernels = _kernels(model, hessian)
         self.backward = Sweep(kernels["backward"], accumulate=True, constant=(5,) + ((6,) if hessian == "exact" else ()))
-        self.direction = Sweep(kernels["direction"], accumulate=True)
         self.update = Sweep(kernels["update"], accumulate=True, constant=(7, 8))
-        for sweep in (self.backward, self.direction, self.update):
+        self.first = Sweep(kernels["first"], accumulate=True, constant=(7, 8))
+        for sweep in (self.backward, self.update, self.first):
             sweep.prepare(self.N - 1)
+        # outputs that the sweeps write in place every iteration, padded to whole chunks (no copies)
+        rows = -(-(self.N - 1) // CHUNKS[-1]) * CHUNKS[-1]
+        self._stages = np.empty((rows, NX + 3))
+        self._carries = np.empty((rows, 2 * NX))
+        self._out = np.empty((rows, 4))
+        self._out3 = np.empty((rows, 3))
         self.setup_time_s = time.perf_counter() - t0
-        self._weights = None
 
     def bind(self, cost):
         """Write the cost's references and weights into the buffers (once per solve)."""
@@ -246,26 +287,35 @@ class Workspace:
         if cost.N != self.N:
             raise InputError(f"cost has {cost.N} samples, the workspace {self.N}")
         w = np.concatenate([cost.Q.ravel(), cost.R.ravel()])
-        self.backward.set_constant(5, w)
-        self.update.set_constant(7, w)
+        for sweep, index in ((self.backward, 5), (self.update, 7), (self.first, 7)):
+            sweep.set_constant(index, w)
         self.cost = cost
         self.xr_rev = np.ascontiguousarray(cost.x_ref[T - 1 :: -1])
         self.ur_rev = np.ascontiguousarray(cost.u_ref[T - 1 :: -1])
         self.xr = cost.x_ref[:T]
         self.ur = cost.u_ref[:T]
 
-    def rollout(self, x, u, K, sigma, gamma):
+    def rollout(self, x, u, K, sigma, gamma, direction=False):
         """The closed-loop update of ``(x, u)`` with step ``gamma`` on the model.
 
-        Returns ``(x_new (N, 4), u_new (N-1,), J_new, J_new - J_old)``; both costs are ``inf`` when
-        the rollout blows up.
+        ``K (N-1, 4)`` and ``sigma (N-1,)`` as ``backward_sweep`` returns them. Returns ``(x_new (N, 4),
+        u_new (N-1,), J_new, J_new - J_old)``, and with ``direction`` also the direction's ``du (N-1,)``;
+        both costs are ``inf`` when the rollout blows up.
         """
         cost = self.cost
-        self.update.set_constant(8, gamma)
-        xs, out = self.update(x[0], x[:-1], u, K, sigma, self.xr, self.ur)
+        T = self.N - 1
         x_new = np.empty_like(x)
         x_new[0] = x[0]
-        x_new[1:] = xs
+        if direction:
+            self.first.set_constant(8, gamma)
+            self.first(np.concatenate([x[0], np.zeros(NX)]), x[:-1], u, K, sigma, self.xr, self.ur,
+                       out=[self._carries, self._out])
+            x_new[1:] = self._carries[:T, :NX]
+            out = self._out[:T]
+        else:
+            self.update.set_constant(8, gamma)
+            self.update(x[0], x[:-1], u, K, sigma, self.xr, self.ur, out=[x_new[1:], self._out3])
+            out = self._out3[:T]
         u_new = out[:, 0].copy()
         with np.errstate(all="ignore"):
             e_end = x_new[-1] - cost.x_ref[-1]
@@ -273,29 +323,29 @@ class Workspace:
             ddx = x_new[-1] - x[-1]
             diff = float(out[:, 2].sum() + 0.5 * ddx @ cost.QT @ (x_new[-1] + x[-1] - 2 * cost.x_ref[-1]))
         if not (np.isfinite(total) and np.isfinite(diff)):
-            return x_new, u_new, np.inf, np.inf
+            total = diff = np.inf
+        if direction:
+            return x_new, u_new, total, diff, out[:, 3].copy()
         return x_new, u_new, total, diff
 
-    def direction_of(self, x, u, alpha=1.0):
-        """Backward and forward sweeps at ``(x, u)``: ``(K (N-1, 4), sigma, du, dJ, min Huu)``."""
+    def backward_sweep(self, x, u, alpha=1.0):
+        """The backward sweep at ``(x, u)``: ``(K (N-1, 4), sigma (N-1,), dJ, min Huu)``, fresh arrays."""
         cost = self.cost
         T = self.N - 1
-        e_end = x[-1] - cost.x_ref[-1]
-        qT = cost.QT @ e_end
-        carry = [cost.QT.ravel(), qT]
+        qT = cost.QT @ (x[-1] - cost.x_ref[-1])
+        triple = [upper_triangle(cost.QT), qT, qT]  # P, p and the costate at the last sample
         if self.hessian == "exact":
-            carry += [qT, cost.QT.ravel(), qT]
+            triple = triple * 2
             self.backward.set_constant(6, alpha)
-        _, stages = self.backward(np.concatenate(carry), x[T - 1 :: -1], u[::-1], self.xr_rev, self.ur_rev,
-                                  carries=False)
-        stages = stages[::-1]
-        K, sigma, Huu = stages[:, :NX], stages[:, NX], stages[:, NX + 1]
+        x_rev = np.ascontiguousarray(x[T - 1 :: -1])
+        u_rev = np.ascontiguousarray(u[::-1])
+        self.backward(np.concatenate(triple), x_rev, u_rev, self.xr_rev, self.ur_rev, carries=False,
+                      out=[self._stages])
+        stages = self._stages[T - 1 :: -1]
+        Huu = stages[:, NX + 1]
         min_huu = float(np.min(Huu)) if np.all(np.isfinite(Huu)) else -np.inf
-        # the direction kernel reads K, sigma, (Huu, unused), A, B, q, r of each stage as one block
-        dx_end, out = self.direction(np.zeros(NX), stages, carries=False)
-        du = out[:, 0]
-        dJ = float(out[:, 1].sum() + qT @ dx_end)
-        return K, sigma, du, dJ, min_huu
+        return (np.ascontiguousarray(stages[:, :NX]), np.ascontiguousarray(stages[:, NX]),
+                float(stages[:, NX + 2].sum()), min_huu)
 
 
 def default_armijo(hessian):
@@ -332,20 +382,21 @@ def _check_solve_args(model, cost, x0, u_init, tol, max_iter, hessian):
 
 
 def _direction(ws, x, u, reg, hist):
-    """The direction of one iteration; with the exact Hessian, ``alpha`` is halved until well posed."""
+    """The backward sweep of one iteration; with the exact Hessian, ``alpha`` is halved until it is well
+    posed. Returns ``(K, sigma, dJ, min Huu)``."""
     if ws.hessian == "gauss-newton":
-        return ws.direction_of(x, u)
+        return ws.backward_sweep(x, u)
     alpha = 1.0
     for _ in range(ALPHA_TRIALS):
-        K, sigma, du, dJ, min_huu = ws.direction_of(x, u, alpha)
+        K, sigma, dJ, min_huu = ws.backward_sweep(x, u, alpha)
         if min_huu >= reg:
             break
         alpha /= 2
     else:
         alpha = 0.0
-        K, sigma, du, dJ, min_huu = ws.direction_of(x, u, alpha)
+        K, sigma, dJ, min_huu = ws.backward_sweep(x, u, alpha)
     hist["alpha"].append(alpha)
-    return K, sigma, du, dJ, min_huu
+    return K, sigma, dJ, min_huu
 
 
 def armijo_accepts(decrease, gamma, dJ, J, c):
@@ -353,12 +404,13 @@ def armijo_accepts(decrease, gamma, dJ, J, c):
     return decrease <= c * gamma * dJ + ROUNDING_SLACK * abs(J)
 
 
-def _line_search(ws, armijo, x, u, J, K, sigma, dJ):
-    """Armijo backtracking. Returns ``(accepted gamma or None, trials (n, 2), x_new, u_new, J_new)``."""
+def _line_search(ws, armijo, x, u, J, K, sigma, dJ, first):
+    """Armijo backtracking from ``first``, the rollout at ``gamma0`` (done with the direction).
+    Returns ``(accepted gamma or None, trials (n, 2), x_new, u_new, J_new)``."""
     gamma = armijo.gamma0
     trials = []
-    for _ in range(armijo.max_backtracks + 1):
-        x_new, u_new, J_new, decrease = ws.rollout(x, u, K, sigma, gamma)
+    for i in range(armijo.max_backtracks + 1):
+        x_new, u_new, J_new, decrease = first if i == 0 else ws.rollout(x, u, K, sigma, gamma)
         trials.append((gamma, J + decrease))
         if armijo_accepts(decrease, gamma, dJ, J, armijo.c):
             return gamma, np.array(trials), x_new, u_new, J_new
@@ -403,7 +455,7 @@ def solve(model, cost, x0, u_init, tol=1e-6, max_iter=20, hessian="gauss-newton"
     T = cost.N - 1
     x = np.zeros((cost.N, NX))
     x[0] = x0
-    x, u, J, _ = ws.rollout(x, u, np.zeros((T, NX)), np.zeros(T), 0.0)
+    x, u, J, _ = ws.rollout(x, u, np.zeros((T, NX)), np.zeros(T), 0.0)  # the rollout of u_init
     hist = dict(cost=[J], norm=[], dJ=[], gamma=[], trials=[], x=[x], u=[u], directions=[], alpha=[])
     status, message = None, ""
     if not np.isfinite(J):
@@ -411,7 +463,9 @@ def solve(model, cost, x0, u_init, tol=1e-6, max_iter=20, hessian="gauss-newton"
 
     k = 0
     while status is None:
-        K, sigma, du, dJ, min_huu = _direction(ws, x, u, reg, hist)
+        K, sigma, dJ, min_huu = _direction(ws, x, u, reg, hist)
+        # the rollout at gamma0 also propagates the direction's linearized closed loop: du and its norm
+        *first, du = ws.rollout(x, u, K, sigma, armijo.gamma0, direction=True)
         norm = float(np.linalg.norm(du))
         hist["norm"].append(norm)
         hist["dJ"].append(dJ)
@@ -425,7 +479,7 @@ def solve(model, cost, x0, u_init, tol=1e-6, max_iter=20, hessian="gauss-newton"
         if k == max_iter:
             status, message = "max_iter", f"||du|| {norm:.2e} > tol {tol:.1e} after {k} iterations"
             break
-        gamma, trials, x_new, u_new, J_new = _line_search(ws, armijo, x, u, J, K, sigma, dJ)
+        gamma, trials, x_new, u_new, J_new = _line_search(ws, armijo, x, u, J, K, sigma, dJ, first)
         hist["trials"].append(trials)
         if log is not None:
             step = "no step" if gamma is None else f"gamma {gamma:.4f}"

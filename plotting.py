@@ -450,3 +450,36 @@ def estimation_figure(run, writer, title):
         _legend(axes[3])
     axes[-1].set_xlabel(TIME_LABEL)
     writer(fig, "estimation")
+
+
+class Drawer:
+    """Draws figures in forked worker processes (``workers``), so that the next task computes meanwhile.
+
+    ``submit(fn, *args)`` runs ``fn(*args)``, which returns the paths it wrote, in a child process, at
+    most ``jobs`` at a time; ``wait()`` returns every path so far. With ``jobs = 0``, without ``os.fork``,
+    or when windows were asked for, ``submit`` draws at once in this process.
+    """
+
+    def __init__(self, jobs=None):
+        import workers
+
+        self._workers = workers
+        self.jobs = workers.cores() if jobs is None else jobs
+        if not workers.CAN_FORK or _show[0]:
+            self.jobs = 0
+        self._running = []
+        self.paths = []
+
+    def submit(self, fn, *args):
+        if self.jobs <= 0:
+            self.paths += fn(*args)
+            return
+        while len(self._running) >= self.jobs:
+            self.paths += self._running.pop(0).result()
+        self._running.append(self._workers.start(fn, *args))
+
+    def wait(self):
+        """Wait for every figure; returns all the paths written so far."""
+        while self._running:
+            self.paths += self._running.pop(0).result()
+        return self.paths

@@ -62,23 +62,23 @@ def _tracking_text(run):
     return text
 
 
-def tasks(config, out, args):
-    """``[(label, callable -> [(row label, status, text)], files)]`` in the order they run."""
+def tasks(config, out, args, drawer):
+    """``[(label, callable -> ([(row label, status, text)], files))]`` in the order they run; the figures
+    of Tasks 1 to 4 are drawn by ``drawer`` while the next task computes."""
     def task1():
-        done = main_task1.run(config, out)
-        return [(r.title, "ok" if r.result.converged else "FAIL", _trajectory_text(r)) for r, _ in done], \
-            [p for _, files in done for p in files]
+        runs, files = main_task1.run(config, out, drawer=drawer)
+        return [(r.title, "ok" if r.result.converged else "FAIL", _trajectory_text(r)) for r in runs], files
 
     def task2():
-        r, files = main_task2.run(config, out)
+        r, files = main_task2.run(config, out, drawer=drawer)
         return [(r.title, "ok" if r.result.converged else "FAIL", _trajectory_text(r))], files
 
     def task3():
-        r, files = main_task3.run(config, out)
+        r, files = main_task3.run(config, out, drawer=drawer)
         return [("Task 3, TV-LQR", _status(r.metrics), _tracking_text(r))], files
 
     def task4():
-        r, files = main_task4.run(config, out)
+        r, files = main_task4.run(config, out, drawer=drawer)
         return [(f"Task 4, MPC ({r.mpc.terminal})", _status(r.metrics), _tracking_text(r))], files
 
     def task5():
@@ -102,7 +102,8 @@ def main(argv=None):
     rows = [("Task 0, equilibria", "ok", f"u_eq2 = {u_eq2:.6g} N m at x_eq2 = {np.round(x_eq2, 6).tolist()}", 0.0)]
     written = []
     t_all = time.perf_counter()
-    for label, job in tasks(config, out, args):
+    drawer = plotting.Drawer(None if out.jobs is None else out.jobs - 1)
+    for label, job in tasks(config, out, args, drawer):
         print(f"\n=== {label}", flush=True)
         t0 = time.perf_counter()
         try:
@@ -113,6 +114,7 @@ def main(argv=None):
             print(f"{label} failed: {err}")
         seconds = time.perf_counter() - t0
         rows += [(name, status, text, seconds if i == 0 else np.nan) for i, (name, status, text) in enumerate(results)]
+    written += drawer.wait()
     total = time.perf_counter() - t_all
     print()
     print(summary_table(rows))

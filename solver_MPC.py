@@ -177,6 +177,10 @@ class LTVMPC:
         self._G0 = np.ascontiguousarray(self.qp.G[:, 0, :])  # the first move's gain, (T, 4)
         self._lo = self.qp.lb - BOUND_TOL
         self._hi = self.qp.ub + BOUND_TOL
+        # the window's bounds as one test: [G; -G] dx <= [ub; -lb] (+ BOUND_TOL), shifted by [s; -s]
+        self._GG = np.ascontiguousarray(np.concatenate([self.qp.G, -self.qp.G], axis=1))  # (T, 2H, 4)
+        self._b = np.ascontiguousarray(np.concatenate([self._hi, -self._lo], axis=1))  # (T, 2H)
+        self._sign = np.concatenate([np.ones(self.horizon), -np.ones(self.horizon)])
         self.fallback_K = np.asarray(fallback_K, dtype=float).reshape(-1, NX)
         self.u_nom = np.concatenate([u_nom, [u_pad]])
         self.reset()
@@ -240,7 +244,8 @@ class LTVMPC:
         ``shift (n,)`` moves the bounds on ``du`` (``du`` is then the
         correction on top of ``u_opt - shift``; see ``tracking``'s offset-free mode).
         """
-        single = np.ndim(dx) == 1
+        if np.ndim(dx) == 1:
+            return self._one(t, dx, shift)
         dx = np.atleast_2d(dx)
         n = dx.shape[0]
         shift = np.zeros(n) if shift is None else np.broadcast_to(np.asarray(shift, dtype=float), (n,))
@@ -260,10 +265,26 @@ class LTVMPC:
                     self.fallbacks += 1
                     du[i] = self.fallback_K[t] @ dx[i]
             self.steps_qp += n - n_inside
-        u = np.clip(self.u_nom[t] - shift + du, self.u_min, self.u_max)
-        if single:
-            return float(u[0]), int(status[0])
-        return u, status
+        return np.clip(self.u_nom[t] - shift + du, self.u_min, self.u_max), status
+
+    def _one(self, t, dx, shift):
+        """``__call__`` for one loop: the unconstrained move when the window's bounds hold, else the QP."""
+        s = 0.0 if shift is None else float(shift)
+        v = self._GG[t] @ dx
+        inside = (v <= self._b[t]).all() if s == 0.0 else (v - s * self._sign <= self._b[t]).all()
+        if inside:
+            self.steps_unconstrained += 1
+            du, status = float(v[0]), STATUS_OK
+        else:
+            self.steps_qp += 1
+            sol, status = self.solve_qp(t, dx, s)
+            if status == STATUS_OK:
+                du = float(sol[0])
+            else:
+                self.fallbacks += 1
+                du = float(self.fallback_K[t] @ dx)
+        u = self.u_nom[t] - s + du
+        return min(max(u, self.u_min), self.u_max), status
 
 
 def solve_condensed_qp(Hq, g, lb, ub, solver):

@@ -476,13 +476,15 @@ class TrialSummary(NamedTuple):
     fallbacks: int  # MPC fallbacks over all trials (0 for TV-LQR)
     qp_steps: int  # MPC steps that needed the QP solver (0 for TV-LQR)
     time_s: float
+    rms_last_window: float = math.nan  # the worst trial's RMS error over the last window
+    estimator_rms: float = math.nan  # the worst trial's estimator RMS error (nan without estimator)
 
     def line(self):
         violation = "" if math.isnan(self.max_bound_violation) else \
             f", bound violation {self.max_bound_violation:.3g} N m"
         mpc = f", QP steps {self.qp_steps}, fallbacks {self.fallbacks}" if self.qp_steps else ""
         return (f"{self.name}: success {100 * self.success_rate:.1f} %, diverged {self.diverged}, "
-                f"worst max |e| {self.worst_error:.3g}, worst last-window |e| {self.worst_last_window_error:.2e}"
+                f"worst max |e| {self.worst_error:.3g}, worst last 5 s {self.worst_last_window_error:.1e}"
                 f"{violation}{mpc} ({self.time_s:.2f} s)")
 
 
@@ -676,23 +678,46 @@ def scenarios(config, nominal, items, log=print):
     return out
 
 
-def trials(config, nominal, items, log=print):
+def trials(config, nominal, items, log=print, jobs=None):
     """The robustness study: ``config.tracking.trials`` seeded perturbations for every controller.
 
-    Returns ``[TrialSummary]``; the MPC advances all trials together (its QP runs only for the trials
-    whose window has an active bound).
+    Returns ``[TrialSummary]``. Each controller advances its trials together (the MPC's QP runs only for
+    the trials whose window has an active bound), split over ``jobs`` processes (default: the cores);
+    a process sends back only the trials' metrics and error norms.
     """
+    import workers
+
     s = config.tracking
     deltas = trial_perturbations(s.trials, s.seed, s.perturbation_high)
+    jobs = workers.cores() if jobs is None else jobs
     out = []
     for cname, _, sim, bounds, mpc in items:
         t0 = time.perf_counter()
-        if mpc is not None:
-            mpc.reset()
-        closed = sim(nominal.x[0] + deltas)
-        summary = summarize(cname, nominal, closed, bounds, s.settle_tol, s.settle_window,
-                            fallbacks=mpc.fallbacks if mpc else 0, qp_steps=mpc.steps_qp if mpc else 0,
-                            time_s=time.perf_counter() - t0)
+
+        def part(rows, sim=sim, mpc=mpc, bounds=bounds):
+            if mpc is not None:
+                mpc.reset()
+            closed = sim(nominal.x[0] + deltas[rows])
+            ms = [metrics(nominal, loop(closed, i), *bounds, s.settle_tol, s.settle_window) for i in range(len(rows))]
+            counters = (mpc.fallbacks, mpc.steps_qp) if mpc is not None else (0, 0)
+            return ms, error_norms(nominal, closed), counters
+
+        parts = workers.map_split(part, np.arange(len(deltas)), jobs if len(deltas) >= 8 else 1)
+        ms = [m for p in parts for m in p[0]]
+        finite = [m.last_window_error for m in ms if m.status != "diverged"]
+        summary = TrialSummary(
+            name=cname,
+            success_rate=float(np.mean([m.status == "settled" for m in ms])),
+            worst_error=max(m.max_error for m in ms),
+            worst_last_window_error=max(finite) if len(finite) == len(ms) else math.inf,
+            max_bound_violation=max((m.bound_violation for m in ms), default=math.nan),
+            diverged=sum(m.status == "diverged" for m in ms),
+            error_norms=np.concatenate([p[1] for p in parts]),
+            fallbacks=sum(p[2][0] for p in parts), qp_steps=sum(p[2][1] for p in parts),
+            time_s=time.perf_counter() - t0,
+            rms_last_window=max(m.rms_last_window for m in ms),
+            estimator_rms=max(m.estimator_rms for m in ms),
+        )
         log(f"  {summary.line()}")
         out.append(summary)
     return out
