@@ -26,10 +26,10 @@ FLAGS = cli.COMMON + [
 CASES = (("task1", "Task1"), ("task1_compare", "Task1_10s"))
 
 
-def draw(trajectory, config, folder, out):
-    """The figures of one case; returns their paths."""
+def draw(trajectory, config, folder, out, part=None):
+    """The figures of one case (or one ``part`` of them, see ``plotting.trajectory_figures``); their paths."""
     writer = plotting.Writer(folder, out.formats, out.dpi)
-    optimal_trajectory.draw(trajectory, config, writer)
+    optimal_trajectory.draw(trajectory, config, writer, part)
     return writer.paths
 
 
@@ -44,7 +44,8 @@ def run(config, out, log=print, drawer=None):
         log(optimal_trajectory.summary_line(trajectory))
         files.append(path)
         if out.plots:
-            drawer.submit(draw, trajectory, config, config.folder(out.out, task, folder), out)
+            for part in (0, 1):
+                drawer.submit(draw, trajectory, config, config.folder(out.out, task, folder), out, part)
         runs.append(trajectory)
     return runs, files + (drawer.wait() if own else [])
 

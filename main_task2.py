@@ -36,7 +36,8 @@ def run(config, out, log=print, drawer=None):
     trajectory, path = pipeline.compute_trajectory(config, "task2", out.results, log=log)
     log(optimal_trajectory.summary_line(trajectory))
     if out.plots:
-        drawer.submit(main_task1.draw, trajectory, config, config.folder(out.out, "task2", "Task2"), out)
+        for part in (0, 1):
+            drawer.submit(main_task1.draw, trajectory, config, config.folder(out.out, "task2", "Task2"), out, part)
     return trajectory, [path] + (drawer.wait() if own else [])
 
 

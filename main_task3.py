@@ -41,17 +41,20 @@ def run(config, out, log=print, drawer=None):
     scenario_runs = tracking.scenarios(config, nominal, items, log)
     summaries = tracking.trials(config, nominal, items, log, out.jobs) if config.tracking.trials else []
 
-    def draw():
+    def draw(part):
         writer = plotting.Writer(config.folder(out.out, "task3", "Task3"), out.formats, out.dpi)
         name = "Task 3 (TV-LQR" + (f", {conditions})" if conditions else ")")
-        plotting.tracking_figures(result, writer, name)
+        plotting.tracking_figures(result, writer, name, part)
+        if part == 0:
+            return writer.paths
         plotting.study_figures(nominal, scenario_runs, summaries, config, writer, "Task 3")
         if result.closed.e_hat is not None:
             plotting.estimation_figure(result, writer, "Task 3" + (f" ({conditions})" if conditions else ""))
         return writer.paths
 
     if out.plots:
-        drawer.submit(draw)
+        drawer.submit(draw, 0)
+        drawer.submit(draw, 1)
     written = [path] + (drawer.wait() if own else [])
     return result, written
 

@@ -56,18 +56,21 @@ def run(config, out, log=print, drawer=None):
     scenario_runs = tracking.scenarios(config, nominal, items, log)
     summaries = tracking.trials(config, nominal, items, log, out.jobs) if config.tracking.trials else []
 
-    def draw():
+    def draw(part):
         writer = plotting.Writer(config.folder(out.out, "task4", "Task4"), out.formats, out.dpi)
         plotting.tracking_figures(result, writer, f"Task 4 (MPC, terminal {mpc.terminal}"
-                                  + (f", {conditions})" if conditions else ")"))
-        plotting.controller_comparison(result, writer, mpc.terminal)
+                                  + (f", {conditions})" if conditions else ")"), part)
+        if part == 0:
+            plotting.controller_comparison(result, writer, mpc.terminal)
+            return writer.paths
         plotting.study_figures(nominal, scenario_runs, summaries, config, writer, "Task 4")
         if result.closed.e_hat is not None:
             plotting.estimation_figure(result, writer, "Task 4" + (f" ({conditions})" if conditions else ""))
         return writer.paths
 
     if out.plots:
-        drawer.submit(draw)
+        drawer.submit(draw, 0)
+        drawer.submit(draw, 1)
     written = [path] + (drawer.wait() if own else [])
     return result, written
 

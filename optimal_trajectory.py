@@ -84,16 +84,19 @@ def line_search_profiles(run, iterations, gammas):
 
 
 ARMIJO_PLOTS = {"task1": (0, 1, 5), "task1_compare": (0, 1, 5), "task2": (0, 1, 2)}  # the report's figures
-GAMMA_GRID = 101  # step sizes of the line-search plots
+GAMMA_GRID = 61  # step sizes of the line-search plots
 
 
-def draw(run, config, writer):
-    """The report's figures of ``run`` through ``writer`` (``plotting.Writer``)."""
+def draw(run, config, writer, part=None):
+    """The report's figures of ``run`` through ``writer`` (``plotting.Writer``); ``part`` as in
+    ``plotting.trajectory_figures``."""
     import plotting
 
-    profiles = line_search_profiles(run, ARMIJO_PLOTS[run.task], np.linspace(0.0, 1.0, GAMMA_GRID))
+    profiles = {}
+    if part in (None, 1):
+        profiles = line_search_profiles(run, ARMIJO_PLOTS[run.task], np.linspace(0.0, 1.0, GAMMA_GRID))
     plotting.trajectory_figures(run, writer, profiles, newton.default_armijo(run.result.hessian).c,
-                                config.newton.tol)
+                                config.newton.tol, part)
 
 
 def summary_line(run):

@@ -35,12 +35,11 @@ STYLE = {
 ITERATION_COLORS = (PALETTE["orange"], PALETTE["sky"], PALETTE["green"], PALETTE["purple"], PALETTE["yellow"],
                     PALETTE["grey"])  # iterations 0, 1, 2, ...; the final one is black and bold
 BAND = dict(color=PALETTE["purple"], alpha=0.10, linewidth=0)  # feasible band / active-bound intervals
-STATE_LABELS = (r"$\theta_1$ [rad]", r"$\theta_2$ [rad]", r"$\dot\theta_1$ [rad/s]", r"$\dot\theta_2$ [rad/s]")
-ERROR_LABELS = (r"$\Delta\theta_1$ [rad]", r"$\Delta\theta_2$ [rad]", r"$\Delta\dot\theta_1$ [rad/s]",
-                r"$\Delta\dot\theta_2$ [rad/s]")
-TORQUE_LABEL = r"$\tau$ [N m]"
+STATE_LABELS = ("θ₁ [rad]", "θ₂ [rad]", "dθ₁/dt [rad/s]", "dθ₂/dt [rad/s]")
+ERROR_LABELS = ("Δθ₁ [rad]", "Δθ₂ [rad]", "Δ dθ₁/dt [rad/s]", "Δ dθ₂/dt [rad/s]")
+TORQUE_LABEL = "τ [N m]"
 TIME_LABEL = "t [s]"
-ENORM_LABEL = r"$\|x - x^{opt}\|_\infty$"
+ENORM_LABEL = "‖x − x_opt‖∞"
 DPI = 110
 FONT = 9
 ACTIVE_TOL = 1e-9  # [N m] a torque this close to a bound counts as on it
@@ -83,7 +82,7 @@ def save(fig, folder, name, formats=("png",), dpi=DPI):
         path = folder / f"{name}.{fmt}"
         options = dict(format=fmt, dpi=dpi)
         if fmt == "png":
-            options["pil_kwargs"] = {"compress_level": 4}
+            options["pil_kwargs"] = {"compress_level": 1}  # 3x faster to encode than the default 6
         elif fmt == "pdf":
             options["metadata"] = {"CreationDate": None}  # the same figure gives the same bytes
         elif fmt == "svg":
@@ -187,7 +186,7 @@ def cost_history(costs, title):
     gap = costs[:-1] - J_star
     positive = gap > 0
     axes[1].semilogy(k[:-1][positive], gap[positive], "o-", color=STYLE["optimal"]["color"])
-    axes[1].set_ylabel(r"$J - J^*$ [-]")
+    axes[1].set_ylabel("J − J* [-]")
     for ax in axes:
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlabel("iteration")
@@ -205,7 +204,7 @@ def descent_norm(norms, title, tol):
     _legend(ax)
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("iteration")
-    ax.set_ylabel(r"$\|\Delta u\|_2$ [N m]")
+    ax.set_ylabel("‖Δu‖₂ [N m]")
     ax.grid(True, which="both", alpha=0.3)
     return fig
 
@@ -215,32 +214,40 @@ def armijo(gammas, J_grid, J0, dJ, c, trials, accepted, title):
     the tangent, the rejected and the accepted steps (no axis offset: the values are what they say)."""
     fig, (ax,) = figure(1, title, height=3.6, width=7.5)
     D = J_grid - J0
-    ax.plot(gammas, D, color=PALETTE["green"], linewidth=1.8, label=r"$J(\gamma) - J(0)$ (closed-loop rollouts)")
-    ax.plot(gammas, c * gammas * dJ, "--", color=PALETTE["purple"], label=rf"Armijo line $c\,\gamma\,dJ$, c = {c:g}")
-    ax.plot(gammas, gammas * dJ, ":", color=PALETTE["black"], label=r"tangent $\gamma\,dJ$")
+    ax.plot(gammas, D, color=PALETTE["green"], linewidth=1.8, label="J(γ) − J(0) (closed-loop rollouts)")
+    ax.plot(gammas, c * gammas * dJ, "--", color=PALETTE["purple"], label=f"Armijo line c γ dJ, c = {c:g}")
+    ax.plot(gammas, gammas * dJ, ":", color=PALETTE["black"], label="tangent γ dJ")
     rejected = trials[trials[:, 0] != accepted] if accepted is not None else trials
     if len(rejected):
         ax.plot(rejected[:, 0], rejected[:, 1] - J0, "o", color=PALETTE["orange"], label="rejected steps")
     if accepted is not None:
         J_acc = trials[trials[:, 0] == accepted][0, 1]
         ax.plot([accepted], [J_acc - J0], "o", color=PALETTE["vermillion"], markersize=8,
-                label=rf"accepted $\gamma$ = {accepted:.4g}")
+                label=f"accepted γ = {accepted:.4g}")
     finite = D[np.isfinite(D)]
     lo = min(finite.min() if len(finite) else dJ, c * dJ, 0.0)
     hi = max(finite.max() if len(finite) else 0.0, 0.0)
     hi = min(hi, abs(lo) * 1.5) if lo < 0 else hi  # a rollout that blows up must not flatten the picture
     span = hi - lo if hi > lo else max(abs(dJ), 1e-300)
     ax.set_ylim(lo - 0.08 * span, hi + 0.08 * span)
-    ax.set_xlabel(r"step size $\gamma$ [-]")
-    ax.set_ylabel(r"$J(\gamma) - J(0)$ [-]")
+    ax.set_xlabel("step size γ [-]")
+    ax.set_ylabel("J(γ) − J(0) [-]")
     ax.set_title(f"J(0) = {J0:.10g}, dJ = {dJ:.4g}", fontsize=FONT)
     _legend(ax)
     return fig
 
 
-def trajectory_figures(run, writer, profiles, armijo_c, tol):
-    """The report's figures of one trajectory run (``optimal_trajectory.TrajectoryRun``)."""
+def trajectory_figures(run, writer, profiles, armijo_c, tol, part=None):
+    """The report's figures of one trajectory run (``optimal_trajectory.TrajectoryRun``).
+
+    ``part`` 0 draws the trajectories (optimum and evolution), 1 the convergence (cost, descent norm,
+    line searches), ``None`` both: two workers can draw the halves at once.
+    """
     t, cost, result, tag = run.t, run.cost, run.result, run.title
+    if part in (None, 1):
+        _convergence_figures(run, writer, profiles, armijo_c, tol)
+    if part == 1:
+        return
     fig, _ = compare_states(
         t, [("reference", cost.x_ref, "reference"), ("optimal", result.x, "optimal")], (0, 1),
         f"{tag}: optimal vs desired positions and torque",
@@ -253,6 +260,10 @@ def trajectory_figures(run, writer, profiles, armijo_c, tol):
                      cost.u_ref), "evolution_positions_torque")
     writer(evolution(t, result, (2, 3), f"{tag}: velocities over the iterations", False, cost.x_ref),
            "evolution_velocities")
+
+
+def _convergence_figures(run, writer, profiles, armijo_c, tol):
+    result, tag = run.result, run.title
     writer(cost_history(result.cost_history, f"{tag}: cost over the iterations"), "cost")
     writer(descent_norm(result.descent_norm_history, f"{tag}: norm of the descent direction", tol), "descent_norm")
     gammas = None
@@ -285,7 +296,7 @@ def _shade(ax, intervals, label=None):
 
 
 def _delta_text(delta):
-    return r"$\delta$ = [" + ", ".join(f"{d:.3g}" for d in delta) + "]"
+    return "δ = [" + ", ".join(f"{d:.3g}" for d in delta) + "]"
 
 
 def error_figure(t, e, rows, title, style="actual", intervals=()):
@@ -298,7 +309,7 @@ def error_figure(t, e, rows, title, style="actual", intervals=()):
         _shade(ax, intervals)
     norm = np.abs(e[:, list(rows)]).max(axis=1)
     axes[-1].semilogy(t, np.maximum(norm, np.finfo(float).tiny), **STYLE[style])
-    axes[-1].set_ylabel(r"$\max_i |\Delta x_i|$" + "\n(these states)")
+    axes[-1].set_ylabel("max |Δx| of\nthese states")
     axes[-1].grid(True, which="both", alpha=0.3)
     _shade(axes[-1], intervals, "a bound is active" if intervals else None)
     if intervals:
@@ -307,8 +318,11 @@ def error_figure(t, e, rows, title, style="actual", intervals=()):
     return fig
 
 
-def tracking_figures(run, writer, name):
-    """The figures of Task 3 or 4 for ``run`` (``tracking.TrackingRun``); ``name`` e.g. "Task 4 (MPC)"."""
+def tracking_figures(run, writer, name, part=None):
+    """The figures of Task 3 or 4 for ``run`` (``tracking.TrackingRun``); ``name`` e.g. "Task 4 (MPC)".
+
+    ``part`` 0 draws the trajectories, 1 the errors and the torque correction, ``None`` both.
+    """
     nominal, closed = run.nominal, run.closed
     t = nominal.t
     bounds = run.bounds if run.bounds[0] is not None else None
@@ -316,30 +330,33 @@ def tracking_figures(run, writer, name):
     intervals = active_intervals(t[:-1], closed.u, bounds)
     series = [("actual", closed.x, "actual"), ("optimal (tracked)", nominal.x, "nominal")]
     inputs = [("actual", t[:-1], closed.u, "actual"), ("optimal (tracked)", t[:-1], nominal.u, "nominal")]
-    fig, axes = compare_states(t, series, (0, 1), f"{tag}: tracking, positions and torque", inputs)
-    if bounds is not None:
-        for b, label in zip(bounds, ("u_min", "u_max")):
-            axes[-1].axhline(b, label=f"{label} = {b:g} N m", **STYLE["bound"])
-        _shade(axes[-1], intervals, f"bound active ({sum(b - a for a, b in intervals):.2f} s)")
-        _legend(axes[-1], ncol=2)
-    writer(fig, "tracking_positions_torque")
-    fig, _ = compare_states(t, series, (2, 3), f"{tag}: tracking, velocities")
-    writer(fig, "tracking_velocities")
+    if part in (None, 0):
+        fig, axes = compare_states(t, series, (0, 1), f"{tag}: tracking, positions and torque", inputs)
+        if bounds is not None:
+            for b, label in zip(bounds, ("u_min", "u_max")):
+                axes[-1].axhline(b, label=f"{label} = {b:g} N m", **STYLE["bound"])
+            _shade(axes[-1], intervals, f"bound active ({sum(b - a for a, b in intervals):.2f} s)")
+            _legend(axes[-1], ncol=2)
+        writer(fig, "tracking_positions_torque")
+        fig, _ = compare_states(t, series, (2, 3), f"{tag}: tracking, velocities")
+        writer(fig, "tracking_velocities")
+    if part == 0:
+        return
     e = closed.x - nominal.x
     writer(error_figure(t, e, (0, 1), f"{tag}: position errors", intervals=intervals), "position_errors")
     writer(error_figure(t, e, (2, 3), f"{tag}: velocity errors", intervals=intervals), "velocity_errors")
     du = closed.u - nominal.u
-    fig, (ax,) = figure(1, f"{tag}: torque correction " + r"$\Delta u = u - u^{opt}$", height=3.0)
+    fig, (ax,) = figure(1, f"{tag}: torque correction Δu = u − u_opt", height=3.0)
     if bounds is not None:
         lo, hi = bounds[0] - nominal.u, bounds[1] - nominal.u
         ax.fill_between(t[:-1], lo, hi, label="feasible band (bounds - u_opt)", **BAND)
         ax.plot(t[:-1], lo, **STYLE["bound"])
         ax.plot(t[:-1], hi, **STYLE["bound"])
-    ax.plot(t[:-1], du, label=r"$\Delta u$", **STYLE["actual"])
+    ax.plot(t[:-1], du, label="Δu", **STYLE["actual"])
     ax.axhline(0.0, color=PALETTE["grey"], linewidth=0.8)
     span = max(float(np.nanmax(np.abs(du))), 1e-3)
     ax.set_ylim(-1.3 * span, 1.3 * span)
-    ax.set_ylabel(r"$\Delta u$ [N m]")
+    ax.set_ylabel("Δu [N m]")
     ax.set_xlabel(TIME_LABEL)
     _legend(ax)
     writer(fig, "torque_correction" if bounds is not None else "torque_error")
@@ -437,16 +454,16 @@ def estimation_figure(run, writer, title):
         ax.set_ylabel(ERROR_LABELS[i])
     _legend(axes[0])
     miss = np.abs(closed.e_hat - e)
-    for i, name in enumerate((r"$\theta_1$", r"$\theta_2$", r"$\dot\theta_1$", r"$\dot\theta_2$")):
+    for i, name in enumerate(("θ₁", "θ₂", "dθ₁/dt", "dθ₂/dt")):
         axes[2].semilogy(t, np.maximum(miss[:, i], 1e-16), linewidth=0.9, label=name,
                          color=(PALETTE["vermillion"], PALETTE["blue"], PALETTE["green"], PALETTE["orange"])[i])
-    axes[2].set_ylabel(r"$|\hat e - e|$")
+    axes[2].set_ylabel("|ê − e|")
     axes[2].grid(True, which="both", alpha=0.3)
     _legend(axes[2], ncol=4)
     if closed.d_hat is not None:
-        axes[3].plot(t, closed.d_hat, label=r"$\hat d$", **STYLE["estimate"])
+        axes[3].plot(t, closed.d_hat, label="estimated d", **STYLE["estimate"])
         axes[3].axhline(0.0, color=PALETTE["grey"], linewidth=0.8)
-        axes[3].set_ylabel(r"$\hat d$ [N m]")
+        axes[3].set_ylabel("d (estimate) [N m]")
         _legend(axes[3])
     axes[-1].set_xlabel(TIME_LABEL)
     writer(fig, "estimation")

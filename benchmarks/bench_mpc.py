@@ -1,13 +1,16 @@
-"""Benchmark: the MPC controller of Task 4 against the naive approach of the report's code.
+"""Benchmark: the MPC controller of Task 4 against the QP solver on every step and the naive approach.
 
 Run: python benchmarks/bench_mpc.py [--naive-steps 100]
 
-Runs the full 6100-step closed loop of Task 4 (Set 1, report perturbation,
-horizon 25) and prints the per-step controller time (median, p95, max) and the
-loop time. In the same run it measures, over the first ``--naive-steps``
-steps, the naive approach: an ``Opti`` problem rebuilt at every step and
-solved with IPOPT; it checks that both apply the same torques there and prints
-the ratio of the median step times.
+Runs the full 6100-step closed loop of Task 4 (Set 1, the report's
+perturbation, horizon 25, terminal cost-to-go) and prints the per-step
+controller time (median, p95, max) and how many steps took the unconstrained
+fast path. In the same run it replays every step's error through the QP
+solver (DAQP) alone, times that path, and checks that both give the same
+torque on every step (to 1e-12 N m). Over the first ``--naive-steps`` steps
+it also measures the naive approach of the report's code, an ``Opti``
+problem rebuilt at every step and solved by IPOPT; its time for the whole
+loop is estimated from those steps and labelled so.
 """
 
 import argparse
@@ -21,17 +24,18 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import main_task4  # noqa: E402
+import config  # noqa: E402
+import pipeline  # noqa: E402
 import tracking  # noqa: E402
 
 
-def naive_controller(nominal, mpc, Q, R):
+def naive_controller(nominal, lin, mpc, Q, R):
     """The report's approach: build and solve an Opti problem with IPOPT at every step."""
     H = mpc.horizon
-    A_ext = np.concatenate([nominal.A, np.repeat(mpc.A_pad[None], H, axis=0)])
-    B_ext = np.concatenate([nominal.B, np.repeat(mpc.B_pad[None], H, axis=0)])
+    A_ext = np.concatenate([lin.A, np.repeat(lin.A_end[None], H, axis=0)])
+    B_ext = np.concatenate([lin.B, np.repeat(lin.B_end[None], H, axis=0)])
 
-    def control(t, dx0):
+    def control(t, dx0, shift=None):
         opti = ca.Opti()
         dx = opti.variable(4, H + 1)
         du = opti.variable(1, H)
@@ -40,7 +44,7 @@ def naive_controller(nominal, mpc, Q, R):
             J += 0.5 * (ca.bilin(Q, dx[:, i], dx[:, i]) + R * du[i] ** 2)
             opti.subject_to(dx[:, i + 1] == A_ext[t + i] @ dx[:, i] + B_ext[t + i] @ du[i])
             opti.subject_to(opti.bounded(mpc.qp.lb[t, i], du[i], mpc.qp.ub[t, i]))
-        J += 0.5 * ca.bilin(mpc.QT, dx[:, H], dx[:, H])
+        J += 0.5 * ca.bilin(mpc.QT[t], dx[:, H], dx[:, H])
         opti.subject_to(dx[:, 0] == dx0)
         opti.minimize(J)
         opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "sb": "yes", "tol": 1e-10})
@@ -51,36 +55,51 @@ def naive_controller(nominal, mpc, Q, R):
 
 
 def main():
-    parser = argparse.ArgumentParser(description="MPC step time against the naive Opti + IPOPT approach")
+    parser = argparse.ArgumentParser(description="MPC step time against the QP path and the naive approach")
     parser.add_argument("--naive-steps", type=int, default=100)
+    parser.add_argument("--results", default=str(ROOT / "results"))
     args = parser.parse_args()
-    run_args = main_task4.parse(["--results", str(ROOT / "results")])
-    nominal = tracking.Nominal.load(run_args.results)
-    K = tracking.task3_gains(nominal)
+    cfg = config.DEFAULT
+    nominal = pipeline.ensure_nominal(cfg, args.results)
+    lin = tracking.linearize(nominal)
     t0 = time.perf_counter()
-    mpc = main_task4.build_mpc(nominal, run_args, K)
-    print(f"MPC set-up (condensed QPs of all {nominal.T} steps, solver built once): {time.perf_counter() - t0:.3f} s")
-    delta = tracking.perturbation("report", "task4")
-
-    tracking.simulate_controller(nominal, mpc, delta)  # warm-up
+    mpc, _ = tracking.build_mpc(cfg, nominal, lin)
+    print(f"MPC set-up (condensed QPs and unconstrained gains of all {nominal.steps} windows, solver built once): "
+          f"{time.perf_counter() - t0:.3f} s")
+    x0 = nominal.x[0] + cfg.tracking.delta("task4")
+    tracking.simulate(nominal, mpc, x0)  # warm-up
+    mpc.reset()
     t0 = time.perf_counter()
-    closed = tracking.simulate_controller(nominal, mpc, delta)
+    closed = tracking.simulate(nominal, mpc, x0)
     loop = time.perf_counter() - t0
     us = closed.step_time_s * 1e6
-    print(f"fast MPC, {nominal.T} steps: controller median {np.median(us):.1f} us, p95 {np.percentile(us, 95):.1f} us, "
-          f"max {us.max():.0f} us; whole closed loop {loop:.3f} s; fallbacks {np.count_nonzero(closed.status)}")
+    print(f"fast MPC, {nominal.steps} steps: controller median {np.median(us):.2f} us, p95 "
+          f"{np.percentile(us, 95):.2f} us, max {us.max():.0f} us; {mpc.steps_unconstrained} steps unconstrained, "
+          f"{mpc.steps_qp} with the QP solver, {mpc.fallbacks} fallbacks; whole closed loop {loop:.3f} s")
 
-    W = tracking.MPC_WEIGHTS
-    naive = naive_controller(nominal, mpc, np.diag(W["Q"]), W["R"])
+    dx = closed.x[:-1] - nominal.x[:-1]
+    qp_us, worst = np.empty(nominal.steps), 0.0
+    for t in range(nominal.steps):
+        s0 = time.perf_counter()
+        dU, status = mpc.solve_qp(t, dx[t])
+        qp_us[t] = (time.perf_counter() - s0) * 1e6
+        u_qp = min(max(nominal.u[t] + dU[0], mpc.u_min), mpc.u_max)
+        worst = max(worst, abs(u_qp - closed.u[t]))
+    print(f"the QP solver on every step: median {np.median(qp_us):.2f} us "
+          f"({np.median(qp_us) / np.median(us):.1f}x the fast path's median); "
+          f"largest torque difference {worst:.1e} N m ({'<=' if worst <= 1e-12 else '>'} 1e-12)")
+
+    W = cfg.mpc
+    Q, R, _ = W.matrices()
+    naive = naive_controller(nominal, lin, mpc, Q, float(R[0, 0]))
     n = args.naive_steps
-    naive_run = tracking.simulate_controller(nominal.head(n), naive, delta)
+    naive_run = tracking.simulate(nominal.head(n), naive, x0)
     naive_us = naive_run.step_time_s * 1e6
-    print(f"naive Opti + IPOPT rebuilt each step, first {n} steps: median {np.median(naive_us) / 1e3:.1f} ms, "
-          f"p95 {np.percentile(naive_us, 95) / 1e3:.1f} ms")
     diff = np.abs(naive_run.u - closed.u[:n]).max()
-    print(f"largest torque difference between the two over those steps: {diff:.2e} N m")
-    print(f"ratio of median step times: {np.median(naive_us) / np.median(us):.0f}x; "
-          f"the naive loop would take {np.median(naive_us) * nominal.T / 1e6:.0f} s for {nominal.T} steps")
+    print(f"naive Opti + IPOPT rebuilt each step, first {n} steps: median {np.median(naive_us) / 1e3:.1f} ms; "
+          f"largest torque difference to the fast MPC there {diff:.1e} N m")
+    print(f"ratio of median step times: {np.median(naive_us) / np.median(us):.0f}x; the naive loop would take "
+          f"{np.median(naive_us) * nominal.steps / 1e6:.0f} s for {nominal.steps} steps (estimated from {n} steps)")
 
 
 if __name__ == "__main__":
