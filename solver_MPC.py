@@ -29,15 +29,19 @@ a box-constrained QP in ``dU (H,)``::
 
     minimize 1/2 dU' Hq_t dU + (F_t dx0)' dU   s.t.  lb_t <= dU <= ub_t
 
-``Hq_t``, ``F_t``, ``lb_t``, ``ub_t`` depend only on the nominal, so they are
-computed for every ``t`` before the loop, vectorized over ``t``, together with
-the unconstrained minimizer ``dU = G_t dx0``, ``G_t = -Hq_t^{-1} F_t``.
+Its unconstrained minimizer ``dU = G_t dx0``, ``G_t = -Hq_t^{-1} F_t``, is the
+window's finite-horizon LQR policy rolled out over the window. Before the
+loop, ``window_gains`` computes ``G_t`` of every window at once by the
+Riccati recursion over the window, vectorized over ``t`` (``O(T H)`` time and
+memory, where forming every ``Hq_t`` would take ``O(T H^2)`` memory and
+``O(T H^3)`` time), together with the bounds ``lb_t``, ``ub_t``.
 
 Fast path: the QP is convex, so when ``G_t dx0`` satisfies every bound of the
 window it *is* the QP's solution, and the step costs a small matrix-vector
-product. Only when a bound would be active does the step copy ``Hq_t``,
-``g = F_t dx0`` and the bounds into the CasADi QP solver (``casadi.conic``,
-DAQP by default), built once, and check its status. On a failure (status,
+product. Only when a bound would be active does the step condense that
+window (``Hq_t``, ``F_t``, kept for later steps at the same ``t``), copy it and
+``g = F_t dx0`` into the CasADi QP solver (``casadi.conic``, DAQP by
+default), built once, and check its status. On a failure (status,
 or a solution that is not finite or not within the bounds) the step applies
 the fallback TV-LQR correction clipped to the bounds and counts a fallback.
 
@@ -81,10 +85,11 @@ class Condensed(NamedTuple):
 
 
 def memory_estimate(steps, horizon):
-    """Bytes that the condensed QPs of ``steps`` windows of ``horizon`` take (``Hq``, ``F``, ``G``, the
-    bounds and the temporaries of ``condense``): about ``steps H^2`` doubles."""
+    """Bytes of the MPC's precomputed data for ``steps`` windows of ``horizon`` (the unconstrained gains
+    ``G`` and ``[G; -G]``, the bounds, the window LQR's gains and temporaries): about ``20 steps H``
+    doubles, plus one window's condensed QP."""
     H = horizon
-    return BYTES_PER_DOUBLE * steps * (2 * H * H + 3 * NX * H + 2 * H + 2 * NX * NX)
+    return BYTES_PER_DOUBLE * (steps * (20 * H + 4 * NX * NX) + 2 * H * H + 4 * NX * H)
 
 
 def terminal_weights(A, B, Q, R, horizon, terminal, A_pad, B_pad, QT=None):
@@ -101,28 +106,66 @@ def terminal_weights(A, B, Q, R, horizon, terminal, A_pad, B_pad, QT=None):
     return P[ends]
 
 
-def condense(A, B, u_nom, Q, R, QT, horizon, u_min, u_max, A_pad, B_pad, u_pad):
-    """Condensed QP data of every window, vectorized over the start ``t``.
+def _extended(A, B, u_nom, horizon, A_pad, B_pad, u_pad):
+    """The trajectory's ``A``, ``B`` (``B`` as ``(., 4)``) and ``u_nom`` followed by ``horizon`` samples of
+    the final equilibrium, so that every window ``t .. t+H-1`` is a slice."""
+    H = horizon
+    A_ext = np.concatenate([A, np.broadcast_to(A_pad, (H, NX, NX))])
+    B_ext = np.concatenate([B[:, :, 0], np.broadcast_to(B_pad[:, 0], (H, NX))])
+    return A_ext, B_ext, np.concatenate([u_nom, np.full(H, u_pad)])
+
+
+def window_gains(A_ext, B_ext, Q, R, QT, horizon, T):
+    """The unconstrained minimizer of every window: ``G (T, H, 4)`` with ``dU = G_t dx0``.
+
+    The window ``t`` is the LQR over ``A_ext[t:t+H]``, ``B_ext[t:t+H]`` with
+    stage weights ``Q``, ``R`` and terminal weight ``QT[t]``; its policy
+    ``du_i = K_{t,i} dx_i`` (backward Riccati), rolled out from ``dx0``,
+    gives ``dU``. Vectorized over the ``T`` windows.
+    """
+    H = horizon
+    P = np.array(np.broadcast_to(QT, (T, NX, NX)))
+    K = np.empty((H, T, NX))
+    for i in reversed(range(H)):
+        Ai, Bi = A_ext[i : i + T], B_ext[i : i + T]
+        PB = np.einsum("tij,tj->ti", P, Bi)
+        Huu = R + np.einsum("ti,ti->t", Bi, PB)
+        Hux = np.einsum("ti,tij->tj", PB, Ai)
+        K[i] = -Hux / Huu[:, None]
+        P = Q + np.einsum("tji,tjk,tkl->til", Ai, P, Ai, optimize=True) + Hux[:, :, None] * K[i][:, None, :]
+        P = (P + P.transpose(0, 2, 1)) / 2
+    G = np.empty((T, H, NX))
+    Phi = np.broadcast_to(np.eye(NX), (T, NX, NX)).copy()  # dx_i = Phi_i dx0 in closed loop
+    for i in range(H):
+        G[:, i] = np.einsum("tj,tjk->tk", K[i], Phi)
+        Acl = A_ext[i : i + T] + B_ext[i : i + T][:, :, None] * K[i][:, None, :]
+        Phi = Acl @ Phi
+    return G
+
+
+def condense(A, B, u_nom, Q, R, QT, horizon, u_min, u_max, A_pad, B_pad, u_pad, steps=None):
+    """Condensed QP data of the windows ``steps`` (default all), vectorized over them.
 
     ``A (T, 4, 4)``, ``B (T, 4, 1)``, ``u_nom (T,)`` along the trajectory;
     ``QT`` the terminal weight, ``(4, 4)`` for all windows or ``(T, 4, 4)``
     per window; ``A_pad (4, 4)``, ``B_pad (4, 1)``, ``u_pad`` the final
-    equilibrium that pads windows running past ``T``. Returns ``Condensed``.
+    equilibrium that pads windows running past ``T``. Returns ``Condensed``
+    with one row per window of ``steps``.
     """
     T = A.shape[0]
     H = horizon
-    QT = np.broadcast_to(np.asarray(QT, dtype=float), (T, NX, NX))
-    A_ext = np.concatenate([A, np.broadcast_to(A_pad, (H, NX, NX))])
-    B_ext = np.concatenate([B[:, :, 0], np.broadcast_to(B_pad[:, 0], (H, NX))])
-    u_ext = np.concatenate([u_nom, np.full(H, u_pad)])
-    S = np.zeros((T, NX, H))  # sensitivity of dx_i to dU
-    Phi = np.broadcast_to(np.eye(NX), (T, NX, NX)).copy()  # sensitivity of dx_i to dx0
-    Hq = np.broadcast_to(R * np.eye(H), (T, H, H)).copy()
-    F = np.zeros((T, H, NX))
+    steps = np.arange(T) if steps is None else np.atleast_1d(np.asarray(steps))
+    n = len(steps)
+    QT = np.broadcast_to(np.asarray(QT, dtype=float), (T, NX, NX))[steps]
+    A_ext, B_ext, u_ext = _extended(A, B, u_nom, H, A_pad, B_pad, u_pad)
+    S = np.zeros((n, NX, H))  # sensitivity of dx_i to dU
+    Phi = np.broadcast_to(np.eye(NX), (n, NX, NX)).copy()  # sensitivity of dx_i to dx0
+    Hq = np.broadcast_to(R * np.eye(H), (n, H, H)).copy()
+    F = np.zeros((n, H, NX))
     for i in range(H):
-        Ai = A_ext[i : i + T]
+        Ai = A_ext[steps + i]
         S = Ai @ S
-        S[:, :, i] += B_ext[i : i + T]
+        S[:, :, i] += B_ext[steps + i]
         Phi = Ai @ Phi
         W = QT if i == H - 1 else Q
         SW = S.transpose(0, 2, 1) @ W
@@ -130,7 +173,7 @@ def condense(A, B, u_nom, Q, R, QT, horizon, u_min, u_max, A_pad, B_pad, u_pad):
         F += SW @ Phi
     Hq = (Hq + Hq.transpose(0, 2, 1)) / 2
     G = -np.linalg.solve(Hq, F)
-    windows = np.arange(T)[:, None] + np.arange(H)[None, :]
+    windows = steps[:, None] + np.arange(H)[None, :]
     return Condensed(Hq=Hq, F=F, lb=u_min - u_ext[windows], ub=u_max - u_ext[windows], G=G)
 
 
@@ -172,13 +215,18 @@ class LTVMPC:
         self.A_pad, self.B_pad = np.asarray(A_pad, dtype=float), np.asarray(B_pad, dtype=float)
         self.QT = terminal_weights(A, B, Q, float(R), self.horizon, terminal, self.A_pad, self.B_pad, QT)
         u_nom = np.asarray(u_nom, dtype=float)
-        self.qp = condense(A, B, u_nom, Q, float(R), self.QT, self.horizon, u_min, u_max, self.A_pad,
-                           self.B_pad, u_pad)
-        self._G0 = np.ascontiguousarray(self.qp.G[:, 0, :])  # the first move's gain, (T, 4)
-        self._lo = self.qp.lb - BOUND_TOL
-        self._hi = self.qp.ub + BOUND_TOL
+        H, T = self.horizon, A.shape[0]
+        self._problem = (np.asarray(A, dtype=float), np.asarray(B, dtype=float), u_nom, Q, float(R), u_pad)
+        A_ext, B_ext, u_ext = _extended(*self._problem[:3], H, self.A_pad, self.B_pad, u_pad)
+        self.G = window_gains(A_ext, B_ext, Q, float(R), self.QT, H, T)  # (T, H, 4)
+        windows = np.arange(T)[:, None] + np.arange(H)[None, :]
+        self.lb, self.ub = self.u_min - u_ext[windows], self.u_max - u_ext[windows]  # (T, H) bounds on dU
+        self._windows = {}  # t -> Condensed of that window, built when a bound is first active there
+        self._G0 = np.ascontiguousarray(self.G[:, 0, :])  # the first move's gain, (T, 4)
+        self._lo = self.lb - BOUND_TOL
+        self._hi = self.ub + BOUND_TOL
         # the window's bounds as one test: [G; -G] dx <= [ub; -lb] (+ BOUND_TOL), shifted by [s; -s]
-        self._GG = np.ascontiguousarray(np.concatenate([self.qp.G, -self.qp.G], axis=1))  # (T, 2H, 4)
+        self._GG = np.ascontiguousarray(np.concatenate([self.G, -self.G], axis=1))  # (T, 2H, 4)
         self._b = np.ascontiguousarray(np.concatenate([self._hi, -self._lo], axis=1))  # (T, 2H)
         self._sign = np.concatenate([np.ones(self.horizon), -np.ones(self.horizon)])
         self.fallback_K = np.asarray(fallback_K, dtype=float).reshape(-1, NX)
@@ -200,6 +248,14 @@ class LTVMPC:
         self.steps_unconstrained = 0
         self.steps_qp = 0
 
+    def window(self, t):
+        """The condensed QP of the window at step ``t`` (``Condensed`` with one row), built once."""
+        if t not in self._windows:
+            A, B, u_nom, Q, R, u_pad = self._problem
+            self._windows[t] = condense(A, B, u_nom, Q, R, self.QT, self.horizon, self.u_min, self.u_max,
+                                        self.A_pad, self.B_pad, u_pad, steps=[t])
+        return self._windows[t]
+
     def first_gain(self, t):
         """The unconstrained first move's gain ``(4,)``: ``du_0 = first_gain(t) @ dx`` with no active bound."""
         return self._G0[t]
@@ -209,11 +265,11 @@ class LTVMPC:
 
         ``shift`` moves both bounds (the offset-free controller's disturbance estimate).
         """
-        qp = self.qp
-        self._h[:] = qp.Hq[t].ravel()  # symmetric: row- and column-major agree
-        self._g[:] = qp.F[t] @ dx
-        self._lbx[:] = qp.lb[t] + shift
-        self._ubx[:] = qp.ub[t] + shift
+        qp = self.window(t)
+        self._h[:] = qp.Hq[0].ravel()  # symmetric: row- and column-major agree
+        self._g[:] = qp.F[0] @ dx
+        self._lbx[:] = self.lb[t] + shift
+        self._ubx[:] = self.ub[t] + shift
         self._x0[:] = 0.0 if warm is None else warm
         code = self._qp.evaluate()
         dU = self._dU.copy()
@@ -229,7 +285,7 @@ class LTVMPC:
         The unconstrained minimizer when it satisfies the (shifted) bounds, else the QP's solution.
         Returns ``(dU, status, path)``.
         """
-        dU = self.qp.G[t] @ dx
+        dU = self.G[t] @ dx
         if np.all(dU >= self._lo[t] + shift) and np.all(dU <= self._hi[t] + shift):
             return dU, STATUS_OK, PATH_UNCONSTRAINED
         dU, status = self.solve_qp(t, dx, shift)
@@ -249,7 +305,7 @@ class LTVMPC:
         dx = np.atleast_2d(dx)
         n = dx.shape[0]
         shift = np.zeros(n) if shift is None else np.broadcast_to(np.asarray(shift, dtype=float), (n,))
-        dU = dx @ self.qp.G[t].T  # (n, H)
+        dU = dx @ self.G[t].T  # (n, H)
         lo, hi = self._lo[t], self._hi[t]
         inside = np.all((dU >= lo + shift[:, None]) & (dU <= hi + shift[:, None]), axis=1)
         du = dU[:, 0].copy()

@@ -43,7 +43,7 @@ def naive_controller(nominal, lin, mpc, Q, R):
         for i in range(H):
             J += 0.5 * (ca.bilin(Q, dx[:, i], dx[:, i]) + R * du[i] ** 2)
             opti.subject_to(dx[:, i + 1] == A_ext[t + i] @ dx[:, i] + B_ext[t + i] @ du[i])
-            opti.subject_to(opti.bounded(mpc.qp.lb[t, i], du[i], mpc.qp.ub[t, i]))
+            opti.subject_to(opti.bounded(mpc.lb[t, i], du[i], mpc.ub[t, i]))
         J += 0.5 * ca.bilin(mpc.QT[t], dx[:, H], dx[:, H])
         opti.subject_to(dx[:, 0] == dx0)
         opti.minimize(J)
@@ -64,7 +64,7 @@ def main():
     lin = tracking.linearize(nominal)
     t0 = time.perf_counter()
     mpc, _ = tracking.build_mpc(cfg, nominal, lin)
-    print(f"MPC set-up (condensed QPs and unconstrained gains of all {nominal.steps} windows, solver built once): "
+    print(f"MPC set-up (unconstrained gains and bounds of all {nominal.steps} windows, solver built once): "
           f"{time.perf_counter() - t0:.3f} s")
     x0 = nominal.x[0] + cfg.tracking.delta("task4")
     tracking.simulate(nominal, mpc, x0)  # warm-up
@@ -78,6 +78,11 @@ def main():
           f"{mpc.steps_qp} with the QP solver, {mpc.fallbacks} fallbacks; whole closed loop {loop:.3f} s")
 
     dx = closed.x[:-1] - nominal.x[:-1]
+    t0 = time.perf_counter()
+    for t in range(nominal.steps):
+        mpc.window(t)  # what the former MPC condensed before its loop
+    print(f"condensing all {nominal.steps} windows (the former set-up, not needed by the fast path): "
+          f"{time.perf_counter() - t0:.2f} s")
     qp_us, worst = np.empty(nominal.steps), 0.0
     for t in range(nominal.steps):
         s0 = time.perf_counter()

@@ -59,6 +59,8 @@ def main():
         for s in summaries:
             print(f"  {s.line()}")
     mpc = items[1][4]
+    for t in range(nominal.steps):
+        mpc.window(t)  # the former MPC condensed every window before its loop: not timed
     deltas = tracking.trial_perturbations(args.trials, cfg.tracking.seed)[: args.baseline_trials]
     t0 = time.perf_counter()
     worst = 0.0

@@ -118,12 +118,12 @@ def test_active_bounds_are_respected_and_match_second_solvers(t):
     dx = np.array([3.0, -2.0, 4.0, 1.0])
     dU, status, path = mpc.solve(t, dx)
     assert status == STATUS_OK and path == PATH_QP
-    lb, ub = mpc.qp.lb[t], mpc.qp.ub[t]
+    lb, ub = mpc.lb[t], mpc.ub[t]
     active = (dU <= lb + 1e-9) | (dU >= ub - 1e-9)
     assert active.sum() >= 3, "the test needs active bounds"
     assert np.all(dU >= lb - 1e-12) and np.all(dU <= ub + 1e-12)
     for solver in ("qpoases", "osqp"):
-        x, ok = solve_condensed_qp(mpc.qp.Hq[t], mpc.qp.F[t] @ dx, lb, ub, solver)
+        x, ok = solve_condensed_qp(mpc.window(t).Hq[0], mpc.window(t).F[0] @ dx, lb, ub, solver)
         assert ok
         np.testing.assert_allclose(dU, x, atol=1e-6, err_msg=f"daqp and {solver} disagree")
     Aw, Bw = padded(A, B, A_pad, B_pad, t)
@@ -238,3 +238,13 @@ def test_report_terminal_weight_q_leaves_the_set_1_mpc_slow(full_results):
     nominal = pipeline.ensure_nominal(cfg, full_results, log=lambda line: None)
     run = tracking.run_task4(cfg, nominal)
     assert run.metrics.status == "not_settled" and run.metrics.last_window_error > 1e-3
+
+
+@pytest.mark.parametrize("terminal", ["cost-to-go", "Q", "dare"])
+def test_window_lqr_gains_equal_the_condensed_minimizer(terminal):
+    A, B, u_nom, A_pad, B_pad, u_pad = random_ltv()
+    mpc = make_mpc(A, B, u_nom, A_pad, B_pad, u_pad, terminal=terminal)
+    full = condense(A, B, u_nom, Q, R, mpc.QT, H, -1e6, 1e6, A_pad, B_pad, u_pad)
+    np.testing.assert_allclose(mpc.G, full.G, rtol=1e-9, atol=1e-10 * np.abs(full.G).max())
+    np.testing.assert_allclose(mpc.G, -np.linalg.solve(full.Hq, full.F), rtol=1e-9, atol=1e-10 * np.abs(full.G).max())
+    np.testing.assert_allclose(mpc.window(37).Hq[0], full.Hq[37], rtol=1e-12)

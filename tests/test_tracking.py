@@ -150,7 +150,7 @@ def test_heavier_plant_leaves_a_steady_offset_under_tvlqr(short_nominal):
 
 
 def test_mpc_memory_estimate_limits_the_horizon():
-    cfg = config.build([("mpc.horizon", 2000, "--horizon")])
+    cfg = config.build([("mpc.horizon", 200_000, "--horizon")])
     with pytest.raises(InputError, match=r"--horizon: .* need about .* GiB.* largest horizon that fits is H = \d+"):
         tracking.check_mpc_size(cfg, available=24 * 2**30)
     tracking.check_mpc_size(config.DEFAULT, available=24 * 2**30)  # the default fits
