@@ -29,10 +29,12 @@ class IpoptResult(NamedTuple):
     iterations: int
     solve_time_s: float  # IPOPT's own time, without building the problem
     build_time_s: float
+    objective_history: tuple = ()  # J at each IPOPT iteration (with history=True)
+    infeasibility_history: tuple = ()  # the largest dynamics defect at each iteration (with history=True)
 
 
 def solve_ipopt(cost, x0, x_init, u_init, params=PARAMETER_SETS[1], dt=DT, method="euler", tol=1e-10,
-                max_iter=500, print_level=0):
+                max_iter=500, print_level=0, history=False):
     """Solve ``min J`` s.t. the discrete dynamics with IPOPT (exact Hessian, MUMPS).
 
     ``cost`` is a ``cost.TrackingCost`` over ``N`` samples, ``x0 (4,)``, and
@@ -80,4 +82,6 @@ def solve_ipopt(cost, x0, x_init, u_init, params=PARAMETER_SETS[1], dt=DT, metho
         iterations=int(stats["iter_count"]),
         solve_time_s=t2 - t1,
         build_time_s=t1 - t0,
+        objective_history=tuple(stats["iterations"]["obj"]) if history else (),
+        infeasibility_history=tuple(stats["iterations"]["inf_pr"]) if history else (),
     )

@@ -79,6 +79,11 @@ KINDS = {
                  "terminal": "str", "qp_solves": "int"},
         statuses=("settled", "not_settled"),
     ),
+    "study": Kind(  # the tables and arrays of main_studies.py; written for the record, not read back by the tasks
+        arrays={},
+        scalars={k: v for k, v in _COMMON_SCALARS.items() if k not in ("dt", "param_set")},
+        statuses=("ok",),
+    ),
 }
 
 
@@ -249,7 +254,8 @@ def _check(path, kind, config_slice, source_fingerprint, params, method, statuse
     accepted = spec.statuses if statuses is None else statuses
     if values["status"] not in accepted:
         raise _Unusable(f"holds a run with status {values['status']}")
-    _check_shapes(data, spec)
+    if spec.arrays:
+        _check_shapes(data, spec)
     for key in spec.arrays:
         if np.issubdtype(data[key].dtype, np.floating) and not np.all(np.isfinite(data[key])):
             raise _Unusable(f"{key} holds NaN or Inf")
@@ -265,6 +271,8 @@ def _check(path, kind, config_slice, source_fingerprint, params, method, statuse
         raise _Unusable(f"was made with {difference}")
     if values["source_fingerprint"] != source_fingerprint:
         raise _Unusable("was computed from another source result than the current one")
+    if "x" not in spec.arrays:
+        return data  # a study: its tables and arrays are a record, not a trajectory
     try:
         stored_params = dynamics.Params(*data["params"].tolist())
     except ValueError as err:

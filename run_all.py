@@ -1,15 +1,18 @@
-"""The whole pipeline: Tasks 1 to 5 in order, then a summary table.
+"""The whole pipeline: Tasks 1 to 5 in order, the studies, a summary table and REPORT.md.
 
 One configuration for every task (the defaults, --config, then the flags).
 Each task runs through its script's ``run`` and reuses the result files of
 the one before (Tasks 3 and 4 track Task 2's optimum, Task 5 replays Task 3).
 Every task runs that can: a task that fails gets a FAIL row, and the exit
-status is 1 when any did.
+status is 1 when any did. The studies of main_studies.py follow (skip them
+with --no-studies), then REPORT.md, which embeds every figure with its
+caption, beside the figures' folder (REPORT-<hash>.md for other settings).
 
     python run_all.py [--set 1] [--params k=0.6] [--config FILE.toml] [--dt 0.005] [--fast] [--no-gif]
+                      [--no-studies]
 
 --fast runs short horizons (for the tests): Task 1 on 6 s and 4 s, Tasks 2
-to 5 on 10 s, and a small GIF.
+to 5 on 10 s, a small GIF and the studies' reduced grids.
 """
 
 import sys
@@ -23,9 +26,11 @@ import main_task1
 import main_task2
 import main_task3
 import main_task4
+import main_studies
 import main_task5
 import pipeline
 import plotting
+import report
 from equilibrium import equilibria
 from errors import InputError, NumericalError
 
@@ -38,13 +43,14 @@ def parse(argv):
     parser = cli.build_parser(__doc__, FLAGS)
     parser.add_argument("--fast", action="store_true", help="short horizons and a small GIF (for the tests)")
     parser.add_argument("--no-gif", action="store_true", help="skip Task 5")
+    parser.add_argument("--no-studies", action="store_true", help="skip the studies of main_studies.py")
+    parser.add_argument("--no-report", action="store_true", help="write no REPORT.md")
     return parser.parse_args(argv)
 
 
 def _trajectory_text(run):
     r = run.result
-    return (f"J = {r.cost:.6f}, {r.iterations} iterations, ||du|| = {r.descent_norm_history[-1]:.1e}, "
-            f"solve {r.solve_time_s:.3f} s")
+    return f"J = {r.cost:.10g}, {r.iterations} it., ||du|| {r.descent_norm_history[-1]:.1e}, {r.solve_time_s:.3f} s"
 
 
 def _status(metrics):
@@ -55,40 +61,58 @@ def _tracking_text(run):
     m = run.metrics
     if m.status == "diverged":
         return m.line()
-    text = f"max |e| = {m.max_error:.3f}, final |e| = {m.final_error:.2e}"
+    text = f"max |e| {m.max_error:.3f}, final {m.final_error:.1e}"
     if run.mpc is not None:
         us = 1e6 * np.median(run.closed.step_time_s)
-        text += f", QP steps {run.mpc.steps_qp}, fallbacks {run.mpc.fallbacks}, median step {us:.0f} us"
+        text += f", {run.mpc.steps_qp} QP, {us:.1f} us"
+        if run.mpc.fallbacks:
+            text += f", {run.mpc.fallbacks} fallbacks"
     return text
 
 
-def tasks(config, out, args, drawer):
-    """``[(label, callable -> ([(row label, status, text)], files))]`` in the order they run; the figures
-    of Tasks 1 to 4 are drawn by ``drawer`` while the next task computes."""
+def tasks(config, out, args, drawer, runs):
+    """``[(label, callable -> ([(row label, status, text)], files))]`` in the order they run; each callable
+    also puts its task's result into ``runs``. The figures of Tasks 1 to 4 are drawn by ``drawer`` while the
+    next task computes."""
     def task1():
-        runs, files = main_task1.run(config, out, drawer=drawer)
-        return [(r.title, "ok" if r.result.converged else "FAIL", _trajectory_text(r)) for r in runs], files
+        (main, compare), files = main_task1.run(config, out, drawer=drawer)
+        runs["task1"] = (main, compare)
+        rows = [(main.title, main), (compare.title + " (compare)", compare)]
+        return [(title, "ok" if r.result.converged else "FAIL", _trajectory_text(r)) for title, r in rows], files
 
     def task2():
         r, files = main_task2.run(config, out, drawer=drawer)
+        runs["task2"] = r
         return [(r.title, "ok" if r.result.converged else "FAIL", _trajectory_text(r))], files
 
     def task3():
         r, files = main_task3.run(config, out, drawer=drawer)
+        runs["task3"] = r
         return [("Task 3, TV-LQR", _status(r.metrics), _tracking_text(r))], files
 
     def task4():
         r, files = main_task4.run(config, out, drawer=drawer)
+        runs["task4"] = r
         return [(f"Task 4, MPC ({r.mpc.terminal})", _status(r.metrics), _tracking_text(r))], files
 
     def task5():
         rendered, files = main_task5.run(config, out)
+        runs["task5"] = rendered
         return [("Task 5, animation", "ok", f"GIF {rendered.gif.stat().st_size / 1e6:.2f} MB, "
                  f"{len(rendered.frames)} frames of {rendered.frame_ms} ms")], files
+
+    def studies():
+        done, files = main_studies.run(config, out, quick=args.fast, log=lambda line: None)
+        runs["studies"] = done
+        total = sum(s.time_s for s in done)
+        return [("Studies", "ok" if all(s.ok for s in done) else "FAIL", f"{len(done)} studies, {total:.1f} s")], \
+            files
 
     items = [("Task 1", task1), ("Task 2", task2), ("Task 3", task3), ("Task 4", task4)]
     if not args.no_gif:
         items.append(("Task 5", task5))
+    if not args.no_studies:
+        items.append(("Studies", studies))
     return items
 
 
@@ -99,11 +123,13 @@ def main(argv=None):
     plotting.setup(out.show)
     print(config.summary("task5"))
     _, (x_eq2, u_eq2) = equilibria(config.params)
-    rows = [("Task 0, equilibria", "ok", f"u_eq2 = {u_eq2:.6g} N m at x_eq2 = {np.round(x_eq2, 6).tolist()}", 0.0)]
+    x_deg = ", ".join(f"{v:g}" for v in np.degrees(x_eq2[:2]).round(4))
+    rows = [("Task 0, equilibria", "ok", f"u_eq2 = {u_eq2:.6g} N m at th = [{x_deg}] deg", 0.0)]
     written = []
     t_all = time.perf_counter()
     drawer = plotting.Drawer(None if out.jobs is None else out.jobs - 1)
-    for label, job in tasks(config, out, args, drawer):
+    runs = {}
+    for label, job in tasks(config, out, args, drawer, runs):
         print(f"\n=== {label}", flush=True)
         t0 = time.perf_counter()
         try:
@@ -116,8 +142,11 @@ def main(argv=None):
         rows += [(name, status, text, seconds if i == 0 else np.nan) for i, (name, status, text) in enumerate(results)]
     written += drawer.wait()
     total = time.perf_counter() - t_all
+    table = summary_table(rows)
+    if not args.no_report and out.plots:
+        written.append(report.write(config, out.out, runs, table, runs.get("studies", ()), out.out, total))
     print()
-    print(summary_table(rows))
+    print(table)
     print(f"total {total:.1f} s")
     console.files_written(map(pipeline.relative, written))
     return 0 if all(row[1] in ("ok", "not settled") for row in rows) else 1

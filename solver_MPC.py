@@ -71,6 +71,7 @@ _OPTIONS = {
 BOUND_TOL = 1e-7  # [N m] a solution outside the bounds by more than this is a failure (the applied torque is clipped)
 STATUS_OK, STATUS_SOLVER, STATUS_INVALID = 0, 1, 2
 PATH_UNCONSTRAINED, PATH_QP = 0, 1  # how a step was solved
+CONDENSE_BLOCK = 64  # windows condensed together when a bound is first active
 BYTES_PER_DOUBLE = 8
 
 
@@ -249,11 +250,19 @@ class LTVMPC:
         self.steps_qp = 0
 
     def window(self, t):
-        """The condensed QP of the window at step ``t`` (``Condensed`` with one row), built once."""
+        """The condensed QP of the window at step ``t``: ``(Hq (H, H), F (H, 4))``.
+
+        Built on first use together with the next ``CONDENSE_BLOCK - 1`` windows (bounds tend to stay active
+        for a while, and condensing a block costs about as much as one window), and kept.
+        """
         if t not in self._windows:
             A, B, u_nom, Q, R, u_pad = self._problem
-            self._windows[t] = condense(A, B, u_nom, Q, R, self.QT, self.horizon, self.u_min, self.u_max,
-                                        self.A_pad, self.B_pad, u_pad, steps=[t])
+            steps = np.arange(t, min(t + CONDENSE_BLOCK, A.shape[0]))
+            steps = steps[[int(s) not in self._windows for s in steps]]
+            qp = condense(A, B, u_nom, Q, R, self.QT, self.horizon, self.u_min, self.u_max, self.A_pad,
+                          self.B_pad, u_pad, steps=steps)
+            for i, s in enumerate(steps):
+                self._windows[int(s)] = (qp.Hq[i], qp.F[i])
         return self._windows[t]
 
     def first_gain(self, t):
@@ -265,9 +274,9 @@ class LTVMPC:
 
         ``shift`` moves both bounds (the offset-free controller's disturbance estimate).
         """
-        qp = self.window(t)
-        self._h[:] = qp.Hq[0].ravel()  # symmetric: row- and column-major agree
-        self._g[:] = qp.F[0] @ dx
+        Hq, F = self.window(t)
+        self._h[:] = Hq.ravel()  # symmetric: row- and column-major agree
+        self._g[:] = F @ dx
         self._lbx[:] = self.lb[t] + shift
         self._ubx[:] = self.ub[t] + shift
         self._x0[:] = 0.0 if warm is None else warm

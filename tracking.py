@@ -32,6 +32,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+import console
 import dynamics
 from dynamics import NX
 from equilibrium import equilibria
@@ -691,6 +692,7 @@ def trials(config, nominal, items, log=print, jobs=None):
     deltas = trial_perturbations(s.trials, s.seed, s.perturbation_high)
     jobs = workers.cores() if jobs is None else jobs
     out = []
+    bar = console.Progress(f"{s.trials} trials", len(items)).__enter__()
     for cname, _, sim, bounds, mpc in items:
         t0 = time.perf_counter()
 
@@ -718,8 +720,10 @@ def trials(config, nominal, items, log=print, jobs=None):
             rms_last_window=max(m.rms_last_window for m in ms),
             estimator_rms=max(m.estimator_rms for m in ms),
         )
+        bar.update()
         log(f"  {summary.line()}")
         out.append(summary)
+    bar.close()
     return out
 
 

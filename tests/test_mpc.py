@@ -123,7 +123,7 @@ def test_active_bounds_are_respected_and_match_second_solvers(t):
     assert active.sum() >= 3, "the test needs active bounds"
     assert np.all(dU >= lb - 1e-12) and np.all(dU <= ub + 1e-12)
     for solver in ("qpoases", "osqp"):
-        x, ok = solve_condensed_qp(mpc.window(t).Hq[0], mpc.window(t).F[0] @ dx, lb, ub, solver)
+        x, ok = solve_condensed_qp(mpc.window(t)[0], mpc.window(t)[1] @ dx, lb, ub, solver)
         assert ok
         np.testing.assert_allclose(dU, x, atol=1e-6, err_msg=f"daqp and {solver} disagree")
     Aw, Bw = padded(A, B, A_pad, B_pad, t)
@@ -247,4 +247,5 @@ def test_window_lqr_gains_equal_the_condensed_minimizer(terminal):
     full = condense(A, B, u_nom, Q, R, mpc.QT, H, -1e6, 1e6, A_pad, B_pad, u_pad)
     np.testing.assert_allclose(mpc.G, full.G, rtol=1e-9, atol=1e-10 * np.abs(full.G).max())
     np.testing.assert_allclose(mpc.G, -np.linalg.solve(full.Hq, full.F), rtol=1e-9, atol=1e-10 * np.abs(full.G).max())
-    np.testing.assert_allclose(mpc.window(37).Hq[0], full.Hq[37], rtol=1e-12)
+    np.testing.assert_allclose(mpc.window(37)[0], full.Hq[37], rtol=1e-12)
+    np.testing.assert_allclose(mpc.window(59)[1], full.F[59], rtol=1e-12)  # built with 37's block

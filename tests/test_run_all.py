@@ -19,14 +19,15 @@ def summary_rows(text):
 
 def test_fast_pipeline_runs_every_task_and_summarizes(tmp_path, capsys):
     out, res = tmp_path / "img", tmp_path / "res"
-    assert run_all.main(["--fast", "--out", str(out), "--results", str(res)]) == 0
+    assert run_all.main(["--fast", "--no-studies", "--out", str(out), "--results", str(res)]) == 0
     text = capsys.readouterr().out
     rows = summary_rows(text)
-    assert sorted(rows) == ["Task 0, equilibria", "Task 1, T = 4 s", "Task 1, T = 6 s", "Task 2, T = 10 s",
-                            "Task 3, TV-LQR", "Task 4, MPC (cost-to-go)", "Task 5, animation"]
+    assert sorted(rows) == ["Task 0, equilibria", "Task 1, T = 4 s (compare)", "Task 1, T = 6 s",
+                            "Task 2, T = 10 s", "Task 3, TV-LQR", "Task 4, MPC (cost-to-go)", "Task 5, animation"]
     assert all(re.search(r"  (ok|not settled) ", line) for line in rows.values()), rows
-    assert "u_eq2 = 14.715 N m" in rows["Task 0, equilibria"]
-    assert "QP steps" in rows["Task 4, MPC (cost-to-go)"] and "fallbacks 0" in rows["Task 4, MPC (cost-to-go)"]
+    assert "u_eq2 = 14.715 N m at th = [90, -90] deg" in rows["Task 0, equilibria"]
+    assert all(len(line) <= 100 for line in text[text.index("case  "):].splitlines() if not line.startswith("  "))
+    assert " QP, " in rows["Task 4, MPC (cost-to-go)"] and "fallbacks" not in rows["Task 4, MPC (cost-to-go)"]
     assert re.search(r"GIF [0-9.]+ MB, \d+ frames", rows["Task 5, animation"])
     assert re.search(r"total [0-9.]+ s", text)
     # each task reused the one before: Tasks 3 and 4 track Task 2's optimum, Task 5 replays Task 3
@@ -44,7 +45,8 @@ def test_fast_pipeline_runs_every_task_and_summarizes(tmp_path, capsys):
 def test_a_failing_task_gets_a_fail_row_and_the_others_still_run(tmp_path, capsys):
     toml = tmp_path / "bad.toml"
     toml.write_text("[mpc]\nu_min = 20.0\n")  # above the default u_max of 15 N m: Task 4 cannot run
-    code = run_all.main(["--fast", "--no-gif", "--config", str(toml), "--no-plots", "--out", str(tmp_path / "img"),
+    code = run_all.main(["--fast", "--no-gif", "--no-studies", "--config", str(toml), "--no-plots",
+                         "--out", str(tmp_path / "img"),
                          "--results", str(tmp_path / "res")])
     rows = summary_rows(capsys.readouterr().out)
     assert code == 1
