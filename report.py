@@ -82,13 +82,18 @@ def _link(report_dir, path):
     return pathlib.Path(os.path.relpath(path, report_dir)).as_posix()
 
 
+def _alt(text):
+    """Image alt text without the brackets that would end it early."""
+    return text.replace("[", "(").replace("]", ")")
+
+
 def _figure(report_dir, folder, name, number, what, look, numbers=""):
     label = f"Figure {number}" if number != "-" else "Extra figure"
     path = pathlib.Path(folder) / f"{name}.png"
     caption = f"**{label}**: {what}. Look for: {look}."
     if numbers:
         caption += f" {numbers}."
-    return f"![{label}: {what}]({_link(report_dir, path)})\n\n{caption}\n"
+    return f"![{_alt(label + ': ' + what)}]({_link(report_dir, path)})\n\n{caption}\n"
 
 
 def _trajectory_numbers(run):
@@ -220,7 +225,7 @@ def write(cfg, out_root, runs, summary_table, study_results=(), study_out=None, 
             add(f"### {study.title}\n")
             add(study.markdown() + "\n")
             folder = cfg.folder(study_out, "task5", "Studies")
-            add(f"![{study.title}]({_link(here, folder / (study.name + '.png'))})\n")
+            add(f"![{_alt(study.title)}]({_link(here, folder / (study.name + '.png'))})\n")
             if study.name == "robustness":
                 for scenario in ("pulse", "mass_mismatch", "noise"):
                     add(f"![Scenario: {scenario}]({_link(here, folder / ('scenario_' + scenario + '.png'))})\n")
