@@ -68,7 +68,8 @@ def main(argv=None):
     result, written = run(config, out)
     plotting.show()
     console.files_written(map(pipeline.relative, written))
-    return tracking.exit_status(result.metrics, "Task 3")
+    s = config.tracking
+    return tracking.exit_status(result.metrics, "Task 3", s.settle_tol, s.settle_window)
 
 
 if __name__ == "__main__":

@@ -41,17 +41,18 @@ def run(config, out, log=print, drawer=None):
     result, path = pipeline.compute_tracking(config, "task4", out.results, nominal)
     mpc = result.mpc
     us = result.closed.step_time_s * 1e6
-    log(f"Task 4, MPC (H = {mpc.horizon}, terminal {mpc.terminal}, {mpc.solver_name}, bounds [{u_min:g}, "
-        f"{u_max:g}] N m), delta = {result.delta.round(4).tolist()}: {result.metrics.status}")
+    log(f"Task 4, MPC, H = {mpc.horizon}, {mpc.terminal}, [{u_min:g}, {u_max:g}] N m, "
+        f"delta = {result.delta.round(3).tolist()}: {result.metrics.status}")
+    log("  (TV-LQR: the same weights and terminal cost, without bounds, from the same state)")
     conditions = tracking.conditions(config)
     if conditions:
         log(f"  conditions: {conditions}")
     log(f"  MPC:    {result.metrics.line()}")
     if conditions:
         log(f"          {result.metrics.noise_line()}")
-    log(f"  TV-LQR, same weights, no bounds: {result.comparison_metrics.line('exceeds the bounds by')}")
-    log(f"  MPC steps: {mpc.steps_unconstrained} unconstrained, {mpc.steps_qp} with the QP solver, "
-        f"{mpc.fallbacks} fallbacks; controller median {np.median(us):.1f} us, max {us.max():.0f} us")
+    log(f"  TV-LQR: {result.comparison_metrics.line('over the bounds by')}")
+    log(f"  MPC steps: {mpc.steps_unconstrained} unconstrained, {mpc.steps_qp} QP ({mpc.solver_name}), "
+        f"{mpc.fallbacks} fallbacks; median {np.median(us):.1f} us, max {us.max():.0f} us")
     items = tracking.controllers(config, "task4", nominal, lin)
     scenario_runs = tracking.scenarios(config, nominal, items, log)
     summaries = tracking.trials(config, nominal, items, log, out.jobs) if config.tracking.trials else []
@@ -85,7 +86,8 @@ def main(argv=None):
     result, written = run(config, out)
     plotting.show()
     console.files_written(map(pipeline.relative, written))
-    return tracking.exit_status(result.metrics, "Task 4")
+    s = config.tracking
+    return tracking.exit_status(result.metrics, "Task 4", s.settle_tol, s.settle_window)
 
 
 if __name__ == "__main__":

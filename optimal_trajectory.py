@@ -84,7 +84,7 @@ def line_search_profiles(run, iterations, gammas):
 
 
 ARMIJO_PLOTS = {"task1": (0, 1, 5), "task1_compare": (0, 1, 5), "task2": (0, 1, 2)}  # the report's figures
-GAMMA_GRID = 61  # step sizes of the line-search plots
+GAMMA_GRID = 41  # step sizes of the line-search plots (the curves are smooth)
 
 
 def draw(run, config, writer, part=None):

@@ -31,9 +31,9 @@ import workers
 from ocp_ipopt import solve_ipopt
 
 GRIDS = {  # the default grids; --quick uses the second
-    "horizon": ((10.0, 15.0, 20.0, 25.0, 27.5, 30.5, 33.0, 35.0, 40.0, 50.0, 60.0), (10.0, 30.5)),
-    "mpc_horizon": ((5, 10, 15, 25, 50, 100), (5, 25)),
-    "sets": ((1, 2, 3), (1, 2)),
+    "horizon": ((10.0, 15.0, 20.0, 25.0, 27.5, 30.5, 33.0, 35.0, 40.0, 50.0, 60.0), (5.0, 10.0)),
+    "mpc_horizon": ((5, 10, 15, 25, 50, 100), (10, 25)),
+    "sets": ((1, 2, 3), (2,)),
     "trials": (200, 8),
 }
 TERMINALS = ("cost-to-go", "Q", "dare")
@@ -168,7 +168,8 @@ def mpc_horizon(cfg, results_root, grid=None, jobs=None, progress=None):
 
 
 def parameter_sets(cfg, results_root, sets=None, progress=None):
-    """Tasks 2 to 4 on each parameter set: costs, errors, bound activity."""
+    """Tasks 2 to 4 on each parameter set from the report's perturbations: Task 2's cost, Task 3's TV-LQR,
+    the MPC with each terminal weight and the TV-LQR with the MPC's weights (no bounds)."""
     t0 = time.perf_counter()
     sets = GRIDS["sets"][0] if sets is None else sets
     rows = []
@@ -177,24 +178,32 @@ def parameter_sets(cfg, results_root, sets=None, progress=None):
         c = _set(cfg, ("set", s))
         nominal = pipeline.ensure_nominal(c, results_root)
         lin = tracking.linearize(nominal)
-        t3 = tracking.run_task3(c, nominal, lin)
-        t4 = tracking.run_task4(c, nominal, lin)
-        active = np.count_nonzero((np.abs(t4.closed.u - t4.mpc.u_min) <= 1e-9) |
-                                  (np.abs(t4.closed.u - t4.mpc.u_max) <= 1e-9)) * c.dt
         data = np.load(pipeline.result_path(c, "task2", results_root))
         J = float(data["cost_history"][-1])
-        rows.append((s, J, int(data["iterations"]), t3.metrics.status, t3.metrics.max_error,
-                     t3.metrics.last_window_error, t4.metrics.status, t4.metrics.max_error,
-                     t4.metrics.last_window_error, active, t4.metrics.bound_violation,
-                     f"[{t4.mpc.u_min:.3g}, {t4.mpc.u_max:.3g}]"))
+        t3 = tracking.run_task3(c, nominal, lin)
+        cases = [("TV-LQR (Task 3)", t3.metrics, t3.closed, None)]
+        for term in TERMINALS:
+            t4 = tracking.run_task4(_set(c, ("mpc.terminal", term)), nominal, lin)
+            cases.append((f"MPC, terminal {term}", t4.metrics, t4.closed, t4.mpc))
+            if term == "cost-to-go":
+                default4 = t4
+                cases.append(("TV-LQR, MPC weights", t4.comparison_metrics, t4.comparison, None))
+        for name, m, closed, mpc in cases:
+            active = math.nan
+            if mpc is not None:
+                active = np.count_nonzero((np.abs(closed.u - mpc.u_min) <= 1e-9) |
+                                          (np.abs(closed.u - mpc.u_max) <= 1e-9)) * c.dt
+            rows.append((s, J if name.startswith("TV-LQR (") else math.nan, name, m.status, m.max_error,
+                         m.last_window_error, m.settling_time, m.bound_violation, active))
         for k, v in (("set", s), ("J", J), ("tvlqr_last", t3.metrics.last_window_error),
-                     ("mpc_last", t4.metrics.last_window_error), ("mpc_active_s", active)):
+                     ("mpc_last", default4.metrics.last_window_error),
+                     ("mpc_active_s", next(r[-1] for r in rows if r[0] == s and r[2] == "MPC, terminal cost-to-go"))):
             arrays[k].append(v)
         if progress:
             progress()
-    return Study("parameter_sets", "Tasks 2 to 4 on each parameter set (the report's perturbations and weights)",
-                 ("set", "J (Task 2)", "iter", "TV-LQR", "max |e|", "last 5 s", "MPC", "max |e|", "last 5 s",
-                  "bound active [s]", "violation [N m]", "bounds [N m]"), rows,
+    return Study("parameter_sets", "Tasks 2 to 4 on each parameter set, from the report's perturbations",
+                 ("set", "J (Task 2)", "controller", "status", "max |e|", "last 5 s", "settling [s]",
+                  "violation [N m]", "bound active [s]"), rows,
                  {k: np.array(v) for k, v in arrays.items()}, True, time.perf_counter() - t0)
 
 

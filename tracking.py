@@ -125,9 +125,9 @@ def bounds_warning(nominal, u_min, u_max, u_end=None):
     if len(outside) == 0:
         return None
     k = int(outside[0])
-    where = f"step {k} (t = {k * nominal.dt:.3f} s)" if k < nominal.steps else "the final equilibrium"
-    return (f"warning: the bounds [{u_min:g}, {u_max:g}] N m cannot hold the nominal torque from {where}, "
-            f"which needs {u[k]:.4g} N m ({len(outside)} of {len(u)} samples are outside)")
+    where = f"step {k} ({k * nominal.dt:.2f} s)" if k < nominal.steps else "the final equilibrium"
+    return (f"warning: the nominal torque leaves [{u_min:g}, {u_max:g}] N m at {where}: {u[k]:.4g} N m, "
+            f"{len(outside)} steps")
 
 
 def plant_params(params, mass_mismatch=None, stiffness_mismatch=None, friction_mismatch=None):
@@ -398,13 +398,13 @@ class Metrics(NamedTuple):
     rms_last_window: float = math.nan  # RMS of |e_t|_2 over the last settle_window seconds
     estimator_rms: float = math.nan  # RMS of |e_hat_t - e_t|_2 over the same window; nan without estimator
 
-    def line(self, bounds_name="bound violation"):
+    def line(self, bounds_name="violation"):
         """One line of the metrics; what does not apply is said in words."""
         if self.status == "diverged":
             return (f"DIVERGED at t = {self.diverged_at_s:.3f} s (max |e| = {self.max_error:.4g} before it)")
-        settling = "not settled" if math.isnan(self.settling_time) else f"{self.settling_time:.2f} s"
-        text = (f"max |e| {self.max_error:.4g}, final {self.final_error:.1e}, "
-                f"last 5 s {self.last_window_error:.1e}, settling {settling}")
+        settling = "not settled" if math.isnan(self.settling_time) else f"settling {self.settling_time:.2f} s"
+        text = f"max |e| {self.max_error:.3g}, final {self.final_error:.1e}, last 5 s {self.last_window_error:.1e}"
+        text += f", {settling}"
         if not math.isnan(self.bound_violation):
             text += f", {bounds_name} {self.bound_violation:.3g} N m"
         return text
@@ -481,12 +481,12 @@ class TrialSummary(NamedTuple):
     estimator_rms: float = math.nan  # the worst trial's estimator RMS error (nan without estimator)
 
     def line(self):
-        violation = "" if math.isnan(self.max_bound_violation) else \
-            f", bound violation {self.max_bound_violation:.3g} N m"
-        mpc = f", QP steps {self.qp_steps}, fallbacks {self.fallbacks}" if self.qp_steps else ""
-        return (f"{self.name}: success {100 * self.success_rate:.1f} %, diverged {self.diverged}, "
-                f"worst max |e| {self.worst_error:.3g}, worst last 5 s {self.worst_last_window_error:.1e}"
-                f"{violation}{mpc} ({self.time_s:.2f} s)")
+        violation = "" if math.isnan(self.max_bound_violation) else f", viol. {self.max_bound_violation:.2g}"
+        mpc = f", {self.qp_steps} QP" if self.qp_steps else ""
+        mpc += f", {self.fallbacks} fallbacks" if self.fallbacks else ""
+        return (f"{self.name}: success {100 * self.success_rate:.0f} %, {self.diverged} diverged, "
+                f"worst |e| {self.worst_error:.3g}, last 5 s {self.worst_last_window_error:.0e}"
+                f"{violation}{mpc}, {self.time_s:.1f} s")
 
 
 def summarize(name, nominal, closed, bounds=(None, None), settle_tol=1e-3, settle_window=5.0, fallbacks=0,
@@ -635,7 +635,7 @@ def controllers(config, task, nominal, lin):
                  (None, None), None)]
     mpc, K = build_mpc(config, nominal, lin)
     bounds = (mpc.u_min, mpc.u_max)
-    name = f"MPC (terminal {mpc.terminal})"
+    name = f"MPC ({mpc.terminal})"
     return [("TV-LQR, MPC weights", "tvlqr", lambda x0, w=None: _batch_gains(nominal, K, x0, plant, sensing, w),
              (None, None), None),
             (name, "mpc", lambda x0, w=None: simulate(nominal, mpc, x0, plant, w, sensing), bounds, mpc)]
@@ -673,7 +673,7 @@ def scenarios(config, nominal, items, log=print):
                 mpc.reset()
             closed = sim(nominal.x[0], w)
             m = metrics(nominal, closed, *bounds, s.settle_tol, s.settle_window)
-            log(f"  pulse, {cname}: {m.line()}")
+            log(f" pulse, {cname}:\n   {m.line()}")
             runs.append((cname, style, closed, m))
         out.append(Scenario(label, "scenario_pulse", runs))
     return out
@@ -721,19 +721,19 @@ def trials(config, nominal, items, log=print, jobs=None):
             estimator_rms=max(m.estimator_rms for m in ms),
         )
         bar.update()
-        log(f"  {summary.line()}")
+        log(f" {summary.line()}")
         out.append(summary)
     bar.close()
     return out
 
 
-def exit_status(m, name):
+def exit_status(m, name, settle_tol=1e-3, settle_window=5.0):
     """The script's exit: 0 when settled or not settled (said in one line), ``NumericalError`` when diverged."""
     if m.status == "diverged":
         raise NumericalError("diverged", f"{name}'s closed loop {m.line()}")
     if m.status == "not_settled":
-        print(f"{name}: not settled: the largest error over the last window is {m.last_window_error:.2e}, "
-              f"above the tolerance (the controller works but is slow for this tuning)")
+        print(f"{name}: not settled: largest error over the last {settle_window:g} s {m.last_window_error:.1e} "
+              f"> {settle_tol:g} (slow, or an offset)")
     return 0
 
 

@@ -7,7 +7,8 @@ the same Python and on a warm kernel cache (each command once before it is
 timed), in this order:
 
 1. ``run_all.py`` of the baseline and of this tree: the wall time of the
-   whole command, best of ``--repeat``;
+   whole command, best of ``--repeat`` (this tree without its studies, which
+   the baseline does not have, and then with them);
 2. ``main_task1.py`` to ``main_task4.py`` of both, with and without
    ``--no-plots``: the difference is the time of the figures. This tree's
    scripts draw in forked processes while they compute; ``--jobs 1`` shows
@@ -53,12 +54,14 @@ def main():
     print(f"load average before: {os.getloadavg()[0]:.2f}; baseline {args.baseline} in {base}")
     try:
         rows = []
-        for name, tree in (("baseline", base), ("this tree", ROOT)):
+        for name, tree, extra in (("baseline", base, []), ("this tree", ROOT, ["--no-studies"]),
+                                  ("this tree with the studies", ROOT, [])):
             out, res = tmp / f"{name}-img", tmp / f"{name}-res"
-            cmd = [py, "run_all.py", "--out", str(out), "--results", str(res)]
+            cmd = [py, "run_all.py", "--out", str(out), "--results", str(res)] + extra
             rows.append((name, timed(cmd, tree, args.repeat)))
         print(f"run_all.py, all figures and the GIF: baseline {rows[0][1]:.1f} s, this tree {rows[1][1]:.1f} s "
-              f"({rows[0][1] / rows[1][1]:.1f}x faster)")
+              f"({rows[0][1] / rows[1][1]:.1f}x faster); with the studies {rows[2][1]:.1f} s "
+              f"({rows[2][1] / rows[1][1]:.1f}x the time without them)")
         figures = {}
         for name, tree, extra in (("baseline", base, []), ("this tree", ROOT, []),
                                   ("this tree, --jobs 1", ROOT, ["--jobs", "1"])):

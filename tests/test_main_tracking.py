@@ -47,6 +47,8 @@ def test_smoke_main_task3(results, tmp_path, capsys):
     assert "TV-LQR: success" in out and "pulse, TV-LQR" in out and "plant masses x1.1" in out
     assert "recomputing" not in out  # the nominal came from task2.npz
     assert "wrote 8 files:" in out
+    assert all(len(line) <= 100 for line in out.splitlines() if not line.startswith("  /")), \
+        [line for line in out.splitlines() if len(line) > 100 and not line.startswith("  /")]
 
 
 def test_smoke_main_task4(results, tmp_path, capsys):
@@ -66,7 +68,9 @@ def test_smoke_main_task4(results, tmp_path, capsys):
     assert str(data["terminal"]) == "cost-to-go"
     assert data["u"].min() >= -1.5 and data["u"].max() <= 15.0
     out = capsys.readouterr().out
-    assert "MPC steps:" in out and "MPC (terminal cost-to-go): success" in out and "TV-LQR, MPC weights: success" in out
+    assert "MPC steps:" in out and "MPC (cost-to-go): success" in out and "TV-LQR, MPC weights: success" in out
+    assert all(len(line) <= 100 for line in out.splitlines() if not line.startswith("  /")), \
+        [line for line in out.splitlines() if len(line) > 100 and not line.startswith("  /")]
 
 
 def test_stale_nominal_is_recomputed_and_said(results, tmp_path, capsys):
@@ -95,14 +99,14 @@ def test_a_diverging_closed_loop_writes_its_result_and_exits_1(results, tmp_path
 def test_a_closed_loop_that_does_not_settle_says_so_and_exits_0(results, tmp_path, capsys):
     assert run(main_task4.main, results, tmp_path, "--no-plots", "--terminal", "Q") == 0
     out = capsys.readouterr().out
-    assert "Task 4: not settled: the largest error over the last window is" in out
-    assert "settling not settled" in out and "inf" not in out
+    assert "Task 4: not settled: largest error over the last 5 s" in out and "> 0.001" in out
+    assert ", not settled" in out and "inf" not in out
 
 
 def test_bounds_that_cannot_hold_the_nominal_give_one_warning(results, tmp_path, capsys):
     run(main_task4.main, results, tmp_path, "--no-plots", "--u-max", "5")
     warnings = [line for line in capsys.readouterr().out.splitlines() if line.startswith("warning:")]
-    assert len(warnings) == 1 and "cannot hold the nominal torque from step" in warnings[0]
+    assert len(warnings) == 1 and "the nominal torque leaves [-1.5, 5] N m at step" in warnings[0]
 
 
 class SolverRan(Exception):

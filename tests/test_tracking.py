@@ -62,7 +62,7 @@ def test_metrics_against_a_hand_made_error():
     assert m.last_window_error == pytest.approx(np.exp(-5.0), rel=1e-3)
     assert m.bound_violation == pytest.approx(1.0)
     assert m.status == "not_settled" and math.isnan(m.settling_time)
-    assert "settling not settled" in m.line() and "inf" not in m.line()
+    assert "not settled" in m.line() and "inf" not in m.line()
     settled = tracking.metrics(nom, closed, settle_tol=0.01)
     assert settled.status == "settled" and settled.settling_time == pytest.approx(np.log(50), abs=0.006)
     assert math.isnan(settled.bound_violation) and "bound" not in settled.line()  # no bounds, no violation
@@ -123,8 +123,8 @@ def test_bounds_that_cannot_hold_the_nominal_are_named(short_nominal):
     assert tracking.bounds_warning(nom, -1.5, 16.0, 14.715) is None  # this 10 s optimum peaks at 15.01 N m
     line = tracking.bounds_warning(nom, -1.5, 5.0, 14.715)
     k = int(np.flatnonzero(nom.u > 5.0)[0])
-    assert line.startswith("warning: the bounds [-1.5, 5] N m cannot hold the nominal torque from step")
-    assert f"step {k} " in line and f"{nom.u[k]:.4g} N m" in line and "\n" not in line
+    assert line.startswith("warning: the nominal torque leaves [-1.5, 5] N m at step")
+    assert f"step {k} " in line and f"{nom.u[k]:.4g} N m" in line and "\n" not in line and len(line) <= 100
 
 
 def test_pulse_scenario_starts_from_the_nominal_and_recovers(short_nominal):
