@@ -354,6 +354,8 @@ class Config:
         if task == "task5":
             source = self.slice(self.animation.source)
             return {**source, "animation": full["animation"]}
+        if task == "all":  # the studies and the report: every setting a task uses (the GIF's aside)
+            return {k: v for k, v in full.items() if k != "animation"}
         raise InputError(f"task must be one of {', '.join(TASKS)}, got {task!r}")
 
     def fingerprint(self, task):
@@ -458,8 +460,10 @@ def _lookup(d, path):
 
 
 def _short(value):
+    """A number as short as ``:g`` when that is exact, else its full ``repr`` (tags must not merge values)."""
     if isinstance(value, float):
-        return f"{value:g}"
+        short = f"{value:g}"
+        return short if float(short) == value else repr(value)
     if isinstance(value, list):
         return "[" + ",".join(_short(v) for v in value) + "]"
     return str(value)

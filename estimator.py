@@ -37,11 +37,11 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
+from config import MEASUREMENTS
 from dynamics import NX
 from errors import InputError
 from fastcall import Sweep, flat, mat
 
-MEASUREMENTS = ("full", "positions")
 VARIANCE_FLOOR = 1e-18  # [rad^2] the filter never assumes a perfect sensor (S must be invertible)
 
 
@@ -131,9 +131,10 @@ class Estimator:
     """The filter running along the loop for a batch of ``n`` closed loops.
 
     ``model`` is the controller's model (it predicts with it), ``x_opt (N, 4)``
-    the nominal, ``gains`` a ``FilterGains``. Call ``start(y0, d0)`` once, then
+    the nominal, ``gains`` a ``FilterGains``. Call ``start(y0)`` once, then
     each step ``correct(t, y)`` (returns ``(e_hat (n, 4), d_hat (n,))``) and
-    ``predict(t, u_cmd)``.
+    ``predict(t, u_cmd)``. The first estimate is taken from ``y0`` itself, so the
+    correction of step 0 does not use ``y0`` a second time.
     """
 
     def __init__(self, model, x_opt, gains):
@@ -150,14 +151,14 @@ class Estimator:
         C = self.gains.C
         # the least-squares state of y0 = C (x_opt + e) with the unmeasured part at the nominal
         self.z[:, :NX] = (y0 - self.x_opt[0] @ C.T) @ np.linalg.pinv(C).T
-        self.predicted = True  # the next correct() applies the gain of step 0
         return self
 
     def correct(self, t, y):
         """Measurement update of step ``t``; returns ``(e_hat (n, 4), d_hat (n,))``."""
-        C = self.gains.C
-        innovation = y - (self.x_opt[t] + self.z[:, :NX]) @ C.T
-        self.z = self.z + innovation @ self.gains.L[t].T
+        if t > 0:  # step 0's measurement made the first estimate
+            C = self.gains.C
+            innovation = y - (self.x_opt[t] + self.z[:, :NX]) @ C.T
+            self.z = self.z + innovation @ self.gains.L[t].T
         d = self.z[:, NX] if self.gains.disturbance else np.zeros(len(self.z))
         return self.z[:, :NX], d
 

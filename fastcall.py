@@ -521,14 +521,16 @@ class Sweep:
                 if m == length and o.flags.c_contiguous and o.shape[0] >= start + m:
                     buffer.set_res(j, memoryview(o[start : start + m]).cast("B"))
                     direct_out.append(j)
-            kernel.evaluate()
+            try:
+                kernel.evaluate()
+            finally:  # back to the kernel's own buffers: the caller's arrays must not stay bound
+                for _, i in bound:
+                    buffer.set_arg(i, memoryview(kernel.inputs[i]))
+                for j in direct_out:
+                    buffer.set_res(j, memoryview(kernel.outputs[j]))
             for j, o in zip(range(first_out, self.fn.n_out()), out):
                 if j not in direct_out:
                     o[start : start + m] = kernel.outputs[j].reshape(length, -1)[:m]
-            for _, i in bound:  # back to the kernel's own buffers
-                buffer.set_arg(i, memoryview(kernel.inputs[i]))
-            for j in direct_out:
-                buffer.set_res(j, memoryview(kernel.outputs[j]))
             if self.accumulate:
                 last = results[0][start + m - 1] if keep_all else carry_rows[m - 1]
                 kernel.inputs[0][:] = last

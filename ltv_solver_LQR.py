@@ -118,9 +118,9 @@ def solve_lqr(A, B, Q, R, QT, q=None, r=None, S=None, qT=None, c=None):
     """Solve the affine, time-varying LQR of this module's docstring.
 
     Returns an ``LQRSolution``. ``q``, ``r``, ``S``, ``qT`` and ``c`` default
-    to zero. Raises ``ValueError`` on wrong shapes or non-finite data, and when
-    ``R + B' P B`` is not positive definite at some stage (the problem is not
-    well posed).
+    to zero. Raises ``errors.InputError`` on wrong shapes or non-finite data,
+    and ``errors.NumericalError`` (status ``not_well_posed``) when
+    ``R + B' P B`` is not positive definite at some stage.
     """
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float)
@@ -194,8 +194,8 @@ def dare(A, B, Q, R, tol=1e-13, max_iter=100):
     the structured doubling algorithm (quadratic convergence; each iteration
     doubles the horizon of the underlying Riccati recursion). Returns
     ``(P, K)`` with the gain ``K = -(R + B' P B)^{-1} B' P A``. Raises
-    ``ValueError`` when it does not reach the relative tolerance ``tol``
-    within ``max_iter`` doublings.
+    ``errors.NumericalError`` when it does not reach the relative tolerance
+    ``tol`` within ``max_iter`` doublings.
     """
     A, B, Q, R = (np.atleast_2d(np.asarray(v, dtype=float)) for v in (A, B, Q, R))
     n, m = B.shape

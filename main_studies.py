@@ -43,8 +43,8 @@ def run(cfg, out, names=NAMES, quick=False, log=print):
     """Run the studies ``names``; save, print and draw each. Returns ``([Study], files)``."""
     pick = 1 if quick else 0
     grids = {k: v[pick] for k, v in studies.GRIDS.items()}
-    results_folder = cfg.folder(out.results, "task5", "studies")
-    figures = plotting.Writer(cfg.folder(out.out, "task5", "Studies"), out.formats, out.dpi)
+    results_folder = cfg.folder(out.results, "all", "studies")
+    figures = plotting.Writer(cfg.folder(out.out, "all", "Studies"), out.formats, out.dpi)
     done, files = [], []
     jobs = out.jobs
     with console.Progress("studies", len(names)) as bar:
@@ -90,7 +90,7 @@ def main(argv=None):
     cfg = cli.configuration(args, FLAGS)
     out = cli.outputs(args)
     plotting.setup(out.show)
-    print(cfg.summary("task5"))
+    print(cfg.summary("all"))
     t0 = time.perf_counter()
     done, files = run(cfg, out, names, args.quick)
     print(f"\nstudies: {time.perf_counter() - t0:.1f} s")

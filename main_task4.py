@@ -43,7 +43,7 @@ def run(config, out, log=print, drawer=None):
     us = result.closed.step_time_s * 1e6
     log(f"Task 4, MPC, H = {mpc.horizon}, {mpc.terminal}, [{u_min:g}, {u_max:g}] N m, "
         f"delta = {result.delta.round(3).tolist()}: {result.metrics.status}")
-    log("  (TV-LQR: the same weights and terminal cost, without bounds, from the same state)")
+    log("  (TV-LQR: the MPC's weights, the DARE cost at the end, no bounds, from the same state)")
     conditions = tracking.conditions(config)
     if conditions:
         log(f"  conditions: {conditions}")

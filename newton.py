@@ -12,10 +12,14 @@ One iteration at the feasible trajectory ``(x^k, u^k)``, ``N`` samples:
    ``sigma_t``. Its weights are the cost's Hessians ``Q, R, QT``
    (Gauss-Newton, the default) or, with ``hessian="exact"``, the Hessian of
    the Lagrangian ``[[Q, 0], [0, R]] + alpha sum lambda_{t+1}' d2f_t``.
-2. Forward sweep of the direction: the linearized closed loop
-   ``dx_0 = 0``, ``du_t = sigma_t + K_t dx_t``, ``dx_{t+1} = A_t dx_t + B_t du_t``,
-   its norm ``||du||_2`` and the slope of the cost along the closed-loop
-   update ``dJ = sum_t (q_t' dx_t + r_t du_t) + qT' dx_{N-1}``.
+   The same sweep gives the slope of the cost along the closed-loop update,
+   ``dJ = sum_t (r_t + B_t' mu_{t+1}) sigma_t`` with the closed-loop costates
+   ``mu_t = q_t + K_t' r_t + (A_t + B_t K_t)' mu_{t+1}``, ``mu_{N-1} = qT``:
+   the same number as ``sum_t (q_t' dx_t + r_t du_t) + qT' dx_{N-1}`` along
+   the linearized closed loop ``dx_0 = 0``, ``du_t = sigma_t + K_t dx_t``,
+   ``dx_{t+1} = A_t dx_t + B_t du_t``.
+2. The first rollout of the line search also propagates that linearized
+   closed loop, for the direction ``du`` and its norm ``||du||_2``.
 3. Armijo line search on the closed-loop rollout of the non-linear model,
    ``u_t = u_t^k + gamma sigma_t + K_t (x_t - x_t^k)``: from ``gamma0 = 1``,
    multiply by ``beta`` until ``J(gamma) <= J + c gamma dJ`` (relaxed by
@@ -30,8 +34,8 @@ eq2), and on Sets 2 and 3 Forward Euler also pushes the lightly damped
 elastic mode just outside the unit circle. Over long horizons they reach
 1e26 and the sum cancels to noise (``dJ = -2e10`` for a true slope of
 ``-6e4`` at T = 200 s).
-The forward sweep above only propagates the stabilized closed loop, so its
-accuracy does not depend on the horizon.
+The closed-loop costates above are propagated by the stabilized closed loop,
+so their accuracy does not depend on the horizon.
 
 The exact Hessian needs costates too. It uses the closed-loop costates
 ``lambda_t = q_t + K_t' r_t + (A_t + B_t K_t)' lambda_{t+1}``,
@@ -62,11 +66,11 @@ import time
 import casadi as ca
 import numpy as np
 
+from config import HESSIANS
 from dynamics import NU, NX, Model
 from errors import InputError
 from fastcall import CHUNKS, Sweep, mat
 
-HESSIANS = ("gauss-newton", "exact")
 STATUSES = ("converged", "max_iter", "line_search_failed", "diverged")
 ALPHA_TRIALS = 5  # halvings of the second-order term before the exact Hessian falls back to Gauss-Newton
 # Rounding in a closed-loop rollout moves J by about 1e-15 |J| (each state is

@@ -69,7 +69,7 @@ def ensure_nominal(config, results_root, log=print):
             raise NumericalError(run.result.status, f"{LABELS['task2']} did not converge: {run.result.message}")
         loaded = _read(config, "task2", path)
         if loaded.data is None:
-            raise RuntimeError(f"could not read back what was just written: {loaded.reason}")
+            raise NumericalError("unreadable", f"the recomputed result does not read back: {loaded.reason}")
     return nominal_from(loaded.data, config)
 
 
@@ -97,7 +97,7 @@ def ensure_tracking(config, task, results_root, log=print):
             raise NumericalError("diverged", f"{LABELS[task]} diverged: {run.metrics.line()}")
         loaded = _read(config, task, path, nominal.fingerprint)
         if loaded.data is None:
-            raise RuntimeError(f"could not read back what was just written: {loaded.reason}")
+            raise NumericalError("unreadable", f"the recomputed result does not read back: {loaded.reason}")
     return loaded.data
 
 

@@ -102,13 +102,28 @@ def _trajectory_numbers(run):
             f"solve {r.solve_time_s:.3f} s")
 
 
+def _trajectory_figure_numbers(run, name):
+    """The numbers of a Task 1 or 2 figure's caption; ``None`` for a line search that did not happen."""
+    d = run.result
+    if name in ("cost", "descent_norm"):
+        return _trajectory_numbers(run)
+    if not name.startswith("armijo"):
+        return ""
+    k = int(name[len("armijo_iter"):])
+    if k >= len(d.armijo_trials):
+        return None
+    step = f"accepted gamma = {d.step_sizes[k]:.4g}" if k < len(d.step_sizes) else "no step accepted"
+    return (f"J = {d.cost_history[k]:.6g}, dJ = {d.dJ_history[k]:.3g}, {step} after {len(d.armijo_trials[k])} "
+            f"trial(s)")
+
+
 def _tracking_numbers(run):
     m = run.metrics
     if m.status == "diverged":
         return m.line()
     settling = "not settled" if math.isnan(m.settling_time) else f"{m.settling_time:.2f} s"
     text = (f"status {m.status}; largest error {m.max_error:.3f}, final error {m.final_error:.1e}, "
-            f"largest error over the last 5 s {m.last_window_error:.1e}, settling time (2 %) {settling}")
+            f"largest error over the last window {m.last_window_error:.1e}, settling time (2 %) {settling}")
     if run.mpc is not None:
         u = run.closed.u_cmd if run.closed.u_cmd is not None else run.closed.u
         active = np.count_nonzero((np.abs(u - run.mpc.u_min) <= 1e-9) | (np.abs(u - run.mpc.u_max) <= 1e-9))
@@ -132,7 +147,7 @@ def versions():
 def report_path(cfg, out_root):
     """``REPORT.md`` beside the figures' root for the default configuration, else ``REPORT-<hash>.md``."""
     parent = pathlib.Path(out_root).resolve().parent
-    default = all(cfg.tag(task) == "" for task in config_mod.TASKS)
+    default = cfg.tag("all") == "" and cfg.tag("task5") == ""
     return parent / ("REPORT.md" if default else f"REPORT-{config_mod.fingerprint(cfg.to_dict())[:8]}.md")
 
 
@@ -147,7 +162,7 @@ def write(cfg, out_root, runs, summary_table, study_results=(), study_out=None, 
     add("# Flexible link: the results of `python run_all.py`\n")
     stamp = datetime.datetime.now().strftime("%Y-%m-%d")
     add(f"Written by `run_all.py` on {stamp}" + (f" in {total_s:.1f} s" if total_s else "") +
-        f". Configuration {cfg.fingerprint('task5')[:8]}: {cfg.summary('task5').split(': ', 1)[1]}. The model, "
+        f". Configuration {cfg.fingerprint('all')[:8]}: {cfg.summary('all').split(': ', 1)[1]}. The model, "
         "the problems and the methods are described in [docs/model.md](docs/model.md); each figure's caption "
         "gives the number of the corresponding figure of the course report.\n")
     add("## Summary\n")
@@ -162,16 +177,9 @@ def write(cfg, out_root, runs, summary_table, study_results=(), study_out=None, 
         folders = (cfg.folder(out_root, "task1_compare", "Task1_10s"), cfg.folder(out_root, "task1", "Task1"))
         for n10, n30, name, what, look in TASK1_FIGURES:
             for number, run, folder in ((n10, compare, folders[0]), (n30, main, folders[1])):
-                k = int(name[len("armijo_iter"):]) if name.startswith("armijo") else None
-                if k is not None and k >= len(run.result.armijo_trials):
-                    continue
-                numbers = _trajectory_numbers(run) if name in ("cost", "descent_norm") else ""
-                if k is not None:
-                    d = run.result
-                    accepted = d.step_sizes[k] if k < len(d.step_sizes) else float("nan")
-                    numbers = (f"J = {d.cost_history[k]:.6g}, dJ = {d.dJ_history[k]:.3g}, accepted gamma = "
-                               f"{accepted:.4g} after {len(d.armijo_trials[k])} trial(s)")
-                add(_figure(here, folder, name, number, f"{run.title}, {what}", look, numbers))
+                numbers = _trajectory_figure_numbers(run, name)
+                if numbers is not None:
+                    add(_figure(here, folder, name, number, f"{run.title}, {what}", look, numbers))
     if "task2" in runs:
         run = runs["task2"]
         add("## Task 2: a smooth trapezoidal reference (report, chapter 3)\n")
@@ -180,15 +188,9 @@ def write(cfg, out_root, runs, summary_table, study_results=(), study_out=None, 
             f"rests there; {_trajectory_numbers(run)}. This optimum is the nominal of Tasks 3 to 5.\n")
         folder = cfg.folder(out_root, "task2", "Task2")
         for number, name, what, look in TASK2_FIGURES:
-            numbers = _trajectory_numbers(run) if name in ("cost", "descent_norm") else ""
-            if name.startswith("armijo"):
-                k = int(name[len("armijo_iter"):])
-                if k >= len(run.result.armijo_trials):
-                    continue
-                d = run.result
-                numbers = (f"J = {d.cost_history[k]:.6g}, dJ = {d.dJ_history[k]:.3g}, accepted gamma = "
-                           f"{d.step_sizes[k]:.4g}")
-            add(_figure(here, folder, name, number, f"{run.title}, {what}", look, numbers))
+            numbers = _trajectory_figure_numbers(run, name)
+            if numbers is not None:
+                add(_figure(here, folder, name, number, f"{run.title}, {what}", look, numbers))
     for task, figures, chapter, title in (("task3", TASK3_FIGURES, 4, "TV-LQR tracking"),
                                           ("task4", TASK4_FIGURES, 5, "MPC with torque bounds")):
         if task not in runs:
@@ -224,7 +226,7 @@ def write(cfg, out_root, runs, summary_table, study_results=(), study_out=None, 
         for study in study_results:
             add(f"### {study.title}\n")
             add(study.markdown() + "\n")
-            folder = cfg.folder(study_out, "task5", "Studies")
+            folder = cfg.folder(study_out, "all", "Studies")
             add(f"![{_alt(study.title)}]({_link(here, folder / (study.name + '.png'))})\n")
             if study.name == "robustness":
                 for scenario in ("pulse", "mass_mismatch", "noise"):

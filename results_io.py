@@ -73,8 +73,8 @@ KINDS = {
         statuses=("settled", "not_settled"),
     ),
     "mpc": Kind(
-        arrays={**_TRACKING_ARRAYS, "qp_time_s": ("N-1",), "qp_status": ("N-1",), "qp_path": ("N-1",),
-                "x_tvlqr": ("N", 4), "u_tvlqr": ("N-1",)},
+        # (the comparison TV-LQR's x_tvlqr, u_tvlqr are stored too; they may be NaN after it diverged)
+        arrays={**_TRACKING_ARRAYS, "qp_time_s": ("N-1",), "qp_status": ("N-1",), "qp_path": ("N-1",)},
         scalars={**_TRACKING_SCALARS, "u_min": "float", "u_max": "float", "horizon": "int", "fallbacks": "int",
                  "terminal": "str", "qp_solves": "int"},
         statuses=("settled", "not_settled"),

@@ -121,7 +121,7 @@ def main(argv=None):
     config = cli.configuration(args, FLAGS, FAST if args.fast else ())
     out = cli.outputs(args)
     plotting.setup(out.show)
-    print(config.summary("task5"))
+    print(config.summary("all"))
     _, (x_eq2, u_eq2) = equilibria(config.params)
     x_deg = ", ".join(f"{v:g}" for v in np.degrees(x_eq2[:2]).round(4))
     rows = [("Task 0, equilibria", "ok", f"u_eq2 = {u_eq2:.6g} N m at th = [{x_deg}] deg", 0.0)]
@@ -140,7 +140,10 @@ def main(argv=None):
             print(f"{label} failed: {err}")
         seconds = time.perf_counter() - t0
         rows += [(name, status, text, seconds if i == 0 else np.nan) for i, (name, status, text) in enumerate(results)]
-    written += drawer.wait()
+    try:
+        written += drawer.wait()
+    except RuntimeError as err:  # a figure worker failed: its traceback is above; the results stand
+        rows.append(("Figures", "FAIL", str(err), np.nan))
     total = time.perf_counter() - t_all
     table = summary_table(rows)
     if not args.no_report and out.plots:

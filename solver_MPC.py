@@ -55,13 +55,13 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
+from config import QP_SOLVERS, TERMINALS
 from dynamics import NX
 from errors import InputError
 from fastcall import Buffered
 from ltv_solver_LQR import dare, solve_lqr
 
-SOLVERS = ("daqp", "qpoases", "osqp", "proxqp")
-TERMINALS = ("cost-to-go", "Q", "dare")
+SOLVERS, TERMINALS = QP_SOLVERS, TERMINALS
 _OPTIONS = {
     "daqp": {"daqp": {"primal_tol": 1e-10}},
     "qpoases": {"printLevel": "none"},
@@ -248,6 +248,7 @@ class LTVMPC:
         self.fallbacks = 0
         self.steps_unconstrained = 0
         self.steps_qp = 0
+        self.paths = np.zeros(self.lb.shape[0], dtype=int)  # one loop's path per step (PATH_UNCONSTRAINED, PATH_QP)
 
     def window(self, t):
         """The condensed QP of the window at step ``t``: ``(Hq (H, H), F (H, 4))``.
@@ -342,6 +343,7 @@ class LTVMPC:
             du, status = float(v[0]), STATUS_OK
         else:
             self.steps_qp += 1
+            self.paths[t] = PATH_QP
             sol, status = self.solve_qp(t, dx, s)
             if status == STATUS_OK:
                 du = float(sol[0])

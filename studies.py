@@ -36,7 +36,7 @@ GRIDS = {  # the default grids; --quick uses the second
     "sets": ((1, 2, 3), (2,)),
     "trials": (200, 8),
 }
-TERMINALS = ("cost-to-go", "Q", "dare")
+TERMINALS = config_mod.TERMINALS
 REAL_CONDITIONS = [("tracking.measure", "positions"), ("tracking.noise", (1e-3,)), ("tracking.torque_noise", 0.05),
                    ("tracking.mass_mismatch", 0.05), ("mpc.u_max", 17.0), ("tracking.offset_free", True)]
 
@@ -178,8 +178,8 @@ def parameter_sets(cfg, results_root, sets=None, progress=None):
         c = _set(cfg, ("set", s))
         nominal = pipeline.ensure_nominal(c, results_root)
         lin = tracking.linearize(nominal)
-        data = np.load(pipeline.result_path(c, "task2", results_root))
-        J = float(data["cost_history"][-1])
+        with np.load(pipeline.result_path(c, "task2", results_root)) as data:
+            J = float(data["cost_history"][-1])
         t3 = tracking.run_task3(c, nominal, lin)
         cases = [("TV-LQR (Task 3)", t3.metrics, t3.closed, None)]
         for term in TERMINALS:
@@ -251,7 +251,8 @@ def robustness(cfg, results_root, trials=None, jobs=None, progress=None):
         else:
             for cname, style, sim, bounds, mpc in items:
                 closed = sim(nominal.x[0])
-                runs.append((cname, style, closed, tracking.metrics(nominal, closed, *bounds)))
+                runs.append((cname, style, closed, tracking.metrics(nominal, closed, *bounds, c.tracking.settle_tol,
+                                                                    c.tracking.settle_window)))
         scenarios.append((name, tracking.conditions(c) or "pulse", runs))
         for cname, _, closed, m in runs:
             rows.append((f"scenario: {name}", cname, m.status, "-", m.max_error, m.last_window_error,

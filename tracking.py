@@ -255,25 +255,27 @@ def divergence_bound(e0_norm):
     return max(DIVERGENCE_FLOOR, DIVERGENCE_FACTOR * float(e0_norm))
 
 
-def _noises(sensing, n, T):
-    """Seeded measurement noises ``(n, T, m)`` and torque noises ``(n, T)``, loop ``i`` from ``(seed, i)``."""
-    m = sensing.C.shape[0]
+def _noises(sensing, ids, T):
+    """Seeded measurement noises ``(n, T, m)`` and torque noises ``(n, T)``; loop ``i`` draws from
+    ``(seed, ids[i])``, so a trial's noise does not depend on how the trials are split."""
+    m, n = sensing.C.shape[0], len(ids)
     v, w = np.zeros((n, T, m)), np.zeros((n, T))
-    for i in range(n):
-        rng = np.random.default_rng([sensing.seed, i])
+    for i, trial in enumerate(ids):
+        rng = np.random.default_rng([sensing.seed, int(trial)])
         v[i] = rng.standard_normal((T, m)) * sensing.noise
         w[i] = rng.standard_normal(T) * sensing.torque_noise
     return v, w
 
 
-def simulate(nominal, controller, x0, plant=None, disturbance=None, sensing=None):
+def simulate(nominal, controller, x0, plant=None, disturbance=None, sensing=None, ids=None):
     """Closed loops of ``controller(t, dx, shift) -> (u, status)`` on the non-linear plant.
 
     ``x0 (4,)`` or ``(n, 4)``; ``plant`` the plant's ``Params`` (default the
     nominal's); ``disturbance`` ``w (N-1,)`` or ``(n, N-1)`` a torque the plant
     adds; ``sensing`` a ``Sensing`` (default: the controller sees the exact
     state). The controller gets the (estimated) error and, with the offset-free
-    filter, the estimated input disturbance as ``shift``. A loop whose error
+    filter, the estimated input disturbance as ``shift``. ``ids (n,)`` numbers
+    the loops for their noise seeds (default ``0 .. n-1``). A loop whose error
     passes ``divergence_bound`` stops there (its later states are NaN).
     Returns ``Closed`` with the shapes of ``x0``.
     """
@@ -293,7 +295,7 @@ def simulate(nominal, controller, x0, plant=None, disturbance=None, sensing=None
     bound = np.array([divergence_bound(np.abs(e).max()) for e in x0 - nominal.x[0]])
     estimating = sensing is not None and sensing.gains is not None
     if sensing is not None:
-        v, w_noise = _noises(sensing, n, T)
+        v, w_noise = _noises(sensing, np.arange(n) if ids is None else np.asarray(ids), T)
         w = w + w_noise
         C = sensing.C
         if not estimating and C.shape[0] != NX:
@@ -397,13 +399,15 @@ class Metrics(NamedTuple):
     diverged_at_s: float  # [s] when the loop diverged; nan otherwise
     rms_last_window: float = math.nan  # RMS of |e_t|_2 over the last settle_window seconds
     estimator_rms: float = math.nan  # RMS of |e_hat_t - e_t|_2 over the same window; nan without estimator
+    window_s: float = 5.0  # the settle window [s]
 
     def line(self, bounds_name="violation"):
         """One line of the metrics; what does not apply is said in words."""
         if self.status == "diverged":
             return (f"DIVERGED at t = {self.diverged_at_s:.3f} s (max |e| = {self.max_error:.4g} before it)")
         settling = "not settled" if math.isnan(self.settling_time) else f"settling {self.settling_time:.2f} s"
-        text = f"max |e| {self.max_error:.3g}, final {self.final_error:.1e}, last 5 s {self.last_window_error:.1e}"
+        text = (f"max |e| {self.max_error:.3g}, final {self.final_error:.1e}, "
+                f"last {self.window_s:g} s {self.last_window_error:.1e}")
         text += f", {settling}"
         if not math.isnan(self.bound_violation):
             text += f", {bounds_name} {self.bound_violation:.3g} N m"
@@ -411,7 +415,7 @@ class Metrics(NamedTuple):
 
     def noise_line(self):
         """The RMS errors, for runs with noise or an estimator."""
-        text = f"RMS |e| over the last window {self.rms_last_window:.2e}"
+        text = f"RMS |e| over the last {self.window_s:g} s {self.rms_last_window:.2e}"
         if not math.isnan(self.estimator_rms):
             text += f", estimator RMS error {self.estimator_rms:.2e}"
         return text
@@ -435,7 +439,7 @@ def metrics(nominal, closed, u_min=None, u_max=None, settle_tol=1e-3, settle_win
     if diverged_at >= 0:
         before = e[:diverged_at]
         return Metrics("diverged", float(before.max()) if len(before) else math.inf, math.inf, math.inf, math.nan,
-                       violation, float(t[diverged_at]))
+                       violation, float(t[diverged_at]), window_s=settle_window)
     window = t >= t[-1] - settle_window
     last = float(e[window].max())
     err = closed.x - nominal.x
@@ -450,7 +454,7 @@ def metrics(nominal, closed, u_min=None, u_max=None, settle_tol=1e-3, settle_win
         settling = math.nan
     else:
         settling = 0.0 if len(above) == 0 else float(t[min(above[-1] + 1, len(t) - 1)])
-    return Metrics(status, float(e.max()), float(e[-1]), last, settling, violation, math.nan, rms, est)
+    return Metrics(status, float(e.max()), float(e[-1]), last, settling, violation, math.nan, rms, est, settle_window)
 
 
 def torque_pulse(nominal, start, duration, amplitude):
@@ -477,33 +481,17 @@ class TrialSummary(NamedTuple):
     fallbacks: int  # MPC fallbacks over all trials (0 for TV-LQR)
     qp_steps: int  # MPC steps that needed the QP solver (0 for TV-LQR)
     time_s: float
-    rms_last_window: float = math.nan  # the worst trial's RMS error over the last window
-    estimator_rms: float = math.nan  # the worst trial's estimator RMS error (nan without estimator)
+    rms_last_window: float = math.nan  # the largest RMS error over the last window among trials that did not diverge
+    estimator_rms: float = math.nan  # the largest estimator RMS error among them (nan without estimator)
+    window_s: float = 5.0  # the settle window [s]
 
     def line(self):
         violation = "" if math.isnan(self.max_bound_violation) else f", viol. {self.max_bound_violation:.2g}"
         mpc = f", {self.qp_steps} QP" if self.qp_steps else ""
         mpc += f", {self.fallbacks} fallbacks" if self.fallbacks else ""
         return (f"{self.name}: success {100 * self.success_rate:.0f} %, {self.diverged} diverged, "
-                f"worst |e| {self.worst_error:.3g}, last 5 s {self.worst_last_window_error:.0e}"
+                f"worst |e| {self.worst_error:.3g}, last {self.window_s:g} s {self.worst_last_window_error:.0e}"
                 f"{violation}{mpc}, {self.time_s:.1f} s")
-
-
-def summarize(name, nominal, closed, bounds=(None, None), settle_tol=1e-3, settle_window=5.0, fallbacks=0,
-              qp_steps=0, time_s=0.0):
-    """A ``TrialSummary`` of a batch ``closed`` (``x (n, N, 4)``)."""
-    ms = [metrics(nominal, loop(closed, i), *bounds, settle_tol, settle_window) for i in range(len(closed.x))]
-    finite = [m.last_window_error for m in ms if m.status != "diverged"]
-    return TrialSummary(
-        name=name,
-        success_rate=float(np.mean([m.status == "settled" for m in ms])),
-        worst_error=max(m.max_error for m in ms),
-        worst_last_window_error=max(finite) if len(finite) == len(ms) else math.inf,
-        max_bound_violation=max((m.bound_violation for m in ms), default=math.nan),
-        diverged=sum(m.status == "diverged" for m in ms),
-        error_norms=error_norms(nominal, closed),
-        fallbacks=int(fallbacks), qp_steps=int(qp_steps), time_s=float(time_s),
-    )
 
 
 # --------------------------------------------------------------------------
@@ -521,7 +509,7 @@ class TrackingRun(NamedTuple):
     metrics: Metrics
     K: np.ndarray  # (N-1, 1, 4) TV-LQR gains (Task 3's, or Task 4's comparison with the MPC's weights)
     bounds: tuple  # (u_min, u_max) for Task 4, (None, None) for Task 3
-    comparison: Closed = None  # Task 4: the unconstrained TV-LQR with the MPC's weights and terminal cost
+    comparison: Closed = None  # Task 4: the unconstrained TV-LQR with the MPC's weights (DARE cost at the end)
     comparison_metrics: Metrics = None
     mpc: object = None  # Task 4: the LTVMPC (its counters)
     wall_time_s: float = 0.0
@@ -540,8 +528,9 @@ def mpc_bounds(config, params):
 
 
 def build_mpc(config, nominal, lin):
-    """Task 4's ``LTVMPC`` along ``nominal`` and the TV-LQR with the same weights and terminal cost-to-go
-    (its fallback and its comparison). Returns ``(mpc, K)``."""
+    """Task 4's ``LTVMPC`` along ``nominal`` and the TV-LQR with the same weights, from the DARE solution at
+    the end (its fallback and its comparison; with the default terminal weight, the MPC's first move
+    wherever no bound is active). Returns ``(mpc, K)``."""
     from ltv_solver_LQR import dare
     from solver_MPC import LTVMPC
 
@@ -612,7 +601,7 @@ def result_arrays(run, config):
         arrays.update(K=run.K)
     else:
         mpc = run.mpc
-        path = np.where(closed.status == 0, 0, 1)
+        path = mpc.paths.copy()
         arrays.update(u_min=mpc.u_min, u_max=mpc.u_max, horizon=mpc.horizon, qp_time_s=closed.step_time_s,
                       qp_status=closed.status, qp_path=path, fallbacks=mpc.fallbacks, terminal=mpc.terminal,
                       qp_solves=mpc.steps_qp, x_tvlqr=run.comparison.x, u_tvlqr=run.comparison.u)
@@ -631,20 +620,22 @@ def controllers(config, task, nominal, lin):
     plant, sensing = plant_of(config, nominal.params), sensing_of(config, nominal, lin)
     if task == "task3":
         K = _tvlqr_of(lin, config.tracking).K
-        return [("TV-LQR", "actual", lambda x0, w=None: _batch_gains(nominal, K, x0, plant, sensing, w),
+        return [("TV-LQR", "actual", lambda x0, w=None, ids=None: _batch_gains(nominal, K, x0, plant, sensing, w, ids),
                  (None, None), None)]
     mpc, K = build_mpc(config, nominal, lin)
     bounds = (mpc.u_min, mpc.u_max)
     name = f"MPC ({mpc.terminal})"
-    return [("TV-LQR, MPC weights", "tvlqr", lambda x0, w=None: _batch_gains(nominal, K, x0, plant, sensing, w),
-             (None, None), None),
-            (name, "mpc", lambda x0, w=None: simulate(nominal, mpc, x0, plant, w, sensing), bounds, mpc)]
+    return [("TV-LQR, MPC weights", "tvlqr",
+             lambda x0, w=None, ids=None: _batch_gains(nominal, K, x0, plant, sensing, w, ids), (None, None), None),
+            (name, "mpc", lambda x0, w=None, ids=None: simulate(nominal, mpc, x0, plant, w, sensing, ids), bounds, mpc)]
 
 
-def _batch_gains(nominal, K, x0, plant, sensing, w):
+def _batch_gains(nominal, K, x0, plant, sensing, w, ids=None):
     x0 = np.asarray(x0, dtype=float)
-    if sensing is not None or x0.ndim == 1:
-        return _closed_loop(nominal, None, K, x0, plant, sensing, w)
+    if sensing is not None:
+        return simulate(nominal, GainController(nominal.u, K), x0, plant, w, sensing, ids)
+    if x0.ndim == 1:
+        return simulate_gains(nominal, K, x0, plant, w)
     runs = [simulate_gains(nominal, K, x, plant, w) for x in x0]
     return Closed(np.stack([r.x for r in runs]), np.stack([r.u for r in runs]), np.zeros(nominal.steps),
                   np.stack([r.status for r in runs]), np.array([int(r.diverged_at) for r in runs]))
@@ -699,7 +690,7 @@ def trials(config, nominal, items, log=print, jobs=None):
         def part(rows, sim=sim, mpc=mpc, bounds=bounds):
             if mpc is not None:
                 mpc.reset()
-            closed = sim(nominal.x[0] + deltas[rows])
+            closed = sim(nominal.x[0] + deltas[rows], ids=rows)
             ms = [metrics(nominal, loop(closed, i), *bounds, s.settle_tol, s.settle_window) for i in range(len(rows))]
             counters = (mpc.fallbacks, mpc.steps_qp) if mpc is not None else (0, 0)
             return ms, error_norms(nominal, closed), counters
@@ -717,14 +708,21 @@ def trials(config, nominal, items, log=print, jobs=None):
             error_norms=np.concatenate([p[1] for p in parts]),
             fallbacks=sum(p[2][0] for p in parts), qp_steps=sum(p[2][1] for p in parts),
             time_s=time.perf_counter() - t0,
-            rms_last_window=max(m.rms_last_window for m in ms),
-            estimator_rms=max(m.estimator_rms for m in ms),
+            rms_last_window=_worst(m.rms_last_window for m in ms if m.status != "diverged"),
+            estimator_rms=_worst(m.estimator_rms for m in ms if m.status != "diverged"),
+            window_s=s.settle_window,
         )
         bar.update()
         log(f" {summary.line()}")
         out.append(summary)
     bar.close()
     return out
+
+
+def _worst(values):
+    """The largest of ``values`` that is not NaN (NaN when there is none)."""
+    values = [v for v in values if not math.isnan(v)]
+    return max(values) if values else math.nan
 
 
 def exit_status(m, name, settle_tol=1e-3, settle_window=5.0):

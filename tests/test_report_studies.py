@@ -44,11 +44,11 @@ def test_studies_on_reduced_grids_write_their_figures_and_result_files(tmp_path,
     out, res = tmp_path / "img", tmp_path / "res"
     assert main_studies.main(["--quick", "--T", "10", "--out", str(out), "--results", str(res)]) == 0
     cfg = config.build([("task2.T", 10.0, "test")])
-    figures = cfg.folder(out, "task5", "Studies")
+    figures = cfg.folder(out, "all", "Studies")
     for name in ("horizon", "hessians", "mpc_horizon", "parameter_sets", "robustness", "scenario_pulse",
                  "scenario_mass_mismatch", "scenario_noise"):
         assert (figures / f"{name}.png").stat().st_size > 10_000, name
-    folder = cfg.folder(res, "task5", "studies")
+    folder = cfg.folder(res, "all", "studies")
     for name in main_studies.NAMES:
         data, reason = results_io.read(folder / f"{name}.npz", "study", cfg.to_dict())
         assert reason is None, reason
