@@ -17,7 +17,6 @@ import console
 import pipeline
 import plotting
 import tracking
-from errors import NumericalError
 
 FLAGS = cli.COMMON + cli.NOMINAL + cli.TRACKING + cli.weight_flags("tracking", "the TV-LQR")
 
@@ -37,24 +36,10 @@ def run(config, out, log=print, drawer=None):
     log(f"  {result.metrics.line()}")
     if conditions:
         log(f"  {result.metrics.noise_line()}")
-    items = tracking.controllers(config, "task3", nominal, lin)
-    scenario_runs = tracking.scenarios(config, nominal, items, log)
-    summaries = tracking.trials(config, nominal, items, log, out.jobs) if config.tracking.trials else []
-
-    def draw(part):
-        writer = plotting.Writer(config.folder(out.out, "task3", "Task3"), out.formats, out.dpi)
-        name = "Task 3 (TV-LQR" + (f", {conditions})" if conditions else ")")
-        plotting.tracking_figures(result, writer, name, part)
-        if part == 0:
-            return writer.paths
-        plotting.study_figures(nominal, scenario_runs, summaries, config, writer, "Task 3")
-        if result.closed.e_hat is not None:
-            plotting.estimation_figure(result, writer, "Task 3" + (f" ({conditions})" if conditions else ""))
-        return writer.paths
-
+    scenario_runs, summaries = tracking.task_studies(config, "task3", nominal, lin, log, out.jobs)
     if out.plots:
-        drawer.submit(draw, 0)
-        drawer.submit(draw, 1)
+        for part in (0, 1):
+            drawer.submit(plotting.tracking_task_figures, result, config, out, scenario_runs, summaries, part)
     written = [path] + (drawer.wait() if own else [])
     return result, written
 

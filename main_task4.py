@@ -53,25 +53,10 @@ def run(config, out, log=print, drawer=None):
     log(f"  TV-LQR: {result.comparison_metrics.line('over the bounds by')}")
     log(f"  MPC steps: {mpc.steps_unconstrained} unconstrained, {mpc.steps_qp} QP ({mpc.solver_name}), "
         f"{mpc.fallbacks} fallbacks; median {np.median(us):.1f} us, max {us.max():.0f} us")
-    items = tracking.controllers(config, "task4", nominal, lin)
-    scenario_runs = tracking.scenarios(config, nominal, items, log)
-    summaries = tracking.trials(config, nominal, items, log, out.jobs) if config.tracking.trials else []
-
-    def draw(part):
-        writer = plotting.Writer(config.folder(out.out, "task4", "Task4"), out.formats, out.dpi)
-        plotting.tracking_figures(result, writer, f"Task 4 (MPC, terminal {mpc.terminal}"
-                                  + (f", {conditions})" if conditions else ")"), part)
-        if part == 0:
-            plotting.controller_comparison(result, writer, mpc.terminal)
-            return writer.paths
-        plotting.study_figures(nominal, scenario_runs, summaries, config, writer, "Task 4")
-        if result.closed.e_hat is not None:
-            plotting.estimation_figure(result, writer, "Task 4" + (f" ({conditions})" if conditions else ""))
-        return writer.paths
-
+    scenario_runs, summaries = tracking.task_studies(config, "task4", nominal, lin, log, out.jobs)
     if out.plots:
-        drawer.submit(draw, 0)
-        drawer.submit(draw, 1)
+        for part in (0, 1):
+            drawer.submit(plotting.tracking_task_figures, result, config, out, scenario_runs, summaries, part)
     written = [path] + (drawer.wait() if own else [])
     return result, written
 

@@ -428,6 +428,28 @@ def scenario_figure(t, runs, title):
     return fig
 
 
+def tracking_task_figures(run, config, out, scenario_runs, summaries, part):
+    """The figures of Task 3 or 4 (``run.task``) into their folder: ``part`` 0 the trajectories (and for
+    Task 4 the comparison with the TV-LQR), 1 the errors, the torque, the studies and the estimation.
+    Returns the paths."""
+    import tracking
+
+    number = run.task[-1]
+    writer = Writer(config.folder(out.out, run.task, f"Task{number}"), out.formats, out.dpi)
+    conditions = tracking.conditions(config)
+    controller = "TV-LQR" if run.mpc is None else f"MPC, terminal {run.mpc.terminal}"
+    tracking_figures(run, writer, f"Task {number} ({controller}" + (f", {conditions})" if conditions else ")"),
+                     part)
+    if part == 0:
+        if run.mpc is not None:
+            controller_comparison(run, writer, run.mpc.terminal)
+        return writer.paths
+    study_figures(run.nominal, scenario_runs, summaries, config, writer, f"Task {number}")
+    if run.closed.e_hat is not None:
+        estimation_figure(run, writer, f"Task {number}" + (f" ({conditions})" if conditions else ""))
+    return writer.paths
+
+
 def study_figures(nominal, scenario_runs, summaries, config, writer, task_name):
     """The scenario figures (one per scenario) and the robustness figure of a task's studies."""
     for scenario in scenario_runs:

@@ -719,6 +719,13 @@ def trials(config, nominal, items, log=print, jobs=None):
     return out
 
 
+def task_studies(config, task, nominal, lin, log=print, jobs=None):
+    """The scenarios and the trials that ``config`` asks of Task 3 or 4: ``(scenarios, trial summaries)``."""
+    items = controllers(config, task, nominal, lin)
+    return scenarios(config, nominal, items, log), (trials(config, nominal, items, log, jobs)
+                                                    if config.tracking.trials else [])
+
+
 def _worst(values):
     """The largest of ``values`` that is not NaN (NaN when there is none)."""
     values = [v for v in values if not math.isnan(v)]

@@ -1,6 +1,5 @@
 """Task 5: the animation's frames and GIF timing, the arm's geometry, and the command line."""
 
-import importlib.util
 import math
 import pathlib
 import subprocess

@@ -4,9 +4,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-import dynamics
 import tracking
-from equilibrium import equilibria
 from ltv_solver_LQR import dare, solve_lqr
 import scipy.linalg
 

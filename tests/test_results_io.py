@@ -175,8 +175,6 @@ def test_a_tracking_result_from_another_nominal_is_not_reused(tmp_path, capsys):
     root = tmp_path / "r"
     args = ["--T", str(T), "--results", str(root), "--no-plots"]
     assert main_task3.main(args) == 0
-    import main_task5  # noqa: F401  (Task 5 reads Task 3 through the same check)
-
     nominal_path = pipeline.result_path(CFG, "task2", root)
     data = arrays(nominal_path.read_bytes())
     data["wall_time_s"] = np.array(99.0)  # a different run of the same configuration: same x and u
