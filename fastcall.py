@@ -6,12 +6,14 @@ lets CasADi read and write caller-owned memory instead. ``Buffered`` binds one
 preallocated numpy buffer to every input and output of a function once, so a
 call copies the arguments in and runs the compiled graph.
 
-Long kernels (6100-step sweeps) are also compiled to C once: ``compiled``
-generates the C code of a function with CasADi, builds it with the system C
-compiler into a cache folder and loads it back as a CasADi ``external``. A
-sweep then runs about ten times faster than in CasADi's virtual machine.
-Whenever compiling is off or impossible, the virtual machine is used and the
-results are the same.
+A ``Sweep`` applies one stage function along a trajectory or a batch of any
+length: it calls a ``map``/``mapaccum`` kernel of a fixed length (``CHUNKS``)
+as often as needed, reading and writing the caller's arrays in place where it
+can. The kernels are compiled to C once: ``compiled`` generates the C code of
+a function with CasADi, builds it with the system C compiler into a cache
+folder and loads it back as a CasADi ``external``. A sweep then runs about ten
+times faster than in CasADi's virtual machine. Whenever compiling is off or
+impossible, the virtual machine is used and the results are the same.
 
 The cache of compiled kernels:
 
