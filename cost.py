@@ -13,11 +13,12 @@ from typing import NamedTuple
 
 import numpy as np
 
+from config import Q_TASK2, R_TASK2
 from dynamics import NU, NX
 from errors import InputError
 
-Q_DEFAULT = np.diag([100.0, 100.0, 1.0, 1.0])
-R_DEFAULT = 1.0
+Q_DEFAULT = np.diag(Q_TASK2)
+R_DEFAULT = R_TASK2
 
 
 class CostGradients(NamedTuple):

@@ -273,19 +273,19 @@ class Model:
     def rollout(self, x0, x_nom, u_ff, K, w=None):
         """Closed-loop rollout without validation (see ``closed_loop_rollout``).
 
-        ``x0 (4,)``, ``x_nom (T, 4)``, ``u_ff (T,)``, ``K (T, 4)``, ``w (T,)``.
-        Returns ``x (T+1, 4)`` and the controller's torques ``u (T,)``.
+        ``x0 (4,)``, ``x_nom (steps, 4)``, ``u_ff (steps,)``, ``K (steps, 4)``, ``w (steps,)``.
+        Returns ``x (steps+1, 4)`` and the controller's torques ``u (steps,)``.
         """
-        T = u_ff.shape[0]
-        data = np.empty((T, 2 * NX + 2))
-        data[:, :NX] = x_nom[:T]
+        steps = u_ff.shape[0]
+        data = np.empty((steps, 2 * NX + 2))
+        data[:, :NX] = x_nom[:steps]
         data[:, NX] = u_ff
-        data[:, NX + 1 : 2 * NX + 1] = K.reshape(T, NX)
+        data[:, NX + 1 : 2 * NX + 1] = K.reshape(steps, NX)
         data[:, -1] = 0.0 if w is None else w
         if self._rollout is None:
             self._rollout = self.sweep("closed_loop_step", accumulate=True)
         xs, us = self._rollout(x0, data)
-        x = np.empty((T + 1, NX))
+        x = np.empty((steps + 1, NX))
         x[0] = x0
         x[1:] = xs
         return x, us[:, 0]
@@ -372,32 +372,32 @@ def closed_loop_rollout(x0, x_nom, u_ff, K, params=PARAMETER_SETS[1], dt=DT, met
 
         u_t = u_ff_t + K_t (x_t - x_nom_t),   x_{t+1} = f(x_t, u_t + w_t),
 
-    for ``t = 0 .. T-1``, in one compiled loop. ``x0 (4,)``; ``x_nom (T, 4)``
-    or ``(T+1, 4)`` (the last row is unused); ``u_ff (T,)``; ``K (T, 1, 4)``
-    or ``(T, 4)``; ``disturbance`` ``w (T,)`` is a torque added by the plant
-    (default none). Returns ``(x (T+1, 4), u (T,))``, ``u`` being the torque
+    for ``t = 0 .. steps-1``, in one compiled loop. ``x0 (4,)``; ``x_nom (steps, 4)``
+    or ``(steps+1, 4)`` (the last row is unused); ``u_ff (steps,)``; ``K (steps, 1, 4)``
+    or ``(steps, 4)``; ``disturbance`` ``w (steps,)`` is a torque added by the plant
+    (default none). Returns ``(x (steps+1, 4), u (steps,))``, ``u`` being the torque
     that the controller commands. ``K = 0`` gives the open-loop rollout of
     ``u_ff``. A rollout that blows up returns NaN or Inf rows; it is not an
     error here.
     """
     u_ff = np.asarray(u_ff, dtype=float).reshape(-1)
-    T = u_ff.shape[0]
+    steps = u_ff.shape[0]
     x0 = np.asarray(x0, dtype=float)
     x_nom = np.asarray(x_nom, dtype=float)
     K = np.asarray(K, dtype=float)
-    if T < 1:
+    if steps < 1:
         raise InputError("u_ff must hold at least one step")
     if x0.shape != (NX,) or not np.all(np.isfinite(x0)):
         raise InputError(f"x0 must be a finite array of shape (4,), got {x0.shape}")
-    if x_nom.shape not in ((T, NX), (T + 1, NX)):
-        raise InputError(f"x_nom must have shape ({T}, 4) or ({T + 1}, 4), got {x_nom.shape}")
-    if K.shape not in ((T, NU, NX), (T, NX)):
-        raise InputError(f"K must have shape ({T}, 1, 4) or ({T}, 4), got {K.shape}")
+    if x_nom.shape not in ((steps, NX), (steps + 1, NX)):
+        raise InputError(f"x_nom must have shape ({steps}, 4) or ({steps + 1}, 4), got {x_nom.shape}")
+    if K.shape not in ((steps, NU, NX), (steps, NX)):
+        raise InputError(f"K must have shape ({steps}, 1, 4) or ({steps}, 4), got {K.shape}")
     w = None
     if disturbance is not None:
         w = np.asarray(disturbance, dtype=float).reshape(-1)
-        if w.shape != (T,):
-            raise InputError(f"disturbance must have shape ({T},), got {w.shape}")
+        if w.shape != (steps,):
+            raise InputError(f"disturbance must have shape ({steps},), got {w.shape}")
     return model(params, dt, method).rollout(x0, x_nom, u_ff, K, w)
 
 

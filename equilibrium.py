@@ -65,14 +65,17 @@ def static_equilibrium(u=0.0, q0=Q_START, params=PARAMETER_SETS[1], tol=TOL, max
     for it in range(1, max_iter + 1):
         J = dG(q)
         if abs(np.linalg.det(J)) < 1e-14:
-            raise NumericalError("singular", f"static equilibrium: singular Jacobian at q = {q} after {it - 1} iterations")
+            raise NumericalError(
+                "singular", f"static equilibrium: singular Jacobian at q = {q} after {it - 1} iterations"
+            )
         q = q - np.linalg.solve(J, G(q) - target)
         history.append(q.copy())
         residual = np.linalg.norm(G(q) - target)
         if residual <= tol:
             return RootResult(q, float(u), it, float(residual), np.array(history))
     raise NumericalError(
-        "not_converged", f"static equilibrium: Newton did not converge in {max_iter} iterations (residual {residual:.3e})"
+        "not_converged",
+        f"static equilibrium: Newton did not converge in {max_iter} iterations (residual {residual:.3e})",
     )
 
 
@@ -110,7 +113,9 @@ def equilibrium_at(theta1, params=PARAMETER_SETS[1], theta2_guess=None, theta2=N
                 )
             slope = dG((theta1, th2))[1, 1]
             if abs(slope) < 1e-14:
-                raise NumericalError("singular", f"equilibrium_at(theta1={theta1!r}): dG2/dth2 vanishes at th2 = {th2!r}")
+                raise NumericalError(
+                    "singular", f"equilibrium_at(theta1={theta1!r}): dG2/dth2 vanishes at th2 = {th2!r}"
+                )
             th2 -= G((theta1, th2))[1] / slope
             residual = abs(G((theta1, th2))[1])
             it += 1

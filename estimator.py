@@ -53,21 +53,21 @@ def output_matrix(measure):
 
 
 class FilterGains(NamedTuple):
-    """The time-varying Kalman gains and covariances along a nominal (``T`` steps)."""
+    """The time-varying Kalman gains and covariances along a nominal (``steps`` steps)."""
 
-    L: np.ndarray  # (T, nz, m) gains
-    P_prior: np.ndarray  # (T, nz, nz) covariance before each measurement
-    P_post: np.ndarray  # (T, nz, nz) after it
+    L: np.ndarray  # (steps, nz, m) gains
+    P_prior: np.ndarray  # (steps, nz, nz) covariance before each measurement
+    P_post: np.ndarray  # (steps, nz, nz) after it
     C: np.ndarray  # (m, 4)
     disturbance: bool  # whether z includes the input disturbance d
 
 
 def _augmented(A, B, disturbance):
-    """``A_z (T, nz, nz)`` of the error (and disturbance) dynamics."""
-    T = A.shape[0]
+    """``A_z (steps, nz, nz)`` of the error (and disturbance) dynamics."""
+    steps = A.shape[0]
     if not disturbance:
         return A
-    Az = np.zeros((T, NX + 1, NX + 1))
+    Az = np.zeros((steps, NX + 1, NX + 1))
     Az[:, :NX, :NX] = A
     Az[:, :NX, NX] = B[:, :, 0]
     Az[:, NX, NX] = 1.0
@@ -90,13 +90,13 @@ def _filter_step(nz, m):
 
 
 def kalman_gains(A, B, C, W, V, P0, disturbance=False):
-    """The ``FilterGains`` along ``A (T, 4, 4)``, ``B (T, 4, 1)`` for the output matrix ``C (m, 4)``.
+    """The ``FilterGains`` along ``A (steps, 4, 4)``, ``B (steps, 4, 1)`` for the output matrix ``C (m, 4)``.
 
     ``W (nz, nz)`` and ``V (m, m)`` are the process and measurement noise
     covariances, ``P0 (nz, nz)`` the covariance of the initial estimate,
     ``nz = 5`` with the disturbance state, else 4.
     """
-    T = A.shape[0]
+    steps = A.shape[0]
     Az = _augmented(np.asarray(A, dtype=float), np.asarray(B, dtype=float), disturbance)
     nz = Az.shape[1]
     C = np.asarray(C, dtype=float)
@@ -111,10 +111,10 @@ def kalman_gains(A, B, C, W, V, P0, disturbance=False):
     sweep.set_constant(2, Cz.ravel())
     sweep.set_constant(3, W.ravel())
     sweep.set_constant(4, V.ravel())
-    P_next, out = sweep(P0.ravel(), Az.reshape(T, -1))
-    P_prior = np.concatenate([P0[None], P_next[:-1].reshape(T - 1, nz, nz)]) if T > 1 else P0[None]
-    L = out[:, : nz * m].reshape(T, nz, m)
-    P_post = out[:, nz * m :].reshape(T, nz, nz)
+    P_next, out = sweep(P0.ravel(), Az.reshape(steps, -1))
+    P_prior = np.concatenate([P0[None], P_next[:-1].reshape(steps - 1, nz, nz)]) if steps > 1 else P0[None]
+    L = out[:, : nz * m].reshape(steps, nz, m)
+    P_post = out[:, nz * m :].reshape(steps, nz, nz)
     return FilterGains(L, P_prior, P_post, C, disturbance)
 
 

@@ -1,6 +1,6 @@
 """Finite-horizon, time-varying, affine LQR by the backward Riccati recursion.
 
-Problem, over ``T`` steps with ``n`` states and ``m`` inputs::
+Problem, over ``T`` steps (the argument ``steps``) with ``n`` states and ``m`` inputs::
 
     minimize  sum_{t=0}^{T-1} [ 1/2 x_t' Q_t x_t + 1/2 u_t' R_t u_t + u_t' S_t x_t
                                 + q_t' x_t + r_t' u_t ]
@@ -23,7 +23,7 @@ The optimal policy is ``u_t = K_t x_t + sigma_t`` with, backward from
 
 and the value function is ``1/2 x' P_t x + p_t' x + const``. The recursion
 runs as one compiled CasADi ``mapaccum`` (milliseconds for 6100 steps), built
-once per ``(n, m, T)`` and cached.
+once per ``(n, m, steps)`` and cached.
 """
 
 import functools
@@ -39,18 +39,18 @@ from fastcall import Sweep, flat, mat
 class LQRSolution(NamedTuple):
     """Policy and value function of an affine LQR."""
 
-    K: np.ndarray  # (T, m, n) feedback gains
-    sigma: np.ndarray  # (T, m) feed-forward terms
-    P: np.ndarray  # (T+1, n, n) value function Hessians, P[T] = QT
-    p: np.ndarray  # (T+1, n) value function gradients, p[T] = qT
+    K: np.ndarray  # (steps, m, n) feedback gains
+    sigma: np.ndarray  # (steps, m) feed-forward terms
+    P: np.ndarray  # (steps+1, n, n) value function Hessians, P[steps] = QT
+    p: np.ndarray  # (steps+1, n) value function gradients, p[steps] = qT
     min_Huu_eig: float  # smallest eigenvalue of R + B' P B over the horizon (> 0: well posed)
 
 
 class LQRTrajectory(NamedTuple):
     """States and inputs of the closed loop of an LQR policy."""
 
-    x: np.ndarray  # (T+1, n)
-    u: np.ndarray  # (T, m)
+    x: np.ndarray  # (steps+1, n)
+    u: np.ndarray  # (steps, m)
 
 
 def _riccati_step(n, m):
@@ -98,13 +98,13 @@ def _forward_sweep(n, m):
     return Sweep(_forward_step(n, m), accumulate=True)
 
 
-def _stage_array(name, value, T, shape):
-    """Broadcast a per-stage or time-invariant argument to ``(T,) + shape``."""
+def _stage_array(name, value, steps, shape):
+    """Broadcast a per-stage or time-invariant argument to ``(steps,) + shape``."""
     value = np.asarray(value, dtype=float)
     if value.shape == shape:
-        return np.broadcast_to(value, (T,) + shape)
-    if value.shape != (T,) + shape:
-        raise InputError(f"{name} must have shape {shape} or {(T,) + shape}, got {value.shape}")
+        return np.broadcast_to(value, (steps,) + shape)
+    if value.shape != (steps,) + shape:
+        raise InputError(f"{name} must have shape {shape} or {(steps,) + shape}, got {value.shape}")
     return value
 
 
@@ -125,19 +125,19 @@ def solve_lqr(A, B, Q, R, QT, q=None, r=None, S=None, qT=None, c=None):
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float)
     if A.ndim != 3 or A.shape[1] != A.shape[2]:
-        raise InputError(f"A must have shape (T, n, n), got {A.shape}")
-    T, n = A.shape[0], A.shape[1]
-    if T < 1:
-        raise InputError("A must hold at least one stage, got T = 0")
-    if B.ndim != 3 or B.shape[:2] != (T, n):
-        raise InputError(f"B must have shape ({T}, {n}, m), got {B.shape}")
+        raise InputError(f"A must have shape (steps, n, n), got {A.shape}")
+    steps, n = A.shape[0], A.shape[1]
+    if steps < 1:
+        raise InputError("A must hold at least one stage, got steps = 0")
+    if B.ndim != 3 or B.shape[:2] != (steps, n):
+        raise InputError(f"B must have shape ({steps}, {n}, m), got {B.shape}")
     m = B.shape[2]
-    Q = _stage_array("Q", Q, T, (n, n))
-    R = _stage_array("R", R, T, (m, m))
-    S = _stage_array("S", np.zeros((m, n)) if S is None else S, T, (m, n))
-    q = _stage_array("q", np.zeros(n) if q is None else q, T, (n,))
-    r = _stage_array("r", np.zeros(m) if r is None else r, T, (m,))
-    c = _stage_array("c", np.zeros(n) if c is None else c, T, (n,))
+    Q = _stage_array("Q", Q, steps, (n, n))
+    R = _stage_array("R", R, steps, (m, m))
+    S = _stage_array("S", np.zeros((m, n)) if S is None else S, steps, (m, n))
+    q = _stage_array("q", np.zeros(n) if q is None else q, steps, (n,))
+    r = _stage_array("r", np.zeros(m) if r is None else r, steps, (m,))
+    c = _stage_array("c", np.zeros(n) if c is None else c, steps, (n,))
     QT = np.asarray(QT, dtype=float)
     qT = np.zeros(n) if qT is None else np.asarray(qT, dtype=float)
     if QT.shape != (n, n):
@@ -146,19 +146,19 @@ def solve_lqr(A, B, Q, R, QT, q=None, r=None, S=None, qT=None, c=None):
         raise InputError(f"qT must have shape ({n},), got {qT.shape}")
     _check_finite(A=A, B=B, Q=Q, R=R, S=S, q=q, r=r, c=c, QT=QT, qT=qT)
 
-    # The sweep runs backward: stage T-1 first.
+    # The sweep runs backward: stage steps-1 first.
     data = np.concatenate(
-        [arr[::-1].reshape(T, -1) for arr in (A, B, Q, R, S, q, r, c)], axis=1
+        [arr[::-1].reshape(steps, -1) for arr in (A, B, Q, R, S, q, r, c)], axis=1
     )
     terminal = np.concatenate([QT.ravel(), qT])
     Pp, policy = _riccati_sweep(n, m)(terminal, data)
-    Pp = Pp.reshape(T, n * n + n)[::-1]
-    policy = policy.reshape(T, m * n + m + m * m)[::-1]
-    P = np.concatenate([Pp[:, : n * n].reshape(T, n, n), QT[None]], axis=0)
+    Pp = Pp.reshape(steps, n * n + n)[::-1]
+    policy = policy.reshape(steps, m * n + m + m * m)[::-1]
+    P = np.concatenate([Pp[:, : n * n].reshape(steps, n, n), QT[None]], axis=0)
     p = np.concatenate([Pp[:, n * n :], qT[None]], axis=0)
-    K = policy[:, : m * n].reshape(T, m, n)
+    K = policy[:, : m * n].reshape(steps, m, n)
     sigma = policy[:, m * n : m * n + m].copy()
-    Huu = policy[:, m * n + m :].reshape(T, m, m)
+    Huu = policy[:, m * n + m :].reshape(steps, m, m)
     min_eig = float(Huu[:, 0, 0].min()) if m == 1 else float(np.linalg.eigvalsh(Huu).min())
     if not min_eig > 0:
         raise NumericalError("not_well_posed", f"LQR not well posed: R + B' P B has eigenvalue {min_eig:.3e} <= 0")
@@ -170,20 +170,19 @@ def solve_lqr(A, B, Q, R, QT, q=None, r=None, S=None, qT=None, c=None):
 def lqr_rollout(solution, A, B, x0, c=None):
     """Closed loop of the policy ``u_t = K_t x_t + sigma_t`` on the affine model.
 
-    ``x0 (n,)``; returns an ``LQRTrajectory`` with ``x (T+1, n)``, ``u (T, m)``.
+    ``x0 (n,)``; returns an ``LQRTrajectory`` with ``x (steps+1, n)``, ``u (steps, m)``.
     """
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float)
-    T, n, m = B.shape
+    steps, n, m = B.shape
     x0 = np.asarray(x0, dtype=float)
     if x0.shape != (n,):
         raise InputError(f"x0 must have shape ({n},), got {x0.shape}")
-    c = _stage_array("c", np.zeros(n) if c is None else c, T, (n,))
-    data = np.concatenate(
-        [A.reshape(T, -1), B.reshape(T, -1), solution.K.reshape(T, -1), solution.sigma.reshape(T, -1), c], axis=1
-    )
+    c = _stage_array("c", np.zeros(n) if c is None else c, steps, (n,))
+    stages = [A, B, solution.K, solution.sigma]
+    data = np.concatenate([a.reshape(steps, -1) for a in stages] + [c], axis=1)
     xs, us = _forward_sweep(n, m)(x0, data)
-    return LQRTrajectory(x=np.vstack([x0, xs.reshape(T, n)]), u=us.reshape(T, m))
+    return LQRTrajectory(x=np.vstack([x0, xs.reshape(steps, n)]), u=us.reshape(steps, m))
 
 
 def dare(A, B, Q, R, tol=1e-13, max_iter=100):

@@ -13,11 +13,13 @@ import sys
 import time
 
 import cli
+import config
 import console
 import pipeline
 import plotting
 import results_io
 import studies
+import tracking
 from errors import InputError, NumericalError
 
 NAMES = ("horizon", "hessians", "mpc_horizon", "parameter_sets", "robustness")
@@ -51,7 +53,8 @@ def run(cfg, out, names=NAMES, quick=False, log=print):
         for name in names:
             if name == "horizon":
                 study = studies.horizon(cfg, grids["horizon"])
-                figures(plotting.horizon_study(study, cfg.task2.T), "horizon")
+                u_max = tracking.mpc_bounds(cfg, cfg.params)[1]
+                figures(plotting.horizon_study(study, config.T_DEFAULT, u_max), "horizon")
             elif name == "hessians":
                 study = studies.hessians(cfg)
                 figures(plotting.hessian_study(study, cfg.newton.tol), "hessians")

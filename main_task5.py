@@ -56,7 +56,8 @@ def run(config, out, log=print):
         actual_label=f"actual ({controller})", log=log)
     played = animation.read_playback(rendered.gif)
     T = len(t) * dt
-    log(f"GIF: {len(played.durations_ms)} frames of {rendered.frame_ms} ms, {rendered.gif.stat().st_size / 1e6:.2f} MB, "
+    size_mb = rendered.gif.stat().st_size / 1e6
+    log(f"GIF: {len(played.durations_ms)} frames of {rendered.frame_ms} ms, {size_mb:.2f} MB, "
         f"rendered in {rendered.render_time_s:.1f} s; plays {played.total_s:.2f} s for {T:.2f} s simulated "
         f"({100 * (played.total_s / T - 1):+.1f} %)")
     files = [rendered.gif] + [p for paths in rendered.still_files.values() for p in paths]

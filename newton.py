@@ -272,7 +272,8 @@ class Workspace:
         t0 = time.perf_counter()
         self.model, self.N, self.hessian = model, int(N), hessian
         kernels = _kernels(model, hessian)
-        self.backward = Sweep(kernels["backward"], accumulate=True, constant=(5,) + ((6,) if hessian == "exact" else ()))
+        constants = (5, 6) if hessian == "exact" else (5,)  # the weights w (and the exact Hessian's alpha)
+        self.backward = Sweep(kernels["backward"], accumulate=True, constant=constants)
         self.update = Sweep(kernels["update"], accumulate=True, constant=(7, 8))
         self.first = Sweep(kernels["first"], accumulate=True, constant=(7, 8))
         for sweep in (self.backward, self.update, self.first):
@@ -287,17 +288,17 @@ class Workspace:
 
     def bind(self, cost):
         """Write the cost's references and weights into the buffers (once per solve)."""
-        T = self.N - 1
+        steps = self.N - 1
         if cost.N != self.N:
             raise InputError(f"cost has {cost.N} samples, the workspace {self.N}")
         w = np.concatenate([cost.Q.ravel(), cost.R.ravel()])
         for sweep, index in ((self.backward, 5), (self.update, 7), (self.first, 7)):
             sweep.set_constant(index, w)
         self.cost = cost
-        self.xr_rev = np.ascontiguousarray(cost.x_ref[T - 1 :: -1])
-        self.ur_rev = np.ascontiguousarray(cost.u_ref[T - 1 :: -1])
-        self.xr = cost.x_ref[:T]
-        self.ur = cost.u_ref[:T]
+        self.xr_rev = np.ascontiguousarray(cost.x_ref[steps - 1 :: -1])
+        self.ur_rev = np.ascontiguousarray(cost.u_ref[steps - 1 :: -1])
+        self.xr = cost.x_ref[:steps]
+        self.ur = cost.u_ref[:steps]
 
     def rollout(self, x, u, K, sigma, gamma, direction=False):
         """The closed-loop update of ``(x, u)`` with step ``gamma`` on the model.
@@ -307,19 +308,19 @@ class Workspace:
         both costs are ``inf`` when the rollout blows up.
         """
         cost = self.cost
-        T = self.N - 1
+        steps = self.N - 1
         x_new = np.empty_like(x)
         x_new[0] = x[0]
         if direction:
             self.first.set_constant(8, gamma)
             self.first(np.concatenate([x[0], np.zeros(NX)]), x[:-1], u, K, sigma, self.xr, self.ur,
                        out=[self._carries, self._out])
-            x_new[1:] = self._carries[:T, :NX]
-            out = self._out[:T]
+            x_new[1:] = self._carries[:steps, :NX]
+            out = self._out[:steps]
         else:
             self.update.set_constant(8, gamma)
             self.update(x[0], x[:-1], u, K, sigma, self.xr, self.ur, out=[x_new[1:], self._out3])
-            out = self._out3[:T]
+            out = self._out3[:steps]
         u_new = out[:, 0].copy()
         with np.errstate(all="ignore"):
             e_end = x_new[-1] - cost.x_ref[-1]
@@ -335,17 +336,17 @@ class Workspace:
     def backward_sweep(self, x, u, alpha=1.0):
         """The backward sweep at ``(x, u)``: ``(K (N-1, 4), sigma (N-1,), dJ, min Huu)``, fresh arrays."""
         cost = self.cost
-        T = self.N - 1
+        steps = self.N - 1
         qT = cost.QT @ (x[-1] - cost.x_ref[-1])
         triple = [upper_triangle(cost.QT), qT, qT]  # P, p and the costate at the last sample
         if self.hessian == "exact":
             triple = triple * 2
             self.backward.set_constant(6, alpha)
-        x_rev = np.ascontiguousarray(x[T - 1 :: -1])
+        x_rev = np.ascontiguousarray(x[steps - 1 :: -1])
         u_rev = np.ascontiguousarray(u[::-1])
         self.backward(np.concatenate(triple), x_rev, u_rev, self.xr_rev, self.ur_rev, carries=False,
                       out=[self._stages])
-        stages = self._stages[T - 1 :: -1]
+        stages = self._stages[steps - 1 :: -1]
         Huu = stages[:, NX + 1]
         min_huu = float(np.min(Huu)) if np.all(np.isfinite(Huu)) else -np.inf
         return (np.ascontiguousarray(stages[:, :NX]), np.ascontiguousarray(stages[:, NX]),
@@ -456,10 +457,10 @@ def solve(model, cost, x0, u_init, tol=1e-6, max_iter=20, hessian="gauss-newton"
     ws = workspace
     t_start = time.perf_counter()
     ws.bind(cost)
-    T = cost.N - 1
+    steps = cost.N - 1
     x = np.zeros((cost.N, NX))
     x[0] = x0
-    x, u, J, _ = ws.rollout(x, u, np.zeros((T, NX)), np.zeros(T), 0.0)  # the rollout of u_init
+    x, u, J, _ = ws.rollout(x, u, np.zeros((steps, NX)), np.zeros(steps), 0.0)  # the rollout of u_init
     hist = dict(cost=[J], norm=[], dJ=[], gamma=[], trials=[], x=[x], u=[u], directions=[], alpha=[])
     status, message = None, ""
     if not np.isfinite(J):
@@ -552,10 +553,10 @@ def costates(A, B, grads):
     ``dJ/du_t = r_t + B_t' lambda[t+1]``. A diagnostic: on long horizons these
     grow like the open-loop dynamics and lose their accuracy (module docstring).
     """
-    T = A.shape[0]
-    data = np.concatenate([A.reshape(T, -1), B.reshape(T, -1), grads.q, grads.r], axis=1)[::-1]
+    steps = A.shape[0]
+    data = np.concatenate([A.reshape(steps, -1), B.reshape(steps, -1), grads.q, grads.r], axis=1)[::-1]
     lam, grad = _costate_sweep()(grads.qT, data)
-    lam = np.vstack([lam.reshape(T, NX)[::-1], grads.qT])
+    lam = np.vstack([lam.reshape(steps, NX)[::-1], grads.qT])
     return lam, grad[::-1, 0].copy()
 
 

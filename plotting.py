@@ -532,7 +532,7 @@ TERMINAL_STYLE = {"cost-to-go": dict(color=PALETTE["blue"], marker="o"), "Q": di
                   marker="s"), "dare": dict(color=PALETTE["green"], marker="^")}
 
 
-def horizon_study(study, report_T=30.5, u_max=15.0):
+def horizon_study(study, report_T, u_max):
     """Task 2's optimum against the horizon: cost, cost per second, iterations, peaks."""
     a = study.arrays
     fig, axes = figure(2, study.title, height=2.6, cols=2, sharex=True)

@@ -32,9 +32,9 @@ a box-constrained QP in ``dU (H,)``::
 Its unconstrained minimizer ``dU = G_t dx0``, ``G_t = -Hq_t^{-1} F_t``, is the
 window's finite-horizon LQR policy rolled out over the window. Before the
 loop, ``window_gains`` computes ``G_t`` of every window at once by the
-Riccati recursion over the window, vectorized over ``t`` (``O(T H)`` time and
-memory, where forming every ``Hq_t`` would take ``O(T H^2)`` memory and
-``O(T H^3)`` time), together with the bounds ``lb_t``, ``ub_t``.
+Riccati recursion over the window, vectorized over ``t`` (``O(steps H)`` time and
+memory, where forming every ``Hq_t`` would take ``O(steps H^2)`` memory and
+``O(steps H^3)`` time), together with the bounds ``lb_t``, ``ub_t``.
 
 Fast path: the QP is convex, so when ``G_t dx0`` satisfies every bound of the
 window it *is* the QP's solution, and the step costs a small matrix-vector
@@ -76,13 +76,13 @@ BYTES_PER_DOUBLE = 8
 
 
 class Condensed(NamedTuple):
-    """The condensed QPs of every step. ``T`` steps, horizon ``H``."""
+    """The condensed QPs of every step. ``steps`` steps, horizon ``H``."""
 
-    Hq: np.ndarray  # (T, H, H) Hessians
-    F: np.ndarray  # (T, H, 4) linear terms: g = F dx0
-    lb: np.ndarray  # (T, H) lower bounds on dU
-    ub: np.ndarray  # (T, H) upper bounds on dU
-    G: np.ndarray  # (T, H, 4) the unconstrained minimizer dU = G dx0
+    Hq: np.ndarray  # (steps, H, H) Hessians
+    F: np.ndarray  # (steps, H, 4) linear terms: g = F dx0
+    lb: np.ndarray  # (steps, H) lower bounds on dU
+    ub: np.ndarray  # (steps, H) upper bounds on dU
+    G: np.ndarray  # (steps, H, 4) the unconstrained minimizer dU = G dx0
 
 
 def memory_estimate(steps, horizon):
@@ -94,16 +94,16 @@ def memory_estimate(steps, horizon):
 
 
 def terminal_weights(A, B, Q, R, horizon, terminal, A_pad, B_pad, QT=None):
-    """The terminal weight of every window, ``(T, 4, 4)``, for ``terminal`` (module docstring)."""
-    T = A.shape[0]
+    """The terminal weight of every window, ``(steps, 4, 4)``, for ``terminal`` (module docstring)."""
+    steps = A.shape[0]
     if terminal == "Q":
         W = np.asarray(Q if QT is None else QT, dtype=float)
-        return np.broadcast_to(W, (T, NX, NX))
+        return np.broadcast_to(W, (steps, NX, NX))
     P_inf = dare(A_pad, B_pad, Q, [[R]])[0]
     if terminal == "dare":
-        return np.broadcast_to(P_inf, (T, NX, NX))
-    P = solve_lqr(A, B, Q, [[R]], P_inf).P  # (T+1, 4, 4), P[T] = P_inf
-    ends = np.minimum(np.arange(T) + horizon, T)
+        return np.broadcast_to(P_inf, (steps, NX, NX))
+    P = solve_lqr(A, B, Q, [[R]], P_inf).P  # (steps+1, 4, 4), P[steps] = P_inf
+    ends = np.minimum(np.arange(steps) + horizon, steps)
     return P[ends]
 
 
@@ -116,57 +116,57 @@ def _extended(A, B, u_nom, horizon, A_pad, B_pad, u_pad):
     return A_ext, B_ext, np.concatenate([u_nom, np.full(H, u_pad)])
 
 
-def window_gains(A_ext, B_ext, Q, R, QT, horizon, T):
-    """The unconstrained minimizer of every window: ``G (T, H, 4)`` with ``dU = G_t dx0``.
+def window_gains(A_ext, B_ext, Q, R, QT, horizon, steps):
+    """The unconstrained minimizer of every window: ``G (steps, H, 4)`` with ``dU = G_t dx0``.
 
     The window ``t`` is the LQR over ``A_ext[t:t+H]``, ``B_ext[t:t+H]`` with
     stage weights ``Q``, ``R`` and terminal weight ``QT[t]``; its policy
     ``du_i = K_{t,i} dx_i`` (backward Riccati), rolled out from ``dx0``,
-    gives ``dU``. Vectorized over the ``T`` windows.
+    gives ``dU``. Vectorized over the ``steps`` windows.
     """
     H = horizon
-    P = np.array(np.broadcast_to(QT, (T, NX, NX)))
-    K = np.empty((H, T, NX))
+    P = np.array(np.broadcast_to(QT, (steps, NX, NX)))
+    K = np.empty((H, steps, NX))
     for i in reversed(range(H)):
-        Ai, Bi = A_ext[i : i + T], B_ext[i : i + T]
+        Ai, Bi = A_ext[i : i + steps], B_ext[i : i + steps]
         PB = np.einsum("tij,tj->ti", P, Bi)
         Huu = R + np.einsum("ti,ti->t", Bi, PB)
         Hux = np.einsum("ti,tij->tj", PB, Ai)
         K[i] = -Hux / Huu[:, None]
         P = Q + np.einsum("tji,tjk,tkl->til", Ai, P, Ai, optimize=True) + Hux[:, :, None] * K[i][:, None, :]
         P = (P + P.transpose(0, 2, 1)) / 2
-    G = np.empty((T, H, NX))
-    Phi = np.broadcast_to(np.eye(NX), (T, NX, NX)).copy()  # dx_i = Phi_i dx0 in closed loop
+    G = np.empty((steps, H, NX))
+    Phi = np.broadcast_to(np.eye(NX), (steps, NX, NX)).copy()  # dx_i = Phi_i dx0 in closed loop
     for i in range(H):
         G[:, i] = np.einsum("tj,tjk->tk", K[i], Phi)
-        Acl = A_ext[i : i + T] + B_ext[i : i + T][:, :, None] * K[i][:, None, :]
+        Acl = A_ext[i : i + steps] + B_ext[i : i + steps][:, :, None] * K[i][:, None, :]
         Phi = Acl @ Phi
     return G
 
 
-def condense(A, B, u_nom, Q, R, QT, horizon, u_min, u_max, A_pad, B_pad, u_pad, steps=None):
-    """Condensed QP data of the windows ``steps`` (default all), vectorized over them.
+def condense(A, B, u_nom, Q, R, QT, horizon, u_min, u_max, A_pad, B_pad, u_pad, windows=None):
+    """Condensed QP data of the windows that start at ``windows`` (default all), vectorized over them.
 
-    ``A (T, 4, 4)``, ``B (T, 4, 1)``, ``u_nom (T,)`` along the trajectory;
-    ``QT`` the terminal weight, ``(4, 4)`` for all windows or ``(T, 4, 4)``
+    ``A (steps, 4, 4)``, ``B (steps, 4, 1)``, ``u_nom (steps,)`` along the trajectory;
+    ``QT`` the terminal weight, ``(4, 4)`` for all windows or ``(steps, 4, 4)``
     per window; ``A_pad (4, 4)``, ``B_pad (4, 1)``, ``u_pad`` the final
-    equilibrium that pads windows running past ``T``. Returns ``Condensed``
-    with one row per window of ``steps``.
+    equilibrium that pads windows running past ``steps``. Returns ``Condensed``
+    with one row per window of ``windows``.
     """
-    T = A.shape[0]
+    steps = A.shape[0]
     H = horizon
-    steps = np.arange(T) if steps is None else np.atleast_1d(np.asarray(steps))
-    n = len(steps)
-    QT = np.broadcast_to(np.asarray(QT, dtype=float), (T, NX, NX))[steps]
+    starts = np.arange(steps) if windows is None else np.atleast_1d(np.asarray(windows))
+    n = len(starts)
+    QT = np.broadcast_to(np.asarray(QT, dtype=float), (steps, NX, NX))[starts]
     A_ext, B_ext, u_ext = _extended(A, B, u_nom, H, A_pad, B_pad, u_pad)
     S = np.zeros((n, NX, H))  # sensitivity of dx_i to dU
     Phi = np.broadcast_to(np.eye(NX), (n, NX, NX)).copy()  # sensitivity of dx_i to dx0
     Hq = np.broadcast_to(R * np.eye(H), (n, H, H)).copy()
     F = np.zeros((n, H, NX))
     for i in range(H):
-        Ai = A_ext[steps + i]
+        Ai = A_ext[starts + i]
         S = Ai @ S
-        S[:, :, i] += B_ext[steps + i]
+        S[:, :, i] += B_ext[starts + i]
         Phi = Ai @ Phi
         W = QT if i == H - 1 else Q
         SW = S.transpose(0, 2, 1) @ W
@@ -174,8 +174,8 @@ def condense(A, B, u_nom, Q, R, QT, horizon, u_min, u_max, A_pad, B_pad, u_pad, 
         F += SW @ Phi
     Hq = (Hq + Hq.transpose(0, 2, 1)) / 2
     G = -np.linalg.solve(Hq, F)
-    windows = steps[:, None] + np.arange(H)[None, :]
-    return Condensed(Hq=Hq, F=F, lb=u_min - u_ext[windows], ub=u_max - u_ext[windows], G=G)
+    rows = starts[:, None] + np.arange(H)[None, :]
+    return Condensed(Hq=Hq, F=F, lb=u_min - u_ext[rows], ub=u_max - u_ext[rows], G=G)
 
 
 class LTVMPC:
@@ -183,12 +183,12 @@ class LTVMPC:
 
     Parameters
     ----------
-    A, B : (T, 4, 4), (T, 4, 1) Jacobians along the nominal.
-    u_nom : (T,) nominal torques [N m].
+    A, B : (steps, 4, 4), (steps, 4, 1) Jacobians along the nominal.
+    u_nom : (steps,) nominal torques [N m].
     Q : (4, 4); R : float; horizon : int >= 1.
     u_min, u_max : torque bounds [N m], ``u_min < u_max``.
     A_pad, B_pad, u_pad : the final equilibrium's Jacobians and torque.
-    fallback_K : (T, 1, 4) TV-LQR gains used when the QP fails.
+    fallback_K : (steps, 1, 4) TV-LQR gains used when the QP fails.
     terminal : ``"cost-to-go"`` (default), ``"Q"`` or ``"dare"`` (module docstring).
     QT : (4, 4) terminal weight of ``terminal="Q"`` (default ``Q``).
     solver : a CasADi conic plugin of ``SOLVERS``.
@@ -216,19 +216,19 @@ class LTVMPC:
         self.A_pad, self.B_pad = np.asarray(A_pad, dtype=float), np.asarray(B_pad, dtype=float)
         self.QT = terminal_weights(A, B, Q, float(R), self.horizon, terminal, self.A_pad, self.B_pad, QT)
         u_nom = np.asarray(u_nom, dtype=float)
-        H, T = self.horizon, A.shape[0]
+        H, steps = self.horizon, A.shape[0]
         self._problem = (np.asarray(A, dtype=float), np.asarray(B, dtype=float), u_nom, Q, float(R), u_pad)
         A_ext, B_ext, u_ext = _extended(*self._problem[:3], H, self.A_pad, self.B_pad, u_pad)
-        self.G = window_gains(A_ext, B_ext, Q, float(R), self.QT, H, T)  # (T, H, 4)
-        windows = np.arange(T)[:, None] + np.arange(H)[None, :]
-        self.lb, self.ub = self.u_min - u_ext[windows], self.u_max - u_ext[windows]  # (T, H) bounds on dU
+        self.G = window_gains(A_ext, B_ext, Q, float(R), self.QT, H, steps)  # (steps, H, 4)
+        windows = np.arange(steps)[:, None] + np.arange(H)[None, :]
+        self.lb, self.ub = self.u_min - u_ext[windows], self.u_max - u_ext[windows]  # (steps, H) bounds on dU
         self._windows = {}  # t -> Condensed of that window, built when a bound is first active there
-        self._G0 = np.ascontiguousarray(self.G[:, 0, :])  # the first move's gain, (T, 4)
+        self._G0 = np.ascontiguousarray(self.G[:, 0, :])  # the first move's gain, (steps, 4)
         self._lo = self.lb - BOUND_TOL
         self._hi = self.ub + BOUND_TOL
         # the window's bounds as one test: [G; -G] dx <= [ub; -lb] (+ BOUND_TOL), shifted by [s; -s]
-        self._GG = np.ascontiguousarray(np.concatenate([self.G, -self.G], axis=1))  # (T, 2H, 4)
-        self._b = np.ascontiguousarray(np.concatenate([self._hi, -self._lo], axis=1))  # (T, 2H)
+        self._GG = np.ascontiguousarray(np.concatenate([self.G, -self.G], axis=1))  # (steps, 2H, 4)
+        self._b = np.ascontiguousarray(np.concatenate([self._hi, -self._lo], axis=1))  # (steps, 2H)
         self._sign = np.concatenate([np.ones(self.horizon), -np.ones(self.horizon)])
         self.fallback_K = np.asarray(fallback_K, dtype=float).reshape(-1, NX)
         self.u_nom = np.concatenate([u_nom, [u_pad]])
@@ -258,11 +258,11 @@ class LTVMPC:
         """
         if t not in self._windows:
             A, B, u_nom, Q, R, u_pad = self._problem
-            steps = np.arange(t, min(t + CONDENSE_BLOCK, A.shape[0]))
-            steps = steps[[int(s) not in self._windows for s in steps]]
+            block = np.arange(t, min(t + CONDENSE_BLOCK, A.shape[0]))
+            block = block[[int(s) not in self._windows for s in block]]
             qp = condense(A, B, u_nom, Q, R, self.QT, self.horizon, self.u_min, self.u_max, self.A_pad,
-                          self.B_pad, u_pad, steps=steps)
-            for i, s in enumerate(steps):
+                          self.B_pad, u_pad, windows=block)
+            for i, s in enumerate(block):
                 self._windows[int(s)] = (qp.Hq[i], qp.F[i])
         return self._windows[t]
 

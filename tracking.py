@@ -255,15 +255,15 @@ def divergence_bound(e0_norm):
     return max(DIVERGENCE_FLOOR, DIVERGENCE_FACTOR * float(e0_norm))
 
 
-def _noises(sensing, ids, T):
-    """Seeded measurement noises ``(n, T, m)`` and torque noises ``(n, T)``; loop ``i`` draws from
+def _noises(sensing, ids, steps):
+    """Seeded measurement noises ``(n, steps, m)`` and torque noises ``(n, steps)``; loop ``i`` draws from
     ``(seed, ids[i])``, so a trial's noise does not depend on how the trials are split."""
     m, n = sensing.C.shape[0], len(ids)
-    v, w = np.zeros((n, T, m)), np.zeros((n, T))
+    v, w = np.zeros((n, steps, m)), np.zeros((n, steps))
     for i, trial in enumerate(ids):
         rng = np.random.default_rng([sensing.seed, int(trial)])
-        v[i] = rng.standard_normal((T, m)) * sensing.noise
-        w[i] = rng.standard_normal(T) * sensing.torque_noise
+        v[i] = rng.standard_normal((steps, m)) * sensing.noise
+        w[i] = rng.standard_normal(steps) * sensing.torque_noise
     return v, w
 
 
@@ -281,27 +281,28 @@ def simulate(nominal, controller, x0, plant=None, disturbance=None, sensing=None
     """
     single = np.ndim(x0) == 1
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))
-    n, T = x0.shape[0], nominal.steps
+    n, steps = x0.shape[0], nominal.steps
     plant = nominal.params if plant is None else plant
     mdl = dynamics.model(plant, nominal.dt, nominal.method)
     step = mdl.buffered("step") if n == 1 else mdl.sweep("step")
-    w = np.zeros((n, T)) if disturbance is None else np.broadcast_to(np.asarray(disturbance, dtype=float), (n, T))
-    x = np.full((n, T + 1, NX), np.nan)
-    u_cmd = np.full((n, T), np.nan)
-    status = np.zeros((n, T), dtype=int)
-    times = np.zeros(T)
+    w = np.zeros((n, steps)) if disturbance is None else np.asarray(disturbance, dtype=float)
+    w = np.broadcast_to(w, (n, steps))
+    x = np.full((n, steps + 1, NX), np.nan)
+    u_cmd = np.full((n, steps), np.nan)
+    status = np.zeros((n, steps), dtype=int)
+    times = np.zeros(steps)
     diverged_at = np.full(n, -1)
     x[:, 0] = x0
     bound = np.array([divergence_bound(np.abs(e).max()) for e in x0 - nominal.x[0]])
     estimating = sensing is not None and sensing.gains is not None
     if sensing is not None:
-        v, w_noise = _noises(sensing, np.arange(n) if ids is None else np.asarray(ids), T)
+        v, w_noise = _noises(sensing, np.arange(n) if ids is None else np.asarray(ids), steps)
         w = w + w_noise
         C = sensing.C
         if not estimating and C.shape[0] != NX:
             raise InputError("without the estimator the controller must measure the whole state")
-    e_hat = np.full((n, T, NX), np.nan) if estimating else None
-    d_hat = np.full((n, T), np.nan) if estimating and sensing.gains.disturbance else None
+    e_hat = np.full((n, steps, NX), np.nan) if estimating else None
+    d_hat = np.full((n, steps), np.nan) if estimating and sensing.gains.disturbance else None
     filt = None
     if estimating:
         from estimator import Estimator
@@ -310,7 +311,7 @@ def simulate(nominal, controller, x0, plant=None, disturbance=None, sensing=None
     alive = np.arange(n)
     xt = x0.copy()
     clock = time.perf_counter
-    for t in range(T):
+    for t in range(steps):
         shift = None
         if sensing is None:
             dx = xt - nominal.x[t]
@@ -383,8 +384,8 @@ def simulate_gains(nominal, K, x0, plant=None, disturbance=None):
         u = u.copy()
         u[diverged_at:] = np.nan
     w = 0.0 if disturbance is None else np.asarray(disturbance, dtype=float)
-    T = nominal.steps
-    return Closed(x, u + w, np.zeros(T), np.zeros(T, dtype=int), np.array(diverged_at))
+    steps = nominal.steps
+    return Closed(x, u + w, np.zeros(steps), np.zeros(steps, dtype=int), np.array(diverged_at))
 
 
 class Metrics(NamedTuple):

@@ -190,7 +190,8 @@ def test_arm_scene_places_links_and_joints_by_forward_kinematics():
         (["--set", "4"], "--set: set must be one of 1, 2, 3, got 4"),
         (["--T", "0.001"], "--T: T must hold at least two samples of dt = 0.005 s, got T = 0.001"),
         (["--T", "0.05", "--skip", "1"],
-         "--skip: skip = 1 gives frames of 0.005 s, shorter than the 0.01 s a GIF can show; choose skip >= 2 or an fps"),
+         "--skip: skip = 1 gives frames of 0.005 s, shorter than the 0.01 s a GIF can show; "
+         "choose skip >= 2 or an fps"),
     ],
 )
 def test_command_line_mistakes_print_one_line_and_exit_2(args, message, tmp_path, capsys):
@@ -204,4 +205,5 @@ def test_command_line_mistake_from_the_shell_has_no_traceback(tmp_path):
     proc = subprocess.run([sys.executable, "main_task5.py", "--skip", "0", "--results", str(tmp_path)],
                           capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines() == ["main_task5.py: error: --skip: animation.skip must be at least 1, got 0"]
+    expected = "main_task5.py: error: --skip: animation.skip must be at least 1, got 0"
+    assert proc.stderr.strip().splitlines() == [expected]
