@@ -37,7 +37,7 @@ def run(config, out, log=print, drawer=None):
     """Solve both cases, save their result files and draw their figures (through ``drawer``, a
     ``plotting.Drawer``; by default one of its own, waited for). Returns ``([TrajectoryRun], files)``."""
     own = drawer is None
-    drawer = plotting.Drawer(None if out.jobs is None else out.jobs - 1) if own else drawer
+    drawer = plotting.Drawer.for_outputs(out) if own else drawer
     runs, files = [], []
     for task, folder in CASES:
         trajectory, path = pipeline.compute_trajectory(config, task, out.results, log=log)

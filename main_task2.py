@@ -32,7 +32,7 @@ def run(config, out, log=print, drawer=None):
     """Solve Task 2, save its result file and draw its figures (through ``drawer``, see main_task1.run).
     Returns ``(TrajectoryRun, files)``."""
     own = drawer is None
-    drawer = plotting.Drawer(None if out.jobs is None else out.jobs - 1) if own else drawer
+    drawer = plotting.Drawer.for_outputs(out) if own else drawer
     trajectory, path = pipeline.compute_trajectory(config, "task2", out.results, log=log)
     log(optimal_trajectory.summary_line(trajectory))
     if out.plots:

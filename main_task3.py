@@ -25,10 +25,10 @@ def run(config, out, log=print, drawer=None):
     """Task 3: its closed loop, scenarios and trials, its result file and its figures (drawn through
     ``drawer``, see ``main_task1.run``). Returns ``(TrackingRun, files)``."""
     own = drawer is None
-    drawer = plotting.Drawer(None if out.jobs is None else out.jobs - 1) if own else drawer
+    drawer = plotting.Drawer.for_outputs(out) if own else drawer
     nominal = pipeline.ensure_nominal(config, out.results, log)
     lin = tracking.linearize(nominal)
-    result, path = pipeline.compute_tracking(config, "task3", out.results, nominal)
+    result, path = pipeline.compute_tracking(config, "task3", out.results, nominal, lin)
     conditions = tracking.conditions(config)
     log(f"Task 3, TV-LQR, delta = {result.delta.round(4).tolist()}: {result.metrics.status}")
     if conditions:

@@ -31,14 +31,14 @@ def run(config, out, log=print, drawer=None):
     """Task 4: its closed loop, scenarios and trials, its result file and its figures (drawn through
     ``drawer``, see ``main_task1.run``). Returns ``(TrackingRun, files)``."""
     own = drawer is None
-    drawer = plotting.Drawer(None if out.jobs is None else out.jobs - 1) if own else drawer
+    drawer = plotting.Drawer.for_outputs(out) if own else drawer
     nominal = pipeline.ensure_nominal(config, out.results, log)
     lin = tracking.linearize(nominal)
     u_min, u_max = tracking.mpc_bounds(config, nominal.params)
     warning = tracking.bounds_warning(nominal, u_min, u_max, lin.u_end)
     if warning:
         log(warning)
-    result, path = pipeline.compute_tracking(config, "task4", out.results, nominal)
+    result, path = pipeline.compute_tracking(config, "task4", out.results, nominal, lin)
     mpc = result.mpc
     us = result.closed.step_time_s * 1e6
     log(f"Task 4, MPC, H = {mpc.horizon}, {mpc.terminal}, [{u_min:g}, {u_max:g}] N m, "

@@ -73,13 +73,14 @@ def ensure_nominal(config, results_root, log=print):
     return nominal_from(loaded.data, config)
 
 
-def compute_tracking(config, task, results_root, nominal, log=print):
-    """Run Task 3 or 4 on ``nominal`` and save its result file. Returns ``(TrackingRun, path)``.
+def compute_tracking(config, task, results_root, nominal, lin=None):
+    """Run Task 3 or 4 on ``nominal`` (``lin``: its ``tracking.linearize``, computed when not given)
+    and save its result file. Returns ``(TrackingRun, path)``.
 
     A closed loop that diverged is saved too (with its status), then ``NumericalError`` is raised
     by the caller that needs it (``ensure_tracking``) or reported by the script.
     """
-    run = (tracking.run_task3 if task == "task3" else tracking.run_task4)(config, nominal)
+    run = (tracking.run_task3 if task == "task3" else tracking.run_task4)(config, nominal, lin)
     path = results_io.save(result_path(config, task, results_root), KINDS[task], config.slice(task),
                            tracking.result_arrays(run, config), source_fingerprint=nominal.fingerprint)
     return run, path
@@ -92,7 +93,7 @@ def ensure_tracking(config, task, results_root, log=print):
     loaded = _read(config, task, path, nominal.fingerprint)
     if loaded.data is None:
         log(f"recomputing {LABELS[task]}: {loaded.reason}")
-        run, _ = compute_tracking(config, task, results_root, nominal, log)
+        run, _ = compute_tracking(config, task, results_root, nominal)
         if run.metrics.status == "diverged":
             raise NumericalError("diverged", f"{LABELS[task]} diverged: {run.metrics.line()}")
         loaded = _read(config, task, path, nominal.fingerprint)

@@ -509,6 +509,11 @@ class Drawer:
         self._running = []
         self.paths = []
 
+    @classmethod
+    def for_outputs(cls, out):
+        """The drawer of a script's ``cli.Outputs``: ``--jobs N`` leaves one core to the computing."""
+        return cls(None if out.jobs is None else out.jobs - 1)
+
     def submit(self, fn, *args):
         if self.jobs <= 0:
             self.paths += fn(*args)

@@ -127,7 +127,7 @@ def main(argv=None):
     rows = [("Task 0, equilibria", "ok", f"u_eq2 = {u_eq2:.6g} N m at th = [{x_deg}] deg", 0.0)]
     written = []
     t_all = time.perf_counter()
-    drawer = plotting.Drawer(None if out.jobs is None else out.jobs - 1)
+    drawer = plotting.Drawer.for_outputs(out)
     runs = {}
     for label, job in tasks(config, out, args, drawer, runs):
         print(f"\n=== {label}", flush=True)
