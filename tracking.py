@@ -545,21 +545,13 @@ def build_mpc(config, nominal, lin):
     return mpc, K
 
 
-def _closed_loop(nominal, controller, K, x0, plant, sensing, disturbance=None):
-    """The gain path is compiled when the controller sees the exact state; else the stepped loop."""
-    if controller is None and sensing is None:
-        return simulate_gains(nominal, K, x0, plant, disturbance)
-    controller = GainController(nominal.u, K) if controller is None else controller
-    return simulate(nominal, controller, x0, plant, disturbance, sensing)
-
-
 def run_task3(config, nominal, lin=None):
     """Task 3: the TV-LQR with the tracking weights from ``x_opt_0 + delta``. Returns ``TrackingRun``."""
     t0 = time.perf_counter()
     lin = linearize(nominal) if lin is None else lin
     K = _tvlqr_of(lin, config.tracking).K
     delta = config.tracking.delta("task3")
-    closed = _closed_loop(nominal, None, K, nominal.x[0] + delta, plant_of(config, nominal.params),
+    closed = _gain_loop(nominal, K, nominal.x[0] + delta, plant_of(config, nominal.params),
                           sensing_of(config, nominal, lin))
     s = config.tracking
     m = metrics(nominal, closed, settle_tol=s.settle_tol, settle_window=s.settle_window)
@@ -575,7 +567,7 @@ def run_task4(config, nominal, lin=None):
     x0 = nominal.x[0] + delta
     plant, sensing = plant_of(config, nominal.params), sensing_of(config, nominal, lin)
     closed = simulate(nominal, mpc, x0, plant, sensing=sensing)
-    lqr = _closed_loop(nominal, None, K, x0, plant, sensing)
+    lqr = _gain_loop(nominal, K, x0, plant, sensing)
     s = config.tracking
     m = metrics(nominal, closed, mpc.u_min, mpc.u_max, s.settle_tol, s.settle_window)
     m_lqr = metrics(nominal, lqr, mpc.u_min, mpc.u_max, s.settle_tol, s.settle_window)
@@ -621,17 +613,19 @@ def controllers(config, task, nominal, lin):
     plant, sensing = plant_of(config, nominal.params), sensing_of(config, nominal, lin)
     if task == "task3":
         K = _tvlqr_of(lin, config.tracking).K
-        return [("TV-LQR", "actual", lambda x0, w=None, ids=None: _batch_gains(nominal, K, x0, plant, sensing, w, ids),
+        return [("TV-LQR", "actual", lambda x0, w=None, ids=None: _gain_loop(nominal, K, x0, plant, sensing, w, ids),
                  (None, None), None)]
     mpc, K = build_mpc(config, nominal, lin)
     bounds = (mpc.u_min, mpc.u_max)
     name = f"MPC ({mpc.terminal})"
     return [("TV-LQR, MPC weights", "tvlqr",
-             lambda x0, w=None, ids=None: _batch_gains(nominal, K, x0, plant, sensing, w, ids), (None, None), None),
+             lambda x0, w=None, ids=None: _gain_loop(nominal, K, x0, plant, sensing, w, ids), (None, None), None),
             (name, "mpc", lambda x0, w=None, ids=None: simulate(nominal, mpc, x0, plant, w, sensing, ids), bounds, mpc)]
 
 
-def _batch_gains(nominal, K, x0, plant, sensing, w, ids=None):
+def _gain_loop(nominal, K, x0, plant, sensing, w=None, ids=None):
+    """The loop of the gains ``K``: compiled when the controller sees the exact state, else stepped with
+    ``sensing``; ``x0 (4,)`` gives one ``Closed``, ``x0 (n, 4)`` a batch."""
     x0 = np.asarray(x0, dtype=float)
     if sensing is not None:
         return simulate(nominal, GainController(nominal.u, K), x0, plant, w, sensing, ids)
@@ -722,6 +716,8 @@ def trials(config, nominal, items, log=print, jobs=None):
 
 def task_studies(config, task, nominal, lin, log=print, jobs=None):
     """The scenarios and the trials that ``config`` asks of Task 3 or 4: ``(scenarios, trial summaries)``."""
+    if not (config.tracking.pulse or config.tracking.trials):
+        return [], []  # nothing asked: the controllers are not built a second time
     items = controllers(config, task, nominal, lin)
     return scenarios(config, nominal, items, log), (trials(config, nominal, items, log, jobs)
                                                     if config.tracking.trials else [])
