@@ -442,8 +442,12 @@ class Sweep:
         if any(i < first or i >= fn.n_in() for i in self.constant):
             raise ValueError(f"constant inputs of {fn.name()} must be stage inputs, got {self.constant}")
         self._mapped = [i for i in range(first, fn.n_in()) if i not in self.constant]
+        self._widths_in = [fn.nnz_in(i) for i in self._mapped]
+        self._n_out = fn.n_out()
+        self._widths_out = [fn.nnz_out(j) for j in range(self._n_out)]
         self._values = {}
         self._kernels = {}  # length -> Buffered
+        self._lengths = {}  # n -> kernel length (asked of CasADi once: a sweep may run once per time step)
 
     def set_constant(self, index, value):
         """Set the constant stage input ``index`` (written into every stage of the buffers)."""
@@ -458,10 +462,13 @@ class Sweep:
             kernel.inputs[index].reshape(length, -1)[:] = value
 
     def _length(self, n):
+        if n in self._lengths:
+            return self._lengths[n]
         fits = [c for c in CHUNKS if c >= n]
         length = fits[0] if fits else CHUNKS[-1]
         if not _chunk_kernel(self.fn, length, self.accumulate)[1]:
-            return n  # the virtual machine: no compile cost, so no padding either
+            length = n  # the virtual machine: no compile cost, so no padding either
+        self._lengths[n] = length
         return length
 
     def _kernel(self, length):
@@ -497,13 +504,13 @@ class Sweep:
         n = len(stage[0])
         length = self._length(n)
         kernel = self._kernel(length)
-        widths_in = [self.fn.nnz_in(i) for i in self._mapped]
+        widths_in = self._widths_in
         stage = [_rows(a, n, k) for a, k in zip(stage, widths_in)]
         keep_all = carries or not self.accumulate
         first_out = 0 if keep_all else 1
-        widths_out = [self.fn.nnz_out(j) for j in range(first_out, self.fn.n_out())]
+        n_out = self._n_out
         if out is None:
-            out = [np.empty((n, k)) for k in widths_out]
+            out = [np.empty((n, k)) for k in self._widths_out[first_out:]]
         results = [o[:n] for o in out]
         carry_rows = kernel.outputs[0].reshape(length, -1)
         if self.accumulate:
@@ -519,7 +526,7 @@ class Sweep:
                 else:
                     kernel.inputs[i].reshape(length, k)[:m] = a[start : start + m]
             direct_out = []
-            for j, o in zip(range(first_out, self.fn.n_out()), out):
+            for j, o in zip(range(first_out, n_out), out):
                 if m == length and o.flags.c_contiguous and o.shape[0] >= start + m:
                     buffer.set_res(j, memoryview(o[start : start + m]).cast("B"))
                     direct_out.append(j)
@@ -530,7 +537,7 @@ class Sweep:
                     buffer.set_arg(i, memoryview(kernel.inputs[i]))
                 for j in direct_out:
                     buffer.set_res(j, memoryview(kernel.outputs[j]))
-            for j, o in zip(range(first_out, self.fn.n_out()), out):
+            for j, o in zip(range(first_out, n_out), out):
                 if j not in direct_out:
                     o[start : start + m] = kernel.outputs[j].reshape(length, -1)[:m]
             if self.accumulate:
