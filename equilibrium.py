@@ -130,8 +130,15 @@ def equilibria(params=PARAMETER_SETS[1]):
 
     ``x_eq1``: Newton on the static equations with ``u = 0`` from ``th1 = 45
     deg``. ``x_eq2``: ``th1 = 90 deg``, ``th2`` from ``G2 = 0``, ``u`` from
-    ``G1``. States are ``(4,)``, torques in N m.
+    ``G1``. States are ``(4,)``, torques in N m. Computed once per parameter set; the
+    arrays returned are the caller's own.
     """
+    (x_eq1, u_eq1), (x_eq2, u_eq2) = _equilibria(check_params(params))
+    return (x_eq1.copy(), u_eq1), (x_eq2.copy(), u_eq2)
+
+
+@functools.lru_cache(maxsize=32)
+def _equilibria(params):
     root = static_equilibrium(0.0, Q_START, params)
     x_eq1 = np.array([root.q[0], root.q[1], 0.0, 0.0])
     x_eq2, u_eq2 = equilibrium_at(math.radians(90.0), params)
