@@ -93,16 +93,21 @@ def memory_estimate(steps, horizon):
     return BYTES_PER_DOUBLE * (steps * (20 * H + 4 * NX * NX) + 2 * H * H + 4 * NX * H)
 
 
-def terminal_weights(A, B, Q, R, horizon, terminal, A_pad, B_pad, QT=None):
-    """The terminal weight of every window, ``(steps, 4, 4)``, for ``terminal`` (module docstring)."""
+def terminal_weights(A, B, Q, R, horizon, terminal, A_pad, B_pad, QT=None, P=None):
+    """The terminal weight of every window, ``(steps, 4, 4)``, for ``terminal`` (module docstring).
+
+    ``P (steps+1, 4, 4)``: the cost-to-go of the TV-LQR with these weights ending in the DARE
+    solution at ``(A_pad, B_pad)``, when the caller has it already (else computed here).
+    """
     steps = A.shape[0]
     if terminal == "Q":
         W = np.asarray(Q if QT is None else QT, dtype=float)
         return np.broadcast_to(W, (steps, NX, NX))
-    P_inf = dare(A_pad, B_pad, Q, [[R]])[0]
+    P_inf = dare(A_pad, B_pad, Q, [[R]])[0] if P is None else P[-1]
     if terminal == "dare":
         return np.broadcast_to(P_inf, (steps, NX, NX))
-    P = solve_lqr(A, B, Q, [[R]], P_inf).P  # (steps+1, 4, 4), P[steps] = P_inf
+    if P is None:
+        P = solve_lqr(A, B, Q, [[R]], P_inf).P  # (steps+1, 4, 4), P[steps] = P_inf
     ends = np.minimum(np.arange(steps) + horizon, steps)
     return P[ends]
 
@@ -191,6 +196,8 @@ class LTVMPC:
     fallback_K : (steps, 1, 4) TV-LQR gains used when the QP fails.
     terminal : ``"cost-to-go"`` (default), ``"Q"`` or ``"dare"`` (module docstring).
     QT : (4, 4) terminal weight of ``terminal="Q"`` (default ``Q``).
+    cost_to_go : (steps+1, 4, 4) the Riccati matrices of the TV-LQR whose gains are ``fallback_K``,
+        when the caller has them (``terminal_weights``' ``P``); computed when not given.
     solver : a CasADi conic plugin of ``SOLVERS``.
     solver_options : extra options for the plugin.
 
@@ -200,7 +207,7 @@ class LTVMPC:
     """
 
     def __init__(self, A, B, u_nom, Q, R, horizon, u_min, u_max, A_pad, B_pad, u_pad, fallback_K,
-                 terminal="cost-to-go", QT=None, solver="daqp", solver_options=None):
+                 terminal="cost-to-go", QT=None, solver="daqp", solver_options=None, cost_to_go=None):
         if isinstance(horizon, bool) or int(horizon) != horizon or horizon < 1:
             raise InputError(f"horizon must be an integer >= 1, got {horizon!r}")
         if not (np.isfinite(u_min) and np.isfinite(u_max)) or not u_min < u_max:
@@ -214,7 +221,8 @@ class LTVMPC:
         Q = np.asarray(Q, dtype=float)
         self.horizon, self.u_min, self.u_max, self.terminal = int(horizon), float(u_min), float(u_max), terminal
         self.A_pad, self.B_pad = np.asarray(A_pad, dtype=float), np.asarray(B_pad, dtype=float)
-        self.QT = terminal_weights(A, B, Q, float(R), self.horizon, terminal, self.A_pad, self.B_pad, QT)
+        self.QT = terminal_weights(A, B, Q, float(R), self.horizon, terminal, self.A_pad, self.B_pad, QT,
+                                   cost_to_go)
         u_nom = np.asarray(u_nom, dtype=float)
         H, steps = self.horizon, A.shape[0]
         self._problem = (np.asarray(A, dtype=float), np.asarray(B, dtype=float), u_nom, Q, float(R), u_pad)

@@ -538,11 +538,12 @@ def build_mpc(config, nominal, lin):
     s = config.mpc
     Q, R, QT = s.matrices()
     P_end = dare(lin.A_end, lin.B_end, Q, R)[0]
-    K = solve_lqr(lin.A, lin.B, Q, R, P_end).K
+    lqr = solve_lqr(lin.A, lin.B, Q, R, P_end)
     u_min, u_max = mpc_bounds(config, nominal.params)
     mpc = LTVMPC(lin.A, lin.B, nominal.u, Q, float(R[0, 0]), s.horizon, u_min, u_max, lin.A_end, lin.B_end,
-                 lin.u_end, K, terminal=s.terminal, QT=QT if s.QT is not None else None, solver=s.solver)
-    return mpc, K
+                 lin.u_end, lqr.K, terminal=s.terminal, QT=QT if s.QT is not None else None, solver=s.solver,
+                 cost_to_go=lqr.P)
+    return mpc, lqr.K
 
 
 def run_task3(config, nominal, lin=None):

@@ -247,3 +247,15 @@ def test_window_lqr_gains_equal_the_condensed_minimizer(terminal):
     np.testing.assert_allclose(mpc.G, -np.linalg.solve(full.Hq, full.F), rtol=1e-9, atol=1e-10 * np.abs(full.G).max())
     np.testing.assert_allclose(mpc.window(37)[0], full.Hq[37], rtol=1e-12)
     np.testing.assert_allclose(mpc.window(59)[1], full.F[59], rtol=1e-12)  # built with 37's block
+
+
+@pytest.mark.parametrize("terminal", ["cost-to-go", "dare"])
+def test_a_given_cost_to_go_gives_the_terminal_weights_computed_without_it(short_nominal, terminal):
+    nom = short_nominal
+    lin = tracking.linearize(nom)
+    lqr = solve_lqr(lin.A, lin.B, Q, [[R]], dare(lin.A_end, lin.B_end, Q, [[R]])[0])
+    args = (lin.A, lin.B, nom.u, Q, R, H, -1.5, 15.0, lin.A_end, lin.B_end, lin.u_end, lqr.K)
+    given = LTVMPC(*args, terminal=terminal, cost_to_go=lqr.P)
+    computed = LTVMPC(*args, terminal=terminal)
+    np.testing.assert_allclose(given.QT, computed.QT, rtol=1e-12, atol=1e-12 * np.abs(computed.QT).max())
+    np.testing.assert_allclose(given.G, computed.G, rtol=1e-12, atol=1e-12 * np.abs(computed.G).max())
