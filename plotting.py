@@ -42,7 +42,6 @@ TIME_LABEL = "t [s]"
 ENORM_LABEL = "‖x − x_opt‖∞"
 DPI = 110
 FONT = 9
-ACTIVE_TOL = 1e-9  # [N m] a torque this close to a bound counts as on it
 
 _show = [False]
 
@@ -280,11 +279,8 @@ def _convergence_figures(run, writer, profiles, armijo_c, tol):
 # --------------------------------------------------------------------------
 
 
-def active_intervals(t, u, bounds):
-    """``[(t_start, t_end)]`` where ``u`` sits on a bound (within ``ACTIVE_TOL``)."""
-    if bounds is None or bounds[0] is None:
-        return []
-    on = (np.abs(u - bounds[0]) <= ACTIVE_TOL) | (np.abs(u - bounds[1]) <= ACTIVE_TOL)
+def active_intervals(t, on):
+    """``[(t_start, t_end)]`` of the steps where ``on`` (``tracking.Closed.bound_active``) holds."""
     edges = np.flatnonzero(np.diff(np.r_[0, on.astype(int), 0]))
     dt = t[1] - t[0]
     return [(t[a], t[b - 1] + dt) for a, b in zip(edges[::2], edges[1::2])]
@@ -327,7 +323,7 @@ def tracking_figures(run, writer, name, part=None):
     t = nominal.t
     bounds = run.bounds if run.bounds[0] is not None else None
     tag = f"{name}, {_delta_text(run.delta)}"
-    intervals = active_intervals(t[:-1], closed.u, bounds)
+    intervals = [] if bounds is None else active_intervals(t[:-1], closed.bound_active(*bounds))
     series = [("actual", closed.x, "actual"), ("optimal (tracked)", nominal.x, "nominal")]
     inputs = [("actual", t[:-1], closed.u, "actual"), ("optimal (tracked)", t[:-1], nominal.u, "nominal")]
     if part in (None, 0):

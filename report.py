@@ -126,8 +126,7 @@ def _tracking_numbers(run):
     text = (f"status {m.status}; largest error {m.max_error:.3f}, final error {m.final_error:.1e}, "
             f"largest error over the last window {m.last_window_error:.1e}, settling time (2 %) {settling}")
     if run.mpc is not None:
-        u = run.closed.u_cmd if run.closed.u_cmd is not None else run.closed.u
-        active = np.count_nonzero((np.abs(u - run.mpc.u_min) <= 1e-9) | (np.abs(u - run.mpc.u_max) <= 1e-9))
+        active = np.count_nonzero(run.closed.bound_active(run.mpc.u_min, run.mpc.u_max))
         text += (f"; a bound is active on {active} steps ({active * run.nominal.dt:.2f} s), "
                  f"{run.mpc.steps_qp} steps needed the QP solver, bound violation {m.bound_violation:.3g} N m")
     return text

@@ -191,8 +191,7 @@ def parameter_sets(cfg, results_root, sets=None, progress=None):
         for name, m, closed, mpc in cases:
             active = math.nan
             if mpc is not None:
-                active = np.count_nonzero((np.abs(closed.u - mpc.u_min) <= 1e-9) |
-                                          (np.abs(closed.u - mpc.u_max) <= 1e-9)) * c.dt
+                active = np.count_nonzero(closed.bound_active(mpc.u_min, mpc.u_max)) * c.dt
             rows.append((s, J if name.startswith("TV-LQR (") else math.nan, name, m.status, m.max_error,
                          m.last_window_error, m.settling_time, m.bound_violation, active))
         for k, v in (("set", s), ("J", J), ("tvlqr_last", t3.metrics.last_window_error),

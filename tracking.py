@@ -43,6 +43,7 @@ STATUSES = ("settled", "not_settled", "diverged")
 SETTLING_FRACTION = 0.02  # settling time: from when |e_t| stays below 2 % of its largest value
 DIVERGENCE_FACTOR = 10.0  # diverged: |e_t| above this many times |e_0| ...
 DIVERGENCE_FLOOR = math.pi  # ... and above half a turn [rad]
+ACTIVE_TOL = 1e-9  # [N m] a commanded torque this close to a bound has the bound active
 
 
 @dataclasses.dataclass(frozen=True)
@@ -230,6 +231,16 @@ class Closed(NamedTuple):
     e_hat: np.ndarray = None  # (..., N-1, 4) the estimated error the controller acted on (estimator only)
     d_hat: np.ndarray = None  # (..., N-1) the estimated input disturbance [N m] (offset-free only)
 
+    @property
+    def commanded(self):
+        """The torque the controller commanded: the one its bounds apply to (``u`` when nothing is added)."""
+        return self.u if self.u_cmd is None else self.u_cmd
+
+    def bound_active(self, u_min, u_max):
+        """Per step, whether the commanded torque sits on a bound (within ``ACTIVE_TOL``)."""
+        u = self.commanded
+        return (np.abs(u - u_min) <= ACTIVE_TOL) | (np.abs(u - u_max) <= ACTIVE_TOL)
+
 
 class Sensing(NamedTuple):
     """What the controller sees and what else disturbs the plant (issue of real conditions).
@@ -385,7 +396,7 @@ def simulate_gains(nominal, K, x0, plant=None, disturbance=None):
         u[diverged_at:] = np.nan
     w = 0.0 if disturbance is None else np.asarray(disturbance, dtype=float)
     steps = nominal.steps
-    return Closed(x, u + w, np.zeros(steps), np.zeros(steps, dtype=int), np.array(diverged_at))
+    return Closed(x, u + w, np.zeros(steps), np.zeros(steps, dtype=int), np.array(diverged_at), u_cmd=u)
 
 
 class Metrics(NamedTuple):
@@ -434,7 +445,7 @@ def metrics(nominal, closed, u_min=None, u_max=None, settle_tol=1e-3, settle_win
     diverged_at = int(closed.diverged_at)
     violation = math.nan
     if u_min is not None:
-        u = closed.u if closed.u_cmd is None else closed.u_cmd
+        u = closed.commanded
         u = u[np.isfinite(u)]
         violation = max(0.0, float(np.max(u - u_max, initial=0.0)), float(np.max(u_min - u, initial=0.0)))
     if diverged_at >= 0:
@@ -580,7 +591,7 @@ def result_arrays(run, config):
     """The arrays and scalars of a Task 3 (``tracking``) or Task 4 (``mpc``) result file."""
     nominal, closed, m = run.nominal, run.closed, run.metrics
     arrays = dict(
-        t=nominal.t, x=closed.x, u=closed.u, u_cmd=closed.u if closed.u_cmd is None else closed.u_cmd,
+        t=nominal.t, x=closed.x, u=closed.u, u_cmd=closed.commanded,
         dt=nominal.dt, param_set=config.param_set,
         params=nominal.params.as_array(), wall_time_s=run.wall_time_s, x_opt=nominal.x, u_opt=nominal.u,
         delta=run.delta, status=m.status, max_error=m.max_error, final_error=m.final_error,
@@ -634,7 +645,8 @@ def _gain_loop(nominal, K, x0, plant, sensing, w=None, ids=None):
         return simulate_gains(nominal, K, x0, plant, w)
     runs = [simulate_gains(nominal, K, x, plant, w) for x in x0]
     return Closed(np.stack([r.x for r in runs]), np.stack([r.u for r in runs]), np.zeros(nominal.steps),
-                  np.stack([r.status for r in runs]), np.array([int(r.diverged_at) for r in runs]))
+                  np.stack([r.status for r in runs]), np.array([int(r.diverged_at) for r in runs]),
+                  np.stack([r.u_cmd for r in runs]))
 
 
 class Scenario(NamedTuple):

@@ -163,3 +163,25 @@ def test_mpc_memory_estimate_limits_the_horizon():
         message = str(err)
     H = int(message.rsplit("H = ", 1)[1])
     assert memory_estimate(6099, H) <= 12 * 2**30 < memory_estimate(6099, H + 1)
+
+
+def test_compiled_gain_loop_reports_the_commanded_torque_like_the_stepped_loop(short_nominal):
+    nom = short_nominal
+    K = task3_gains(nom)
+    w = tracking.torque_pulse(nom, start=1.0, duration=0.2, amplitude=3.0)
+    x0 = nom.x[0] + np.array([0.1, 0.0, 0.1, 0.0])
+    fast = tracking.simulate_gains(nom, K, x0, disturbance=w)
+    stepped = tracking.simulate(nom, tracking.GainController(nom.u, K), x0, disturbance=w)
+    np.testing.assert_allclose(fast.u_cmd, stepped.u_cmd, atol=1e-9)
+    np.testing.assert_allclose(fast.u, stepped.u, atol=1e-9)
+    np.testing.assert_allclose(fast.u - fast.commanded, w, atol=1e-12)  # the plant's torque adds the pulse
+
+
+def test_a_bound_is_active_where_the_commanded_torque_is_on_it_whatever_the_plant_adds():
+    u_cmd = np.array([0.0, 15.0, 15.0, -1.5, 3.0])
+    noise = np.array([0.01, -0.02, 0.03, 0.01, 0.0])
+    closed = tracking.Closed(np.zeros((6, 4)), u_cmd + noise, np.zeros(5), np.zeros(5, dtype=int),
+                             np.array(-1), u_cmd)
+    assert closed.bound_active(-1.5, 15.0).tolist() == [False, True, True, True, False]
+    plain = closed._replace(u_cmd=None)  # without a separate command, the applied torque is the command
+    assert plain.bound_active(-1.5, 15.0).tolist() == [False] * 5
