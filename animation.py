@@ -54,6 +54,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+import config
 import console
 import dynamics
 import plotting
@@ -70,7 +71,7 @@ FONTSIZE = 10  # [pt] of the legend and the time label: 11 px at 80 dpi
 PALETTE_SAMPLES = 16  # frames stacked to choose the GIF's palette
 PALETTE_COLORS = 254  # quantized colours; with white at most 255, leaving one index for transparency
 WHITE_SNAP = 252  # palette entries with every channel >= this become pure white
-STILL_FORMATS = ("png", "pdf", "svg")
+STILL_FORMATS = config.FIGURE_FORMATS
 
 
 class Rendered(NamedTuple):
@@ -587,10 +588,8 @@ def animate(t, x, x_opt, params, dt, title, folder, *, stills=None, skip=None, f
         still_files = {}
         for name, k in still_samples.items():
             scene.draw(k)
-            still_files[name] = tuple(
-                results_io.atomic_write(folder / f"{name}.{fmt}",
-                                        lambda fh, fmt=fmt: scene.fig.savefig(fh, format=fmt, dpi=still_dpi))
-                for fmt in formats)
+            still_files[name] = tuple(plotting.write_figure(scene.fig, folder / f"{name}.{fmt}", fmt, still_dpi)
+                                      for fmt in formats)
 
         log(f"rendering {len(frames)} frames (one in {skip} of {N} samples, {10 * delay_cs} ms each) at {dpi} dpi")
         t_start = time.perf_counter()

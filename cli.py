@@ -27,7 +27,7 @@ from typing import NamedTuple
 import config
 from errors import InputError, NumericalError
 
-FORMATS = ("png", "pdf", "svg")
+FORMATS = config.FIGURE_FORMATS
 DPI = 110  # of the static figures
 
 

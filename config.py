@@ -42,6 +42,7 @@ REFERENCES = ("step", "smooth")
 TERMINALS = ("cost-to-go", "Q", "dare")
 QP_SOLVERS = ("daqp", "qpoases", "osqp", "proxqp")
 MEASUREMENTS = ("full", "positions")
+FIGURE_FORMATS = ("png", "pdf", "svg")  # of the figures and the animation's stills
 KF_NOISE_FLOOR = 1e-6  # [rad] the filter's smallest assumed measurement sigma
 SOURCES = ("task3", "task4")
 T_DEFAULT = 30.5  # horizon of Tasks 1 and 2 [s]

@@ -72,22 +72,33 @@ def figure(rows, title, height=2.1, width=9.0, sharex=True, cols=1):
     return fig, list(axes.ravel())
 
 
+def savefig_options(fmt, dpi=DPI):
+    """The ``savefig`` keywords of one format: fast PNG encoding, and no dates in PDF and SVG, so that
+    the same figure gives the same bytes."""
+    options = dict(format=fmt, dpi=dpi)
+    if fmt == "png":
+        options["pil_kwargs"] = {"compress_level": 1}  # 3x faster to encode than the default 6
+    elif fmt == "pdf":
+        options["metadata"] = {"CreationDate": None}
+    elif fmt == "svg":
+        options["metadata"] = {"Date": None}
+    return options
+
+
+def write_figure(fig, path, fmt, dpi=DPI):
+    """Write ``fig`` to ``path`` in ``fmt``, atomically (the figure stays open). Returns the path."""
+    def write(fh):
+        with matplotlib.rc_context({"svg.hashsalt": "flexlink"}):  # SVG ids from a fixed salt, not random
+            fig.savefig(fh, **savefig_options(fmt, dpi))
+
+    return atomic_write(path, write)
+
+
 def save(fig, folder, name, formats=("png",), dpi=DPI):
     """Write ``fig`` to ``folder/name.<format>`` for each format, atomically; close it unless windows
     were asked for. Returns the paths."""
     folder = pathlib.Path(folder)
-    paths = []
-    for fmt in formats:
-        path = folder / f"{name}.{fmt}"
-        options = dict(format=fmt, dpi=dpi)
-        if fmt == "png":
-            options["pil_kwargs"] = {"compress_level": 1}  # 3x faster to encode than the default 6
-        elif fmt == "pdf":
-            options["metadata"] = {"CreationDate": None}  # the same figure gives the same bytes
-        elif fmt == "svg":
-            options["metadata"] = {"Date": None}
-        atomic_write(path, lambda fh, o=options: fig.savefig(fh, **o))
-        paths.append(path)
+    paths = [write_figure(fig, folder / f"{name}.{fmt}", fmt, dpi) for fmt in formats]
     if not _show[0]:
         _plt().close(fig)
     return paths

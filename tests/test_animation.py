@@ -272,6 +272,13 @@ def test_still_dpi_and_bad_formats(tmp_path):
         render(tmp_path, size=(5, 0))
 
 
+def test_stills_are_the_same_bytes_on_every_run(tmp_path):
+    first, _ = render(tmp_path / "a", skip=100, stills={"a": 0.0}, still_dpi=40, formats=("pdf", "svg"))
+    second, _ = render(tmp_path / "b", skip=100, stills={"a": 0.0}, still_dpi=40, formats=("pdf", "svg"))
+    for p, q in zip(first.still_files["a"], second.still_files["a"]):
+        assert p.read_bytes() == q.read_bytes(), p.name  # no creation dates in the files
+
+
 def test_no_temporary_file_is_left_behind(default_gif):
     _, _, folder = default_gif
     names = sorted(p.name for p in folder.iterdir())
