@@ -139,8 +139,7 @@ class Estimator:
 
     def __init__(self, model, x_opt, gains):
         self.x_opt, self.gains = x_opt, gains
-        self.step = model.buffered("step")
-        self._sweep = model.sweep("step")
+        self._step = model.sweep("step")
         self.nz = gains.L.shape[1]
 
     def start(self, y0):
@@ -166,11 +165,7 @@ class Estimator:
         """Time update: step ``x_opt_t + e`` with ``u_cmd + d`` on the model."""
         u = np.atleast_1d(u_cmd) + (self.z[:, NX] if self.gains.disturbance else 0.0)
         x = self.x_opt[t] + self.z[:, :NX]
-        if len(x) == 1:
-            (x_next,) = self.step(x[0], u[0])
-            x_next = x_next[None]
-        else:
-            (x_next,) = self._sweep(x, u)
+        (x_next,) = self._step(x, u)
         self.z[:, :NX] = x_next - self.x_opt[t + 1]
 
     def keep(self, rows):

@@ -448,6 +448,8 @@ class Sweep:
         self._values = {}
         self._kernels = {}  # length -> Buffered
         self._lengths = {}  # n -> kernel length (asked of CasADi once: a sweep may run once per time step)
+        # one row of a map without constants: the stage function itself (3 us instead of 9 us a call)
+        self._single = None if accumulate or self.constant else Buffered(fn)
 
     def set_constant(self, index, value):
         """Set the constant stage input ``index`` (written into every stage of the buffers)."""
@@ -495,6 +497,8 @@ class Sweep:
         write the (stage) outputs into, ``(>= n, k)`` each, instead of new ones. Full chunks of C-contiguous
         float arrays are read and written in place (no copy); the rest goes through the kernel's buffers.
         """
+        if self._single is not None and out is None and len(args) == len(self._mapped) and len(args[0]) == 1:
+            return [o[None, :] for o in self._single(*args)]  # one row of a plain map: the stage function
         carry, stage = (args[0], args[1:]) if self.accumulate else (None, args)
         if len(stage) != len(self._mapped):
             raise ValueError(f"{self.fn.name()} sweep takes {len(self._mapped)} stage inputs, got {len(stage)}")

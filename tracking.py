@@ -295,7 +295,7 @@ def simulate(nominal, controller, x0, plant=None, disturbance=None, sensing=None
     n, steps = x0.shape[0], nominal.steps
     plant = nominal.params if plant is None else plant
     mdl = dynamics.model(plant, nominal.dt, nominal.method)
-    step = mdl.buffered("step") if n == 1 else mdl.sweep("step")
+    step = mdl.sweep("step")
     w = np.zeros((n, steps)) if disturbance is None else np.asarray(disturbance, dtype=float)
     w = np.broadcast_to(w, (n, steps))
     x = np.full((n, steps + 1, NX), np.nan)
@@ -347,11 +347,7 @@ def simulate(nominal, controller, x0, plant=None, disturbance=None, sensing=None
         if filt is not None:
             filt.predict(t, ut)
         applied = np.atleast_1d(ut) + w[alive, t]
-        if n == 1:
-            (xn,) = step(xt[0], applied[0])
-            xn = xn[None, :]
-        else:
-            (xn,) = step(xt, applied)
+        (xn,) = step(xt, applied)
         e = np.abs(xn - nominal.x[t + 1]).max(axis=1)
         bad = ~(e <= bound[alive])  # NaN counts as bad
         if bad.any():
