@@ -385,25 +385,20 @@ def _chunk_kernel(fn, length, accumulate):
     return kernel, kernel is not swept
 
 
-class _Bound:
+class _Bound(Buffered):
     """A kernel of ``length`` stages with its own padded scratch buffers; its arguments can be rebound to
-    other memory for one evaluation (zero-copy) and back."""
+    other memory for one evaluation (zero-copy, through ``buffer``) and back. ``evaluate`` raises on failure."""
 
     def __init__(self, kernel, length):
-        self.fn, self.length = kernel, length
-        self.buffer, self._evaluate = kernel.buffer()
-        self.inputs = [np.zeros(kernel.nnz_in(i)) for i in range(kernel.n_in())]
-        self.outputs = [np.zeros(kernel.nnz_out(i)) for i in range(kernel.n_out())]
-        for i, arr in enumerate(self.inputs):
-            self.buffer.set_arg(i, memoryview(arr))
-        for i, arr in enumerate(self.outputs):
-            self.buffer.set_res(i, memoryview(arr))
+        super().__init__(kernel)
+        self.length = length
+        self.buffer = self._buffer
 
     def evaluate(self):
-        self._evaluate()
-        status = self.buffer.ret()
+        status = super().evaluate()
         if status != 0:
             raise RuntimeError(f"CasADi function {self.fn.name()} failed with return code {status}")
+        return status
 
 
 class Sweep:
