@@ -13,12 +13,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from config import Q_TASK2, R_TASK2
 from dynamics import NU, NX
-from errors import InputError
+from flexlink.base.errors import InputError
 
-Q_DEFAULT = np.diag(Q_TASK2)
-R_DEFAULT = R_TASK2
+Q_TASK2, R_TASK2 = (100.0, 100.0, 1.0, 1.0), 1.0  # the report's weights of Tasks 1 and 2 (Task 3 keeps them)
 
 
 class CostGradients(NamedTuple):
@@ -51,8 +49,8 @@ class TrackingCost:
 
     x_ref: np.ndarray
     u_ref: np.ndarray
-    Q: np.ndarray = dataclasses.field(default_factory=lambda: Q_DEFAULT.copy())
-    R: np.ndarray = dataclasses.field(default_factory=lambda: np.array([[R_DEFAULT]]))
+    Q: np.ndarray = dataclasses.field(default_factory=lambda: np.diag(Q_TASK2))
+    R: np.ndarray = dataclasses.field(default_factory=lambda: np.array([[R_TASK2]]))
     QT: np.ndarray = None
 
     def __post_init__(self):

@@ -32,8 +32,8 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from fastcall import Buffered, Sweep, flat
-from errors import InputError
+from flexlink.base.errors import InputError
+from flexlink.base.fastcall import Buffered, Sweep, flat
 
 DT = 5e-3  # default sampling time [s]
 NX = 4  # state dimension

@@ -19,7 +19,7 @@ import numpy as np
 import sympy as sp
 
 from dynamics import PARAMETER_SETS, check_params, symbolic_model
-from errors import InputError, NumericalError
+from flexlink.base.errors import InputError, NumericalError
 
 TOL = 1e-12  # residual tolerance of the root finding [N m]
 MAX_ITER = 50

@@ -32,8 +32,8 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
-from errors import InputError, NumericalError
-from fastcall import Sweep, flat, mat
+from flexlink.base.errors import InputError, NumericalError
+from flexlink.base.fastcall import Sweep, flat, mat
 
 
 class LQRSolution(NamedTuple):
@@ -53,34 +53,59 @@ class LQRTrajectory(NamedTuple):
     u: np.ndarray  # (steps, m)
 
 
-def _riccati_step(n, m):
-    """One backward step ``(P, p)_{t+1} -> (P, p)_t`` as a CasADi function."""
-    Pp = ca.SX.sym("Pp", n * n + n)
-    data = ca.SX.sym("data", 2 * n * n + 2 * n * m + m * m + 2 * n + m)
-    P, p = mat(Pp[: n * n], n, n), Pp[n * n :]
-    sizes = [n * n, n * m, n * n, m * m, m * n, n, m, n]
-    parts = ca.vertsplit(data, list(np.cumsum([0] + sizes)))
-    A, B, Q = mat(parts[0], n, n), mat(parts[1], n, m), mat(parts[2], n, n)
-    R, S = mat(parts[3], m, m), mat(parts[4], m, n)
-    q, r, c = parts[5], parts[6], parts[7]
-    Huu = R + B.T @ P @ B
-    Hux = S + B.T @ P @ A
+def riccati_stage(P, p, A, B, Q, R, S, q, r, c):
+    """One backward step of the affine LQR, ``(P, p)_{t+1} -> (P, p)_t``, on CasADi matrices.
+
+    The formulas of the module docstring: ``P (n, n)``, ``p (n, 1)``, ``A (n, n)``, ``B (n, m)``,
+    ``Q (n, n)``, ``R (m, m)``, ``S (m, n)``, ``q (n, 1)``, ``r (m, 1)``, ``c (n, 1)``. Returns
+    ``(K (m, n), sigma (m, 1), Huu (m, m), P_t, p_t)``; ``P_t`` is symmetric up to rounding, and the
+    caller chooses how to carry it. The one definition of the step: the TV-LQR sweep below, Newton's
+    backward kernel and the MPC's window gains all build on it.
+    """
+    PB = P @ B
+    Huu = R + B.T @ PB
+    Hux = S + PB.T @ A
     Pc_p = P @ c + p
     hu = r + B.T @ Pc_p
-    Huu_inv = 1 / Huu if m == 1 else ca.inv(Huu)
-    K = -Huu_inv @ Hux
-    sigma = -Huu_inv @ hu
+    if B.shape[1] == 1:  # a scalar input: divide, as the module docstring writes it
+        K, sigma = -Hux / Huu, -hu / Huu
+    else:
+        Huu_inv = ca.inv(Huu)
+        K, sigma = -Huu_inv @ Hux, -Huu_inv @ hu
     P_new = Q + A.T @ P @ A + Hux.T @ K
-    P_new = (P_new + P_new.T) / 2
     p_new = q + A.T @ Pc_p + Hux.T @ sigma
-    return ca.Function(
-        "riccati_step", [Pp, data], [ca.vertcat(flat(P_new), p_new), ca.vertcat(flat(K), sigma, flat(Huu))]
-    )
+    return K, sigma, Huu, P_new, p_new
+
+
+STAGE_SIZES = ("A", "B", "Q", "R", "S", "q", "r", "c")  # the order of a stage's data in the sweeps
+
+
+def _stage_sizes(n, m):
+    return {"A": n * n, "B": n * m, "Q": n * n, "R": m * m, "S": m * n, "q": n, "r": m, "c": n}
+
+
+@functools.lru_cache(maxsize=16)
+def riccati_step(n, m):
+    """``riccati_stage`` as a CasADi function ``(Pp, data) -> (Pp_t, policy)`` on flat row-major vectors.
+
+    ``Pp = [P, p]`` (``n n + n``), ``data`` the stage's ``A, B, Q, R, S, q, r, c`` in that order;
+    ``Pp_t`` holds the symmetrized ``P_t`` and ``p_t``, ``policy = [K, sigma, Huu]``.
+    """
+    sizes = _stage_sizes(n, m)
+    Pp = ca.SX.sym("Pp", n * n + n)
+    data = ca.SX.sym("data", sum(sizes.values()))
+    parts = dict(zip(STAGE_SIZES, ca.vertsplit(data, list(np.cumsum([0] + [sizes[k] for k in STAGE_SIZES])))))
+    shapes = {"A": (n, n), "B": (n, m), "Q": (n, n), "R": (m, m), "S": (m, n)}
+    mats = {k: mat(parts[k], *shapes[k]) if k in shapes else parts[k] for k in STAGE_SIZES}
+    K, sigma, Huu, P_new, p_new = riccati_stage(mat(Pp[: n * n], n, n), Pp[n * n :], **mats)
+    P_new = (P_new + P_new.T) / 2
+    return ca.Function("riccati_step", [Pp, data], [ca.vertcat(flat(P_new), p_new),
+                                                    ca.vertcat(flat(K), sigma, flat(Huu))])
 
 
 @functools.lru_cache(maxsize=16)
 def _riccati_sweep(n, m):
-    return Sweep(_riccati_step(n, m), accumulate=True)
+    return Sweep(riccati_step(n, m), accumulate=True)
 
 
 def _forward_step(n, m):

@@ -12,15 +12,11 @@ See studies.py for what each study computes.
 import sys
 import time
 
-import cli
-import config
-import console
-import pipeline
-import plotting
-import results_io
-import studies
-import tracking
-from errors import InputError, NumericalError
+from flexlink import cli
+from flexlink.app import pipeline, results_io, studies
+from flexlink.base.errors import InputError, NumericalError
+from flexlink.present import console, plotting, study_plots, style
+from reference_curve import T_DEFAULT
 
 NAMES = ("horizon", "hessians", "mpc_horizon", "parameter_sets", "robustness")
 FLAGS = cli.COMMON + cli.NOMINAL
@@ -41,41 +37,48 @@ def _names(text):
     return names
 
 
+def _robustness(cfg, out, grids, figures):
+    r = studies.robustness(cfg, out.results, grids["trials"], out.jobs)
+    s = cfg.tracking
+    labelled = [sm._replace(name=f"{label}, {sm.name}") for label, sm in r.summaries]
+    figures(plotting.trial_error_norms(r.nominal.t, labelled, f"{grids['trials']} seeded perturbations per "
+                                       "controller", s.settle_tol, s.settle_window), "robustness")
+    for scenario, label, scenario_runs in r.scenarios:
+        fig = plotting.scenario_figure(r.nominal.t, [(x.name, x.style, x.closed, r.nominal.x) for x in scenario_runs],
+                                       f"Scenario from x_opt(0): {label}")
+        figures(fig, f"scenario_{scenario}")
+    return r.study
+
+
+def _study(name, cfg, out, grids, figures):
+    """Run the study ``name`` and draw its figures through ``figures``; returns the ``Study``."""
+    if name == "horizon":
+        study = studies.horizon(cfg, grids["horizon"])
+        figures(study_plots.horizon_study(study, T_DEFAULT, cfg.torque_bounds()[1]), name)
+    elif name == "hessians":
+        study = studies.hessians(cfg)
+        figures(study_plots.hessian_study(study, cfg.newton.tol), name)
+    elif name == "mpc_horizon":
+        study = studies.mpc_horizon(cfg, out.results, grids["mpc_horizon"], out.jobs)
+        figures(study_plots.mpc_horizon_study(study, cfg.tracking.settle_tol), name)
+    elif name == "parameter_sets":
+        study = studies.parameter_sets(cfg, out.results, grids["sets"])
+        figures(study_plots.parameter_set_study(study, cfg.tracking.settle_tol), name)
+    else:
+        study = _robustness(cfg, out, grids, figures)
+    return study
+
+
 def run(cfg, out, names=NAMES, quick=False, log=print):
     """Run the studies ``names``; save, print and draw each. Returns ``([Study], files)``."""
     pick = 1 if quick else 0
     grids = {k: v[pick] for k, v in studies.GRIDS.items()}
     results_folder = cfg.folder(out.results, "all", "studies")
-    figures = plotting.Writer(cfg.folder(out.out, "all", "Studies"), out.formats, out.dpi)
+    figures = style.Writer(cfg.folder(out.out, "all", "Studies"), out.formats, out.dpi)
     done, files = [], []
-    jobs = out.jobs
     with console.Progress("studies", len(names)) as bar:
         for name in names:
-            if name == "horizon":
-                study = studies.horizon(cfg, grids["horizon"])
-                u_max = tracking.mpc_bounds(cfg, cfg.params)[1]
-                figures(plotting.horizon_study(study, config.T_DEFAULT, u_max), "horizon")
-            elif name == "hessians":
-                study = studies.hessians(cfg)
-                figures(plotting.hessian_study(study, cfg.newton.tol), "hessians")
-            elif name == "mpc_horizon":
-                study = studies.mpc_horizon(cfg, out.results, grids["mpc_horizon"], jobs)
-                figures(plotting.mpc_horizon_study(study, cfg.tracking.settle_tol), "mpc_horizon")
-            elif name == "parameter_sets":
-                study = studies.parameter_sets(cfg, out.results, grids["sets"])
-                figures(plotting.parameter_set_study(study, cfg.tracking.settle_tol), "parameter_sets")
-            else:
-                study, summaries, scenarios, nominal = studies.robustness(cfg, out.results, grids["trials"], jobs)
-                s = cfg.tracking
-                fig = plotting.trial_error_norms(nominal.t, [sm._replace(name=f"{label}, {sm.name}")
-                                                             for label, sm in summaries],
-                                                 f"{grids['trials']} seeded perturbations per controller",
-                                                 s.settle_tol, s.settle_window)
-                figures(fig, "robustness")
-                for scenario, label, runs in scenarios:
-                    fig = plotting.scenario_figure(nominal.t, [(n, st, c, nominal.x) for n, st, c, _ in runs],
-                                                   f"Scenario from x_opt(0): {label}")
-                    figures(fig, f"scenario_{scenario}")
+            study = _study(name, cfg, out, grids, figures)
             bar.update()
             path = results_io.save(results_folder / f"{study.name}.npz", "study", cfg.to_dict(),
                                    dict(study.arrays, status="ok" if study.ok else "failed",
@@ -92,12 +95,12 @@ def main(argv=None):
     names = _names(args.only)
     cfg = cli.configuration(args, FLAGS)
     out = cli.outputs(args)
-    plotting.setup(out.show)
-    print(cfg.summary("all"))
+    style.setup(out.show)
+    print(console.config_line(cfg, "all"))
     t0 = time.perf_counter()
     done, files = run(cfg, out, names, args.quick)
     print(f"\nstudies: {time.perf_counter() - t0:.1f} s")
-    plotting.show()
+    style.show()
     console.files_written(map(pipeline.relative, files))
     failed = [s.name for s in done if not s.ok]
     if failed:
@@ -107,4 +110,3 @@ def main(argv=None):
 
 if __name__ == "__main__":
     sys.exit(cli.run(main))
-

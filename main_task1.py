@@ -12,25 +12,13 @@ named after the settings when they differ from the defaults).
 
 import sys
 
-import cli
-import console
-import optimal_trajectory
-import pipeline
-import plotting
-from errors import NumericalError
+from flexlink import cli
+from flexlink.app import optimal_trajectory, pipeline
+from flexlink.base.errors import NumericalError
+from flexlink.present import console, plotting, style
 
-FLAGS = cli.COMMON + [
-    cli.Flag("--T", "task1.T", cli._number("--T"), "horizon of the main case [s]"),
-    cli.Flag("--T-compare", "task1_compare.T", cli._number("--T-compare"), "horizon of the comparison case [s]"),
-] + cli.NEWTON + cli.weight_flags("task1", "the main case")
+FLAGS = cli.COMMON + cli.TASK1 + cli.NEWTON + cli.weight_flags("task1", cli.WEIGHTS["task1"])
 CASES = (("task1", "Task1"), ("task1_compare", "Task1_10s"))
-
-
-def draw(trajectory, config, folder, out, part=None):
-    """The figures of one case (or one ``part`` of them, see ``plotting.trajectory_figures``); their paths."""
-    writer = plotting.Writer(folder, out.formats, out.dpi)
-    optimal_trajectory.draw(trajectory, config, writer, part)
-    return writer.paths
 
 
 def run(config, out, log=print, drawer=None):
@@ -45,7 +33,8 @@ def run(config, out, log=print, drawer=None):
         files.append(path)
         if out.plots:
             for part in (0, 1):
-                drawer.submit(draw, trajectory, config, config.folder(out.out, task, folder), out, part)
+                drawer.submit(plotting.trajectory_task_figures, trajectory, config,
+                              config.folder(out.out, task, folder), out.formats, out.dpi, part)
         runs.append(trajectory)
     return runs, files + (drawer.wait() if own else [])
 
@@ -54,10 +43,10 @@ def main(argv=None):
     args = cli.build_parser(__doc__, FLAGS).parse_args(argv)
     config = cli.configuration(args, FLAGS)
     out = cli.outputs(args)
-    plotting.setup(out.show)
-    print(config.summary("task1"))
+    style.setup(out.show)
+    print(console.config_line(config, "task1"))
     runs, files = run(config, out)
-    plotting.show()
+    style.show()
     console.files_written(map(pipeline.relative, files))
     failed = [f"{r.title}: {r.result.status}" for r in runs if not r.result.converged]
     if failed:

@@ -13,19 +13,12 @@ the settings when they differ from the defaults).
 
 import sys
 
-import cli
-import console
-import main_task1
-import optimal_trajectory
-import pipeline
-import plotting
-from errors import NumericalError
+from flexlink import cli
+from flexlink.app import optimal_trajectory, pipeline
+from flexlink.base.errors import NumericalError
+from flexlink.present import console, plotting, style
 
-FLAGS = cli.COMMON + [
-    cli.Flag("--T", "task2.T", cli._number("--T"), "horizon [s]"),
-    cli.Flag("--window", "task2.window", cli._numbers("--window", 2),
-             "transition window t_start,t_end [s] (default: [13, 17.5] s scaled to T)", "a,b"),
-] + cli.NEWTON + cli.weight_flags("task2", "the problem")
+FLAGS = cli.COMMON + cli.TASK2 + cli.NEWTON + cli.weight_flags("task2", cli.WEIGHTS["task2"])
 
 
 def run(config, out, log=print, drawer=None):
@@ -37,7 +30,8 @@ def run(config, out, log=print, drawer=None):
     log(optimal_trajectory.summary_line(trajectory))
     if out.plots:
         for part in (0, 1):
-            drawer.submit(main_task1.draw, trajectory, config, config.folder(out.out, "task2", "Task2"), out, part)
+            drawer.submit(plotting.trajectory_task_figures, trajectory, config,
+                          config.folder(out.out, "task2", "Task2"), out.formats, out.dpi, part)
     return trajectory, [path] + (drawer.wait() if own else [])
 
 
@@ -45,10 +39,10 @@ def main(argv=None):
     args = cli.build_parser(__doc__, FLAGS).parse_args(argv)
     config = cli.configuration(args, FLAGS)
     out = cli.outputs(args)
-    plotting.setup(out.show)
-    print(config.summary("task2"))
+    style.setup(out.show)
+    print(console.config_line(config, "task2"))
     trajectory, files = run(config, out)
-    plotting.show()
+    style.show()
     console.files_written(map(pipeline.relative, files))
     if not trajectory.result.converged:
         raise NumericalError(trajectory.result.status, f"{trajectory.title}: {trajectory.result.message}")

@@ -12,13 +12,12 @@ sub-folder named after the settings when they differ from the defaults).
 
 import sys
 
-import cli
-import console
-import pipeline
-import plotting
-import tracking
+from flexlink import cli
+from flexlink.app import pipeline, runs, trials
+from flexlink.loop.nominal import linearize
+from flexlink.present import console, plotting, style
 
-FLAGS = cli.COMMON + cli.NOMINAL + cli.TRACKING + cli.weight_flags("tracking", "the TV-LQR")
+FLAGS = cli.COMMON + cli.NOMINAL + cli.TRACKING + cli.weight_flags("tracking", cli.WEIGHTS["tracking"])
 
 
 def run(config, out, log=print, drawer=None):
@@ -27,16 +26,17 @@ def run(config, out, log=print, drawer=None):
     own = drawer is None
     drawer = plotting.Drawer.for_outputs(out) if own else drawer
     nominal = pipeline.ensure_nominal(config, out.results, log)
-    lin = tracking.linearize(nominal)
+    lin = linearize(nominal)
     result, path = pipeline.compute_tracking(config, "task3", out.results, nominal, lin)
-    conditions = tracking.conditions(config)
+    conditions = runs.conditions(config)
     log(f"Task 3, TV-LQR, delta = {result.delta.round(4).tolist()}: {result.metrics.status}")
     if conditions:
         log(f"  conditions: {conditions}")
     log(f"  {result.metrics.line()}")
     if conditions:
         log(f"  {result.metrics.noise_line()}")
-    scenario_runs, summaries = tracking.task_studies(config, "task3", nominal, lin, log, out.jobs)
+    with console.Progress(f"{config.tracking.trials} trials", 1 if config.tracking.trials else 0) as bar:
+        scenario_runs, summaries = trials.task_studies(config, "task3", nominal, lin, log, out.jobs, bar.update)
     if out.plots:
         for part in (0, 1):
             drawer.submit(plotting.tracking_task_figures, result, config, out, scenario_runs, summaries, part)
@@ -48,13 +48,13 @@ def main(argv=None):
     args = cli.build_parser(__doc__, FLAGS).parse_args(argv)
     config = cli.configuration(args, FLAGS)
     out = cli.outputs(args)
-    plotting.setup(out.show)
-    print(config.summary("task3"))
+    style.setup(out.show)
+    print(console.config_line(config, "task3"))
     result, written = run(config, out)
-    plotting.show()
+    style.show()
     console.files_written(map(pipeline.relative, written))
     s = config.tracking
-    return tracking.exit_status(result.metrics, "Task 3", s.settle_tol, s.settle_window)
+    return cli.exit_status(result.metrics, "Task 3", s.settle_tol, s.settle_window)
 
 
 if __name__ == "__main__":

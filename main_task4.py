@@ -18,13 +18,29 @@ import sys
 
 import numpy as np
 
-import cli
-import console
-import pipeline
-import plotting
-import tracking
+from flexlink import cli
+from flexlink.app import pipeline, runs, trials
+from flexlink.loop.nominal import bounds_warning, linearize
+from flexlink.present import console, plotting, style
 
-FLAGS = cli.COMMON + cli.NOMINAL + cli.TRACKING + cli.MPC + cli.weight_flags("mpc", "the MPC")
+FLAGS = cli.COMMON + cli.NOMINAL + cli.TRACKING + cli.MPC + cli.weight_flags("mpc", cli.WEIGHTS["mpc"])
+
+
+def _report(result, config, log):
+    mpc, m = result.mpc, result.metrics
+    us = result.closed.step_time_s * 1e6
+    log(f"Task 4, MPC, H = {mpc.horizon}, {mpc.terminal}, [{mpc.u_min:g}, {mpc.u_max:g}] N m, "
+        f"delta = {result.delta.round(3).tolist()}: {m.status}")
+    log("  (TV-LQR: the MPC's weights, the DARE cost at the end, no bounds, from the same state)")
+    conditions = runs.conditions(config)
+    if conditions:
+        log(f"  conditions: {conditions}")
+    log(f"  MPC:    {m.line()}")
+    if conditions:
+        log(f"          {m.noise_line()}")
+    log(f"  TV-LQR: {result.comparison_metrics.line('over the bounds by')}")
+    log(f"  MPC steps: {mpc.steps_unconstrained} unconstrained, {mpc.steps_qp} QP ({mpc.solver_name}), "
+        f"{mpc.fallbacks} fallbacks; median {np.median(us):.1f} us, max {us.max():.0f} us")
 
 
 def run(config, out, log=print, drawer=None):
@@ -33,27 +49,15 @@ def run(config, out, log=print, drawer=None):
     own = drawer is None
     drawer = plotting.Drawer.for_outputs(out) if own else drawer
     nominal = pipeline.ensure_nominal(config, out.results, log)
-    lin = tracking.linearize(nominal)
-    u_min, u_max = tracking.mpc_bounds(config, nominal.params)
-    warning = tracking.bounds_warning(nominal, u_min, u_max, lin.u_end)
+    lin = linearize(nominal)
+    u_min, u_max = config.torque_bounds()
+    warning = bounds_warning(nominal, u_min, u_max, lin.u_end)
     if warning:
         log(warning)
     result, path = pipeline.compute_tracking(config, "task4", out.results, nominal, lin)
-    mpc = result.mpc
-    us = result.closed.step_time_s * 1e6
-    log(f"Task 4, MPC, H = {mpc.horizon}, {mpc.terminal}, [{u_min:g}, {u_max:g}] N m, "
-        f"delta = {result.delta.round(3).tolist()}: {result.metrics.status}")
-    log("  (TV-LQR: the MPC's weights, the DARE cost at the end, no bounds, from the same state)")
-    conditions = tracking.conditions(config)
-    if conditions:
-        log(f"  conditions: {conditions}")
-    log(f"  MPC:    {result.metrics.line()}")
-    if conditions:
-        log(f"          {result.metrics.noise_line()}")
-    log(f"  TV-LQR: {result.comparison_metrics.line('over the bounds by')}")
-    log(f"  MPC steps: {mpc.steps_unconstrained} unconstrained, {mpc.steps_qp} QP ({mpc.solver_name}), "
-        f"{mpc.fallbacks} fallbacks; median {np.median(us):.1f} us, max {us.max():.0f} us")
-    scenario_runs, summaries = tracking.task_studies(config, "task4", nominal, lin, log, out.jobs)
+    _report(result, config, log)
+    with console.Progress(f"{config.tracking.trials} trials", 2 if config.tracking.trials else 0) as bar:
+        scenario_runs, summaries = trials.task_studies(config, "task4", nominal, lin, log, out.jobs, bar.update)
     if out.plots:
         for part in (0, 1):
             drawer.submit(plotting.tracking_task_figures, result, config, out, scenario_runs, summaries, part)
@@ -65,14 +69,14 @@ def main(argv=None):
     args = cli.build_parser(__doc__, FLAGS).parse_args(argv)
     config = cli.configuration(args, FLAGS)
     out = cli.outputs(args)
-    tracking.check_mpc_size(config)
-    plotting.setup(out.show)
-    print(config.summary("task4"))
+    cli.check_limits(config)
+    style.setup(out.show)
+    print(console.config_line(config, "task4"))
     result, written = run(config, out)
-    plotting.show()
+    style.show()
     console.files_written(map(pipeline.relative, written))
     s = config.tracking
-    return tracking.exit_status(result.metrics, "Task 4", s.settle_tol, s.settle_window)
+    return cli.exit_status(result.metrics, "Task 4", s.settle_tol, s.settle_window)
 
 
 if __name__ == "__main__":

@@ -12,34 +12,17 @@ larger animation for slides; --torque-bar adds the torque beside the arm.
 
 import sys
 
-import animation
-import cli
-import console
-import pipeline
-import plotting
-from errors import InputError
+from flexlink import cli
+from flexlink.app import pipeline
+from flexlink.present import animation, console, style
 
-FLAGS = cli.COMMON + cli.NOMINAL + [
-    cli.Flag("--source", "animation.source", str, "closed loop to replay: task3 (TV-LQR) or task4 (MPC)"),
-    cli.Flag("--skip", "animation.skip", cli._number("--skip", int),
-             "use every K-th sample (default: real-time frames of whole 1/100 s)", "K"),
-    cli.Flag("--fps", "animation.fps", cli._number("--fps"),
-             "frame rate, at most 100 (default: real time; stored as whole 1/100 s per frame)", "F"),
-    cli.Flag("--gif-dpi", "animation.dpi", cli._number("--gif-dpi", int), "resolution of the GIF"),
-    cli.Flag("--size", "animation.size", cli._numbers("--size", 2), "size of the GIF [in]", "W,H"),
-    cli.Flag("--torque-bar", "animation.torque_bar", None, "draw the torque as a bar beside the arm"),
-]
+FLAGS = cli.COMMON + cli.NOMINAL + cli.ANIMATION
 CONTROLLERS = {"task3": "TV-LQR", "task4": "MPC"}
 
 
 def run(config, out, log=print):
     """Animate the source closed loop; returns ``(animation.Rendered, files)``."""
     s = config.animation
-    if s.skip is not None:
-        try:
-            animation.check_skip(s.skip, config.dt, s.fps)
-        except InputError as err:
-            raise InputError(f"--skip: {err}") from None
     data = pipeline.ensure_tracking(config, s.source, out.results, log)
     t, dt = data["t"], float(data["dt"])
     transition = config.task2.transition
@@ -68,8 +51,8 @@ def main(argv=None):
     args = cli.build_parser(__doc__, FLAGS, plots=False).parse_args(argv)
     config = cli.configuration(args, FLAGS)
     out = cli.outputs(args)
-    plotting.setup(out.show)
-    print(config.summary("task5"))
+    style.setup(out.show)
+    print(console.config_line(config, "task5"))
     _, files = run(config, out)
     console.files_written(map(pipeline.relative, files))
     return 0

@@ -12,10 +12,13 @@ import math
 
 import numpy as np
 
-from config import T_DEFAULT, TRANSITION
 from dynamics import DT, PARAMETER_SETS, check_dt
 from equilibrium import equilibria
-from errors import InputError
+from flexlink.base.errors import InputError
+
+REFERENCES = ("step", "smooth")  # Task 1's and Task 2's
+T_DEFAULT = 30.5  # horizon of Tasks 1 and 2 [s]
+TRANSITION = (13.0, 17.5)  # the report's transition window of the smooth reference, on T_DEFAULT [s]
 
 
 def horizon_samples(T, dt=DT):

@@ -20,19 +20,18 @@ import time
 
 import numpy as np
 
-import cli
-import console
+import main_studies
 import main_task1
 import main_task2
 import main_task3
 import main_task4
-import main_studies
 import main_task5
-import pipeline
-import plotting
-import report
 from equilibrium import equilibria
-from errors import InputError, NumericalError
+from flexlink import cli
+from flexlink.app import pipeline
+from flexlink.base.errors import InputError, NumericalError, OutputError
+from flexlink.base.executor import WorkerError
+from flexlink.present import console, plotting, report, style
 
 FLAGS = cli.COMMON
 FAST = [("task1.T", 6.0, "--fast"), ("task1_compare.T", 4.0, "--fast"), ("task2.T", 10.0, "--fast"),
@@ -120,8 +119,9 @@ def main(argv=None):
     args = parse(argv)
     config = cli.configuration(args, FLAGS, FAST if args.fast else ())
     out = cli.outputs(args)
-    plotting.setup(out.show)
-    print(config.summary("all"))
+    cli.check_limits(config)
+    style.setup(out.show)
+    print(console.config_line(config, "all"))
     _, (x_eq2, u_eq2) = equilibria(config.params)
     x_deg = ", ".join(f"{v:g}" for v in np.degrees(x_eq2[:2]).round(4))
     rows = [("Task 0, equilibria", "ok", f"u_eq2 = {u_eq2:.6g} N m at th = [{x_deg}] deg", 0.0)]
@@ -135,14 +135,14 @@ def main(argv=None):
         try:
             results, files = job()
             written += files
-        except (NumericalError, InputError) as err:
+        except (NumericalError, InputError, OutputError) as err:
             results = [(label, "FAIL", f"{type(err).__name__}: {err}")]
             print(f"{label} failed: {err}")
         seconds = time.perf_counter() - t0
         rows += [(name, status, text, seconds if i == 0 else np.nan) for i, (name, status, text) in enumerate(results)]
     try:
         written += drawer.wait()
-    except RuntimeError as err:  # a figure worker failed: its traceback is above; the results stand
+    except (WorkerError, OutputError) as err:  # a figure failed (a bug's traceback is above); the results stand
         rows.append(("Figures", "FAIL", str(err), np.nan))
     total = time.perf_counter() - t_all
     table = summary_table(rows)

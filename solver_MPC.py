@@ -50,19 +50,20 @@ that many closed loops (the robustness trials) advance together and the QP
 solver runs only for those whose window has an active bound.
 """
 
+import functools
 from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
 
-from config import QP_SOLVERS, TERMINALS
 from dynamics import NX
-from errors import InputError
-from fastcall import Buffered
-from ltv_solver_LQR import dare, solve_lqr
+from flexlink.base.errors import InputError
+from flexlink.base.fastcall import Buffered, Sweep
+from ltv_solver_LQR import dare, riccati_step, solve_lqr
 
-SOLVERS, TERMINALS = QP_SOLVERS, TERMINALS
-_OPTIONS = {
+TERMINALS = ("cost-to-go", "Q", "dare")  # the terminal weights of the module docstring
+QP_SOLVERS = ("daqp", "qpoases", "osqp", "proxqp")  # CasADi conic plugins
+QP_OPTIONS = {
     "daqp": {"daqp": {"primal_tol": 1e-10}},
     "qpoases": {"printLevel": "none"},
     "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-10, "eps_rel": 1e-10, "polish": True}},
@@ -121,25 +122,33 @@ def _extended(A, B, u_nom, horizon, A_pad, B_pad, u_pad):
     return A_ext, B_ext, np.concatenate([u_nom, np.full(H, u_pad)])
 
 
+@functools.lru_cache(maxsize=1)
+def _window_sweep():
+    """The Riccati step of ``ltv_solver_LQR`` mapped over the windows (one stage of each per call)."""
+    return Sweep(riccati_step(NX, 1))
+
+
 def window_gains(A_ext, B_ext, Q, R, QT, horizon, steps):
     """The unconstrained minimizer of every window: ``G (steps, H, 4)`` with ``dU = G_t dx0``.
 
     The window ``t`` is the LQR over ``A_ext[t:t+H]``, ``B_ext[t:t+H]`` with
     stage weights ``Q``, ``R`` and terminal weight ``QT[t]``; its policy
-    ``du_i = K_{t,i} dx_i`` (backward Riccati), rolled out from ``dx0``,
-    gives ``dU``. Vectorized over the ``steps`` windows.
+    ``du_i = K_{t,i} dx_i`` (the backward Riccati step ``riccati_step``, all
+    windows at once), rolled out from ``dx0``, gives ``dU``.
     """
     H = horizon
-    P = np.array(np.broadcast_to(QT, (steps, NX, NX)))
+    Pp = np.zeros((steps, NX * NX + NX))
+    Pp[:, : NX * NX] = np.broadcast_to(QT, (steps, NX, NX)).reshape(steps, -1)
+    data = np.zeros((steps, 2 * NX * NX + 2 * NX + 1 + 2 * NX + 1))  # A, B, Q, R, S, q, r, c
+    data[:, NX * NX + NX : 2 * NX * NX + NX] = np.ravel(Q)
+    data[:, 2 * NX * NX + NX] = R
     K = np.empty((H, steps, NX))
+    sweep = _window_sweep()
     for i in reversed(range(H)):
-        Ai, Bi = A_ext[i : i + steps], B_ext[i : i + steps]
-        PB = np.einsum("tij,tj->ti", P, Bi)
-        Huu = R + np.einsum("ti,ti->t", Bi, PB)
-        Hux = np.einsum("ti,tij->tj", PB, Ai)
-        K[i] = -Hux / Huu[:, None]
-        P = Q + np.einsum("tji,tjk,tkl->til", Ai, P, Ai, optimize=True) + Hux[:, :, None] * K[i][:, None, :]
-        P = (P + P.transpose(0, 2, 1)) / 2
+        data[:, : NX * NX] = A_ext[i : i + steps].reshape(steps, -1)
+        data[:, NX * NX : NX * NX + NX] = B_ext[i : i + steps]
+        Pp, policy = sweep(Pp, data)
+        K[i] = policy[:, :NX]
     G = np.empty((steps, H, NX))
     Phi = np.broadcast_to(np.eye(NX), (steps, NX, NX)).copy()  # dx_i = Phi_i dx0 in closed loop
     for i in range(H):
@@ -198,7 +207,7 @@ class LTVMPC:
     QT : (4, 4) terminal weight of ``terminal="Q"`` (default ``Q``).
     cost_to_go : (steps+1, 4, 4) the Riccati matrices of the TV-LQR whose gains are ``fallback_K``,
         when the caller has them (``terminal_weights``' ``P``); computed when not given.
-    solver : a CasADi conic plugin of ``SOLVERS``.
+    solver : a CasADi conic plugin of ``QP_SOLVERS``.
     solver_options : extra options for the plugin.
 
     Calling it with ``dx (4,)`` returns a float torque and an int status;
@@ -214,8 +223,8 @@ class LTVMPC:
             raise InputError(f"u_min must be below u_max (both finite), got u_min = {u_min!r}, u_max = {u_max!r}")
         if terminal not in TERMINALS:
             raise InputError(f"terminal must be one of {', '.join(TERMINALS)}, got {terminal!r}")
-        if solver not in SOLVERS:
-            raise InputError(f"solver must be one of {SOLVERS}, got {solver!r}")
+        if solver not in QP_SOLVERS:
+            raise InputError(f"solver must be one of {QP_SOLVERS}, got {solver!r}")
         if not (np.isfinite(R) and R > 0):
             raise InputError(f"R must be positive, got {R!r}")
         Q = np.asarray(Q, dtype=float)
@@ -242,7 +251,7 @@ class LTVMPC:
         self.u_nom = np.concatenate([u_nom, [u_pad]])
         self.reset()
         H = self.horizon
-        opts = dict(_OPTIONS[solver], error_on_fail=False)
+        opts = dict(QP_OPTIONS[solver], error_on_fail=False)
         opts.update(solver_options or {})
         self.solver_name = solver
         self.solver = ca.conic("mpc_qp", solver, {"h": ca.Sparsity.dense(H, H), "a": ca.Sparsity(0, H)}, opts)
@@ -274,10 +283,6 @@ class LTVMPC:
                 self._windows[int(s)] = (qp.Hq[i], qp.F[i])
         return self._windows[t]
 
-    def first_gain(self, t):
-        """The unconstrained first move's gain ``(4,)``: ``du_0 = first_gain(t) @ dx`` with no active bound."""
-        return self._G0[t]
-
     def solve_qp(self, t, dx, shift=0.0, warm=None):
         """The QP of step ``t`` for the error ``dx (4,)``: ``dU (H,)`` and the status (0 = solved).
 
@@ -296,18 +301,6 @@ class LTVMPC:
         if not np.all(np.isfinite(dU)) or np.any(dU < self._lbx - BOUND_TOL) or np.any(dU > self._ubx + BOUND_TOL):
             return dU, STATUS_INVALID
         return dU, STATUS_OK
-
-    def solve(self, t, dx, shift=0.0):
-        """The optimal correction sequence ``dU (H,)`` of step ``t`` and its path.
-
-        The unconstrained minimizer when it satisfies the (shifted) bounds, else the QP's solution.
-        Returns ``(dU, status, path)``.
-        """
-        dU = self.G[t] @ dx
-        if np.all(dU >= self._lo[t] + shift) and np.all(dU <= self._hi[t] + shift):
-            return dU, STATUS_OK, PATH_UNCONSTRAINED
-        dU, status = self.solve_qp(t, dx, shift)
-        return dU, status, PATH_QP
 
     def __call__(self, t, dx, shift=None):
         """The applied torque at step ``t`` for the error ``dx`` (``(4,)`` or ``(n, 4)``), and the status.
@@ -360,15 +353,3 @@ class LTVMPC:
                 du = float(self.fallback_K[t] @ dx)
         u = self.u_nom[t] - s + du
         return min(max(u, self.u_min), self.u_max), status
-
-
-def solve_condensed_qp(Hq, g, lb, ub, solver):
-    """Solve one box QP ``min 1/2 x' Hq x + g' x, lb <= x <= ub`` with a CasADi conic plugin.
-
-    A reference for tests: builds the solver anew. Returns ``(x, success)``.
-    """
-    n = len(g)
-    qp = ca.conic("check_qp", solver, {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity(0, n)},
-                  dict(_OPTIONS[solver], error_on_fail=False))
-    sol = qp(h=Hq, g=g, lbx=lb, ubx=ub)
-    return np.asarray(sol["x"]).ravel(), bool(qp.stats()["success"])

@@ -1,6 +1,6 @@
 """Benchmark of the model: build time and trajectory-wide evaluation.
 
-Run: python benchmarks/bench_dynamics.py
+Run: python -m benchmarks.bench_dynamics
 
 Prints the time to import and build the model (in a fresh interpreter), and
 the time of ``step`` and ``jacobians`` on a (6100, 4) batch, against the
@@ -16,10 +16,9 @@ import time
 import numpy as np
 import sympy as sp
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+import dynamics
 
-import dynamics  # noqa: E402
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 N = 6100
 

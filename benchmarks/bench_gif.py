@@ -1,6 +1,6 @@
 """Benchmark: the Task 5 GIF, blitted with one global palette, against matplotlib's FuncAnimation + PillowWriter.
 
-Run: python benchmarks/bench_gif.py [--repeat 3] [--out DIR] [--synthetic]
+Run: python -m benchmarks.bench_gif [--repeat 3] [--out DIR] [--synthetic]
 
 Both render the default animation (6100 samples, one frame in 18, 340 frames,
 5 x 5 in at 80 dpi) of the same ``ArmScene`` in the same run. The trajectory
@@ -22,21 +22,20 @@ import sys
 import tempfile
 import time
 
+import matplotlib
 import numpy as np
-
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
-
-import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt  # noqa: E402
-from PIL import Image, ImageSequence  # noqa: E402
+import matplotlib.pyplot as plt
+from PIL import Image, ImageSequence
 
-import animation  # noqa: E402
-from dynamics import PARAMETER_SETS  # noqa: E402
+from dynamics import PARAMETER_SETS
+from flexlink.app import config
+from flexlink.present import animation
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+GIF_DPI, GIF_SIZE = config.DEFAULT.animation.dpi, config.DEFAULT.animation.size
 TITLE = "Task 5: TV-LQR closed loop, parameter set 1"
 LABEL = "actual (TV-LQR)"
 
@@ -87,7 +86,17 @@ class DrawCounter:
         return False
 
 
-def old_animate(t, x, x_opt, params, dt, folder, dpi=animation.DPI):
+def writer_fps(delay_cs):
+    """The ``fps`` to hand matplotlib's ``PillowWriter`` so that the GIF stores ``delay_cs``.
+
+    ``PillowWriter`` stores ``int(int(1000 / fps) / 10)`` cs; a plain ``fps = 100 / delay_cs`` can land just
+    under a whole millisecond (``1000 / (1 / 0.03) = 29.999999999999996``, stored as 20 ms), so aim half a
+    millisecond above.
+    """
+    return 1000 / (10 * delay_cs + 0.5)
+
+
+def old_animate(t, x, x_opt, params, dt, folder, dpi=GIF_DPI):
     """The previous ``animate`` without stills: ``FuncAnimation.save`` with ``PillowWriter``.
 
     Returns ``(gif path, render time [s], whole call [s])``.
@@ -98,13 +107,13 @@ def old_animate(t, x, x_opt, params, dt, folder, dpi=animation.DPI):
     N = len(t)
     skip = animation.default_skip(N, dt)
     delay_cs = animation.frame_delay_cs(1 / (skip * dt))
-    scene = animation.ArmScene(t, x, x_opt, params, TITLE, LABEL)
+    scene = animation.ArmScene(t, x, x_opt, params, TITLE, GIF_SIZE, LABEL)
     frames = animation.frame_indices(N, skip)
     anim = FuncAnimation(scene.fig, scene.draw, frames=frames, init_func=lambda: scene.draw(0), blit=True,
                          interval=10 * delay_cs)
     gif = pathlib.Path(folder) / "old.gif"
     t_start = time.perf_counter()
-    anim.save(gif, writer=PillowWriter(fps=animation.writer_fps(delay_cs)), dpi=dpi)
+    anim.save(gif, writer=PillowWriter(fps=writer_fps(delay_cs)), dpi=dpi)
     render = time.perf_counter() - t_start
     plt.close(scene.fig)
     return gif, render, time.perf_counter() - t_call
@@ -115,9 +124,9 @@ def read_frames(path):
         return [np.asarray(frame.convert("RGB"), dtype=np.int16) for frame in ImageSequence.Iterator(im)]
 
 
-def full_redraws(t, x, x_opt, params, ks, dpi=animation.DPI):
+def full_redraws(t, x, x_opt, params, ks, dpi=GIF_DPI):
     """Plain full redraws of the scene at the samples ``ks``: the reference pictures."""
-    scene = animation.ArmScene(t, x, x_opt, params, TITLE, LABEL)
+    scene = animation.ArmScene(t, x, x_opt, params, TITLE, GIF_SIZE, LABEL)
     scene.fig.set_dpi(dpi)
     out = []
     for k in ks:

@@ -1,6 +1,6 @@
 """Benchmark: the MPC controller of Task 4 against the QP solver on every step and the naive approach.
 
-Run: python benchmarks/bench_mpc.py [--naive-steps 100]
+Run: python -m benchmarks.bench_mpc [--naive-steps 100]
 
 Runs the full 6100-step closed loop of Task 4 (Set 1, the report's
 perturbation, horizon 25, terminal cost-to-go) and prints the per-step
@@ -15,18 +15,16 @@ loop is estimated from those steps and labelled so.
 
 import argparse
 import pathlib
-import sys
 import time
 
 import casadi as ca
 import numpy as np
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from flexlink.app import config, pipeline, runs
+from flexlink.loop import nominal as nominal_mod
+from flexlink.loop import simulate as simulate_mod
 
-import config  # noqa: E402
-import pipeline  # noqa: E402
-import tracking  # noqa: E402
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 def naive_controller(nominal, lin, mpc, Q, R):
@@ -61,16 +59,16 @@ def main():
     args = parser.parse_args()
     cfg = config.DEFAULT
     nominal = pipeline.ensure_nominal(cfg, args.results)
-    lin = tracking.linearize(nominal)
+    lin = nominal_mod.linearize(nominal)
     t0 = time.perf_counter()
-    mpc, _ = tracking.build_mpc(cfg, nominal, lin)
+    mpc, _ = runs.build_mpc(cfg, nominal, lin)
     print(f"MPC set-up (unconstrained gains and bounds of all {nominal.steps} windows, solver built once): "
           f"{time.perf_counter() - t0:.3f} s")
     x0 = nominal.x[0] + cfg.tracking.delta("task4")
-    tracking.simulate(nominal, mpc, x0)  # warm-up
+    simulate_mod.simulate(nominal, mpc, x0)  # warm-up
     mpc.reset()
     t0 = time.perf_counter()
-    closed = tracking.simulate(nominal, mpc, x0)
+    closed = simulate_mod.simulate(nominal, mpc, x0)
     loop = time.perf_counter() - t0
     us = closed.step_time_s * 1e6
     print(f"fast MPC, {nominal.steps} steps: controller median {np.median(us):.2f} us, p95 "
@@ -98,7 +96,7 @@ def main():
     Q, R, _ = W.matrices()
     naive = naive_controller(nominal, lin, mpc, Q, float(R[0, 0]))
     n = args.naive_steps
-    naive_run = tracking.simulate(nominal.head(n), naive, x0)
+    naive_run = simulate_mod.simulate(nominal.head(n), naive, x0)
     naive_us = naive_run.step_time_s * 1e6
     diff = np.abs(naive_run.u - closed.u[:n]).max()
     print(f"naive Opti + IPOPT rebuilt each step, first {n} steps: median {np.median(naive_us) / 1e3:.1f} ms; "

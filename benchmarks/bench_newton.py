@@ -1,6 +1,6 @@
 """Benchmark: Newton's method against CasADi + IPOPT on the default Task 2 problem.
 
-Run: python benchmarks/bench_newton.py [--repeat 10]
+Run: python -m benchmarks.bench_newton [--repeat 10]
 
 Both solve the same discrete OCP (6100 samples, Set 1, Forward Euler) from the
 same initial guess, in the same run. Newton runs to ||du|| <= 1e-6; IPOPT
@@ -12,19 +12,14 @@ problem is not counted. The ratio is IPOPT's solve time over Newton's.
 """
 
 import argparse
-import pathlib
-import sys
 import time
 
 import numpy as np
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
-
-import config  # noqa: E402
-import dynamics  # noqa: E402
-import newton  # noqa: E402
-import optimal_trajectory  # noqa: E402
-from ocp_ipopt import solve_ipopt  # noqa: E402
+import dynamics
+from flexlink.app import config, optimal_trajectory
+from flexlink.solvers import newton
+from flexlink.solvers.ocp_ipopt import solve_ipopt
 
 
 def main():

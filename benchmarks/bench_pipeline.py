@@ -1,6 +1,6 @@
 """Benchmark: the whole pipeline and the figures, against an earlier commit in the same run.
 
-Run: python benchmarks/bench_pipeline.py [--baseline 5268e5b] [--repeat 2]
+Run: python -m benchmarks.bench_pipeline [--baseline 5268e5b] [--repeat 2]
 
 Checks out the baseline commit into a temporary git worktree and runs, with
 the same Python and on a warm kernel cache (each command once before it is

@@ -1,6 +1,6 @@
 """Benchmark: the 200-trial robustness study of Task 4 (TV-LQR and MPC), batched, against one trial at a time.
 
-Run: python benchmarks/bench_trials.py [--trials 200] [--baseline-trials 5]
+Run: python -m benchmarks.bench_trials [--trials 200] [--baseline-trials 5]
 
 The study advances all trials of a controller together: the plant steps as
 one compiled sweep over the batch, the MPC applies its unconstrained move
@@ -14,18 +14,17 @@ same torques (checked on the baseline's trials, to 1e-12 N m).
 
 import argparse
 import pathlib
-import sys
 import time
 
 import numpy as np
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from flexlink.app import config, pipeline
+from flexlink.app import trials as trials_mod
+from flexlink.base import executor as workers
+from flexlink.loop import nominal as nominal_mod
+from flexlink.loop import simulate as simulate_mod
 
-import config  # noqa: E402
-import pipeline  # noqa: E402
-import tracking  # noqa: E402
-import workers  # noqa: E402
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 def qp_every_step(mpc):
@@ -44,14 +43,14 @@ def main():
     args = parser.parse_args()
     cfg = config.build([("tracking.trials", args.trials, "bench")])
     nominal = pipeline.ensure_nominal(cfg, args.results)
-    lin = tracking.linearize(nominal)
-    items = tracking.controllers(cfg, "task4", nominal, lin)
-    tracking.trials(config.build([("tracking.trials", 4, "bench")]), nominal, items, log=lambda line: None)
+    lin = nominal_mod.linearize(nominal)
+    items = trials_mod.controllers(cfg, "task4", nominal, lin)
+    trials_mod.trials(config.build([("tracking.trials", 4, "bench")]), nominal, items, log=lambda line: None)
     print(f"{args.trials} trials, Set 1, {nominal.steps} steps each, {workers.cores()} cores")
     results = {}
     for jobs in (1, workers.cores()):
         t0 = time.perf_counter()
-        summaries = tracking.trials(cfg, nominal, items, log=lambda line: None, jobs=jobs)
+        summaries = trials_mod.trials(cfg, nominal, items, log=lambda line: None, jobs=jobs)
         total = time.perf_counter() - t0
         results[jobs] = total
         text = ", ".join(f"{s.name} {s.time_s:.2f} s" for s in summaries)
@@ -61,17 +60,17 @@ def main():
     mpc = items[1][4]
     for t in range(nominal.steps):
         mpc.window(t)  # the former MPC condensed every window before its loop: not timed
-    deltas = tracking.trial_perturbations(args.trials, cfg.tracking.seed)[: args.baseline_trials]
+    deltas = simulate_mod.trial_perturbations(args.trials, cfg.tracking.seed)[: args.baseline_trials]
     t0 = time.perf_counter()
     worst = 0.0
     for d in deltas:
-        old = tracking.simulate(nominal, qp_every_step(mpc), nominal.x[0] + d)
-        new = tracking.simulate(nominal, mpc, nominal.x[0] + d)
+        old = simulate_mod.simulate(nominal, qp_every_step(mpc), nominal.x[0] + d)
+        new = simulate_mod.simulate(nominal, mpc, nominal.x[0] + d)
         worst = max(worst, float(np.max(np.abs(old.u - new.u))))
     per_trial = (time.perf_counter() - t0) / len(deltas)  # includes the fast run, removed below
     t0 = time.perf_counter()
     for d in deltas:
-        tracking.simulate(nominal, mpc, nominal.x[0] + d)
+        simulate_mod.simulate(nominal, mpc, nominal.x[0] + d)
     per_trial -= (time.perf_counter() - t0) / len(deltas)
     estimate = per_trial * args.trials
     K_items = items[0]

@@ -1,6 +1,6 @@
 """Scan: Newton's method on Sets 1 to 3, ten horizons, both Hessians and both references, against IPOPT.
 
-Run: python benchmarks/scan_newton.py [--sets 1,2,3] [--T 2,5,...] [--no-ipopt] [--jobs 2] [--markdown]
+Run: python -m benchmarks.scan_newton [--sets 1,2,3] [--T 2,5,...] [--no-ipopt] [--jobs 2] [--markdown]
 
 Each case is the trajectory problem of Task 1 (step reference) or Task 2
 (smooth reference, transition window at the report's fractions of T) with
@@ -15,17 +15,13 @@ and a count; ``--markdown`` prints the table as Markdown (for the README).
 import argparse
 import concurrent.futures
 import multiprocessing
-import pathlib
 import sys
 import time
 
 import numpy as np
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
-
-import config  # noqa: E402
-import optimal_trajectory  # noqa: E402
-from ocp_ipopt import solve_ipopt  # noqa: E402
+from flexlink.app import config, optimal_trajectory
+from flexlink.solvers.ocp_ipopt import solve_ipopt
 
 HORIZONS = (2.0, 5.0, 10.0, 30.5, 60.0, 100.0, 150.0, 200.0, 300.0, 500.0)
 REL_TOL = 1e-9

@@ -2,9 +2,8 @@
 
 import pytest
 
-import cli
-import config
-import pipeline
+from flexlink import cli
+from flexlink.app import config, pipeline
 
 T_SHORT = 10.0  # 2000 samples; the transition keeps the report's fractions of the horizon
 

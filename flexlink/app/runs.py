@@ -1,0 +1,180 @@
+"""The runs of Tasks 3 and 4 from a configuration: the plant, the sensing, the controllers, the closed
+loops and their result arrays (docs/model.md, "TV-LQR tracking" and "LTV MPC")."""
+
+import dataclasses
+import time
+from typing import NamedTuple
+
+import numpy as np
+
+from dynamics import NX
+from flexlink.loop import metrics as metrics_mod
+from flexlink.loop.nominal import Nominal, linearize, tvlqr
+from flexlink.loop.simulate import Closed, Sensing, gain_loop, simulate
+from flexlink.solvers.estimator import KF_NOISE_FLOOR, kalman_gains, output_matrix
+from ltv_solver_LQR import dare, solve_lqr
+from solver_MPC import LTVMPC
+
+
+def plant_params(params, mass_mismatch=None, stiffness_mismatch=None, friction_mismatch=None):
+    """The plant: ``params`` with masses and inertias, the stiffness ``k`` and the frictions ``f1, f2``
+    larger by the given fractions (``None`` or 0: as modelled; each above -1, as the configuration
+    checks)."""
+    plant = params
+    if mass_mismatch:
+        plant = plant.scaled_masses(1 + mass_mismatch)
+    if stiffness_mismatch:
+        plant = dataclasses.replace(plant, k=plant.k * (1 + stiffness_mismatch))
+    if friction_mismatch:
+        plant = dataclasses.replace(plant, f1=plant.f1 * (1 + friction_mismatch), f2=plant.f2 * (1 + friction_mismatch))
+    return plant
+
+
+def plant_of(config, params):
+    """The plant of ``config``'s closed loops (its mismatch settings applied to ``params``)."""
+    s = config.tracking
+    return plant_params(params, s.mass_mismatch, s.stiffness_mismatch, s.friction_mismatch)
+
+
+def _filter_gains(s, lin, C):
+    """The Kalman filter of the tracking settings ``s`` along ``lin`` for the output matrix ``C``."""
+    assumed = s.sigmas("kf_noise") if s.kf_noise is not None else s.sigmas("noise")
+    V = np.diag(np.maximum(assumed, KF_NOISE_FLOOR) ** 2)
+    W = np.diag([(1e-2 * s.kf_process) ** 2] * 2 + [s.kf_process ** 2] * 2)
+    W = W + s.torque_noise ** 2 * lin.B_end @ lin.B_end.T
+    m = C.shape[0]
+    # the first estimate takes the measured states from y0 (their sigma) and the others at the nominal
+    # (the perturbation's range)
+    P0_state = np.full(NX, s.perturbation_high ** 2)
+    P0_state[:m] = np.maximum(assumed, KF_NOISE_FLOOR) ** 2
+    if s.offset_free:
+        W = np.block([[W, np.zeros((NX, 1))], [np.zeros((1, NX)), np.array([[s.kf_disturbance ** 2]])]])
+        P0 = np.diag(np.append(P0_state, 1.0))
+    else:
+        P0 = np.diag(P0_state)
+    return kalman_gains(lin.A, lin.B, C, W, V, P0, disturbance=s.offset_free)
+
+
+def sensing_of(config, nominal, lin):
+    """The ``Sensing`` of ``config`` (measurement, noises, Kalman filter), or ``None`` for exact states."""
+    s = config.tracking
+    if s.measure == "full" and s.noise is None and s.torque_noise == 0 and not s.uses_estimator:
+        return None
+    C = output_matrix(s.measure)
+    gains = _filter_gains(s, lin, C) if s.uses_estimator else None
+    return Sensing(C, s.sigmas("noise"), s.torque_noise, gains, nominal.model, s.seed)
+
+
+def build_mpc(config, nominal, lin):
+    """Task 4's ``LTVMPC`` along ``nominal`` and the TV-LQR with the same weights, from the DARE solution at
+    the end (its fallback and its comparison; with the default terminal weight, the MPC's first move
+    wherever no bound is active). Returns ``(mpc, K)``."""
+    s = config.mpc
+    Q, R, QT = s.matrices()
+    P_end = dare(lin.A_end, lin.B_end, Q, R)[0]
+    lqr = solve_lqr(lin.A, lin.B, Q, R, P_end)
+    u_min, u_max = config.torque_bounds()
+    mpc = LTVMPC(lin.A, lin.B, nominal.u, Q, float(R[0, 0]), s.horizon, u_min, u_max, lin.A_end, lin.B_end,
+                 lin.u_end, lqr.K, terminal=s.terminal, QT=QT if s.QT is not None else None, solver=s.solver,
+                 cost_to_go=lqr.P)
+    return mpc, lqr.K
+
+
+def tracking_gains(config, lin):
+    """Task 3's TV-LQR gains ``K (N-1, 1, 4)`` with the tracking weights."""
+    Q, R, QT = config.tracking.matrices()
+    return tvlqr(lin, Q, R, QT).K
+
+
+class TrackingRun(NamedTuple):
+    """Task 3 or 4: the main closed loop from the perturbation, and what it is compared with."""
+
+    task: str  # "task3" or "task4"
+    nominal: Nominal
+    delta: np.ndarray  # (4,)
+    closed: Closed  # the task's controller
+    metrics: metrics_mod.Metrics
+    K: np.ndarray  # (N-1, 1, 4) TV-LQR gains (Task 3's, or Task 4's comparison with the MPC's weights)
+    bounds: tuple  # (u_min, u_max) for Task 4, (None, None) for Task 3
+    comparison: Closed = None  # Task 4: the unconstrained TV-LQR with the MPC's weights (DARE cost at the end)
+    comparison_metrics: metrics_mod.Metrics = None
+    mpc: object = None  # Task 4: the LTVMPC (its counters)
+    wall_time_s: float = 0.0
+
+
+def metrics_of(config, nominal, closed, bounds=(None, None)):
+    """The ``Metrics`` of ``closed`` with the configuration's settle tolerance and window."""
+    s = config.tracking
+    return metrics_mod.metrics(nominal, closed, *bounds, s.settle_tol, s.settle_window)
+
+
+def run_task3(config, nominal, lin=None):
+    """Task 3: the TV-LQR with the tracking weights from ``x_opt_0 + delta``. Returns ``TrackingRun``."""
+    t0 = time.perf_counter()
+    lin = linearize(nominal) if lin is None else lin
+    K = tracking_gains(config, lin)
+    delta = config.tracking.delta("task3")
+    closed = gain_loop(nominal, K, nominal.x[0] + delta, plant_of(config, nominal.params),
+                       sensing_of(config, nominal, lin))
+    m = metrics_of(config, nominal, closed)
+    return TrackingRun("task3", nominal, delta, closed, m, K, (None, None), wall_time_s=time.perf_counter() - t0)
+
+
+def run_task4(config, nominal, lin=None):
+    """Task 4: the MPC from ``x_opt_0 + delta``, and the TV-LQR with the MPC's weights from the same state."""
+    t0 = time.perf_counter()
+    lin = linearize(nominal) if lin is None else lin
+    mpc, K = build_mpc(config, nominal, lin)
+    delta = config.tracking.delta("task4")
+    x0 = nominal.x[0] + delta
+    plant, sensing = plant_of(config, nominal.params), sensing_of(config, nominal, lin)
+    closed = simulate(nominal, mpc, x0, plant, sensing=sensing)
+    lqr = gain_loop(nominal, K, x0, plant, sensing)
+    bounds = (mpc.u_min, mpc.u_max)
+    return TrackingRun("task4", nominal, delta, closed, metrics_of(config, nominal, closed, bounds), K, bounds, lqr,
+                       metrics_of(config, nominal, lqr, bounds), mpc, time.perf_counter() - t0)
+
+
+def result_arrays(run, config):
+    """The arrays and scalars of a Task 3 (``tracking``) or Task 4 (``mpc``) result file."""
+    nominal, closed, m = run.nominal, run.closed, run.metrics
+    arrays = dict(
+        t=nominal.t, x=closed.x, u=closed.u, u_cmd=closed.commanded,
+        dt=nominal.dt, param_set=config.param_set,
+        params=nominal.params.as_array(), wall_time_s=run.wall_time_s, x_opt=nominal.x, u_opt=nominal.u,
+        delta=run.delta, status=m.status, max_error=m.max_error, final_error=m.final_error,
+        last_window_error=m.last_window_error, settling_time_s=m.settling_time, rms_last_window=m.rms_last_window,
+        estimator_rms=m.estimator_rms,
+    )
+    if closed.e_hat is not None:
+        arrays.update(e_hat=closed.e_hat)
+    if closed.d_hat is not None:
+        arrays.update(d_hat=closed.d_hat)
+    if run.task == "task3":
+        arrays.update(K=run.K)
+    else:
+        mpc = run.mpc
+        path = mpc.paths.copy()
+        arrays.update(u_min=mpc.u_min, u_max=mpc.u_max, horizon=mpc.horizon, qp_time_s=closed.step_time_s,
+                      qp_status=closed.status, qp_path=path, fallbacks=mpc.fallbacks, terminal=mpc.terminal,
+                      qp_solves=mpc.steps_qp, x_tvlqr=run.comparison.x, u_tvlqr=run.comparison.u)
+    return arrays
+
+
+def conditions(config):
+    """A short text of the non-default measurement and plant settings, for titles ("" when none)."""
+    s = config.tracking
+    parts = []
+    if s.measure != "full":
+        parts.append(f"measured: {s.measure}")
+    if s.noise is not None:
+        parts.append("noise " + ",".join(f"{v:g}" for v in s.noise))
+    if s.torque_noise:
+        parts.append(f"torque noise {s.torque_noise:g} N m")
+    for name, label in (("mass_mismatch", "masses"), ("stiffness_mismatch", "k"), ("friction_mismatch", "f")):
+        value = getattr(s, name)
+        if value:
+            parts.append(f"plant {label} x{1 + value:g}")
+    if s.uses_estimator:
+        parts.append("offset-free KF" if s.offset_free else "KF")
+    return ", ".join(parts)

@@ -1,0 +1,272 @@
+"""The studies behind the report's choices: horizon, Hessian, MPC horizon, parameter sets, robustness.
+
+Each study is a function of a configuration that returns a ``Study``: a
+title, a table (column names and rows), the arrays its figure needs, and
+whether every case succeeded. ``main_studies.py`` prints, saves and draws
+them; ``REPORT.md`` embeds their figures.
+
+- ``horizon``: Task 2's optimum against the horizon T (the transition
+  window keeps its fractions of T, as ``--T`` does), the evidence for the
+  report's T = 30.5 s.
+- ``hessians``: Gauss-Newton, the exact Hessian and IPOPT on Task 2, their
+  ``||du||`` and ``J - J*`` against the iteration.
+- ``mpc_horizon``: Task 4's MPC against its horizon H, for each terminal weight.
+- ``parameter_sets``: Tasks 2 to 4 on Sets 1 to 3.
+- ``robustness``: seeded trials for every controller, with the pulse,
+  mass-mismatch and noise scenarios, and the trials under real conditions
+  (angles only with noise, torque noise, a heavier plant, offset-free).
+"""
+
+import math
+import time
+from typing import NamedTuple
+
+import numpy as np
+
+from flexlink.app import config as config_mod
+from flexlink.app import optimal_trajectory, pipeline, runs
+from flexlink.app import trials as trials_mod
+from flexlink.base import executor
+from flexlink.loop.metrics import error_norms
+from flexlink.loop.nominal import linearize
+from flexlink.loop.simulate import simulate
+from flexlink.solvers.newton import HESSIANS
+from flexlink.solvers.ocp_ipopt import solve_ipopt
+from solver_MPC import TERMINALS
+
+GRIDS = {  # the default grids; --quick uses the second
+    "horizon": ((10.0, 15.0, 20.0, 25.0, 27.5, 30.5, 33.0, 35.0, 40.0, 50.0, 60.0), (5.0, 10.0)),
+    "mpc_horizon": ((5, 10, 15, 25, 50, 100), (10, 25)),
+    "sets": ((1, 2, 3), (2,)),
+    "trials": (200, 8),
+}
+REAL_CONDITIONS = [("tracking.measure", "positions"), ("tracking.noise", (1e-3,)), ("tracking.torque_noise", 0.05),
+                   ("tracking.mass_mismatch", 0.05), ("mpc.u_max", 17.0), ("tracking.offset_free", True)]
+
+
+class Study(NamedTuple):
+    """One study's outcome."""
+
+    name: str  # file name: results/<name>.npz, images/Studies/<name>.png
+    title: str
+    columns: tuple
+    rows: list  # tuples of numbers and strings, one per case
+    arrays: dict  # what the figure draws (and the result file stores)
+    ok: bool  # every case converged (or settled, or did not diverge)
+    time_s: float
+
+    def table(self):
+        """The table as fixed-width text."""
+        cells = [[_cell(v) for v in row] for row in self.rows]
+        widths = [max(len(c), *(len(r[i]) for r in cells)) for i, c in enumerate(self.columns)]
+        lines = ["  ".join(c.ljust(w) for c, w in zip(self.columns, widths))]
+        lines += ["  ".join(v.ljust(w) for v, w in zip(r, widths)) for r in cells]
+        return "\n".join(lines)
+
+    def markdown(self):
+        """The table as Markdown."""
+        lines = ["| " + " | ".join(self.columns) + " |", "|" + "---|" * len(self.columns)]
+        lines += ["| " + " | ".join(_cell(v) for v in row) + " |" for row in self.rows]
+        return "\n".join(lines)
+
+
+def _cell(v):
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "-"
+        return f"{v:.4g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.2e}"
+    return str(v)
+
+
+def _set(cfg, *settings):
+    return config_mod.build([(path, value, "study") for path, value in settings], base=cfg)
+
+
+def horizon(cfg, grid=None):
+    """Task 2's optimal cost, iterations, peak torque and peak speed against the horizon ``T``."""
+    t0 = time.perf_counter()
+    grid = GRIDS["horizon"][0] if grid is None else grid
+    rows, arrays = [], {k: [] for k in ("T", "J", "J_per_s", "iterations", "peak_u", "peak_dth1", "solve_s")}
+    ok = True
+    for T in grid:
+        run = optimal_trajectory.solve(_set(cfg, ("task2.T", T)), "task2")
+        r = run.result
+        ok &= r.converged
+        values = dict(T=T, J=r.cost, J_per_s=r.cost / T, iterations=r.iterations, peak_u=float(np.abs(r.u).max()),
+                      peak_dth1=float(np.abs(r.x[:, 2]).max()), solve_s=r.solve_time_s)
+        for k, v in values.items():
+            arrays[k].append(v)
+        rows.append((f"{T:g}", r.status, r.iterations, r.cost, r.cost / T, values["peak_u"], values["peak_dth1"],
+                     r.solve_time_s))
+    return Study("horizon", "Task 2 against the horizon T (the transition at the report's fractions of T)",
+                 ("T [s]", "status", "iter", "J", "J / T [1/s]", "peak |u| [N m]", "peak |dth1| [rad/s]",
+                  "solve [s]"), rows, {k: np.array(v) for k, v in arrays.items()}, ok, time.perf_counter() - t0)
+
+
+def hessians(cfg):
+    """Gauss-Newton, the exact Hessian and IPOPT on Task 2: their histories against the iteration."""
+    t0 = time.perf_counter()
+    runs = {h: optimal_trajectory.solve(_set(cfg, ("newton.hessian", h), ("newton.tol", 1e-10)), "task2").result
+            for h in HESSIANS}
+    cost, x0, u_init = optimal_trajectory.build_problem(cfg, "task2")
+    ip = solve_ipopt(cost, x0, np.tile(x0, (cost.N, 1)), u_init, params=cfg.params, dt=cfg.dt, method=cfg.method,
+                     history=True)
+    J_star = min(min(r.cost_history) for r in runs.values())
+    arrays = {"J_star": np.array(J_star)}
+    rows = []
+    for h, r in runs.items():
+        arrays[f"{h}_norm"] = r.descent_norm_history
+        arrays[f"{h}_gap"] = r.cost_history - J_star
+        to_tol = int(np.argmax(r.descent_norm_history <= 1e-6))
+        rows.append((f"Newton, {h}", r.status, r.iterations, to_tol, r.cost, float(r.descent_norm_history[-1]),
+                     r.solve_time_s))
+    arrays["ipopt_gap"] = np.abs(np.asarray(ip.objective_history) - J_star)
+    arrays["ipopt_infeasibility"] = np.asarray(ip.infeasibility_history)
+    rows.append(("IPOPT (exact Hessian)", ip.status, ip.iterations, math.nan, ip.cost, math.nan, ip.solve_time_s))
+    ok = all(r.converged for r in runs.values()) and ip.success and abs(ip.cost - J_star) <= 1e-9 * J_star
+    return Study("hessians", "Task 2: Gauss-Newton against the exact Hessian against IPOPT (tol 1e-10)",
+                 ("solver", "status", "iter", "iter to 1e-6", "J", "final ||du||", "time [s]"), rows, arrays, ok,
+                 time.perf_counter() - t0)
+
+
+def _mpc_case(cfg, nominal, lin, H, terminal):
+    c = _set(cfg, ("mpc.horizon", H), ("mpc.terminal", terminal))
+    mpc, _ = runs.build_mpc(c, nominal, lin)
+    x0 = nominal.x[0] + c.tracking.delta("task4")
+    closed = simulate(nominal, mpc, x0)
+    m = runs.metrics_of(c, nominal, closed, (mpc.u_min, mpc.u_max))
+    return (H, terminal, m.status, m.max_error, m.last_window_error, m.settling_time,
+            float(np.median(closed.step_time_s) * 1e6), mpc.steps_qp)
+
+
+def mpc_horizon(cfg, results_root, grid=None, jobs=None):
+    """Task 4's MPC against its horizon ``H`` for each terminal weight, from the report's perturbation."""
+    t0 = time.perf_counter()
+    grid = GRIDS["mpc_horizon"][0] if grid is None else grid
+    nominal = pipeline.ensure_nominal(cfg, results_root)
+    lin = linearize(nominal)
+    cases = [(H, term) for term in TERMINALS for H in grid]
+
+    def part(chunk):
+        return [_mpc_case(cfg, nominal, lin, H, term) for H, term in chunk]
+
+    rows = [row for chunk in executor.split_map(part, cases, jobs or executor.cores()) for row in chunk]
+    arrays = {"H": np.array(grid)}
+    for term in TERMINALS:
+        sel = [r for r in rows if r[1] == term]
+        for k, i in (("max_error", 3), ("last_window_error", 4), ("settling_s", 5), ("median_step_us", 6)):
+            arrays[f"{term}_{k}"] = np.array([r[i] for r in sel], dtype=float)
+    ok = True  # a case that diverges is a finding of the study, not a failure of it
+    return Study("mpc_horizon", "Task 4: the MPC against its horizon H, for each terminal weight",
+                 ("H", "terminal", "status", "max |e|", "last 5 s", "settling [s]", "median step [us]", "QP steps"),
+                 rows, arrays, ok, time.perf_counter() - t0)
+
+
+def parameter_sets(cfg, results_root, sets=None):
+    """Tasks 2 to 4 on each parameter set from the report's perturbations: Task 2's cost, Task 3's TV-LQR,
+    the MPC with each terminal weight and the TV-LQR with the MPC's weights (no bounds)."""
+    t0 = time.perf_counter()
+    sets = GRIDS["sets"][0] if sets is None else sets
+    rows = []
+    arrays = {k: [] for k in ("set", "J", "tvlqr_last", "mpc_last", "mpc_active_s")}
+    for s in sets:
+        c = _set(cfg, ("set", s))
+        nominal = pipeline.ensure_nominal(c, results_root)
+        lin = linearize(nominal)
+        with np.load(pipeline.result_path(c, "task2", results_root)) as data:
+            J = float(data["cost_history"][-1])
+        t3 = runs.run_task3(c, nominal, lin)
+        cases = [("TV-LQR (Task 3)", t3.metrics, t3.closed, None)]
+        for term in TERMINALS:
+            t4 = runs.run_task4(_set(c, ("mpc.terminal", term)), nominal, lin)
+            cases.append((f"MPC, terminal {term}", t4.metrics, t4.closed, t4.mpc))
+            if term == "cost-to-go":
+                default4 = t4
+                cases.append(("TV-LQR, MPC weights", t4.comparison_metrics, t4.comparison, None))
+        for name, m, closed, mpc in cases:
+            active = math.nan
+            if mpc is not None:
+                active = np.count_nonzero(closed.bound_active(mpc.u_min, mpc.u_max)) * c.dt
+            rows.append((s, J if name.startswith("TV-LQR (") else math.nan, name, m.status, m.max_error,
+                         m.last_window_error, m.settling_time, m.bound_violation, active))
+        for k, v in (("set", s), ("J", J), ("tvlqr_last", t3.metrics.last_window_error),
+                     ("mpc_last", default4.metrics.last_window_error),
+                     ("mpc_active_s", next(r[-1] for r in rows if r[0] == s and r[2] == "MPC, terminal cost-to-go"))):
+            arrays[k].append(v)
+    return Study("parameter_sets", "Tasks 2 to 4 on each parameter set, from the report's perturbations",
+                 ("set", "J (Task 2)", "controller", "status", "max |e|", "last 5 s", "settling [s]",
+                  "violation [N m]", "bound active [s]"), rows,
+                 {k: np.array(v) for k, v in arrays.items()}, True, time.perf_counter() - t0)
+
+
+class Robustness(NamedTuple):
+    """The robustness study and what its figures draw."""
+
+    study: Study
+    summaries: list  # [(case label, trials.TrialSummary)]
+    scenarios: list  # [(file name, label, [trials.ScenarioRun])]
+    nominal: object  # the Nominal the trials track
+
+
+SCENARIOS = (("pulse", [("tracking.pulse", True)]),
+             ("mass_mismatch", [("tracking.mass_mismatch", 0.1), ("mpc.u_max", 17.0)]),
+             ("noise", [("tracking.measure", "positions"), ("tracking.noise", (1e-3,))]))
+
+
+def _trial_summaries(base, nominal, lin, jobs):
+    """``[(case label, TrialSummary)]``: Task 3's TV-LQR, the MPC with each terminal weight, and both
+    controllers of Task 4 under the real conditions."""
+    quiet = lambda line: None  # noqa: E731
+    out = [("exact state", s) for s in trials_mod.trials(base, nominal, trials_mod.controllers(
+        base, "task3", nominal, lin), quiet, jobs)]
+    for term in TERMINALS:
+        c = _set(base, ("mpc.terminal", term))
+        items = trials_mod.controllers(c, "task4", nominal, lin)[1:]  # the MPC only
+        out += [("exact state", s) for s in trials_mod.trials(c, nominal, items, quiet, jobs)]
+    real = _set(base, *REAL_CONDITIONS)
+    out += [("real conditions", s) for s in trials_mod.trials(real, nominal, trials_mod.controllers(
+        real, "task4", nominal, lin), quiet, jobs)]
+    return out
+
+
+def _scenario(cfg, name, settings, nominal, lin):
+    """``(name, label, [ScenarioRun])`` of one scenario: each controller of Task 4 from ``x_opt_0``."""
+    c = _set(cfg, *settings)
+    items = trials_mod.controllers(c, "task4", nominal, lin)
+    if name == "pulse":
+        return name, "pulse", trials_mod.pulse_scenario(c, nominal, items, lambda line: None).runs
+    scenario_runs = []
+    for item in items:
+        closed = item.simulate(nominal.x[0])
+        scenario_runs.append(trials_mod.ScenarioRun(item.name, item.style, closed,
+                                                    runs.metrics_of(c, nominal, closed, item.bounds)))
+    return name, runs.conditions(c), scenario_runs
+
+
+def robustness(cfg, results_root, trials=None, jobs=None):
+    """Seeded trials of every controller, the scenarios, and trials under real conditions."""
+    t0 = time.perf_counter()
+    trials = GRIDS["trials"][0] if trials is None else trials
+    base = _set(cfg, ("tracking.trials", trials))
+    nominal = pipeline.ensure_nominal(base, results_root)
+    lin = linearize(nominal)
+    summaries = _trial_summaries(base, nominal, lin, jobs)
+    rows, arrays = [], {"t": nominal.t}
+    for i, (label, summary) in enumerate(summaries):
+        rows.append((label, summary.name, f"{100 * summary.success_rate:.1f} %", summary.diverged,
+                     summary.worst_error, summary.worst_last_window_error, summary.rms_last_window,
+                     summary.max_bound_violation, summary.estimator_rms))
+        arrays[f"{i}_error_norms"] = summary.error_norms
+    scenarios = [_scenario(cfg, name, settings, nominal, lin) for name, settings in SCENARIOS]
+    for name, _, scenario_runs in scenarios:
+        for r in scenario_runs:
+            m = r.metrics
+            rows.append((f"scenario: {name}", r.name, m.status, "-", m.max_error, m.last_window_error,
+                         m.rms_last_window, m.bound_violation, m.estimator_rms))
+            arrays[f"scenario_{name}_{r.name}_error"] = error_norms(nominal, r.closed)
+    ok = True  # diverged trials are counted in the table: a finding, not a failure of the study
+    study = Study("robustness", f"{trials} seeded perturbations from U[0, 0.5]^4 per controller, and scenarios",
+                  ("case", "controller", "success", "diverged", "worst max |e|", "worst last 5 s",
+                   "worst RMS last 5 s", "violation [N m]", "estimator RMS"), rows, arrays, ok,
+                  time.perf_counter() - t0)
+    return Robustness(study, summaries, scenarios, nominal)

@@ -1,0 +1,188 @@
+"""The scenarios and the robustness trials of Tasks 3 and 4, for every controller of a task.
+
+A ``Controller`` is a name, a plot style, its bounds and a function
+``simulate(x0, w=None, ids=None) -> Closed`` that runs it (one initial state
+or a batch) on the configuration's plant and sensing. ``trials`` advances all
+the trials of a controller together (the MPC's QP runs only for the trials
+whose window has an active bound), split over the cores.
+"""
+
+import math
+import time
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+from flexlink.app.runs import (
+    build_mpc,
+    metrics_of,
+    plant_of,
+    sensing_of,
+    tracking_gains,
+)
+from flexlink.base import executor
+from flexlink.loop.metrics import error_norms
+from flexlink.loop.simulate import (
+    gain_loop,
+    loop,
+    simulate,
+    torque_pulse,
+    trial_perturbations,
+)
+
+
+class Controller(NamedTuple):
+    """One controller of a task's studies."""
+
+    name: str
+    style: str  # the plot style (present.style.STYLE)
+    simulate: Callable  # (x0, w=None, ids=None) -> Closed
+    bounds: tuple  # (u_min, u_max), or (None, None) for a controller without bounds
+    mpc: object = None  # the MPC whose counters the trials read (None for a gain controller)
+
+
+def controllers(config, task, nominal, lin):
+    """The controllers of a task's studies, each on ``config``'s plant and sensing. Task 3: its TV-LQR.
+    Task 4: the TV-LQR with the MPC's weights (unconstrained) and the MPC."""
+    plant, sensing = plant_of(config, nominal.params), sensing_of(config, nominal, lin)
+
+    def gains(K):
+        return lambda x0, w=None, ids=None: gain_loop(nominal, K, x0, plant, sensing, w, ids)
+
+    if task == "task3":
+        return [Controller("TV-LQR", "actual", gains(tracking_gains(config, lin)), (None, None))]
+    mpc, K = build_mpc(config, nominal, lin)
+    run = lambda x0, w=None, ids=None: simulate(nominal, mpc, x0, plant, w, sensing, ids)  # noqa: E731
+    return [Controller("TV-LQR, MPC weights", "tvlqr", gains(K), (None, None)),
+            Controller(f"MPC ({mpc.terminal})", "mpc", run, (mpc.u_min, mpc.u_max), mpc)]
+
+
+class ScenarioRun(NamedTuple):
+    """One controller's loop in a scenario."""
+
+    name: str
+    style: str
+    closed: object  # Closed
+    metrics: object  # Metrics
+
+
+class Scenario(NamedTuple):
+    """One disturbance scenario from ``x_opt_0``: its label, file name and each controller's loop."""
+
+    label: str
+    name: str
+    runs: list  # [ScenarioRun]
+
+
+def pulse_scenario(config, nominal, items, log=print):
+    """Every controller from ``x_opt_0`` (no perturbation) on the run's plant, with a torque pulse at the
+    start of the transition."""
+    s = config.tracking
+    start = config.task2.transition[0]
+    w = torque_pulse(nominal, start, s.pulse_duration, s.pulse_amplitude)
+    label = f"torque pulse {s.pulse_amplitude:+g} N m on [{start:.2f}, {start + s.pulse_duration:.2f}) s"
+    runs = []
+    for c in items:
+        if c.mpc is not None:
+            c.mpc.reset()
+        closed = c.simulate(nominal.x[0], w)
+        m = metrics_of(config, nominal, closed, c.bounds)
+        log(f" pulse, {c.name}:\n   {m.line()}")
+        runs.append(ScenarioRun(c.name, c.style, closed, m))
+    return Scenario(label, "scenario_pulse", runs)
+
+
+class TrialSummary(NamedTuple):
+    """Robustness study of one controller over ``n`` perturbations."""
+
+    name: str
+    success_rate: float  # fraction of trials that settled
+    worst_error: float  # max over trials of the largest error
+    worst_last_window_error: float
+    max_bound_violation: float  # [N m]; nan for a controller without bounds
+    diverged: int  # trials that diverged
+    error_norms: np.ndarray  # (n, N) |e_t| of every trial (NaN after a divergence)
+    fallbacks: int  # MPC fallbacks over all trials (0 for TV-LQR)
+    qp_steps: int  # MPC steps that needed the QP solver (0 for TV-LQR)
+    time_s: float
+    rms_last_window: float  # the largest RMS error over the last window among trials that did not diverge
+    estimator_rms: float  # the largest estimator RMS error among them (nan without estimator)
+    window_s: float  # the settle window [s]
+
+    def line(self):
+        violation = "" if math.isnan(self.max_bound_violation) else f", viol. {self.max_bound_violation:.2g}"
+        mpc = f", {self.qp_steps} QP" if self.qp_steps else ""
+        mpc += f", {self.fallbacks} fallbacks" if self.fallbacks else ""
+        return (f"{self.name}: success {100 * self.success_rate:.0f} %, {self.diverged} diverged, "
+                f"worst |e| {self.worst_error:.3g}, last {self.window_s:g} s {self.worst_last_window_error:.0e}"
+                f"{violation}{mpc}, {self.time_s:.1f} s")
+
+
+class _Part(NamedTuple):
+    """What a worker sends back of its part of the trials."""
+
+    metrics: list
+    error_norms: np.ndarray
+    fallbacks: int
+    qp_steps: int
+
+
+def _worst(values):
+    """The largest of ``values`` that is not NaN (NaN when there is none)."""
+    values = [v for v in values if not math.isnan(v)]
+    return max(values) if values else math.nan
+
+
+def _summary(name, parts, window_s, time_s):
+    ms = [m for p in parts for m in p.metrics]
+    kept = [m for m in ms if m.status != "diverged"]
+    return TrialSummary(
+        name=name, success_rate=float(np.mean([m.status == "settled" for m in ms])),
+        worst_error=max(m.max_error for m in ms),
+        worst_last_window_error=max(m.last_window_error for m in kept) if len(kept) == len(ms) else math.inf,
+        max_bound_violation=max((m.bound_violation for m in ms), default=math.nan),
+        diverged=len(ms) - len(kept), error_norms=np.concatenate([p.error_norms for p in parts]),
+        fallbacks=sum(p.fallbacks for p in parts), qp_steps=sum(p.qp_steps for p in parts), time_s=time_s,
+        rms_last_window=_worst(m.rms_last_window for m in kept), estimator_rms=_worst(m.estimator_rms for m in kept),
+        window_s=window_s)
+
+
+def trials(config, nominal, items, log=print, jobs=None, progress=None):
+    """The robustness study: ``config.tracking.trials`` seeded perturbations for every ``Controller``.
+
+    Returns ``[TrialSummary]``. Each controller advances its trials together, split over ``jobs``
+    processes (default: the cores); a process sends back only the trials' metrics and error norms.
+    ``progress()`` is called once per controller done.
+    """
+    s = config.tracking
+    deltas = trial_perturbations(s.trials, s.seed, s.perturbation_high)
+    jobs = executor.cores() if jobs is None else jobs
+    out = []
+    for c in items:
+        t0 = time.perf_counter()
+
+        def part(rows, c=c):
+            if c.mpc is not None:
+                c.mpc.reset()
+            closed = c.simulate(nominal.x[0] + deltas[rows], ids=rows)
+            ms = [metrics_of(config, nominal, loop(closed, i), c.bounds) for i in range(len(rows))]
+            counters = (c.mpc.fallbacks, c.mpc.steps_qp) if c.mpc is not None else (0, 0)
+            return _Part(ms, error_norms(nominal, closed), *counters)
+
+        parts = executor.split_map(part, np.arange(len(deltas)), jobs if len(deltas) >= 8 else 1)
+        summary = _summary(c.name, parts, s.settle_window, time.perf_counter() - t0)
+        if progress is not None:
+            progress()
+        log(f" {summary.line()}")
+        out.append(summary)
+    return out
+
+
+def task_studies(config, task, nominal, lin, log=print, jobs=None, progress=None):
+    """The scenarios and the trials that ``config`` asks of Task 3 or 4: ``(scenarios, trial summaries)``."""
+    if not (config.tracking.pulse or config.tracking.trials):
+        return [], []  # nothing asked: the controllers are not built a second time
+    items = controllers(config, task, nominal, lin)
+    scenarios = [pulse_scenario(config, nominal, items, log)] if config.tracking.pulse else []
+    summaries = trials(config, nominal, items, log, jobs, progress) if config.tracking.trials else []
+    return scenarios, summaries

@@ -1,0 +1,560 @@
+"""Call CasADi functions on numpy arrays without conversion overhead.
+
+Converting numpy arrays to ``casadi.DM`` costs about 100 ns per number, which
+is 30 ms for the data of one 6100-step Riccati sweep. ``Function.buffer()``
+lets CasADi read and write caller-owned memory instead. ``Buffered`` binds one
+preallocated numpy buffer to every input and output of a function once, so a
+call copies the arguments in and runs the compiled graph.
+
+A ``Sweep`` applies one stage function along a trajectory or a batch of any
+length: it calls a ``map``/``mapaccum`` kernel of a fixed length (``CHUNKS``)
+as often as needed, reading and writing the caller's arrays in place where it
+can. The kernels are compiled to C once: ``compiled`` generates the C code of
+a function with CasADi, builds it with the system C compiler into a cache
+folder and loads it back as a CasADi ``external``. A sweep then runs about ten
+times faster than in CasADi's virtual machine. Whenever compiling is off or
+impossible, the virtual machine is used and the results are the same.
+
+The cache of compiled kernels:
+
+* Location: ``$FLEXLINK_CACHE`` if set, else ``$XDG_CACHE_HOME/flexlink``,
+  else ``~/.cache/flexlink``. ``FLEXLINK_JIT=0`` switches compiling off (read
+  at each call, so that a test can run the same sweeps both ways); ``CC``
+  chooses the compiler (default ``cc``, then ``gcc``).
+* One file ``<function>_<key>.so`` per kernel, where the key hashes the
+  generated C code, the compiler (resolved path and first line of
+  ``--version``), ``CFLAGS`` and ``casadi.__version__``: a new kernel,
+  compiler or CasADi gives a new file, never a stale one. A ``Sweep`` uses
+  kernels of a few fixed lengths (``CHUNKS``) for sequences of any length, so
+  a function is compiled once, not once per horizon. Old files are never
+  deleted; removing the folder is always safe.
+* Concurrency: several processes may compile the same kernel at once. Each
+  writes its C source and library under unique temporary names (``.tmp-*``)
+  and renames the finished library into place atomically, so a library under
+  its final name is always complete. Temporaries are removed on failure (and
+  those of killed processes after an hour).
+* Corruption: each library ends with the SHA-256 of its contents, checked
+  before loading because loading a truncated library can crash the process.
+  A library that fails this check, fails to load or fails a first evaluation
+  is rebuilt once; if that fails too the kernel runs in the virtual machine.
+* Messages: the first compile of a process prints one line to stderr (cache
+  hits print nothing); a failure (no compiler, compiler error, unwritable
+  folder) prints one warning line per process and falls back to the virtual
+  machine.
+
+Layout: CasADi stores matrices column-major. A mapped input of CasADi shape
+``(k, n)`` is therefore the numpy array ``(n, k)`` in C order, which is the
+"rows are time" convention of this project. Kernel functions take their
+matrix arguments as flat vectors in row-major order (see ``mat``), so a numpy
+``(n, 4, 4)`` stack of matrices is passed as it is.
+"""
+
+import contextlib
+import functools
+import hashlib
+import os
+import pathlib
+import shlex
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+import casadi as ca
+import numpy as np
+
+JIT_ENV = "FLEXLINK_JIT"  # set to 0 to evaluate every kernel in CasADi's virtual machine
+CACHE_ENV = "FLEXLINK_CACHE"  # folder of compiled kernels (default: ~/.cache/flexlink)
+CFLAGS = ("-O3", "-shared", "-fPIC")
+COMPILE_TIMEOUT = 600  # s; a hung compiler must not hang the program
+_TMP = ".tmp-"  # prefix of the temporaries in the cache folder
+_STALE_AFTER = 3600  # s; a live temporary is younger than COMPILE_TIMEOUT
+_SEAL = b"\nflexlink-fastcall-sha256\n"  # followed by the SHA-256 of everything before it
+_DIGEST = hashlib.sha256().digest_size
+
+_printed = set()  # kinds of message ("warning", "compiling") already printed by this process
+_versions = {}  # compiler path -> first line of its --version, asked once per process
+
+
+def mat(v, rows, cols):
+    """Read the flat CasADi vector ``v`` as a row-major ``(rows, cols)`` matrix."""
+    return ca.reshape(v, cols, rows).T
+
+
+def flat(M):
+    """Flatten the CasADi matrix ``M`` in row-major order (inverse of ``mat``)."""
+    return ca.vec(M.T)
+
+
+class Buffered:
+    """A CasADi ``Function`` bound to preallocated numpy buffers.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        Any function with dense inputs and outputs.
+
+    Calling the object with one array-like per input (in the order and with
+    the number of elements of the function's inputs) returns a list with a
+    fresh copy of every output, each as a flat float array. A caller on a hot
+    path may instead write into ``input(name)``, call ``evaluate()`` and read
+    ``output(name)``, without copies.
+    """
+
+    def __init__(self, fn):
+        for i in range(fn.n_out()):
+            if not fn.sparsity_out(i).is_dense():
+                raise ValueError(f"output {fn.name_out(i)} of {fn.name()} must be dense")
+        self.fn = fn
+        self._buffer, self._evaluate = fn.buffer()
+        self.inputs = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.outputs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        for i, arr in enumerate(self.inputs):
+            self._buffer.set_arg(i, memoryview(arr))
+        for i, arr in enumerate(self.outputs):
+            self._buffer.set_res(i, memoryview(arr))
+
+    def input(self, name):
+        """The bound buffer of the input ``name`` (write into it)."""
+        return self.inputs[self.fn.index_in(name)]
+
+    def output(self, name):
+        """The bound buffer of the output ``name`` (overwritten by each evaluation)."""
+        return self.outputs[self.fn.index_out(name)]
+
+    def evaluate(self):
+        """Run the function on the bound buffers; returns CasADi's return code (0 = success)."""
+        self._evaluate()
+        return self._buffer.ret()
+
+    def stats(self):
+        """The statistics of the last evaluation (a solver's ``success``, ``return_status``, ...)."""
+        return self._buffer.stats()
+
+    def __call__(self, *args):
+        if len(args) != len(self.inputs):
+            raise ValueError(f"{self.fn.name()} takes {len(self.inputs)} inputs, got {len(args)}")
+        for buf, a in zip(self.inputs, args):
+            buf[:] = np.ravel(a)
+        status = self.evaluate()
+        if status != 0:
+            raise RuntimeError(f"CasADi function {self.fn.name()} failed with return code {status}")
+        return [out.copy() for out in self.outputs]
+
+
+class _Fallback(Exception):
+    """Why a kernel runs in the virtual machine (one line, printed once per process)."""
+
+
+def _reset_for_tests():
+    """Forget what this process has printed and asked, as if it had just started."""
+    _printed.clear()
+    _versions.clear()
+
+
+def _print_once(kind, line):
+    if kind not in _printed:
+        _printed.add(kind)
+        print(f"fastcall: {line}", file=sys.stderr)
+
+
+def _summary(text, limit=160):
+    """The most telling line of a (compiler's) message, shortened: warnings stay one line."""
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    line = next((line for line in lines if "error" in line.lower()), lines[0] if lines else "")
+    return line if len(line) <= limit else line[: limit - 3] + "..."
+
+
+def cache_folder():
+    """The folder of compiled kernels (see the module docstring); not created here."""
+    if os.environ.get(CACHE_ENV):
+        return pathlib.Path(os.environ[CACHE_ENV]).expanduser()
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    # The XDG specification says to ignore relative paths.
+    base = pathlib.Path(xdg) if os.path.isabs(xdg) else pathlib.Path.home() / ".cache"
+    return base / "flexlink"
+
+
+def _existing_cache_folder():
+    try:
+        folder = cache_folder()
+    except RuntimeError as err:  # no home directory to put ~/.cache in
+        raise _Fallback(f"no cache folder ({err}); set {CACHE_ENV}") from None
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise _Fallback(f"cannot create the cache folder {folder} ({err.strerror or err})") from None
+    return folder
+
+
+def _compiler():
+    """The compiler command as a list, its program resolved to a path."""
+    chosen = os.environ.get("CC", "")
+    try:
+        words = shlex.split(chosen) or ["cc"]
+    except ValueError:
+        raise _Fallback(f"cannot parse CC={chosen!r}") from None
+    path = shutil.which(words[0])
+    if path is None and not chosen:
+        path = shutil.which("gcc")
+    if path is None:
+        raise _Fallback(f"no C compiler found ({words[0]})")
+    return [path, *words[1:]]
+
+
+def _version_line(path):
+    """The first line of ``path --version``, "" when it has none (``/bin/false``)."""
+    if path not in _versions:
+        try:
+            done = subprocess.run([path, "--version"], capture_output=True, text=True,
+                                  errors="replace", timeout=30)
+            lines = done.stdout.splitlines() if done.returncode == 0 else []
+        except (OSError, subprocess.SubprocessError):
+            lines = []
+        _versions[path] = lines[0].strip() if lines else ""
+    return _versions[path]
+
+
+def _cache_key(code, compiler):
+    # realpath: switching /usr/bin/cc to another compiler must change the key.
+    identity = [os.path.realpath(compiler[0]), *compiler[1:], _version_line(compiler[0])]
+    parts = [code, *identity, *CFLAGS, ca.__version__]
+    return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:20]
+
+
+def _c_source(fn):
+    try:
+        gen = ca.CodeGenerator(fn.name(), {"with_header": False})
+        gen.add(fn)
+        return gen.dump()
+    except RuntimeError as err:
+        raise _Fallback(f"CasADi cannot generate C code for {fn.name()} ({_summary(str(err))})") from None
+
+
+def _seal(path):
+    with open(path, "r+b") as f:
+        digest = hashlib.sha256(f.read()).digest()
+        f.write(_SEAL + digest)
+
+
+def _is_sealed(path):
+    """Whether ``path`` is a complete library as written by ``_build`` (False if absent)."""
+    try:
+        data = pathlib.Path(path).read_bytes()
+    except OSError:
+        return False
+    split = len(data) - len(_SEAL) - _DIGEST
+    return split >= 0 and data[split:] == _SEAL + hashlib.sha256(data[:split]).digest()
+
+
+def _evaluates(ext, fn):
+    """Whether the loaded ``ext`` has the signature of ``fn`` and runs (on zeros)."""
+    if (ext.n_in(), ext.n_out()) != (fn.n_in(), fn.n_out()):
+        return False
+    if any(ext.sparsity_in(i) != fn.sparsity_in(i) for i in range(fn.n_in())):
+        return False
+    if any(ext.sparsity_out(i) != fn.sparsity_out(i) for i in range(fn.n_out())):
+        return False
+    try:
+        ext.call([ca.DM(ext.sparsity_in(i), 0) for i in range(ext.n_in())])
+    except RuntimeError:
+        return False
+    return True
+
+
+def _load(fn, library):
+    """The external of ``fn`` in ``library``, or None if it is absent or broken."""
+    # Checked first: a truncated library can kill the process (SIGBUS) in dlopen.
+    if not _is_sealed(library):
+        return None
+    try:
+        ext = ca.external(fn.name(), str(library))
+    except RuntimeError:
+        return None
+    return ext if _evaluates(ext, fn) else None
+
+
+def _remove(path):
+    # Cleaning up must never turn a fallback into a traceback.
+    with contextlib.suppress(OSError):
+        path.unlink()
+
+
+def _remove_stale_temporaries(folder):
+    """Remove the temporaries of processes killed while compiling."""
+    cutoff = time.time() - _STALE_AFTER
+    for tmp in folder.glob(f"{_TMP}*"):
+        with contextlib.suppress(OSError):  # removed meanwhile by another process
+            if tmp.stat().st_mtime < cutoff:
+                _remove(tmp)
+
+
+def _run_compiler(compiler, source, output, name):
+    command = [*compiler, *CFLAGS, "-o", str(output), str(source)]
+    try:
+        done = subprocess.run(command, capture_output=True, text=True, errors="replace",
+                              timeout=COMPILE_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        raise _Fallback(f"compiling {name} took more than {COMPILE_TIMEOUT} s") from None
+    except OSError as err:
+        raise _Fallback(f"cannot run {compiler[0]} ({err.strerror or err})") from None
+    if done.returncode != 0:
+        detail = _summary(done.stderr) or f"exit status {done.returncode}"
+        raise _Fallback(f"compiling {name} with {compiler[0]} failed ({detail})")
+    if not output.is_file() or output.stat().st_size == 0:
+        raise _Fallback(f"compiling {name} with {compiler[0]} wrote no library")
+
+
+def _build(compiler, code, library, name):
+    """Compile ``code`` into ``library``, which only ever holds a complete library."""
+    folder = library.parent
+    _remove_stale_temporaries(folder)
+    try:
+        fd, source = tempfile.mkstemp(prefix=f"{_TMP}{library.stem}-", suffix=".c", dir=folder)
+    except OSError as err:
+        raise _Fallback(f"cannot write into the cache folder {folder} ({err.strerror or err})") from None
+    source = pathlib.Path(source)
+    # Named after the unique source, so concurrent builds never share an output.
+    output = source.with_suffix(".so")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(code)
+        _run_compiler(compiler, source, output, name)
+        _seal(output)
+        os.replace(output, library)
+    except OSError as err:
+        raise _Fallback(f"cannot write {library.name} into {folder} ({err.strerror or err})") from None
+    finally:
+        # The output first: while the source exists, no other build can take its name.
+        _remove(output)
+        _remove(source)
+
+
+def _compiled(fn):
+    compiler = _compiler()
+    folder = _existing_cache_folder()
+    code = _c_source(fn)
+    library = folder / f"{fn.name()}_{_cache_key(code, compiler)}.so"
+    ext = _load(fn, library)
+    if ext is not None:
+        return ext
+    # Absent, or broken: rebuilt once, which also replaces a corrupt file.
+    _build(compiler, code, library, fn.name())
+    ext = _load(fn, library)
+    if ext is None:
+        _remove(library)
+        raise _Fallback(f"the compiled {fn.name()} in {folder} does not load or run")
+    # After the build, not before: a failed compile prints only its warning.
+    _print_once("compiling", f"compiling kernels to C into {folder} "
+                f"(once per kernel; {JIT_ENV}=0 turns this off)")
+    return ext
+
+
+def jit_enabled():
+    """Whether kernels are compiled (``FLEXLINK_JIT`` is not ``0``), read now."""
+    return os.environ.get(JIT_ENV, "1") != "0"
+
+
+def compiled(fn):
+    """``fn`` compiled to C and loaded as a CasADi ``external``, cached on disk.
+
+    Falls back to ``fn`` itself, with one warning line per process, when
+    ``FLEXLINK_JIT=0`` (no warning then), when no C compiler is found, when
+    compiling fails or when the cache folder cannot be written. The cache is
+    described in the module docstring.
+    """
+    if not jit_enabled():
+        return fn
+    try:
+        return _compiled(fn)
+    except _Fallback as reason:
+        _print_once("warning", f"{reason}; using CasADi's virtual machine")
+        return fn
+
+
+# --------------------------------------------------------------------------
+# Sweeps of any length with one compiled kernel per function.
+# --------------------------------------------------------------------------
+
+CHUNKS = (64, 256, 1024)  # steps per call of a compiled sweep kernel; a sweep uses the smallest that fits
+
+
+@functools.lru_cache(maxsize=None)
+def _chunk_kernel(fn, length, accumulate):
+    """``fn`` mapped (or ``mapaccum``-ed) over ``length`` steps, compiled; and whether it is compiled."""
+    swept = fn.mapaccum(length) if accumulate else fn.map(length)
+    kernel = compiled(swept)
+    return kernel, kernel is not swept
+
+
+class _Bound(Buffered):
+    """A kernel of ``length`` stages with its own padded scratch buffers; its arguments can be rebound to
+    other memory for one evaluation (zero-copy, through ``buffer``) and back. ``evaluate`` raises on failure."""
+
+    def __init__(self, kernel, length):
+        super().__init__(kernel)
+        self.length = length
+        self.buffer = self._buffer
+
+    def evaluate(self):
+        status = super().evaluate()
+        if status != 0:
+            raise RuntimeError(f"CasADi function {self.fn.name()} failed with return code {status}")
+        return status
+
+
+class Sweep:
+    """A CasADi stage function applied along a sequence of any length.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        One stage. With ``accumulate``, ``fn(carry, *stage_inputs) ->
+        (carry_next, *stage_outputs)`` and the carry passes from stage to
+        stage (``mapaccum``); otherwise ``fn(*stage_inputs) -> stage_outputs``
+        (``map``).
+    accumulate : bool
+    constant : tuple of int
+        Indices (into ``fn``'s inputs) of inputs that are the same at every
+        stage; give them once with ``set_constant`` instead of with each call.
+
+    Calling the sweep with the carry (if any) and one array per non-constant
+    stage input, each with one row per stage (``(n, k)``, or ``(n,)`` when
+    ``k = 1``), returns one array ``(n, k)`` per output (for ``accumulate``
+    the first is the carry after each stage). The returned arrays are fresh.
+
+    Why chunks: a compiled ``map`` has its length built in, and compiling
+    costs about a second. A sweep instead calls a kernel of a fixed length
+    (the smallest of ``CHUNKS`` that holds ``n``, else the largest) as often
+    as needed, passing the carry from call to call and padding the last call
+    (the padded stages' outputs are dropped), so each function is compiled
+    once for all lengths. Without a compiler the virtual machine sweeps
+    exactly ``n`` stages in one call. The buffers belong to this object.
+    """
+
+    def __init__(self, fn, accumulate=False, constant=()):
+        self.fn, self.accumulate = fn, accumulate
+        self.constant = tuple(constant)
+        first = 1 if accumulate else 0
+        if any(i < first or i >= fn.n_in() for i in self.constant):
+            raise ValueError(f"constant inputs of {fn.name()} must be stage inputs, got {self.constant}")
+        self._mapped = [i for i in range(first, fn.n_in()) if i not in self.constant]
+        self._widths_in = [fn.nnz_in(i) for i in self._mapped]
+        self._n_out = fn.n_out()
+        self._widths_out = [fn.nnz_out(j) for j in range(self._n_out)]
+        self._values = {}
+        self._kernels = {}  # (length, compiled) -> Buffered
+        self._lengths = {}  # (n, jit) -> (kernel length, compiled), asked of CasADi once: a sweep may run
+        # once per time step
+        # one row of a map without constants: the stage function itself (3 us instead of 9 us a call)
+        self._single = None if accumulate or self.constant else Buffered(fn)
+
+    def set_constant(self, index, value):
+        """Set the constant stage input ``index`` (written into every stage of the buffers)."""
+        if index not in self.constant:
+            raise ValueError(f"input {index} of {self.fn.name()} is not a constant input")
+        value = np.asarray(value, dtype=float).ravel()
+        if value.size != self.fn.nnz_in(index):
+            raise ValueError(f"input {index} of {self.fn.name()} takes {self.fn.nnz_in(index)} numbers, "
+                             f"got {value.size}")
+        self._values[index] = value
+        for (length, _), kernel in self._kernels.items():
+            kernel.inputs[index].reshape(length, -1)[:] = value
+
+    def _length(self, n):
+        """``(kernel length, compiled)`` of a sweep of ``n`` stages."""
+        key = (n, jit_enabled())
+        if key not in self._lengths:
+            fits = [c for c in CHUNKS if c >= n]
+            length = fits[0] if fits else CHUNKS[-1]
+            is_compiled = key[1] and _chunk_kernel(self.fn, length, self.accumulate)[1]
+            # the virtual machine has no compile cost, so no padding either: exactly n stages
+            self._lengths[key] = (length, True) if is_compiled else (n, False)
+        return self._lengths[key]
+
+    def _kernel(self, length, is_compiled):
+        if (length, is_compiled) not in self._kernels:
+            if is_compiled:
+                kernel = _chunk_kernel(self.fn, length, self.accumulate)[0]
+            else:  # the virtual machine, exactly n stages
+                kernel = self.fn.mapaccum(length) if self.accumulate else self.fn.map(length)
+            bound = _Bound(kernel, length)
+            for index, value in self._values.items():
+                bound.inputs[index].reshape(length, -1)[:] = value
+            self._kernels[length, is_compiled] = bound
+        return self._kernels[length, is_compiled]
+
+    def prepare(self, n):
+        """Build (compile, or load) and bind the kernel that sweeps of ``n`` stages use, now."""
+        self._kernel(*self._length(n))
+        return self
+
+    def __call__(self, *args, carries=True, out=None):
+        """Sweep ``n`` stages; returns one ``(n, k)`` array per output.
+
+        With ``carries=False`` the first output is only the final carry ``(k,)``. ``out`` gives arrays to
+        write the (stage) outputs into, ``(>= n, k)`` each, instead of new ones. Full chunks of C-contiguous
+        float arrays are read and written in place (no copy); the rest goes through the kernel's buffers.
+        """
+        if self._single is not None and out is None and len(args) == len(self._mapped) and len(args[0]) == 1:
+            return [o[None, :] for o in self._single(*args)]  # one row of a plain map: the stage function
+        carry, stage = (args[0], args[1:]) if self.accumulate else (None, args)
+        if len(stage) != len(self._mapped):
+            raise ValueError(f"{self.fn.name()} sweep takes {len(self._mapped)} stage inputs, got {len(stage)}")
+        missing = [i for i in self.constant if i not in self._values]
+        if missing:
+            raise ValueError(f"constant inputs {missing} of {self.fn.name()} are not set")
+        n = len(stage[0])
+        length, is_compiled = self._length(n)
+        kernel = self._kernel(length, is_compiled)
+        widths_in = self._widths_in
+        stage = [_rows(a, n, k) for a, k in zip(stage, widths_in)]
+        keep_all = carries or not self.accumulate
+        first_out = 0 if keep_all else 1
+        n_out = self._n_out
+        if out is None:
+            out = [np.empty((n, k)) for k in self._widths_out[first_out:]]
+        results = [o[:n] for o in out]
+        carry_rows = kernel.outputs[0].reshape(length, -1)
+        if self.accumulate:
+            kernel.inputs[0][:] = np.ravel(carry)
+        buffer = kernel.buffer
+        for start in range(0, n, length):
+            m = min(length, n - start)
+            bound = []
+            for i, a, k in zip(self._mapped, stage, widths_in):
+                if m == length and a.flags.c_contiguous:
+                    buffer.set_arg(i, memoryview(a[start : start + m]).cast("B"))
+                    bound.append(("in", i))
+                else:
+                    kernel.inputs[i].reshape(length, k)[:m] = a[start : start + m]
+            direct_out = []
+            for j, o in zip(range(first_out, n_out), out):
+                if m == length and o.flags.c_contiguous and o.shape[0] >= start + m:
+                    buffer.set_res(j, memoryview(o[start : start + m]).cast("B"))
+                    direct_out.append(j)
+            try:
+                kernel.evaluate()
+            finally:  # back to the kernel's own buffers: the caller's arrays must not stay bound
+                for _, i in bound:
+                    buffer.set_arg(i, memoryview(kernel.inputs[i]))
+                for j in direct_out:
+                    buffer.set_res(j, memoryview(kernel.outputs[j]))
+            for j, o in zip(range(first_out, n_out), out):
+                if j not in direct_out:
+                    o[start : start + m] = kernel.outputs[j].reshape(length, -1)[:m]
+            if self.accumulate:
+                last = results[0][start + m - 1] if keep_all else carry_rows[m - 1]
+                kernel.inputs[0][:] = last
+        if self.accumulate and not carries:
+            return [kernel.inputs[0].copy()] + results
+        return results
+
+
+def _rows(a, n, k):
+    """``a`` as ``(n, k)`` float rows (a view when it can be one)."""
+    a = np.asarray(a, dtype=float)
+    if a.ndim == 2 and a.shape == (n, k):
+        return a
+    return a.reshape(n, k)

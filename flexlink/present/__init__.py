@@ -1,0 +1,1 @@
+"""Presentation: the figures, the animation, REPORT.md and what the scripts print."""

@@ -1,0 +1,597 @@
+"""Task 5: the closed loop drawn as a planar two-link arm (docs/model.md, "Forward kinematics").
+
+Notation: ``t (N,)`` are the sample times ``k dt``, ``x (N, 4)`` the actual
+closed-loop states, ``x_opt (N, 4)`` the optimal nominal. A frame is a sample
+index ``k``; the GIF shows every ``skip``-th sample and always the last one.
+
+The arm is drawn like a CAD sketch: links are bars with rounded ends, joints
+hubs with a pin, the base a bracket under a hatched ceiling. The optimal arm
+at the same time is a faint ghost with a dashed outline over it (so that it
+stays visible where the tracking is exact), the end-effector path so far a
+thin line. With ``torque`` a narrow bar beside the arm shows the applied
+torque (filled bar), the optimal one (marker) and the bounds (dotted lines).
+
+Rendering (``FrameRenderer``): the static part of the figure (axes, grid,
+base, legend, title) is drawn once and kept as a pixel copy; every frame
+restores that copy and draws only the moving artists over it (blitting), so
+each frame costs one partial draw. Every static artist lies below every
+moving one (checked when the renderer is built), which makes a blitted frame
+the same picture as a full redraw of the scene.
+
+Palette (``global_palette``): GIF frames hold at most 256 colours. One
+palette serves all frames: a stack of up to ``PALETTE_SAMPLES`` frames spread
+over the animation is quantized once (maximum coverage, no dithering) to at
+most 254 colours, near-white entries are snapped to pure white so that the
+background stays exactly (255, 255, 255), and every frame is mapped onto it
+(``to_palette``) without dithering; against a full redraw the default
+GIF's frames differ by 0.3 on average and at most ~15 (of 255). One index
+stays free: Pillow's ``optimize`` uses it as the transparent colour of the
+pixels that did not change since the previous frame, which keeps the file
+small. The sample
+frames are kept and reused, so no frame is drawn twice. Pillow writes the GIF
+directly (one global colour table, the changed rectangle of every frame).
+
+GIF timing: a frame delay is a whole number of centiseconds (``frame_delay_cs``);
+the GIF stores ``10 * delay_cs`` ms per frame exactly (Pillow divides the ms by
+10). By default a frame is ``skip dt`` long and ``default_skip`` picks ``skip``
+so that this is a whole number of centiseconds: the GIF plays in real time.
+Pillow merges two identical consecutive frames into one with the summed
+delay; the time label (two decimals) makes frames at least 0.01 s apart
+differ.
+
+Bad arguments raise ``errors.InputError`` (a ``ValueError``) naming the argument.
+
+Files: the GIF and the stills (``savefig`` in any of ``STILL_FORMATS``) are
+written atomically (``base.files.atomic_write``). ``animate`` logs one line
+before rendering and shows a progress bar only on a terminal.
+"""
+
+import math
+import pathlib
+import time
+from typing import NamedTuple
+
+import numpy as np
+
+import dynamics
+from flexlink.base.errors import InputError
+from flexlink.base.files import atomic_write
+from flexlink.present import console, style
+
+MAX_FRAMES = 350  # keeps the GIF small and the rendering short
+MIN_DELAY_CS = 2  # browsers play shorter GIF delays (0 or 1 cs) as 10 cs
+MAX_FPS = 100  # one frame per centisecond, the finest GIF delay
+GIF_NAME = "task5_animation.gif"
+FONTSIZE = 10  # [pt] of the legend and the time label: 11 px at 80 dpi
+PALETTE_SAMPLES = 16  # frames stacked to choose the GIF's palette
+PALETTE_COLORS = 254  # quantized colours; with white at most 255, leaving one index for transparency
+WHITE_SNAP = 252  # palette entries with every channel >= this become pure white
+STILL_FORMATS = style.FIGURE_FORMATS
+
+
+class Rendered(NamedTuple):
+    """What ``animate`` wrote."""
+
+    gif: pathlib.Path
+    frames: np.ndarray  # (n_frames,) sample indices shown
+    skip: int
+    frame_ms: int  # delay of every GIF frame [ms], a multiple of 10
+    render_time_s: float  # drawing the frames, choosing the palette and encoding the GIF
+    still_files: dict  # name -> tuple of paths, one per format (in the order of the formats)
+
+
+class Playback(NamedTuple):
+    """The timing stored in a GIF file."""
+
+    durations_ms: list  # one per frame
+    total_s: float
+
+
+def frame_indices(N, skip):
+    """The samples shown: ``0, skip, 2 skip, ...`` and ``N - 1`` as the last. ``(n_frames,)`` ints."""
+    k = np.arange(0, N, skip)
+    return k if k[-1] == N - 1 else np.append(k, N - 1)
+
+
+def default_skip(N, dt, max_frames=MAX_FRAMES):
+    """The smallest ``K`` whose frame time ``K dt`` is a whole number (at least ``MIN_DELAY_CS``) of
+    centiseconds with at most ``max_frames`` frames, so that the GIF can play in real time.
+
+    When ``dt`` admits no such ``K``, the smallest one whose frame time rounds to centiseconds within 1 %.
+    """
+    for rel_tol in (1e-9, 0.01):
+        for K in range(1, N + 1):
+            centis = 100 * K * dt
+            if (centis >= MIN_DELAY_CS * (1 - 1e-9) and abs(centis - round(centis)) <= rel_tol * centis
+                    and len(frame_indices(N, K)) <= max_frames):
+                return K
+    return N  # a horizon too short for a real-time GIF: the first and the last sample
+
+
+def frame_delay_cs(fps):
+    """The GIF frame delay [cs] nearest to ``1 / fps``; ``fps`` in ``(0, MAX_FPS]``."""
+    if not (isinstance(fps, (int, float, np.floating, np.integer)) and math.isfinite(fps) and 0 < fps <= MAX_FPS):
+        raise InputError(f"fps must be a number in (0, {MAX_FPS}] (GIF delays are whole 1/100 s), got {fps!r}")
+    return max(1, round(100 / fps))
+
+
+def read_playback(path):
+    """Frame durations stored in the GIF at ``path``, as Pillow reads them back."""
+    from PIL import Image, ImageSequence
+
+    with Image.open(path) as im:
+        durations = [frame.info["duration"] for frame in ImageSequence.Iterator(im)]
+    return Playback(durations, sum(durations) / 1000)
+
+
+def _rgba(color, alpha=1.0, shade=1.0):
+    import matplotlib.colors as mcolors
+
+    r, g, b, _ = mcolors.to_rgba(color)
+    return (r * shade, g * shade, b * shade, alpha)
+
+
+class Torque(NamedTuple):
+    """The torques of the bar beside the arm, one value per sample ``k``: ``(N,)`` each.
+
+    ``u_min``, ``u_max`` are floats (``None`` for no bound) or ``(N,)`` arrays.
+    """
+
+    u: np.ndarray
+    u_opt: np.ndarray
+    u_min: object
+    u_max: object
+
+    @classmethod
+    def from_arrays(cls, torque, N):
+        """``torque = (u, u_opt, u_min, u_max)``: ``u``, ``u_opt`` of shape ``(N - 1,)`` (the input held
+        over ``[t_k, t_k+1)``; the last sample repeats the last input) or ``(N,)``; the bounds floats,
+        ``None`` or ``+-inf`` for none, or arrays like ``u``."""
+        try:
+            u, u_opt, u_min, u_max = torque
+        except (TypeError, ValueError):
+            raise InputError("torque must be a tuple (u, u_opt, u_min, u_max)") from None
+
+        def samples(a, name):
+            a = np.asarray(a, dtype=float)
+            if a.shape == (N - 1,):
+                a = np.append(a, a[-1])
+            if a.shape != (N,):
+                raise InputError(f"torque {name} must have shape ({N - 1},) or ({N},), got {a.shape}")
+            return a
+
+        def bound(b, name):
+            if b is None:
+                return None
+            if np.ndim(b) == 0:
+                b = float(b)
+                if math.isnan(b):
+                    raise InputError(f"torque {name} must be a number, None or an array, got {b!r}")
+                return None if math.isinf(b) else b
+            b = samples(b, name)
+            if not np.all(np.isfinite(b)):
+                raise InputError(f"torque {name} must be finite where it is an array")
+            return float(b[0]) if np.all(b == b[0]) else b
+
+        u, u_opt = samples(u, "u"), samples(u_opt, "u_opt")
+        for name, a in (("u", u), ("u_opt", u_opt)):
+            if not np.all(np.isfinite(a)):
+                raise InputError(f"torque {name} must be finite")
+        return cls(u, u_opt, bound(u_min, "u_min"), bound(u_max, "u_max"))
+
+    def span(self):
+        """``(low, high)`` of every value shown, and 0."""
+        values = [self.u, self.u_opt, [0.0]] + [np.atleast_1d(b) for b in (self.u_min, self.u_max) if b is not None]
+        return min(float(np.min(v)) for v in values), max(float(np.max(v)) for v in values)
+
+
+class ArmScene:
+    """The figure of the animation and its moving artists; ``draw(k)`` shows sample ``k``.
+
+    ``t (N,)``, ``x (N, 4)``, ``x_opt (N, 4)``; ``params`` gives ``l1``, ``l2``;
+    ``torque`` (optional) a ``Torque`` or ``(u, u_opt, u_min, u_max)``, shown
+    as a bar beside the arm. ``draw(k)`` then ``fig.canvas.draw()`` is a
+    plain full redraw; ``FrameRenderer`` draws the same pictures faster.
+    """
+
+    def __init__(self, t, x, x_opt, params, title, figsize, actual_label="actual", torque=None):
+        import matplotlib.pyplot as plt
+        from matplotlib.lines import Line2D
+        from matplotlib.patches import Patch
+
+        self.t = t
+        if torque is not None and not isinstance(torque, Torque):
+            torque = Torque.from_arrays(torque, len(t))
+        self.torque = torque
+        p1, p2 = dynamics.forward_kinematics(x, params)
+        q1, q2 = dynamics.forward_kinematics(x_opt, params)
+        zero = np.zeros_like(p1)
+        # (N, 3, 2): base, elbow, tip of each arm
+        self.actual = np.stack([zero, p1, p2], axis=1)
+        self.optimal = np.stack([zero, q1, q2], axis=1)
+        reach = params.l1 + params.l2
+        width = 0.07 * reach  # of a link bar [m]
+        red, blue = style.STYLE["actual"]["color"], style.STYLE["optimal"]["color"]
+
+        if torque is None:
+            self.fig, ax = plt.subplots(figsize=figsize)
+            self.torque_ax = None
+        else:
+            self.fig, (ax, self.torque_ax) = plt.subplots(1, 2, figsize=figsize,
+                                                          gridspec_kw=dict(width_ratios=(1, 0.06)))
+        self.ax = ax
+        lim = 1.15 * reach
+        ax.set_xlim(-lim, lim)
+        ax.set_ylim(-lim, lim)
+        ax.set_aspect("equal")
+        # fixed positions of the title and axis labels: matplotlib would otherwise place them again on every
+        # full redraw from the tick label boxes
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.xaxis.set_label_coords(0.5, -0.08)
+        ax.yaxis.set_label_coords(-0.1, 0.5)
+        ax.set_title(title, fontsize=10, y=1.01)
+        ax.grid(alpha=0.25)
+        self._base(ax, width)
+
+        # zorders: the static artists (grid 1.5, spines 2.5, base 4, legend 4.5) lie below every moving one
+        # (trace 4.8 and up), so that blitting the moving artists over the static picture is exact
+        ghost = dict(face=_rgba(blue, 0.18), edge=_rgba(blue, 0.85), zorder=5.5, linestyle=(0, (3, 2)))
+        solid = dict(face=_rgba(red, 0.9), edge=_rgba(red, 1.0, shade=0.55), zorder=5)
+        self.ghost_links = [self._link(ax, length, width, **ghost) for length in (params.l1, params.l2)]
+        self.ghost_hubs = [self._hub(ax, 0.55 * width, **ghost) for _ in range(2)]
+        (self.trace,) = ax.plot([], [], color=red, linewidth=1.0, alpha=0.75, zorder=4.8)
+        self.links = [self._link(ax, length, width, **solid) for length in (params.l1, params.l2)]
+        hub_face, hub_edge = (0.93, 0.93, 0.93, 1.0), (0.2, 0.2, 0.2, 1.0)
+        self.hubs = [self._hub(ax, 0.55 * width, hub_face, hub_edge, 6) for _ in range(2)]
+        self.pins = [self._hub(ax, 0.17 * width, hub_edge, hub_edge, 7) for _ in range(2)]
+        self.tip = self._hub(ax, 0.3 * width, solid["edge"], solid["edge"], 7)
+        self.label = ax.text(0.03, 0.97, "", transform=ax.transAxes, va="top", family="monospace",
+                             fontsize=FONTSIZE, zorder=8,
+                             bbox=dict(facecolor="white", edgecolor="0.7", alpha=0.85, boxstyle="round"))
+        handles = [Patch(facecolor=solid["face"], edgecolor=solid["edge"], label=actual_label),
+                   Patch(facecolor=ghost["face"], edgecolor=ghost["edge"], linestyle=ghost["linestyle"],
+                         label="optimal (ghost)"),
+                   Line2D([], [], color=red, linewidth=1.0, alpha=0.75, label="end-effector trace")]
+        self.torque_artists = []
+        if torque is not None:
+            handles += self._torque_bar(self.torque_ax, torque, solid, blue)
+        legend = ax.legend(handles=handles, loc="upper right", fontsize=FONTSIZE, framealpha=0.85,
+                           handlelength=1.6, borderpad=0.35, labelspacing=0.3)
+        legend.set_zorder(4.5)
+        self.fig.tight_layout()
+        if self.torque_ax is not None:
+            # the bar as tall as the square axes of the arm, close beside it
+            ax.apply_aspect()
+            arm, bar = ax.get_position(), self.torque_ax.get_position()
+            self.torque_ax.set_position([arm.x1 + 0.03, arm.y0, bar.width, arm.height])
+
+    def _torque_bar(self, tax, torque, solid, blue):
+        """The axes beside the arm: a bar from 0 to ``u``, a marker at ``u_opt``, the bounds; legend handles."""
+        from matplotlib.lines import Line2D
+        from matplotlib.patches import Rectangle
+        from matplotlib.ticker import MaxNLocator
+
+        low, high = torque.span()
+        pad = 0.08 * max(high - low, 1e-6)
+        tax.set_xlim(0, 1)
+        tax.set_ylim(low - pad, high + pad)
+        tax.set_xticks([])
+        tax.yaxis.tick_right()
+        tax.yaxis.set_label_position("right")
+        tax.set_ylabel(style.TORQUE_LABEL, fontsize=FONTSIZE)
+        tax.tick_params(axis="y", labelsize=FONTSIZE - 1)
+        tax.yaxis.set_major_locator(MaxNLocator(nbins=6))
+        tax.grid(axis="y", alpha=0.25)
+        tax.axhline(0.0, color="0.35", linewidth=0.8, zorder=1.8)
+        # static: grid 1.5, zero line 1.8, constant bounds 2, empty title 3; moving: varying bounds 3.1, bar 3.2,
+        # optimal marker 4 (the bar hides a constant bound only where it covers it, the line is wider than the bar)
+        bound_style = dict(style.STYLE["bound"], zorder=2)
+        self.torque_bounds = []  # (line, values (N,)) of time-varying bounds, moving artists
+        for b in (torque.u_min, torque.u_max):
+            if b is None:
+                continue
+            if np.ndim(b) == 0:
+                tax.axhline(b, **bound_style)
+            else:
+                (line,) = tax.plot([0, 1], [b[0], b[0]], **dict(bound_style, zorder=3.1))
+                self.torque_bounds.append((line, b))
+        self.torque_fill = tax.add_patch(Rectangle((0.22, 0.0), 0.56, 0.0, facecolor=solid["face"],
+                                                   edgecolor=solid["edge"], linewidth=1.0, zorder=3.2))
+        (self.torque_marker,) = tax.plot([0.05, 0.95], [0.0, 0.0], color=blue, linewidth=2.2,
+                                         solid_capstyle="butt", zorder=4)
+        self.torque_artists = [line for line, _ in self.torque_bounds] + [self.torque_fill, self.torque_marker]
+        handles = [Line2D([], [], color=blue, linewidth=2.2, label="optimal torque")]
+        if torque.u_min is not None or torque.u_max is not None:
+            handles.append(Line2D([], [], **dict(style.STYLE["bound"], label="torque bounds")))
+        return handles
+
+    @staticmethod
+    def _base(ax, width):
+        """A bracket from the pivot up to a hatched ceiling plate (the arm hangs at theta = 0)."""
+        from matplotlib.patches import Polygon, Rectangle
+
+        h, b = 2.2 * width, 1.1 * width
+        ax.add_patch(Polygon([(0, 0), (-b, h), (b, h)], closed=True, facecolor="0.75", edgecolor="0.25",
+                             linewidth=1.0, zorder=4))
+        ax.add_patch(Rectangle((-2 * b, h), 4 * b, 0.45 * h, facecolor="0.9", edgecolor="0.25", hatch="////",
+                               linewidth=1.0, zorder=4))
+
+    @staticmethod
+    def _link(ax, length, width, face, edge, zorder, linestyle="solid"):
+        """A bar from (0, 0) to (length, 0) with semicircular ends; placed by its transform's ``Affine2D``."""
+        from matplotlib.patches import FancyBboxPatch
+        from matplotlib.transforms import Affine2D
+
+        place = Affine2D()
+        bar = FancyBboxPatch((0, 0), length, 0, boxstyle=f"round,pad={width / 2}", facecolor=face, edgecolor=edge,
+                             linewidth=1.2, linestyle=linestyle, zorder=zorder, transform=place + ax.transData)
+        ax.add_patch(bar)
+        return bar, place
+
+    @staticmethod
+    def _hub(ax, radius, face, edge, zorder, linestyle="solid"):
+        from matplotlib.patches import Circle
+
+        return ax.add_patch(Circle((0, 0), radius, facecolor=face, edgecolor=edge, linewidth=1.0, linestyle=linestyle,
+                                   zorder=zorder))
+
+    @staticmethod
+    def _pose(links, points):
+        """Place the bars between consecutive rows of ``points (3, 2)``."""
+        for (bar, place), a, b in zip(links, points[:-1], points[1:]):
+            place.clear().rotate(math.atan2(b[1] - a[1], b[0] - a[0])).translate(*a)
+            bar.stale = True
+
+    @staticmethod
+    def _place(circles, points):
+        """Centre the circles on the first rows of ``points (3, 2)``."""
+        for circle, p in zip(circles, points):
+            circle.set_center(p)
+
+    def artists(self):
+        """The moving artists (those ``draw`` changes)."""
+        return [bar for bar, _ in self.ghost_links + self.links] + self.ghost_hubs + self.hubs + self.pins + [
+            self.trace, self.tip, self.label] + self.torque_artists
+
+    def draw(self, k):
+        """Show sample ``k``; returns the artists that changed (for blitting)."""
+        self._pose(self.ghost_links, self.optimal[k])
+        self._pose(self.links, self.actual[k])
+        self._place(self.ghost_hubs, self.optimal[k])
+        self._place(self.hubs, self.actual[k])
+        self._place(self.pins, self.actual[k])
+        self.tip.set_center(self.actual[k, 2])
+        self.trace.set_data(self.actual[: k + 1, 2, 0], self.actual[: k + 1, 2, 1])
+        self.label.set_text(f"t = {self.t[k]:5.2f} s")
+        if self.torque is not None:
+            self.torque_fill.set_height(self.torque.u[k])
+            self.torque_marker.set_ydata([self.torque.u_opt[k]] * 2)
+            for line, values in self.torque_bounds:
+                line.set_ydata([values[k]] * 2)
+        return self.artists()
+
+
+class FrameRenderer:
+    """Frames of ``scene`` at ``dpi`` by blitting: ``frame(k)`` is a Pillow RGB image of sample ``k``.
+
+    Draws the static picture once (the moving artists hidden) and keeps its
+    pixels; ``frame(k)`` restores them and draws only the moving artists, in
+    the order a full redraw would (by axes, then zorder, then insertion).
+    """
+
+    def __init__(self, scene, dpi):
+        fig = scene.fig
+        self.scene, self.canvas = scene, fig.canvas
+        fig.set_dpi(dpi)
+        moving = scene.artists()
+        axes = list(fig.axes)
+        order = {id(a): (axes.index(a.axes), a.get_zorder(), a.axes.get_children().index(a)) for a in moving}
+        self.moving = sorted(moving, key=lambda a: order[id(a)])
+        for ax in {a.axes for a in moving}:
+            top = max((c.get_zorder() for c in ax.get_children() if c.get_visible() and id(c) not in order),
+                      default=-math.inf)
+            bottom = min(a.get_zorder() for a in moving if a.axes is ax)
+            if top >= bottom:
+                raise RuntimeError(f"a static artist (zorder {top}) lies above a moving one (zorder {bottom}): "
+                                   "blitting would draw them in the wrong order")
+        for a in self.moving:
+            a.set_visible(False)
+        try:
+            self.canvas.draw()
+        finally:
+            for a in self.moving:
+                a.set_visible(True)
+        self.background = self.canvas.copy_from_bbox(fig.bbox)
+        self.size = self.canvas.get_width_height()
+
+    def frame(self, k):
+        from PIL import Image
+
+        self.scene.draw(k)
+        self.canvas.restore_region(self.background)
+        for a in self.moving:
+            a.axes.draw_artist(a)
+        rgba = Image.frombuffer("RGBA", self.size, self.canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
+        return rgba.convert("RGB")  # a copy: the canvas buffer is drawn over by the next frame
+
+
+def global_palette(images, colors=PALETTE_COLORS):
+    """One palette image (mode ``"P"``) for all GIF frames, chosen from the RGB ``images``.
+
+    The images are stacked and quantized to at most ``colors`` colours
+    (maximum coverage, no dithering); entries with every channel at least
+    ``WHITE_SNAP`` become pure white, so that the white background is mapped
+    exactly onto (255, 255, 255) (Pillow looks colours up at 6 bits per
+    channel: with (253, 253, 253) in the palette, white would map onto it);
+    duplicates are dropped, and white is always present.
+    """
+    from PIL import Image
+
+    mosaic = Image.fromarray(np.concatenate([np.asarray(im.convert("RGB")) for im in images]))
+    quantized = mosaic.quantize(colors=colors, method=Image.Quantize.MAXCOVERAGE, dither=Image.Dither.NONE)
+    used = np.unique(np.asarray(quantized))
+    entries = np.asarray(quantized.getpalette("RGB"), dtype=np.uint8).reshape(-1, 3)[used]
+    entries[np.all(entries >= WHITE_SNAP, axis=1)] = 255
+    unique = list(dict.fromkeys(map(tuple, entries.tolist())))
+    if (255, 255, 255) not in unique:
+        unique.append((255, 255, 255))
+    palette = Image.new("P", (1, 1))
+    palette.putpalette([c for rgb in unique for c in rgb], "RGB")
+    return palette
+
+
+def to_palette(image, palette):
+    """The RGB ``image`` mapped onto ``palette`` (nearest colours, no dithering): a ``"P"`` image."""
+    from PIL import Image
+
+    return image.quantize(palette=palette, dither=Image.Dither.NONE)
+
+
+def write_gif(path, frames, durations_ms, palette):
+    """Write the ``"P"`` ``frames`` (an iterable, consumed once) sharing ``palette`` to ``path`` atomically.
+
+    ``durations_ms`` holds one delay per frame, multiples of 10 ms. The GIF
+    has one global colour table and no local ones; Pillow writes the changed
+    rectangle of every frame, with the unchanged pixels in it transparent
+    (``optimize``; for the default GIF 0.39 MB instead of 1.04 MB, for 0.04 s
+    more).
+    """
+    frames = iter(frames)
+    first = next(frames)
+    table = palette.getpalette("RGB")
+
+    def write(fh):
+        first.save(fh, format="GIF", save_all=True, append_images=frames, duration=list(durations_ms), loop=0,
+                   optimize=True, palette=bytes(table), interlace=False)
+
+    return atomic_write(path, write)
+
+
+def _check(t, x, x_opt, dt):
+    t, x, x_opt = (np.asarray(a, dtype=float) for a in (t, x, x_opt))
+    N = t.shape[0] if t.ndim == 1 else -1
+    if N < 2:
+        raise InputError(f"t must have shape (N,) with N >= 2, got {t.shape}")
+    for name, a in (("x", x), ("x_opt", x_opt)):
+        if a.shape != (N, 4):
+            raise InputError(f"{name} must have shape ({N}, 4) like t, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise InputError(f"{name} must be finite")
+    if not (math.isfinite(dt) and dt > 0):
+        raise InputError(f"dt must be a positive number of seconds, got {dt!r}")
+    return t, x, x_opt
+
+
+def _check_formats(formats):
+    formats = (formats,) if isinstance(formats, str) else tuple(formats)
+    bad = [f for f in formats if f not in STILL_FORMATS]
+    if not formats or bad:
+        raise InputError(f"formats must be one or more of {', '.join(STILL_FORMATS)}, got {formats!r}")
+    return tuple(dict.fromkeys(formats))
+
+
+def _check_size(size):
+    try:
+        w, h = (float(v) for v in size)
+    except (TypeError, ValueError):
+        raise InputError(f"size must be (width, height) in inches, got {size!r}") from None
+    if not (math.isfinite(w) and math.isfinite(h) and w > 0 and h > 0):
+        raise InputError(f"size must be positive finite inches, got {size!r}")
+    return w, h
+
+
+def _check_dpi(dpi, name):
+    if isinstance(dpi, bool) or not isinstance(dpi, (int, float, np.integer, np.floating)) or not (
+            math.isfinite(dpi) and dpi > 0):
+        raise InputError(f"{name} must be a positive number, got {dpi!r}")
+    return dpi
+
+
+def _sample_positions(n, count=PALETTE_SAMPLES):
+    """Up to ``count`` frame positions spread evenly over ``n`` frames, the first and the last among them."""
+    return sorted(set(np.linspace(0, n - 1, min(count, n)).round().astype(int).tolist()))
+
+
+def check_skip(skip, dt, fps=None):
+    """Raise ``InputError`` when ``skip`` is no integer >= 1, or its frames would be shorter than a GIF
+    can show (0.01 s) while the frame rate is real time (``fps`` None)."""
+    if isinstance(skip, bool) or not isinstance(skip, (int, np.integer)) or skip < 1:
+        raise InputError(f"skip must be an integer >= 1, got {skip!r}")
+    if fps is None and 100 * skip * dt < 1 - 1e-9:
+        raise InputError(f"skip = {skip} gives frames of {skip * dt:g} s, shorter than the 0.01 s a GIF can show; "
+                         f"choose skip >= {math.ceil(0.01 / dt - 1e-9)} or an fps")
+
+
+def animate(t, x, x_opt, params, dt, title, folder, *, dpi, size, stills=None, skip=None, fps=None,
+            torque=None, formats=("png",), still_dpi=None, actual_label="actual", log=print):
+    """Write ``folder/task5_animation.gif`` and the ``stills``.
+
+    ``t (N,)``, ``x (N, 4)`` actual, ``x_opt (N, 4)`` optimal, ``params`` a
+    ``dynamics.Params``. ``stills`` maps a file name to a time [s] (the
+    nearest sample is drawn); each still is written as ``name.<format>`` for
+    every one of ``formats`` (``"png"``, ``"pdf"``, ``"svg"``) at
+    ``still_dpi`` (default ``style.DPI``). ``skip`` defaults to
+    ``default_skip(N, dt)``, ``fps`` to real time, ``1 / (skip dt)``; the GIF
+    stores the nearest whole centisecond. ``size`` is the figure size [in],
+    ``dpi`` the GIF's resolution: the GIF has ``size * dpi`` pixels.
+    ``torque = (u, u_opt, u_min, u_max)`` adds the torque bar (see
+    ``Torque.from_arrays``). Every file is written atomically. Logs one line
+    before rendering and shows a progress bar on a terminal.
+    """
+    import matplotlib.pyplot as plt
+
+    t, x, x_opt = _check(t, x, x_opt, dt)
+    N = t.shape[0]
+    skip = default_skip(N, dt) if skip is None else skip
+    check_skip(skip, dt, fps)
+    delay_cs = frame_delay_cs(1 / (skip * dt) if fps is None else fps)
+    size = _check_size(size)
+    dpi = _check_dpi(dpi, "dpi")
+    still_dpi = _check_dpi(style.DPI if still_dpi is None else still_dpi, "still_dpi")
+    formats = _check_formats(formats)
+    if torque is not None:
+        torque = Torque.from_arrays(torque, N)
+    still_samples = {}
+    for name, time_s in (stills or {}).items():
+        if not t[0] <= time_s <= t[-1]:
+            raise InputError(f"still {name!r} at t = {time_s!r} s is outside [{t[0]:g}, {t[-1]:g}] s")
+        still_samples[name] = int(np.argmin(np.abs(t - time_s)))
+
+    folder = pathlib.Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    scene = ArmScene(t, x, x_opt, params, title, size, actual_label, torque=torque)
+    try:
+        frames = frame_indices(N, skip)
+        still_files = {}
+        for name, k in still_samples.items():
+            scene.draw(k)
+            still_files[name] = tuple(style.write_figure(scene.fig, folder / f"{name}.{fmt}", fmt, still_dpi)
+                                      for fmt in formats)
+
+        log(f"rendering {len(frames)} frames (one in {skip} of {N} samples, {10 * delay_cs} ms each) at {dpi} dpi")
+        t_start = time.perf_counter()
+        gif = folder / GIF_NAME
+        with console.Progress("GIF frames", len(frames)) as bar:
+            renderer = FrameRenderer(scene, dpi)
+            positions = _sample_positions(len(frames))
+            samples = {}
+            for i in positions:
+                samples[i] = renderer.frame(frames[i])
+                bar.update()
+            palette = global_palette(samples.values())
+
+            def quantized():
+                for i, k in enumerate(frames):
+                    image = samples.pop(i, None)
+                    if image is None:
+                        image = renderer.frame(k)
+                        bar.update()
+                    yield to_palette(image, palette)
+
+            write_gif(gif, quantized(), [10 * delay_cs] * len(frames), palette)
+        render_time = time.perf_counter() - t_start
+        style.show()  # a no-op unless style.setup(show=True)
+    finally:
+        plt.close(scene.fig)
+    return Rendered(gif, frames, skip, 10 * delay_cs, render_time, still_files)

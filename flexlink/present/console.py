@@ -1,0 +1,97 @@
+"""What the scripts print: a progress line for long loops, and the list of files written.
+
+``Progress`` redraws one line in place (carriage return) while a loop runs and
+is silent when the stream is not a terminal, so that logs and pipes only get
+the lines that matter. ``WIDTH`` is the width that every printed line keeps to.
+"""
+
+import sys
+import time
+
+from flexlink.app.config import short
+
+WIDTH = 100  # columns of every line the scripts print
+
+
+class Progress:
+    """A one-line progress bar: ``with Progress("trials", n) as bar: ... bar.update()``.
+
+    Parameters
+    ----------
+    label : str
+        What is counted, printed before the bar.
+    total : int
+        Number of steps; with 0 nothing is drawn.
+    stream : file, optional
+        Default ``sys.stderr``. Nothing is written unless it is a terminal
+        (``isatty()``), or ``force`` is true.
+    min_interval : float
+        Seconds between redraws, so that a fast loop does not spend its time printing.
+    """
+
+    def __init__(self, label, total, stream=None, force=False, min_interval=0.1):
+        self.label, self.total = label, max(int(total), 1)
+        self.stream = sys.stderr if stream is None else stream
+        # nothing to count (total 0) draws nothing
+        self.enabled = total > 0 and (force or bool(getattr(self.stream, "isatty", lambda: False)()))
+        self.min_interval = min_interval
+        self.count = 0
+        self._last = -1.0
+        self._start = time.perf_counter()
+
+    def __enter__(self):
+        self._draw(force=True)
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+    def update(self, n=1):
+        """Count ``n`` more steps and redraw when due."""
+        self.count = min(self.count + n, self.total)
+        self._draw(force=self.count == self.total)
+
+    def _draw(self, force=False):
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if not force and now - self._last < self.min_interval:
+            return
+        self._last = now
+        fraction = self.count / self.total
+        width = 30
+        filled = int(round(width * fraction))
+        text = (f"\r{self.label}: [{'#' * filled}{'.' * (width - filled)}] {self.count}/{self.total} "
+                f"{100 * fraction:3.0f} % {now - self._start:6.1f} s")
+        self.stream.write(text[: WIDTH + 1])
+        self.stream.flush()
+
+    def close(self):
+        """Finish the line (only when something was drawn)."""
+        if self.enabled:
+            self._draw(force=True)
+            self.stream.write("\n")
+            self.stream.flush()
+            self.enabled = False
+
+
+def files_written(paths, log=print):
+    """Print ``wrote N files:`` and one path per line (relative paths as given)."""
+    paths = [str(p) for p in paths]
+    log(f"wrote {len(paths)} file{'s' if len(paths) != 1 else ''}:")
+    for p in paths:
+        log(f"  {p}")
+
+
+def config_line(cfg, task):
+    """One short line: the fingerprint of ``task``'s slice and what differs from the defaults."""
+    diffs = cfg.differences(task)
+    head, tail = f"config {cfg.fingerprint(task)[:8]}: ", f" (set {cfg.param_set}, dt = {cfg.dt:g} s)"
+    items = [f"{k}={short(v)}" for k, v in diffs] or ["defaults"]
+    room = WIDTH - len(head) - len(tail)
+    text = ", ".join(items)
+    while len(text) > room and len(items) > 1:
+        items = items[:-1]
+        text = ", ".join(items) + f", +{len(diffs) - len(items)} more"
+    return head + text[:room] + tail

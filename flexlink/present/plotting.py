@@ -1,0 +1,454 @@
+"""The figures of Tasks 1 to 4 (``present.style`` gives their look), and the ``Drawer`` that draws them in
+worker processes while the next task computes."""
+
+import numpy as np
+
+from flexlink.app.runs import conditions
+from flexlink.base import executor
+from flexlink.present.style import (
+    BAND,
+    ENORM_LABEL,
+    ERROR_LABELS,
+    FONT,
+    ITERATION_COLORS,
+    PALETTE,
+    STATE_LABELS,
+    STYLE,
+    TIME_LABEL,
+    TORQUE_LABEL,
+    Writer,
+    figure,
+    legend,
+)
+from flexlink.solvers import newton
+
+# --------------------------------------------------------------------------
+# Tasks 1 and 2.
+# --------------------------------------------------------------------------
+
+
+def compare_states(t, series, rows, title, input_series=None):
+    """Axes of the states ``rows`` (indices into x) and optionally the torque.
+
+    ``series`` is a list of ``(label, x (N, 4), style_name)``, drawn in order
+    (the last on top); ``input_series`` a list of ``(label, t_u, u, style_name)``.
+    """
+    n = len(rows) + (1 if input_series else 0)
+    fig, axes = figure(n, title)
+    for ax, i in zip(axes, rows):
+        for label, x, style in series:
+            ax.plot(t, x[:, i], label=label, **STYLE[style])
+        ax.set_ylabel(STATE_LABELS[i])
+    if input_series:
+        for label, t_u, u, style in input_series:
+            axes[-1].plot(t_u, u, label=label, **STYLE[style])
+        axes[-1].set_ylabel(TORQUE_LABEL)
+    legend(axes[0])
+    axes[-1].set_xlabel(TIME_LABEL)
+    return fig, axes
+
+
+def iteration_picks(k_final, max_lines=6):
+    """The iterations drawn in an evolution figure: 0, 1, 2, ... and the final one."""
+    return list(range(min(k_final, max_lines - 1))) + [k_final]
+
+
+def evolution(t, result, rows, title, show_input, x_ref=None, u_ref=None):
+    """Trajectories of several Newton iterations: 0, 1, 2, ..., and the final one (bold)."""
+    k_final = len(result.x_history) - 1
+    fig, axes = figure(len(rows) + (1 if show_input else 0), title)
+    for j, k in enumerate(iteration_picks(k_final)):
+        final = k == k_final
+        style = dict(color=PALETTE["black"], linewidth=2.2, zorder=4) if final else \
+            dict(color=ITERATION_COLORS[j % len(ITERATION_COLORS)], linewidth=1.2)
+        label = f"iteration {k}" + (" (final)" if final else "")
+        for ax, i in zip(axes, rows):
+            ax.plot(t, result.x_history[k][:, i], label=label, **style)
+        if show_input:
+            axes[-1].plot(t[:-1], result.u_history[k], **style)
+    if x_ref is not None:
+        for ax, i in zip(axes, rows):
+            ax.plot(t, x_ref[:, i], label="reference", **{**STYLE["reference"], "color": PALETTE["grey"]})
+    if show_input and u_ref is not None:
+        axes[-1].plot(t, u_ref, **{**STYLE["reference"], "color": PALETTE["grey"]})
+    for ax, i in zip(axes, rows):
+        ax.set_ylabel(STATE_LABELS[i])
+    if show_input:
+        axes[-1].set_ylabel(TORQUE_LABEL)
+    legend(axes[0], ncol=2)
+    axes[-1].set_xlabel(TIME_LABEL)
+    return fig
+
+
+def cost_history(costs, title):
+    """``J`` and ``J - J*`` (``J*`` the last) against the iteration, both on log scales."""
+    from matplotlib.ticker import MaxNLocator
+
+    costs = np.asarray(costs, dtype=float)
+    J_star = costs[-1]
+    fig, axes = figure(1, f"{title}: J* = {J_star:.10g}", height=3.2, width=9.0, cols=2, sharex=False)
+    k = np.arange(len(costs))
+    axes[0].semilogy(k, costs, "o-", color=STYLE["optimal"]["color"])
+    axes[0].set_ylabel("cost J [-]")
+    gap = costs[:-1] - J_star
+    positive = gap > 0
+    axes[1].semilogy(k[:-1][positive], gap[positive], "o-", color=STYLE["optimal"]["color"])
+    axes[1].set_ylabel("J − J* [-]")
+    for ax in axes:
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_xlabel("iteration")
+        ax.grid(True, which="both", alpha=0.3)
+    return fig
+
+
+def descent_norm(norms, title, tol):
+    """``||du||`` against the iteration on a log scale, with the tolerance."""
+    from matplotlib.ticker import MaxNLocator
+
+    fig, (ax,) = figure(1, title, height=3.2, width=7.0)
+    ax.semilogy(range(len(norms)), norms, "o-", color=STYLE["optimal"]["color"])
+    ax.axhline(tol, label=f"tol = {tol:g}", **STYLE["bound"])
+    legend(ax)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("‖Δu‖₂ [N m]")
+    ax.grid(True, which="both", alpha=0.3)
+    return fig
+
+
+def armijo(gammas, J_grid, J0, dJ, c, trials, accepted, title):
+    """The line search of one iteration: ``J(gamma) - J(0)`` of closed-loop rollouts, the Armijo line,
+    the tangent, the rejected and the accepted steps (no axis offset: the values are what they say)."""
+    fig, (ax,) = figure(1, title, height=3.6, width=7.5)
+    D = J_grid - J0
+    ax.plot(gammas, D, color=PALETTE["green"], linewidth=1.8, label="J(γ) − J(0) (closed-loop rollouts)")
+    ax.plot(gammas, c * gammas * dJ, "--", color=PALETTE["purple"], label=f"Armijo line c γ dJ, c = {c:g}")
+    ax.plot(gammas, gammas * dJ, ":", color=PALETTE["black"], label="tangent γ dJ")
+    rejected = trials[trials[:, 0] != accepted] if accepted is not None else trials
+    if len(rejected):
+        ax.plot(rejected[:, 0], rejected[:, 1] - J0, "o", color=PALETTE["orange"], label="rejected steps")
+    if accepted is not None:
+        J_acc = trials[trials[:, 0] == accepted][0, 1]
+        ax.plot([accepted], [J_acc - J0], "o", color=PALETTE["vermillion"], markersize=8,
+                label=f"accepted γ = {accepted:.4g}")
+    finite = D[np.isfinite(D)]
+    lo = min(finite.min() if len(finite) else dJ, c * dJ, 0.0)
+    hi = max(finite.max() if len(finite) else 0.0, 0.0)
+    hi = min(hi, abs(lo) * 1.5) if lo < 0 else hi  # a rollout that blows up must not flatten the picture
+    span = hi - lo if hi > lo else max(abs(dJ), 1e-300)
+    ax.set_ylim(lo - 0.08 * span, hi + 0.08 * span)
+    ax.set_xlabel("step size γ [-]")
+    ax.set_ylabel("J(γ) − J(0) [-]")
+    ax.set_title(f"J(0) = {J0:.10g}, dJ = {dJ:.4g}", fontsize=FONT)
+    legend(ax)
+    return fig
+
+
+def trajectory_figures(run, writer, profiles, armijo_c, tol, part=None):
+    """The report's figures of one trajectory run (``optimal_trajectory.TrajectoryRun``).
+
+    ``part`` 0 draws the trajectories (optimum and evolution), 1 the convergence (cost, descent norm,
+    line searches), ``None`` both: two workers can draw the halves at once.
+    """
+    t, cost, result, tag = run.t, run.cost, run.result, run.title
+    if part in (None, 1):
+        _convergence_figures(run, writer, profiles, armijo_c, tol)
+    if part == 1:
+        return
+    fig, _ = compare_states(
+        t, [("reference", cost.x_ref, "reference"), ("optimal", result.x, "optimal")], (0, 1),
+        f"{tag}: optimal vs desired positions and torque",
+        input_series=[("reference", t, cost.u_ref, "reference"), ("optimal", t[:-1], result.u, "optimal")])
+    writer(fig, "optimal_positions_torque")
+    fig, _ = compare_states(t, [("reference", cost.x_ref, "reference"), ("optimal", result.x, "optimal")], (2, 3),
+                            f"{tag}: optimal vs desired velocities")
+    writer(fig, "optimal_velocities")
+    writer(evolution(t, result, (0, 1), f"{tag}: positions and torque over the iterations", True, cost.x_ref,
+                     cost.u_ref), "evolution_positions_torque")
+    writer(evolution(t, result, (2, 3), f"{tag}: velocities over the iterations", False, cost.x_ref),
+           "evolution_velocities")
+
+
+ARMIJO_PLOTS = {"task1": (0, 1, 5), "task1_compare": (0, 1, 5), "task2": (0, 1, 2)}  # the report's figures
+GAMMA_GRID = 41  # step sizes of the line-search plots (the curves are smooth)
+
+
+def line_search_profiles(run, iterations, gammas):
+    """``{k: J(gamma) on gammas}`` for the line searches of ``iterations`` that took place."""
+    ws = newton.Workspace(run.model, run.cost.N, run.result.hessian)
+    return {k: newton.line_search_profile(run.result, k, run.model, run.cost, gammas, ws)
+            for k in iterations if k < len(run.result.armijo_trials)}
+
+
+def trajectory_task_figures(run, config, folder, formats, dpi, part=None):
+    """The report's figures of a trajectory run (``optimal_trajectory.TrajectoryRun``) into ``folder``;
+    ``part`` as in ``trajectory_figures``. Returns the paths."""
+    writer = Writer(folder, formats, dpi)
+    profiles = {}
+    if part in (None, 1):
+        profiles = line_search_profiles(run, ARMIJO_PLOTS[run.task], np.linspace(0.0, 1.0, GAMMA_GRID))
+    trajectory_figures(run, writer, profiles, newton.default_armijo(run.result.hessian).c, config.newton.tol, part)
+    return writer.paths
+
+
+def _convergence_figures(run, writer, profiles, armijo_c, tol):
+    result, tag = run.result, run.title
+    writer(cost_history(result.cost_history, f"{tag}: cost over the iterations"), "cost")
+    writer(descent_norm(result.descent_norm_history, f"{tag}: norm of the descent direction", tol), "descent_norm")
+    gammas = None
+    for k, J_grid in profiles.items():
+        gammas = np.linspace(0.0, 1.0, len(J_grid)) if gammas is None else gammas
+        accepted = result.step_sizes[k] if k < len(result.step_sizes) else None
+        writer(armijo(gammas, J_grid, result.cost_history[k], result.dJ_history[k], armijo_c,
+                      result.armijo_trials[k], accepted, f"{tag}: Armijo line search at iteration {k}"),
+               f"armijo_iter{k}")
+
+
+# --------------------------------------------------------------------------
+# Tasks 3 and 4.
+# --------------------------------------------------------------------------
+
+
+def active_intervals(t, on):
+    """``[(t_start, t_end)]`` of the steps where ``on`` (``Closed.bound_active``) holds."""
+    edges = np.flatnonzero(np.diff(np.r_[0, on.astype(int), 0]))
+    dt = t[1] - t[0]
+    return [(t[a], t[b - 1] + dt) for a, b in zip(edges[::2], edges[1::2])]
+
+
+def _shade(ax, intervals, label=None):
+    for i, (a, b) in enumerate(intervals):
+        ax.axvspan(a, b, label=label if i == 0 else None, **BAND)
+
+
+def _delta_text(delta):
+    return "δ = [" + ", ".join(f"{d:.3g}" for d in delta) + "]"
+
+
+def error_figure(t, e, rows, title, style="actual", intervals=()):
+    """The errors of the states ``rows`` (linear) and their norm ``|e|_inf`` (log)."""
+    fig, axes = figure(len(rows) + 1, title)
+    for ax, i in zip(axes, rows):
+        ax.plot(t, e[:, i], **STYLE[style])
+        ax.axhline(0.0, color=PALETTE["grey"], linewidth=0.8)
+        ax.set_ylabel(ERROR_LABELS[i])
+        _shade(ax, intervals)
+    norm = np.abs(e[:, list(rows)]).max(axis=1)
+    axes[-1].semilogy(t, np.maximum(norm, np.finfo(float).tiny), **STYLE[style])
+    axes[-1].set_ylabel("max |Δx| of\nthese states")
+    axes[-1].grid(True, which="both", alpha=0.3)
+    _shade(axes[-1], intervals, "a bound is active" if intervals else None)
+    if intervals:
+        legend(axes[-1])
+    axes[-1].set_xlabel(TIME_LABEL)
+    return fig
+
+
+def tracking_figures(run, writer, name, part=None):
+    """The figures of Task 3 or 4 for ``run`` (``tracking.TrackingRun``); ``name`` e.g. "Task 4 (MPC)".
+
+    ``part`` 0 draws the trajectories, 1 the errors and the torque correction, ``None`` both.
+    """
+    nominal, closed = run.nominal, run.closed
+    t = nominal.t
+    bounds = run.bounds if run.bounds[0] is not None else None
+    tag = f"{name}, {_delta_text(run.delta)}"
+    intervals = [] if bounds is None else active_intervals(t[:-1], closed.bound_active(*bounds))
+    series = [("actual", closed.x, "actual"), ("optimal (tracked)", nominal.x, "nominal")]
+    inputs = [("actual", t[:-1], closed.u, "actual"), ("optimal (tracked)", t[:-1], nominal.u, "nominal")]
+    if part in (None, 0):
+        fig, axes = compare_states(t, series, (0, 1), f"{tag}: tracking, positions and torque", inputs)
+        if bounds is not None:
+            for b, label in zip(bounds, ("u_min", "u_max")):
+                axes[-1].axhline(b, label=f"{label} = {b:g} N m", **STYLE["bound"])
+            _shade(axes[-1], intervals, f"bound active ({sum(b - a for a, b in intervals):.2f} s)")
+            legend(axes[-1], ncol=2)
+        writer(fig, "tracking_positions_torque")
+        fig, _ = compare_states(t, series, (2, 3), f"{tag}: tracking, velocities")
+        writer(fig, "tracking_velocities")
+    if part == 0:
+        return
+    e = closed.x - nominal.x
+    writer(error_figure(t, e, (0, 1), f"{tag}: position errors", intervals=intervals), "position_errors")
+    writer(error_figure(t, e, (2, 3), f"{tag}: velocity errors", intervals=intervals), "velocity_errors")
+    du = closed.u - nominal.u
+    fig, (ax,) = figure(1, f"{tag}: torque correction Δu = u − u_opt", height=3.0)
+    if bounds is not None:
+        lo, hi = bounds[0] - nominal.u, bounds[1] - nominal.u
+        ax.fill_between(t[:-1], lo, hi, label="feasible band (bounds - u_opt)", **BAND)
+        ax.plot(t[:-1], lo, **STYLE["bound"])
+        ax.plot(t[:-1], hi, **STYLE["bound"])
+    ax.plot(t[:-1], du, label="Δu", **STYLE["actual"])
+    ax.axhline(0.0, color=PALETTE["grey"], linewidth=0.8)
+    span = max(float(np.nanmax(np.abs(du))), 1e-3)
+    ax.set_ylim(-1.3 * span, 1.3 * span)
+    ax.set_ylabel("Δu [N m]")
+    ax.set_xlabel(TIME_LABEL)
+    legend(ax)
+    writer(fig, "torque_correction" if bounds is not None else "torque_error")
+
+
+def controller_comparison(run, writer, terminal):
+    """Task 4: the MPC against the TV-LQR with the same weights, from the same perturbation."""
+    nominal = run.nominal
+    t = nominal.t
+    fig, axes = figure(4, f"Task 4: MPC (terminal {terminal}) vs TV-LQR, same weights, {_delta_text(run.delta)}")
+    for label, closed, style in (("TV-LQR (unconstrained)", run.comparison, "tvlqr"), ("MPC", run.closed, "mpc")):
+        e = closed.x - nominal.x
+        axes[0].semilogy(t, np.maximum(np.abs(e).max(axis=1), np.finfo(float).tiny), label=label, **STYLE[style])
+        axes[1].plot(t, e[:, 0], label=label, **STYLE[style])
+        axes[2].plot(t, e[:, 1], label=label, **STYLE[style])
+        axes[3].plot(t[:-1], closed.u, label=label, **STYLE[style])
+    axes[3].plot(t[:-1], nominal.u, label="optimal", **STYLE["nominal"])
+    for b, label in zip(run.bounds, ("u_min", "u_max")):
+        axes[3].axhline(b, label=f"{label} = {b:g} N m", **STYLE["bound"])
+    axes[0].set_ylabel(ENORM_LABEL + "\n[rad, rad/s]")
+    axes[0].grid(True, which="both", alpha=0.3)
+    axes[1].set_ylabel(ERROR_LABELS[0])
+    axes[2].set_ylabel(ERROR_LABELS[1])
+    axes[3].set_ylabel(TORQUE_LABEL)
+    legend(axes[0])
+    legend(axes[3], ncol=2)
+    axes[-1].set_xlabel(TIME_LABEL)
+    writer(fig, "mpc_vs_tvlqr")
+
+
+def trial_error_norms(t, summaries, title, settle_tol, settle_window):
+    """The error norm of every trial on a log scale, one panel per controller, shared limits; the
+    success threshold and the window where it is checked."""
+    fig, axes = figure(len(summaries), title, height=2.6)
+    finite = np.concatenate([s.error_norms[np.isfinite(s.error_norms)] for s in summaries])
+    lo = max(1e-12, 0.3 * finite[finite > 0].min()) if np.any(finite > 0) else 1e-12
+    hi = 3 * finite.max() if len(finite) else 1.0
+    for ax, s in zip(axes, summaries):
+        norms = np.where(np.isfinite(s.error_norms), np.maximum(s.error_norms, lo), np.nan)
+        ax.semilogy(t, norms.T, color=STYLE["actual"]["color"], alpha=0.12, linewidth=0.7)
+        ax.axhline(settle_tol, label=f"success: below {settle_tol:g} over the last {settle_window:g} s",
+                   **STYLE["bound"])
+        ax.axvspan(t[-1] - settle_window, t[-1], **BAND)
+        ax.set_ylim(lo, hi)
+        ax.set_title(f"{s.name}: {len(s.error_norms)} trials, success {100 * s.success_rate:.0f} %, "
+                     f"worst last-window error {s.worst_last_window_error:.2e}", fontsize=FONT)
+        ax.set_ylabel(ENORM_LABEL)
+        ax.grid(True, which="both", alpha=0.3)
+        legend(ax, loc="upper right")
+    axes[-1].set_xlabel(TIME_LABEL)
+    return fig
+
+
+def scenario_figure(t, runs, title):
+    """A scenario (torque pulse, heavier plant, noise): error norms and torques of each controller.
+
+    ``runs`` is ``[(label, style, Closed, u_opt)]``.
+    """
+    fig, axes = figure(2, title, height=2.5)
+    for label, style, closed, x_opt in runs:
+        e = np.abs(closed.x - x_opt).max(axis=1)
+        axes[0].semilogy(t, np.maximum(e, 1e-14), label=label, **STYLE[style])
+        axes[1].plot(t[:-1], closed.u, label=label, **STYLE[style])
+    axes[0].set_ylabel(ENORM_LABEL)
+    axes[0].grid(True, which="both", alpha=0.3)
+    axes[1].set_ylabel(TORQUE_LABEL)
+    legend(axes[0])
+    axes[-1].set_xlabel(TIME_LABEL)
+    return fig
+
+
+def tracking_task_figures(run, config, out, scenario_runs, summaries, part):
+    """The figures of Task 3 or 4 (``run.task``) into their folder: ``part`` 0 the trajectories (and for
+    Task 4 the comparison with the TV-LQR), 1 the errors, the torque, the studies and the estimation.
+    Returns the paths."""
+    number = run.task[-1]
+    writer = Writer(config.folder(out.out, run.task, f"Task{number}"), out.formats, out.dpi)
+    real = conditions(config)
+    controller = "TV-LQR" if run.mpc is None else f"MPC, terminal {run.mpc.terminal}"
+    tracking_figures(run, writer, f"Task {number} ({controller}" + (f", {real})" if real else ")"), part)
+    if part == 0:
+        if run.mpc is not None:
+            controller_comparison(run, writer, run.mpc.terminal)
+        return writer.paths
+    study_figures(run.nominal, scenario_runs, summaries, config, writer, f"Task {number}")
+    if run.closed.e_hat is not None:
+        estimation_figure(run, writer, f"Task {number}" + (f" ({real})" if real else ""))
+    return writer.paths
+
+
+def study_figures(nominal, scenario_runs, summaries, config, writer, task_name):
+    """The scenario figures (one per scenario) and the robustness figure of a task's studies."""
+    for scenario in scenario_runs:
+        runs = [(name, style, closed, nominal.x) for name, style, closed, _ in scenario.runs]
+        writer(scenario_figure(nominal.t, runs, f"{task_name}: {scenario.label}, from x_opt(0)"), scenario.name)
+    if summaries:
+        s = config.tracking
+        fig = trial_error_norms(nominal.t, summaries, f"{task_name}: {s.trials} perturbed starts "
+                                f"(seed {s.seed}, U[0, {s.perturbation_high:g}]^4)", s.settle_tol, s.settle_window)
+        writer(fig, "robustness")
+
+
+def estimation_figure(run, writer, title):
+    """The Kalman filter of a run: estimated against true errors, the estimation error, and the
+    estimated input disturbance (offset-free mode)."""
+    nominal, closed = run.nominal, run.closed
+    t = nominal.t[:-1]
+    e = (closed.x - nominal.x)[:-1]
+    rows = 4 if closed.d_hat is not None else 3
+    fig, axes = figure(rows, f"{title}: state estimation, {_delta_text(run.delta)}", height=2.0)
+    for ax, i in zip(axes[:2], (0, 1)):
+        ax.plot(t, e[:, i], label="true error", **STYLE["actual"])
+        ax.plot(t, closed.e_hat[:, i], label="estimated", **{**STYLE["estimate"], "linestyle": "--"})
+        ax.set_ylabel(ERROR_LABELS[i])
+    legend(axes[0])
+    miss = np.abs(closed.e_hat - e)
+    for i, name in enumerate(("θ₁", "θ₂", "dθ₁/dt", "dθ₂/dt")):
+        axes[2].semilogy(t, np.maximum(miss[:, i], 1e-16), linewidth=0.9, label=name,
+                         color=(PALETTE["vermillion"], PALETTE["blue"], PALETTE["green"], PALETTE["orange"])[i])
+    axes[2].set_ylabel("|ê − e|")
+    axes[2].grid(True, which="both", alpha=0.3)
+    legend(axes[2], ncol=4)
+    if closed.d_hat is not None:
+        axes[3].plot(t, closed.d_hat, label="estimated d", **STYLE["estimate"])
+        axes[3].axhline(0.0, color=PALETTE["grey"], linewidth=0.8)
+        axes[3].set_ylabel("d (estimate) [N m]")
+        legend(axes[3])
+    axes[-1].set_xlabel(TIME_LABEL)
+    writer(fig, "estimation")
+
+
+class Drawer:
+    """Draws figures through an executor (``base.executor``), so that the next task computes meanwhile.
+
+    ``submit(fn, *args)`` runs ``fn(*args)``, which returns the paths it wrote, in a worker process, at
+    most ``jobs`` at a time; ``wait()`` returns every path so far. With ``jobs = 0``, without ``os.fork``,
+    or when windows were asked for, ``submit`` draws at once in this process.
+    """
+
+    def __init__(self, jobs=None, show=False):
+        jobs = executor.cores() if jobs is None else jobs
+        self.pool = executor.ForkExecutor(jobs) if executor.CAN_FORK and jobs > 0 and not show else None
+        self._futures = []
+        self.paths = []
+
+    @classmethod
+    def for_outputs(cls, out):
+        """The drawer of a script's ``cli.Outputs``: ``--jobs N`` leaves one core to the computing."""
+        return cls(None if out.jobs is None else out.jobs - 1, out.show)
+
+    def submit(self, fn, *args):
+        if self.pool is None:
+            self.paths += fn(*args)
+        else:
+            self._futures.append(self.pool.submit(fn, *args))
+
+    def wait(self):
+        """Wait for every figure; returns all the paths written so far. A failed figure raises its error
+        (``WorkerError`` for a bug, with its traceback above) after the others are done."""
+        futures, self._futures = self._futures, []
+        failed = None
+        for future in futures:
+            try:
+                self.paths += future.result()
+            except Exception as err:  # the first failure is raised once every worker is collected
+                failed = failed or err
+        if failed is not None:
+            raise failed
+        return self.paths

@@ -1,0 +1,97 @@
+"""REPORT.md, the studies, the figure formats and the progress line."""
+
+import io
+import pathlib
+import re
+import subprocess
+import sys
+
+import numpy as np
+
+import main_studies
+import main_task2
+from flexlink.app import config, results_io
+from flexlink.present import console
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+DEFAULT_FOLDERS = ("Task1", "Task1_10s", "Task2", "Task3", "Task4", "Task5", "Studies")
+
+
+def links(markdown):
+    return re.findall(r"!?\[[^\]]*\]\(([^)]+)\)", markdown)
+
+
+def test_committed_report_links_every_default_figure_and_every_link_resolves():
+    report = (ROOT / "REPORT.md").read_text()
+    targets = links(report)
+    for target in targets:
+        assert not target.startswith(("http", "/")), target  # relative links only
+        assert (ROOT / target).exists(), f"REPORT.md links a missing file: {target}"
+    figures = {p.relative_to(ROOT).as_posix() for folder in DEFAULT_FOLDERS
+               for p in (ROOT / "images" / folder).glob("*.png")}
+    assert figures and figures <= set(targets), sorted(figures - set(targets))
+    assert "images/Task5/task5_animation.gif" in targets
+    for number in ("2.1", "2.18", "3.1", "3.9", "4.1", "4.5", "5.1", "5.4", "6.1", "6.3"):
+        assert f"**Figure {number}**" in report, number
+    assert "<" not in re.sub(r"```.*?```", "", report, flags=re.S)  # no HTML a repository page strips
+    for name in ("Python", "NumPy", "CasADi", "SymPy"):
+        assert f"- {name}: " in report
+
+
+def test_studies_on_reduced_grids_write_their_figures_and_result_files(tmp_path, capsys):
+    out, res = tmp_path / "img", tmp_path / "res"
+    assert main_studies.main(["--quick", "--T", "10", "--out", str(out), "--results", str(res)]) == 0
+    cfg = config.build([("task2.T", 10.0, "test")])
+    figures = cfg.folder(out, "all", "Studies")
+    for name in ("horizon", "hessians", "mpc_horizon", "parameter_sets", "robustness", "scenario_pulse",
+                 "scenario_mass_mismatch", "scenario_noise"):
+        assert (figures / f"{name}.png").stat().st_size > 10_000, name
+    folder = cfg.folder(res, "all", "studies")
+    for name in main_studies.NAMES:
+        data, reason = results_io.read(folder / f"{name}.npz", "study", cfg.to_dict())
+        assert reason is None, reason
+        assert str(data["status"]) == "ok" and "\n" in str(data["table"])
+    text = capsys.readouterr().out
+    hessians = np.load(folder / "hessians.npz")
+    assert hessians["exact_norm"][-1] < 1e-10 and len(hessians["exact_norm"]) < len(hessians["gauss-newton_norm"])
+    assert "IPOPT (exact Hessian)  Solve_Succeeded" in text
+
+
+def test_a_bad_study_name_exits_2(tmp_path, capsys):
+    from conftest import cli_error
+
+    status, lines = cli_error(main_studies.main, ["--only", "horizon,colours", "--results", str(tmp_path)], capsys)
+    assert status == 2 and len(lines) == 1 and "--only must name studies of horizon" in lines[0]
+
+
+def test_pdf_and_svg_figures_are_valid_files(tmp_path):
+    assert main_task2.main(["--T", "3", "--format", "pdf,svg", "--dpi", "80", "--out", str(tmp_path / "img"),
+                            "--results", str(tmp_path / "res")]) == 0
+    folder = config.build([("task2.T", 3.0, "t")]).folder(tmp_path / "img", "task2", "Task2")
+    pdfs, svgs = sorted(folder.glob("*.pdf")), sorted(folder.glob("*.svg"))
+    assert len(pdfs) == len(svgs) == 9 and not list(folder.glob("*.png"))
+    assert all(p.read_bytes()[:5] == b"%PDF-" for p in pdfs)
+    assert all(p.read_bytes()[:200].lstrip().startswith((b"<?xml", b"<svg")) for p in svgs)
+
+
+def test_progress_is_silent_off_a_terminal_and_draws_on_one():
+    quiet = io.StringIO()
+    with console.Progress("trials", 3, stream=quiet) as bar:
+        for _ in range(3):
+            bar.update()
+    assert quiet.getvalue() == ""
+    loud = io.StringIO()
+    with console.Progress("trials", 3, stream=loud, force=True, min_interval=0) as bar:
+        for _ in range(3):
+            bar.update()
+    text = loud.getvalue()
+    assert "\r" in text and "3/3 100 %" in text and text.endswith("\n")
+    assert all(len(part) <= 101 for part in text.split("\r"))
+
+
+def test_a_script_piped_to_a_file_prints_no_progress(tmp_path):
+    proc = subprocess.run([sys.executable, "main_task3.py", "--T", "3", "--trials", "10", "--no-plots",
+                           "--results", str(tmp_path)], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    assert "\r" not in proc.stdout + proc.stderr and "trials" not in proc.stderr
+    assert "TV-LQR: success" in proc.stdout

@@ -1,0 +1,190 @@
+"""The Kalman filter on the error dynamics, noise and mismatch, and the offset-free controllers."""
+
+import numpy as np
+import pytest
+
+import dynamics
+import main_task3
+import main_task4
+from conftest import T_SHORT, cli_error, short_config
+from flexlink.app import config, pipeline, runs
+from flexlink.app import trials as trials_mod
+from flexlink.loop import metrics as metrics_mod
+from flexlink.loop import nominal as nominal_mod
+from flexlink.solvers import estimator
+
+
+def test_filter_gains_equal_a_dense_gaussian_conditioning():
+    rng = np.random.default_rng(5)
+    T, nz, m = 7, 5, 2
+    A = np.eye(4) + 0.1 * rng.normal(size=(T, 4, 4))
+    B = 0.1 * rng.normal(size=(T, 4, 1))
+    C = np.eye(4)[:2]
+    L = rng.normal(size=(nz, nz))
+    W = 0.01 * (L @ L.T + np.eye(nz))
+    V = np.diag([0.02, 0.03])
+    P0 = np.diag([0.3, 0.2, 0.5, 0.4, 1.0])
+    gains = estimator.kalman_gains(A, B, C, W, V, P0, disturbance=True)
+    # the joint Gaussian of z_0..z_{T-1} and y_0..y_{T-1}, written out densely
+    Az = np.zeros((T, nz, nz))
+    Az[:, :4, :4], Az[:, :4, 4], Az[:, 4, 4] = A, B[:, :, 0], 1.0
+    Cz = np.hstack([C, np.zeros((m, 1))])
+    # z_t = Phi_t z_0 + sum_s Phi_{t,s+1} w_s: stack the linear map from (z_0, w_0..w_{T-2})
+    n_in = nz * T
+    maps = [np.zeros((nz, n_in)) for _ in range(T)]
+    maps[0][:, :nz] = np.eye(nz)
+    for t in range(1, T):
+        maps[t] = Az[t - 1] @ maps[t - 1]
+        maps[t][:, nz * t : nz * (t + 1)] += np.eye(nz)
+    cov_in = np.zeros((n_in, n_in))
+    cov_in[:nz, :nz] = P0
+    for t in range(1, T):
+        cov_in[nz * t : nz * (t + 1), nz * t : nz * (t + 1)] = W
+    for t in range(T):
+        Z = maps[t] @ cov_in @ maps[t].T  # prior covariance of z_t
+        if t == 0:
+            prior = Z
+        else:
+            Y = np.vstack([Cz @ maps[s] for s in range(t)])  # y_0..y_{t-1} without their noise
+            Syy = Y @ cov_in @ Y.T + np.kron(np.eye(t), V)
+            Szy = maps[t] @ cov_in @ Y.T
+            prior = Z - Szy @ np.linalg.solve(Syy, Szy.T)
+        np.testing.assert_allclose(gains.P_prior[t], prior, rtol=1e-9, atol=1e-12, err_msg=f"Wrong P at step {t}")
+        gain = prior @ Cz.T @ np.linalg.inv(Cz @ prior @ Cz.T + V)
+        np.testing.assert_allclose(gains.L[t], gain, rtol=1e-9, atol=1e-12, err_msg=f"Wrong L at step {t}")
+
+
+def test_the_disturbance_is_observable_from_the_angles():
+    p = dynamics.PARAMETER_SETS[1]
+    from equilibrium import equilibria
+
+    _, (x_eq2, u_eq2) = equilibria(p)
+    A, B = dynamics.jacobians(x_eq2, u_eq2, p)
+    C = estimator.output_matrix("positions")
+    assert estimator.observability_rank(A, B, C, disturbance=False) == 4
+    assert estimator.observability_rank(A, B, C, disturbance=True) == 5
+
+
+@pytest.mark.parametrize("task", ["task3", "task4"])
+def test_without_noise_the_estimator_is_exact_and_changes_no_torque(short_nominal, task):
+    nom = short_nominal
+    plain = short_config()
+    filtered = short_config(("tracking.estimator", "on"))
+    run = getattr(runs, f"run_{task}")
+    a, b = run(plain, nom), run(filtered, nom)
+    e = b.closed.x[:-1] - nom.x[:-1]
+    assert np.abs(b.closed.e_hat - e).max() < 1e-9
+    np.testing.assert_allclose(b.closed.u, a.closed.u, atol=1e-9)
+    np.testing.assert_allclose(b.closed.x, a.closed.x, atol=1e-9)
+
+
+def test_angles_only_without_noise_the_estimate_converges(short_nominal):
+    run = runs.run_task3(short_config(("tracking.measure", "positions")), short_nominal)
+    e = run.closed.x[:-1] - short_nominal.x[:-1]
+    miss = np.abs(run.closed.e_hat - e).max(axis=1)
+    assert miss[0] > 0.1  # the velocities of the perturbation are unknown at first
+    assert miss[len(miss) // 2 :].max() < 1e-9
+    full = runs.run_task3(short_config(), short_nominal)
+    assert run.metrics.last_window_error <= 1.01 * full.metrics.last_window_error
+
+
+@pytest.fixture(scope="module")
+def full_nominal(tmp_path_factory):
+    """Task 2's optimum on the report's 30.5 s (its torque stays within the MPC's bounds, unlike the 10 s one)."""
+    return pipeline.ensure_nominal(config.DEFAULT, tmp_path_factory.mktemp("full"), log=lambda line: None)
+
+
+@pytest.mark.parametrize("task", ["task3", "task4"])
+def test_offset_free_removes_a_constant_torque_disturbance_and_the_plain_controller_does_not(full_nominal, task):
+    nom = full_nominal
+    lin = nominal_mod.linearize(nom)
+    w = np.full(nom.steps, 0.8)  # the plant gets 0.8 N m more than commanded (the bounds can still hold it)
+    finals = {}
+    for offset_free in (False, True):
+        cfg = config.build([("tracking.offset_free", offset_free, "test")])
+        items = trials_mod.controllers(cfg, task, nom, lin)
+        name, _, sim, bounds, _ = items[-1]
+        closed = sim(nom.x[0], w)
+        m = metrics_mod.metrics(nom, closed, *bounds)
+        finals[offset_free] = m
+        if offset_free:
+            assert closed.d_hat[-1] == pytest.approx(0.8, abs=1e-3)  # it found the disturbance
+    assert finals[False].last_window_error > 1e-2
+    assert finals[True].last_window_error < 1e-3
+    if task == "task4":
+        assert finals[True].bound_violation == 0.0
+
+
+def test_mpc_bounds_apply_to_the_commanded_torque(short_nominal):
+    cfg = short_config(("tracking.offset_free", True), ("mpc.u_max", 15.0))
+    nom = short_nominal
+    items = trials_mod.controllers(cfg, "task4", nom, nominal_mod.linearize(nom))
+    _, _, sim, (u_min, u_max), _ = items[-1]
+    closed = sim(nom.x[0], np.full(nom.steps, -1.0))
+    assert closed.u_cmd.max() <= u_max + 1e-12 and closed.u_cmd.min() >= u_min - 1e-12
+    np.testing.assert_allclose(closed.u, closed.u_cmd - 1.0)  # the plant got the commanded torque minus 1 N m
+
+
+def test_noise_is_seeded_so_two_runs_give_identical_result_files(short_results, tmp_path):
+    args = ["--T", str(T_SHORT), "--no-plots", "--measure", "positions", "--noise", "1e-3", "--torque-noise",
+            "0.05", "--seed", "4"]
+    arrays = []
+    for run in range(2):
+        folder = tmp_path / f"r{run}"
+        import shutil
+
+        shutil.copytree(short_results, folder)
+        assert main_task3.main(args + ["--results", str(folder)]) == 0
+        cfg = short_config(("tracking.measure", "positions"), ("tracking.noise", (1e-3,)),
+                           ("tracking.torque_noise", 0.05), ("tracking.seed", 4))
+        with np.load(pipeline.result_path(cfg, "task3", folder)) as data:
+            arrays.append({k: data[k] for k in data.files if k != "wall_time_s"})
+    assert arrays[0].keys() == arrays[1].keys() and "e_hat" in arrays[0]
+    for key in arrays[0]:
+        np.testing.assert_array_equal(arrays[0][key], arrays[1][key], err_msg=key)
+    other = short_config(("tracking.measure", "positions"), ("tracking.noise", (1e-3,)), ("tracking.seed", 5))
+    assert other.tag("task3") != cfg.tag("task3")
+
+
+def test_noise_and_mismatch_are_in_the_result_files_configuration(short_results, tmp_path):
+    import shutil
+
+    shutil.copytree(short_results, tmp_path / "r")
+    args = ["--T", str(T_SHORT), "--no-plots", "--stiffness-mismatch", "0.2", "--friction-mismatch", "-0.3",
+            "--results", str(tmp_path / "r")]
+    assert main_task4.main(args) == 0
+    cfg = short_config(("tracking.stiffness_mismatch", 0.2), ("tracking.friction_mismatch", -0.3))
+    loaded = pipeline.read(cfg, "task4", tmp_path / "r", pipeline.ensure_nominal(cfg, tmp_path / "r").fingerprint)
+    assert loaded.reason is None
+    plant = runs.plant_of(cfg, cfg.params)
+    assert plant.k == pytest.approx(0.6) and plant.f1 == pytest.approx(0.7) and plant.m1 == 1.0
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--noise=-1e-3"], "--noise: tracking.noise[0] must be >= 0, got -0.001"),
+        (["--noise", "1,2,3"], "--noise: tracking.noise must be 1 or 4 numbers for measure = full"),
+        (["--measure", "velocity"], "--measure: tracking.measure must be one of full, positions, got 'velocity'"),
+        (["--mass-mismatch", "-1"], "--mass-mismatch: tracking.mass_mismatch must be > -1, got -1.0"),
+        (["--stiffness-mismatch", "-2"], "--stiffness-mismatch: tracking.stiffness_mismatch must be > -1"),
+        (["--torque-noise=-0.1"], "--torque-noise: tracking.torque_noise must be >= 0, got -0.1"),
+        (["--estimator", "maybe"], "--estimator: tracking.estimator must be one of auto, on, off"),
+        (["--measure", "positions", "--estimator", "off"], "estimator = off needs measure = full"),
+        (["--kf-process", "0"], "--kf-process: tracking.kf_process must be > 0, got 0.0"),
+    ],
+)
+def test_bad_estimation_options_exit_2_with_one_line(args, message, tmp_path, capsys):
+    status, lines = cli_error(main_task4.main, [*args, "--results", str(tmp_path)], capsys)
+    assert status == 2 and len(lines) == 1 and message in lines[0], lines
+
+
+def test_real_conditions_keep_every_trial_bounded(short_nominal):
+    cfg = config.build([("task2.T", T_SHORT, "t"), ("tracking.trials", 6, "t")] +
+                       [(p, v, "t") for p, v in (("tracking.measure", "positions"), ("tracking.noise", (1e-3,)),
+                                                 ("tracking.torque_noise", 0.05), ("tracking.mass_mismatch", 0.05),
+                                                 ("mpc.u_max", 17.0), ("tracking.offset_free", True))])
+    items = trials_mod.controllers(cfg, "task4", short_nominal, nominal_mod.linearize(short_nominal))
+    for summary in trials_mod.trials(cfg, short_nominal, items, log=lambda line: None, jobs=1):
+        assert summary.diverged == 0 and summary.estimator_rms < 0.05
+        assert np.isnan(summary.max_bound_violation) or summary.max_bound_violation == 0.0
