@@ -188,7 +188,7 @@ def _sympy_to_casadi(exprs, params, x, u, dt=None):
 
 
 def check_dt(dt):
-    """Return ``dt`` as a float, or raise ``ValueError`` naming it."""
+    """Return ``dt`` as a float, or raise ``InputError`` naming it."""
     if isinstance(dt, bool) or not isinstance(dt, (int, float, np.floating, np.integer)):
         raise InputError(f"dt must be a real number, got {dt!r}")
     if not math.isfinite(dt) or dt <= 0:
@@ -197,14 +197,14 @@ def check_dt(dt):
 
 
 def check_params(params):
-    """Return ``params`` if it is a ``Params``, else raise ``ValueError``."""
+    """Return ``params`` if it is a ``Params``, else raise ``InputError``."""
     if not isinstance(params, Params):
         raise InputError(f"params must be a dynamics.Params, got {type(params).__name__}")
     return params
 
 
 def check_method(method):
-    """Return ``method`` if it is a known discretization, else raise ``ValueError``."""
+    """Return ``method`` if it is a known discretization, else raise ``InputError``."""
     if method not in METHODS:
         raise InputError(f"method must be one of {METHODS}, got {method!r}")
     return method

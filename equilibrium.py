@@ -50,8 +50,10 @@ def _static_functions(params):
 def static_equilibrium(u=0.0, q0=Q_START, params=PARAMETER_SETS[1], tol=TOL, max_iter=MAX_ITER):
     """Newton root finding on ``G(q) = [u, 0]`` from ``q0``.
 
-    Returns a ``RootResult``. Raises ``ValueError`` when the iteration does not
-    reach ``tol`` within ``max_iter`` steps or the Jacobian is singular.
+    Returns a ``RootResult``. Raises ``InputError`` for a non-finite start or
+    torque, and ``NumericalError`` (status ``not_converged`` or ``singular``)
+    when the iteration does not reach ``tol`` within ``max_iter`` steps or the
+    Jacobian is singular.
     """
     G, dG = _static_functions(check_params(params))
     q = np.array(q0, dtype=float)
@@ -85,10 +87,10 @@ def equilibrium_at(theta1, params=PARAMETER_SETS[1], theta2_guess=None, theta2=N
     ``th2`` solves ``G2(theta1, th2) = 0`` by Newton from ``theta2_guess``
     (default ``-theta1``), and ``u = G1(theta1, th2)``. When ``theta2`` is
     given, it is checked instead of solved for: a pair that is no equilibrium
-    raises ``ValueError``. Returns ``(x_eq (4,), u_eq)``.
+    raises ``InputError``. Returns ``(x_eq (4,), u_eq)``.
 
-    Raises ``ValueError`` when Newton does not converge or the residual stays
-    above ``tol``.
+    Raises ``NumericalError`` (status ``not_converged``, ``singular`` or
+    ``diverged``) when Newton does not reach ``tol``.
     """
     G, dG = _static_functions(check_params(params))
     if not math.isfinite(theta1):

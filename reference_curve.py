@@ -22,7 +22,7 @@ TRANSITION = (13.0, 17.5)  # the report's transition window of the smooth refere
 
 
 def horizon_samples(T, dt=DT):
-    """``N = round(T / dt)``; raises ``ValueError`` for a horizon under two samples."""
+    """``N = round(T / dt)``; raises ``InputError`` for a horizon under two samples."""
     dt = check_dt(dt)
     if isinstance(T, bool) or not isinstance(T, (int, float, np.floating, np.integer)) or not math.isfinite(T):
         raise InputError(f"T must be a finite number of seconds, got {T!r}")
@@ -67,7 +67,7 @@ def smooth_reference(T=T_DEFAULT, dt=DT, params=PARAMETER_SETS[1], t_start=TRANS
 
     ``q_ref = q1 + s (q2 - q1)``, ``qd_ref = ds/dt (q2 - q1)``, ``u_ref = u1 +
     s (u2 - u1)``. Returns ``(x_ref (N, 4), u_ref (N,))``. Raises
-    ``ValueError`` when the window is empty or not inside ``[0, T]``.
+    ``InputError`` when the window is empty or not inside ``[0, T]``.
     """
     N = horizon_samples(T, dt)
     t_final = (N - 1) * dt

@@ -62,6 +62,7 @@ result holds the best (last accepted) iterate and the whole history.
 import dataclasses
 import functools
 import time
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -103,6 +104,16 @@ class Armijo:
             raise InputError(f"Armijo.c must be in (0, 1), got {self.c!r}")
         if int(self.max_backtracks) != self.max_backtracks or self.max_backtracks < 0:
             raise InputError(f"Armijo.max_backtracks must be a non-negative integer, got {self.max_backtracks!r}")
+
+
+class Rollout(NamedTuple):
+    """A closed-loop update of the trajectory (``Workspace.rollout``)."""
+
+    x: np.ndarray  # (N, 4)
+    u: np.ndarray  # (N-1,)
+    J: float  # its cost; inf when the rollout blows up
+    decrease: float  # J - J_old, by the accurate difference; inf when the rollout blows up
+    du: np.ndarray = None  # (N-1,) the direction's input of the linearized closed loop (direction=True only)
 
 
 @dataclasses.dataclass
@@ -299,11 +310,10 @@ class Workspace:
         self.ur = cost.u_ref[:steps]
 
     def rollout(self, x, u, K, sigma, gamma, direction=False):
-        """The closed-loop update of ``(x, u)`` with step ``gamma`` on the model.
+        """The closed-loop update of ``(x, u)`` with step ``gamma`` on the model: a ``Rollout``.
 
-        ``K (N-1, 4)`` and ``sigma (N-1,)`` as ``backward_sweep`` returns them. Returns ``(x_new (N, 4),
-        u_new (N-1,), J_new, J_new - J_old)``, and with ``direction`` also the direction's ``du (N-1,)``;
-        both costs are ``inf`` when the rollout blows up.
+        ``K (N-1, 4)`` and ``sigma (N-1,)`` as ``backward_sweep`` returns them; with ``direction`` the
+        rollout also propagates the direction's linearized closed loop, for its ``du``.
         """
         cost = self.cost
         steps = self.N - 1
@@ -327,9 +337,7 @@ class Workspace:
             diff = float(out[:, 2].sum() + 0.5 * ddx @ cost.QT @ (x_new[-1] + x[-1] - 2 * cost.x_ref[-1]))
         if not (np.isfinite(total) and np.isfinite(diff)):
             total = diff = np.inf
-        if direction:
-            return x_new, u_new, total, diff, out[:, 3].copy()
-        return x_new, u_new, total, diff
+        return Rollout(x_new, u_new, total, diff, out[:, 3].copy() if direction else None)
 
     def backward_sweep(self, x, u, alpha=1.0):
         """The backward sweep at ``(x, u)``: ``(K (N-1, 4), sigma (N-1,), dJ, min Huu)``, fresh arrays."""
@@ -361,16 +369,12 @@ def default_armijo(hessian):
     ``c < 1/2`` accepts the full step near the optimum (Nocedal and Wright,
     Theorem 3.6), so the exact Hessian uses ``c = 0.25``.
     """
-    if hessian not in HESSIANS:
-        raise InputError(f"hessian must be one of {HESSIANS}, got {hessian!r}")
     return Armijo() if hessian == "gauss-newton" else Armijo(c=0.25)
 
 
-def _check_solve_args(model, cost, x0, u_init, tol, max_iter, hessian):
+def _check_solve_args(model, cost, x0, u_init, tol, max_iter):
     if not isinstance(model, Model):
         raise InputError(f"model must be a dynamics.Model, got {type(model).__name__}")
-    if hessian not in HESSIANS:
-        raise InputError(f"hessian must be one of {HESSIANS}, got {hessian!r}")
     if isinstance(tol, bool) or not (isinstance(tol, (int, float)) and np.isfinite(tol) and tol > 0):
         raise InputError(f"tol must be a positive number, got {tol!r}")
     if isinstance(max_iter, bool) or int(max_iter) != max_iter or max_iter < 0:
@@ -384,9 +388,9 @@ def _check_solve_args(model, cost, x0, u_init, tol, max_iter, hessian):
     return x0, u.copy()
 
 
-def _direction(ws, x, u, reg, hist):
+def _direction(ws, x, u, reg, alphas):
     """The backward sweep of one iteration; with the exact Hessian, ``alpha`` is halved until it is well
-    posed. Returns ``(K, sigma, dJ, min Huu)``."""
+    posed (each iteration's ``alpha`` is appended to ``alphas``). Returns ``(K, sigma, dJ, min Huu)``."""
     if ws.hessian == "gauss-newton":
         return ws.backward_sweep(x, u)
     alpha = 1.0
@@ -398,7 +402,7 @@ def _direction(ws, x, u, reg, hist):
     else:
         alpha = 0.0
         K, sigma, dJ, min_huu = ws.backward_sweep(x, u, alpha)
-    hist["alpha"].append(alpha)
+    alphas.append(alpha)
     return K, sigma, dJ, min_huu
 
 
@@ -408,20 +412,75 @@ def armijo_accepts(decrease, gamma, dJ, J, c):
 
 
 def _line_search(ws, armijo, x, u, J, K, sigma, dJ, first):
-    """Armijo backtracking from ``first``, the rollout at ``gamma0`` (done with the direction).
-    Returns ``(accepted gamma or None, trials (n, 2), x_new, u_new, J_new)``."""
+    """Armijo backtracking from ``first``, the ``Rollout`` at ``gamma0`` (done with the direction).
+    Returns ``(accepted gamma or None, trials (n, 2), the accepted Rollout or None)``."""
     gamma = armijo.gamma0
     trials = []
     for i in range(armijo.max_backtracks + 1):
-        x_new, u_new, J_new, decrease = first if i == 0 else ws.rollout(x, u, K, sigma, gamma)
-        trials.append((gamma, J + decrease))
-        if armijo_accepts(decrease, gamma, dJ, J, armijo.c):
-            return gamma, np.array(trials), x_new, u_new, J_new
+        trial = first if i == 0 else ws.rollout(x, u, K, sigma, gamma)
+        trials.append((gamma, J + trial.decrease))
+        if armijo_accepts(trial.decrease, gamma, dJ, J, armijo.c):
+            return gamma, np.array(trials), trial
         gamma *= armijo.beta
-    return None, np.array(trials), None, None, None
+    return None, np.array(trials), None
 
 
-def solve(model, cost, x0, u_init, tol=1e-6, max_iter=20, hessian="gauss-newton", armijo=None, reg=1e-8,
+class _History:
+    """What ``solve`` records at each iterate, and the ``NewtonResult`` made of it."""
+
+    def __init__(self, start):
+        self.x, self.u, self.J = start.x, start.u, start.J
+        self.costs, self.norms, self.slopes, self.gammas, self.trials = [start.J], [], [], [], []
+        self.xs, self.us, self.directions, self.alphas = [start.x], [start.u], [], []
+
+    def accept(self, gamma, trial):
+        self.x, self.u, self.J = trial.x, trial.u, trial.J
+        self.costs.append(trial.J)
+        self.gammas.append(gamma)
+        self.xs.append(trial.x)
+        self.us.append(trial.u)
+
+    def result(self, status, message, k, ws, t_start):
+        return NewtonResult(
+            x=self.x, u=self.u, status=status, message=message, iterations=k, cost_history=np.array(self.costs),
+            descent_norm_history=np.array(self.norms), dJ_history=np.array(self.slopes),
+            step_sizes=np.array(self.gammas), armijo_trials=self.trials, x_history=self.xs, u_history=self.us,
+            directions=self.directions, hessian_scale=np.array(self.alphas),
+            solve_time_s=time.perf_counter() - t_start, setup_time_s=ws.setup_time_s, hessian=ws.hessian)
+
+
+def _iterate(ws, armijo, tol, max_iter, reg, hist, log, t_start):
+    """Newton's iterations from ``hist``'s start until a status; returns ``(status, message, iterations)``."""
+    k = 0
+    while True:
+        x, u, J = hist.x, hist.u, hist.J
+        K, sigma, dJ, min_huu = _direction(ws, x, u, reg, hist.alphas)
+        # the rollout at gamma0 also propagates the direction's linearized closed loop: du and its norm
+        first = ws.rollout(x, u, K, sigma, armijo.gamma0, direction=True)
+        norm = float(np.linalg.norm(first.du))
+        hist.norms.append(norm)
+        hist.slopes.append(dJ)
+        hist.directions.append(Direction(K=K[:, None, :], sigma=sigma, du=first.du, dJ=dJ))
+        if not (min_huu > 0 and np.isfinite(dJ) and np.isfinite(norm)):
+            return "diverged", f"no finite descent direction at iteration {k} (min R + B'PB = {min_huu:.3e})", k
+        if norm <= tol:
+            return "converged", f"||du|| {norm:.2e} <= tol {tol:.1e} after {k} iterations", k
+        if k == max_iter:
+            return "max_iter", f"||du|| {norm:.2e} > tol {tol:.1e} after {k} iterations", k
+        gamma, trials, accepted = _line_search(ws, armijo, x, u, J, K, sigma, dJ, first)
+        hist.trials.append(trials)
+        if log is not None:
+            step = "no step" if gamma is None else f"gamma {gamma:.4f}"
+            log(f"iteration {k:2d}: J = {J:.10e}  ||du|| {norm:.2e}  dJ {dJ:.2e}  {step} "
+                f"({len(trials)} trial{'s' if len(trials) > 1 else ''})  {time.perf_counter() - t_start:.3f} s")
+        if gamma is None:
+            return "line_search_failed", f"Armijo found no step in {len(trials)} trials at iteration {k} " \
+                                         f"(dJ = {dJ:.3e})", k
+        hist.accept(gamma, accepted)
+        k += 1
+
+
+def solve(model, cost, x0, u_init, tol=TOL, max_iter=MAX_ITER, hessian=HESSIANS[0], armijo=None, reg=1e-8,
           log=None, workspace=None):
     """Newton's method in closed-loop form for the tracking problem ``cost`` on ``model``.
 
@@ -446,64 +505,24 @@ def solve(model, cost, x0, u_init, tol=1e-6, max_iter=20, hessian="gauss-newton"
     -------
     NewtonResult
     """
-    x0, u = _check_solve_args(model, cost, x0, u_init, tol, max_iter, hessian)
-    armijo = default_armijo(hessian) if armijo is None else armijo
+    x0, u = _check_solve_args(model, cost, x0, u_init, tol, max_iter)
     if workspace is None:
-        workspace = Workspace(model, cost.N, hessian)
+        workspace = Workspace(model, cost.N, hessian)  # it checks the Hessian's name
     elif (workspace.model, workspace.N, workspace.hessian) != (model, cost.N, hessian):
         raise InputError("workspace was built for another model, size or Hessian")
     ws = workspace
+    armijo = default_armijo(hessian) if armijo is None else armijo
     t_start = time.perf_counter()
     ws.bind(cost)
     steps = cost.N - 1
     x = np.zeros((cost.N, NX))
     x[0] = x0
-    x, u, J, _ = ws.rollout(x, u, np.zeros((steps, NX)), np.zeros(steps), 0.0)  # the rollout of u_init
-    hist = dict(cost=[J], norm=[], dJ=[], gamma=[], trials=[], x=[x], u=[u], directions=[], alpha=[])
-    status, message = None, ""
-    if not np.isfinite(J):
-        status, message = "diverged", "the rollout of u_init is not finite"
-
-    k = 0
-    while status is None:
-        K, sigma, dJ, min_huu = _direction(ws, x, u, reg, hist)
-        # the rollout at gamma0 also propagates the direction's linearized closed loop: du and its norm
-        *first, du = ws.rollout(x, u, K, sigma, armijo.gamma0, direction=True)
-        norm = float(np.linalg.norm(du))
-        hist["norm"].append(norm)
-        hist["dJ"].append(dJ)
-        hist["directions"].append(Direction(K=K[:, None, :], sigma=sigma, du=du, dJ=dJ))
-        if not (min_huu > 0 and np.isfinite(dJ) and np.isfinite(norm)):
-            status, message = "diverged", f"no finite descent direction at iteration {k} (min R + B'PB = {min_huu:.3e})"
-            break
-        if norm <= tol:
-            status, message = "converged", f"||du|| {norm:.2e} <= tol {tol:.1e} after {k} iterations"
-            break
-        if k == max_iter:
-            status, message = "max_iter", f"||du|| {norm:.2e} > tol {tol:.1e} after {k} iterations"
-            break
-        gamma, trials, x_new, u_new, J_new = _line_search(ws, armijo, x, u, J, K, sigma, dJ, first)
-        hist["trials"].append(trials)
-        if log is not None:
-            step = "no step" if gamma is None else f"gamma {gamma:.4f}"
-            log(f"iteration {k:2d}: J = {J:.10e}  ||du|| {norm:.2e}  dJ {dJ:.2e}  {step} "
-                f"({len(trials)} trial{'s' if len(trials) > 1 else ''})  {time.perf_counter() - t_start:.3f} s")
-        if gamma is None:
-            status = "line_search_failed"
-            message = f"Armijo found no step in {len(trials)} trials at iteration {k} (dJ = {dJ:.3e})"
-            break
-        x, u, J = x_new, u_new, J_new
-        k += 1
-        for key, value in (("cost", J), ("gamma", gamma), ("x", x), ("u", u)):
-            hist[key].append(value)
-
-    result = NewtonResult(
-        x=x, u=u, status=status, message=message, iterations=k, cost_history=np.array(hist["cost"]),
-        descent_norm_history=np.array(hist["norm"]), dJ_history=np.array(hist["dJ"]),
-        step_sizes=np.array(hist["gamma"]), armijo_trials=hist["trials"], x_history=hist["x"],
-        u_history=hist["u"], directions=hist["directions"], hessian_scale=np.array(hist["alpha"]),
-        solve_time_s=time.perf_counter() - t_start, setup_time_s=ws.setup_time_s, hessian=hessian,
-    )
+    hist = _History(ws.rollout(x, u, np.zeros((steps, NX)), np.zeros(steps), 0.0))  # the rollout of u_init
+    if np.isfinite(hist.J):
+        status, message, k = _iterate(ws, armijo, tol, max_iter, reg, hist, log, t_start)
+    else:
+        status, message, k = "diverged", "the rollout of u_init is not finite", 0
+    result = hist.result(status, message, k, ws, t_start)
     if log is not None:
         log(f"iteration {k:2d}: J = {result.cost:.10e}  {status}: {message}")
     return result
@@ -520,4 +539,4 @@ def line_search_profile(result, iteration, model, cost, gammas, workspace=None):
     d = result.directions[iteration]
     x, u = result.x_history[iteration], result.u_history[iteration]
     J = result.cost_history[iteration]
-    return np.array([J + ws.rollout(x, u, d.K[:, 0, :], d.sigma, g)[3] for g in gammas])
+    return np.array([J + ws.rollout(x, u, d.K[:, 0, :], d.sigma, g).decrease for g in gammas])
