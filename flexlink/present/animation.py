@@ -195,7 +195,6 @@ class ArmScene:
     """
 
     def __init__(self, t, x, x_opt, params, title, figsize, actual_label="actual", torque=None):
-        import matplotlib.pyplot as plt
         from matplotlib.lines import Line2D
         from matplotlib.patches import Patch
 
@@ -213,25 +212,7 @@ class ArmScene:
         width = 0.07 * reach  # of a link bar [m]
         red, blue = style.STYLE["actual"]["color"], style.STYLE["optimal"]["color"]
 
-        if torque is None:
-            self.fig, ax = plt.subplots(figsize=figsize)
-            self.torque_ax = None
-        else:
-            self.fig, (ax, self.torque_ax) = plt.subplots(1, 2, figsize=figsize,
-                                                          gridspec_kw=dict(width_ratios=(1, 0.06)))
-        self.ax = ax
-        lim = 1.15 * reach
-        ax.set_xlim(-lim, lim)
-        ax.set_ylim(-lim, lim)
-        ax.set_aspect("equal")
-        # fixed positions of the title and axis labels: matplotlib would otherwise place them again on every
-        # full redraw from the tick label boxes
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-        ax.xaxis.set_label_coords(0.5, -0.08)
-        ax.yaxis.set_label_coords(-0.1, 0.5)
-        ax.set_title(title, fontsize=10, y=1.01)
-        ax.grid(alpha=0.25)
+        ax = self._axes(figsize, torque is not None, 1.15 * reach, title)
         self._base(ax, width)
 
         # zorders: the static artists (grid 1.5, spines 2.5, base 4, legend 4.5) lie below every moving one
@@ -265,6 +246,30 @@ class ArmScene:
             ax.apply_aspect()
             arm, bar = ax.get_position(), self.torque_ax.get_position()
             self.torque_ax.set_position([arm.x1 + 0.03, arm.y0, bar.width, arm.height])
+
+    def _axes(self, figsize, with_bar, lim, title):
+        """The figure, the square axes of the arm (returned) and the axes of the torque bar (or None)."""
+        import matplotlib.pyplot as plt
+
+        if not with_bar:
+            self.fig, ax = plt.subplots(figsize=figsize)
+            self.torque_ax = None
+        else:
+            self.fig, (ax, self.torque_ax) = plt.subplots(1, 2, figsize=figsize,
+                                                          gridspec_kw=dict(width_ratios=(1, 0.06)))
+        self.ax = ax
+        ax.set_xlim(-lim, lim)
+        ax.set_ylim(-lim, lim)
+        ax.set_aspect("equal")
+        # fixed positions of the title and axis labels: matplotlib would otherwise place them again on every
+        # full redraw from the tick label boxes
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.xaxis.set_label_coords(0.5, -0.08)
+        ax.yaxis.set_label_coords(-0.1, 0.5)
+        ax.set_title(title, fontsize=10, y=1.01)
+        ax.grid(alpha=0.25)
+        return ax
 
     def _torque_bar(self, tax, torque, solid, blue):
         """The axes beside the arm: a bar from 0 to ``u``, a marker at ``u_opt``, the bounds; legend handles."""

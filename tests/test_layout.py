@@ -1,0 +1,108 @@
+"""The architecture holds: each layer imports only the layers below it, no function is too long, and the
+root holds only the course's files and the scripts (docs/architecture.md)."""
+
+import ast
+import pathlib
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+CORE = ("dynamics", "equilibrium", "reference_curve", "cost", "ltv_solver_LQR", "solver_MPC")
+SCRIPTS = ("main_task1", "main_task2", "main_task3", "main_task4", "main_task5", "main_studies", "run_all",
+           "explore")
+LEVELS = {"flexlink.base": 0, "core": 1, "flexlink.solvers": 2, "flexlink.loop": 3, "flexlink.app": 4,
+          "flexlink.present": 5, "flexlink.cli": 6, "flexlink.explorer": 6, "script": 7}
+MAX_LINES = 60  # of code in one function, without its docstring, comments and blank lines
+
+
+def layer(module):
+    """The layer of a project module's dotted name, or None for a module of another package."""
+    top = module.split(".")[0]
+    if top in CORE:
+        return "core"
+    if top in SCRIPTS:
+        return "script"
+    if top == "flexlink":
+        parts = module.split(".")
+        return ".".join(parts[:2]) if len(parts) > 1 else "flexlink"
+    return None
+
+
+def project_files():
+    files = [p for p in ROOT.glob("*.py")] + sorted((ROOT / "flexlink").rglob("*.py"))
+    return [p for p in files if p.name != "__init__.py" or p.parent != ROOT]
+
+
+def module_name(path):
+    rel = path.relative_to(ROOT).with_suffix("")
+    parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+    return ".".join(parts)
+
+
+def imports(path):
+    """Every module that ``path`` imports, at the top or inside functions, as dotted names."""
+    tree = ast.parse(path.read_text(), str(path))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                yield alias.name, node.lineno
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            for alias in node.names:  # "from flexlink.app import config" imports flexlink.app.config
+                yield f"{node.module}.{alias.name}" if layer(f"{node.module}.{alias.name}") else node.module, \
+                    node.lineno
+
+
+def test_every_import_goes_down_the_layers():
+    broken = []
+    for path in project_files():
+        own = layer(module_name(path))
+        for name, line in imports(path):
+            other = layer(name)
+            if other is None or other == "flexlink" or own is None:
+                continue
+            if LEVELS[other] > LEVELS[own] or (own != "script" and other == "script"):
+                broken.append(f"{path.relative_to(ROOT)}:{line} ({own}) imports {name} ({other})")
+    assert broken == []
+
+
+def test_the_rule_itself_catches_an_upward_import(tmp_path):
+    assert LEVELS[layer("flexlink.app.config")] > LEVELS[layer("dynamics")]  # core may not import app
+    assert layer("flexlink.present.style") == "flexlink.present" and layer("numpy") is None
+
+
+def code_lines(node, source_lines):
+    """Lines of code of a function: without its docstring, comments and blank lines."""
+    body = node.body
+    start = body[0].end_lineno + 1 if (body and isinstance(body[0], ast.Expr)
+                                       and isinstance(body[0].value, ast.Constant)
+                                       and isinstance(body[0].value.value, str)) else body[0].lineno
+    lines = source_lines[start - 1 : node.end_lineno]
+    return sum(1 for line in lines if line.strip() and not line.strip().startswith("#"))
+
+
+def functions():
+    for path in project_files():
+        source = path.read_text()
+        lines = source.splitlines()
+        for node in ast.walk(ast.parse(source)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                yield f"{path.relative_to(ROOT)}:{node.lineno} {node.name}", code_lines(node, lines)
+
+
+def test_no_function_is_longer_than_a_screen():
+    long = sorted((n, name) for name, n in functions() if n > MAX_LINES)
+    assert long == []
+
+
+def test_the_root_holds_only_the_course_files_and_the_scripts():
+    names = {p.stem for p in ROOT.glob("*.py")}
+    assert names <= set(CORE) | set(SCRIPTS), sorted(names - set(CORE) - set(SCRIPTS))
+    assert set(CORE) <= names
+
+
+@pytest.mark.parametrize("core", CORE)
+def test_the_core_files_import_only_the_base_and_each_other(core):
+    path = ROOT / f"{core}.py"
+    for name, line in imports(path):
+        if layer(name) is not None:
+            assert layer(name) in ("core", "flexlink.base"), f"{core}.py:{line} imports {name}"
