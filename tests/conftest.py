@@ -1,4 +1,12 @@
-"""Shared fixtures and helpers: short configurations and nominals, command-line runs."""
+"""Shared fixtures and helpers: short configurations and nominals, command-line runs; the kernels' two
+modes and the markers of the layers.
+
+Every test under ``tests/core`` and ``tests/solvers`` (the model, LQR, MPC, Newton, estimator) runs twice:
+with compiled kernels and in CasADi's virtual machine (``FLEXLINK_JIT=0``); the virtual-machine run of a
+test marked ``vm_slow`` is also marked ``slow``. Tests under ``tests/e2e`` are marked ``e2e``.
+"""
+
+import pathlib
 
 import pytest
 
@@ -6,6 +14,33 @@ from flexlink import cli
 from flexlink.app import config, pipeline
 
 T_SHORT = 10.0  # 2000 samples; the transition keeps the report's fractions of the horizon
+HERE = pathlib.Path(__file__).resolve().parent
+NUMERICAL = (HERE / "core", HERE / "solvers")  # their tests run with both kinds of kernel
+KERNELS = ("compiled", "vm")
+
+
+def pytest_generate_tests(metafunc):
+    if any(pathlib.Path(metafunc.definition.path).is_relative_to(folder) for folder in NUMERICAL):
+        metafunc.fixturenames.append("kernels")
+        metafunc.parametrize("kernels", KERNELS, indirect=True)
+
+
+@pytest.fixture
+def kernels(request, monkeypatch):
+    """``compiled``: the sweeps run compiled C kernels; ``vm``: CasADi's virtual machine (FLEXLINK_JIT=0)."""
+    monkeypatch.setenv("FLEXLINK_JIT", "1" if request.param == "compiled" else "0")
+    return request.param
+
+
+@pytest.hookimpl(tryfirst=True)  # before -m deselects the slow ones
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        path = pathlib.Path(item.path)
+        if path.is_relative_to(HERE / "e2e"):
+            item.add_marker(pytest.mark.e2e)
+        spec = getattr(item, "callspec", None)
+        if spec is not None and spec.params.get("kernels") == "vm" and item.get_closest_marker("vm_slow"):
+            item.add_marker(pytest.mark.slow)
 
 
 def short_config(*settings, T=T_SHORT):

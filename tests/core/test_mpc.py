@@ -180,6 +180,7 @@ def test_fast_path_gives_the_qp_solvers_torques_on_every_step(short_nominal):
         assert closed.u[t] == pytest.approx(u_qp, abs=1e-12), f"step {t}"
 
 
+@pytest.mark.vm_slow
 def test_batch_of_loops_equals_the_loops_one_by_one(short_nominal):
     nom = short_nominal
     lin = nominal_mod.linearize(nom)
@@ -220,6 +221,7 @@ def full_results(tmp_path_factory):
     return tmp_path_factory.mktemp("full")
 
 
+@pytest.mark.vm_slow
 @pytest.mark.parametrize("param_set", [1, 2, 3])
 def test_cost_to_go_mpc_holds_the_bounds_and_matches_the_unconstrained_tvlqr(param_set, full_results):
     from flexlink.app import config, pipeline
@@ -236,6 +238,7 @@ def test_cost_to_go_mpc_holds_the_bounds_and_matches_the_unconstrained_tvlqr(par
         assert m_lqr.bound_violation > 1.0  # the unconstrained TV-LQR would leave the bounds
 
 
+@pytest.mark.vm_slow
 def test_report_terminal_weight_q_leaves_the_set_1_mpc_slow(full_results):
     from flexlink.app import config, pipeline
     cfg = config.build([("mpc.terminal", "Q", "test")])

@@ -65,6 +65,7 @@ def test_the_disturbance_is_observable_from_the_angles():
     assert estimator.observability_rank(A, B, C, disturbance=True) == 5
 
 
+@pytest.mark.vm_slow
 @pytest.mark.parametrize("task", ["task3", "task4"])
 def test_without_noise_the_estimator_is_exact_and_changes_no_torque(short_nominal, task):
     nom = short_nominal
@@ -94,6 +95,7 @@ def full_nominal(tmp_path_factory):
     return pipeline.ensure_nominal(config.DEFAULT, tmp_path_factory.mktemp("full"), log=lambda line: None)
 
 
+@pytest.mark.vm_slow
 @pytest.mark.parametrize("task", ["task3", "task4"])
 def test_offset_free_removes_a_constant_torque_disturbance_and_the_plain_controller_does_not(full_nominal, task):
     nom = full_nominal
@@ -115,6 +117,7 @@ def test_offset_free_removes_a_constant_torque_disturbance_and_the_plain_control
         assert finals[True].bound_violation == 0.0
 
 
+@pytest.mark.vm_slow
 def test_mpc_bounds_apply_to_the_commanded_torque(short_nominal):
     cfg = short_config(("tracking.offset_free", True), ("mpc.u_max", 15.0))
     nom = short_nominal
@@ -179,6 +182,7 @@ def test_bad_estimation_options_exit_2_with_one_line(args, message, tmp_path, ca
     assert status == 2 and len(lines) == 1 and message in lines[0], lines
 
 
+@pytest.mark.vm_slow
 def test_real_conditions_keep_every_trial_bounded(short_nominal):
     cfg = config.build([("task2.T", T_SHORT, "t"), ("tracking.trials", 6, "t")] +
                        [(p, v, "t") for p, v in (("tracking.measure", "positions"), ("tracking.noise", (1e-3,)),

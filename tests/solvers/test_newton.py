@@ -203,6 +203,7 @@ def _slope_by_finite_differences(ws, x, u, K, sigma, h):
     return (plus - minus) / (2 * h)
 
 
+@pytest.mark.vm_slow
 @pytest.mark.parametrize("T", [30.5, 200.0])
 def test_closed_loop_slope_matches_finite_differences_on_long_horizons(T):
     x_ref, u_ref = rc.smooth_reference(T, t_start=13.0 * T / 30.5, t_end=17.5 * T / 30.5)
