@@ -60,7 +60,7 @@ def main():
     mpc = items[1][4]
     for t in range(nominal.steps):
         mpc.window(t)  # the former MPC condensed every window before its loop: not timed
-    deltas = simulate_mod.trial_perturbations(args.trials, cfg.tracking.seed)[: args.baseline_trials]
+    deltas = simulate_mod.trial_perturbations(args.trials, cfg.tracking.seed, cfg.tracking.perturbation_high)[: args.baseline_trials]
     t0 = time.perf_counter()
     worst = 0.0
     for d in deltas:

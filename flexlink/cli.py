@@ -143,17 +143,20 @@ NEWTON = [
     Flag("--tol", "newton.tol", _number("--tol"), "stop when ||du||_2 <= tol [N m]"),
     Flag("--hessian", "newton.hessian", str, "gauss-newton or exact"),
 ]
+_T = config.DEFAULT.tracking  # the defaults quoted in the help texts
+_HIGH = f"U[0, {_T.perturbation_high:g}]^4"
 NOMINAL = [Flag("--T", "task2.T", _number("--T"), "horizon of the nominal (Task 2) trajectory [s]")]
 TRACKING = [
     Flag("--perturbation", "tracking.perturbation", _perturbation,
-         "initial perturbation delta: report (the report's vector), random (U[0, 0.5]^4 from --seed) or a,b,c,d",
+         f"initial perturbation delta: report (the report's vector), random ({_HIGH} from --seed) or a,b,c,d",
          "report|random|a,b,c,d"),
     Flag("--seed", "tracking.seed", _number("--seed", int), "seed of the random perturbation and the trials"),
     Flag("--settle-tol", "tracking.settle_tol", _number("--settle-tol"),
-         "settled: largest |e| over the last 5 s below this [rad, rad/s]"),
+         f"settled: largest |e| over the last {_T.settle_window:g} s below this [rad, rad/s]"),
     Flag("--trials", "tracking.trials", _number("--trials", int),
-         "robustness study: N seeded perturbations from U[0, 0.5]^4 (0: none)", "N"),
-    Flag("--pulse", "tracking.pulse", None, "scenario: a +3 N m torque pulse for 0.2 s at the transition start"),
+         f"robustness study: N seeded perturbations from {_HIGH} (0: none)", "N"),
+    Flag("--pulse", "tracking.pulse", None, f"scenario: a {_T.pulse_amplitude:+g} N m torque pulse for "
+         f"{_T.pulse_duration:g} s at the transition start"),
     Flag("--mass-mismatch", "tracking.mass_mismatch", _number("--mass-mismatch"),
          "plant masses and inertias larger by FRACTION than the model's (every closed loop)", "FRACTION"),
     Flag("--stiffness-mismatch", "tracking.stiffness_mismatch", _number("--stiffness-mismatch"),
@@ -179,9 +182,10 @@ TRACKING = [
 MPC = [
     Flag("--horizon", "mpc.horizon", _number("--horizon", int), "prediction horizon [steps]", "H"),
     Flag("--terminal", "mpc.terminal", str, "terminal weight: cost-to-go, Q (the report's code) or dare"),
-    Flag("--u-min", "mpc.u_min", _number("--u-min"), "lower torque bound [N m] (default -1.5 for Set 1, "
-         "scaled with u_eq2 for the other sets)"),
-    Flag("--u-max", "mpc.u_max", _number("--u-max"), "upper torque bound [N m] (default 15 for Set 1, scaled)"),
+    Flag("--u-min", "mpc.u_min", _number("--u-min"), f"lower torque bound [N m] (default "
+         f"{config.U_BOUNDS_SET1[0]:g} for Set 1, scaled with u_eq2 for the other sets)"),
+    Flag("--u-max", "mpc.u_max", _number("--u-max"), f"upper torque bound [N m] (default "
+         f"{config.U_BOUNDS_SET1[1]:g} for Set 1, scaled)"),
     Flag("--solver", "mpc.solver", str, "CasADi QP plugin: daqp, qpoases, osqp or proxqp"),
 ]
 

@@ -243,6 +243,6 @@ def torque_pulse(nominal, start, duration, amplitude):
     return np.where((t >= start - 1e-12) & (t < start + duration - 1e-12), amplitude, 0.0)
 
 
-def trial_perturbations(n, seed=0, high=0.5):
+def trial_perturbations(n, seed, high):
     """``n`` seeded perturbations ``(n, 4)`` from ``U[0, high]^4``."""
     return np.random.default_rng(seed).uniform(0.0, high, (n, NX))

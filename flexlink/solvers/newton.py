@@ -275,7 +275,7 @@ class Workspace:
     of the same size saves that time; its buffers are overwritten by each.
     """
 
-    def __init__(self, model, N, hessian="gauss-newton"):
+    def __init__(self, model, N, hessian=HESSIANS[0]):
         if hessian not in HESSIANS:
             raise InputError(f"hessian must be one of {HESSIANS}, got {hessian!r}")
         t0 = time.perf_counter()

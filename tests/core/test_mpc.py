@@ -186,7 +186,7 @@ def test_batch_of_loops_equals_the_loops_one_by_one(short_nominal):
     lin = nominal_mod.linearize(nom)
     K = nominal_mod.tvlqr(lin, Q, [[R]], Q).K
     mpc = LTVMPC(lin.A, lin.B, nom.u, Q, R, H, -1.5, 15.0, lin.A_end, lin.B_end, lin.u_end, K)
-    deltas = simulate_mod.trial_perturbations(5, seed=3)
+    deltas = simulate_mod.trial_perturbations(5, seed=3, high=0.5)
     batch = simulate_mod.simulate(nom, mpc, nom.x[0] + deltas)
     qp_batch = mpc.steps_qp
     mpc.reset()

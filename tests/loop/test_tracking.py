@@ -101,7 +101,7 @@ def test_perturbations():
     a, b = random.tracking.delta("task3"), random.tracking.delta("task4")
     np.testing.assert_array_equal(a, b)
     assert np.all((0 <= a) & (a <= 0.5))
-    trials = simulate_mod.trial_perturbations(200, seed=1)
+    trials = simulate_mod.trial_perturbations(200, seed=1, high=0.5)
     assert trials.shape == (200, 4) and trials.min() >= 0 and trials.max() <= 0.5
     with pytest.raises(InputError, match="perturbation must be 4 numbers"):
         config.build([("tracking.perturbation", (1.0, 2.0), "--perturbation")])
