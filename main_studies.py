@@ -29,6 +29,11 @@ def parse(argv):
     return parser.parse_args(argv)
 
 
+def trials(quick):
+    """The trials of the robustness study."""
+    return studies.GRIDS["trials"][1 if quick else 0]
+
+
 def _names(text):
     names = [n.strip() for n in text.split(",") if n.strip()]
     bad = [n for n in names if n not in NAMES]
@@ -95,6 +100,7 @@ def main(argv=None):
     names = _names(args.only)
     cfg = cli.configuration(args, FLAGS)
     out = cli.outputs(args)
+    cli.check_limits(cfg, ("task3", "task4"), trials(args.quick))
     style.setup(out.show)
     print(console.config_line(cfg, "all"))
     t0 = time.perf_counter()

@@ -43,6 +43,7 @@ def main(argv=None):
     args = cli.build_parser(__doc__, FLAGS).parse_args(argv)
     config = cli.configuration(args, FLAGS)
     out = cli.outputs(args)
+    cli.check_limits(config, ("task1", "task1_compare"))
     style.setup(out.show)
     print(console.config_line(config, "task1"))
     runs, files = run(config, out)

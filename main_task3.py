@@ -48,6 +48,7 @@ def main(argv=None):
     args = cli.build_parser(__doc__, FLAGS).parse_args(argv)
     config = cli.configuration(args, FLAGS)
     out = cli.outputs(args)
+    cli.check_limits(config, ("task3",))
     style.setup(out.show)
     print(console.config_line(config, "task3"))
     result, written = run(config, out)

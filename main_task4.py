@@ -69,7 +69,7 @@ def main(argv=None):
     args = cli.build_parser(__doc__, FLAGS).parse_args(argv)
     config = cli.configuration(args, FLAGS)
     out = cli.outputs(args)
-    cli.check_limits(config)
+    cli.check_limits(config, ("task4",))
     style.setup(out.show)
     print(console.config_line(config, "task4"))
     result, written = run(config, out)

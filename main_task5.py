@@ -51,6 +51,7 @@ def main(argv=None):
     args = cli.build_parser(__doc__, FLAGS, plots=False).parse_args(argv)
     config = cli.configuration(args, FLAGS)
     out = cli.outputs(args)
+    cli.check_limits(config, ("task5", config.animation.source))
     style.setup(out.show)
     print(console.config_line(config, "task5"))
     _, files = run(config, out)

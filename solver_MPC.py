@@ -72,8 +72,15 @@ QP_OPTIONS = {
 BOUND_TOL = 1e-7  # [N m] a solution outside the bounds by more than this is a failure (the applied torque is clipped)
 STATUS_OK, STATUS_SOLVER, STATUS_INVALID = 0, 1, 2
 PATH_UNCONSTRAINED, PATH_QP = 0, 1  # how a step was solved
-CONDENSE_BLOCK = 64  # windows condensed together when a bound is first active
+CONDENSE_BLOCK = 64  # windows condensed together when a bound is first active (fewer for long horizons)
+CONDENSE_BYTES = 2**28  # the largest condensed block kept [bytes]: its Hessians are H x H each
 BYTES_PER_DOUBLE = 8
+
+
+def condense_block(horizon):
+    """How many windows are condensed at once: ``CONDENSE_BLOCK``, fewer when their Hessians would pass
+    ``CONDENSE_BYTES``, and at least one."""
+    return int(max(1, min(CONDENSE_BLOCK, CONDENSE_BYTES // (BYTES_PER_DOUBLE * 4 * horizon * horizon))))
 
 
 class Condensed(NamedTuple):
@@ -87,11 +94,14 @@ class Condensed(NamedTuple):
 
 
 def memory_estimate(steps, horizon):
-    """Bytes of the MPC's precomputed data for ``steps`` windows of ``horizon`` (the unconstrained gains
-    ``G`` and ``[G; -G]``, the bounds, the window LQR's gains and temporaries): about ``20 steps H``
-    doubles, plus one window's condensed QP."""
+    """An upper bound of the bytes that the MPC of ``steps`` windows of ``horizon`` allocates: per window
+    the unconstrained gains ``G``, ``[G; -G]``, the bounds, the window Riccati's gains and temporaries
+    (``26 H`` doubles), plus one condensed block (``condense_block(H)`` windows of a few ``H x H``
+    matrices each) and the QP solver's dense ``H x H`` data (tests/core/test_mpc.py measures the peak)."""
     H = horizon
-    return BYTES_PER_DOUBLE * (steps * (20 * H + 4 * NX * NX) + 2 * H * H + 4 * NX * H)
+    per_window = 26 * H + 4 * NX * NX
+    block = condense_block(H) * (5 * H * H + 24 * NX * H)
+    return BYTES_PER_DOUBLE * (steps * per_window + block + 12 * H * H + 64 * NX * H)
 
 
 def terminal_weights(A, B, Q, R, horizon, terminal, A_pad, B_pad, QT=None, P=None):
@@ -239,7 +249,7 @@ class LTVMPC:
         self.G = window_gains(A_ext, B_ext, Q, float(R), self.QT, H, steps)  # (steps, H, 4)
         windows = np.arange(steps)[:, None] + np.arange(H)[None, :]
         self.lb, self.ub = self.u_min - u_ext[windows], self.u_max - u_ext[windows]  # (steps, H) bounds on dU
-        self._windows = {}  # t -> Condensed of that window, built when a bound is first active there
+        self._windows = {}  # t -> (Hq, F) of that window, built when a bound is first active there
         self._G0 = np.ascontiguousarray(self.G[:, 0, :])  # the first move's gain, (steps, 4)
         self._lo = self.lb - BOUND_TOL
         self._hi = self.ub + BOUND_TOL
@@ -270,17 +280,16 @@ class LTVMPC:
     def window(self, t):
         """The condensed QP of the window at step ``t``: ``(Hq (H, H), F (H, 4))``.
 
-        Built on first use together with the next ``CONDENSE_BLOCK - 1`` windows (bounds tend to stay active
-        for a while, and condensing a block costs about as much as one window), and kept.
+        Built on first use together with the next ``condense_block(H) - 1`` windows (bounds tend to stay
+        active for a while, and condensing a block costs about as much as one window). Only the last block
+        is kept: the closed loops advance in time, so the memory stays that of one block.
         """
         if t not in self._windows:
             A, B, u_nom, Q, R, u_pad = self._problem
-            block = np.arange(t, min(t + CONDENSE_BLOCK, A.shape[0]))
-            block = block[[int(s) not in self._windows for s in block]]
+            block = np.arange(t, min(t + condense_block(self.horizon), A.shape[0]))
             qp = condense(A, B, u_nom, Q, R, self.QT, self.horizon, self.u_min, self.u_max, self.A_pad,
                           self.B_pad, u_pad, windows=block)
-            for i, s in enumerate(block):
-                self._windows[int(s)] = (qp.Hq[i], qp.F[i])
+            self._windows = {int(s): (qp.Hq[i], qp.F[i]) for i, s in enumerate(block)}
         return self._windows[t]
 
     def solve_qp(self, t, dx, shift=0.0, warm=None):

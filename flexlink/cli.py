@@ -326,16 +326,21 @@ def flag_of(field, flags=None):
     return None
 
 
-def check_limits(cfg):
-    """The size checks of ``app.limits``, before any computing."""
-    limits.check_mpc_size(cfg)
+def check_limits(cfg, tasks, trials=0):
+    """The size checks of ``app.limits`` for the ``tasks`` a script runs (and a study's ``trials``), before
+    any computing."""
+    limits.check(cfg, tasks, trials=trials)
 
 
 def message(err):
-    """The one line of an ``InputError``: with the flag of its field in front when it does not name it."""
+    """The one line of an ``InputError``: with the flags of its fields in front when it does not name them."""
     text = str(err)
-    flag = flag_of(err.field) if getattr(err, "field", None) else None
-    return f"{flag}: {text}" if flag and not text.startswith(("-", flag)) else text
+    fields = getattr(err, "field", None) or ()
+    fields = (fields,) if isinstance(fields, str) else fields
+    flags = [f for f in (flag_of(name) for name in fields) if f is not None]
+    if not flags or text.startswith("-"):
+        return text
+    return f"{', '.join(dict.fromkeys(flags))}: {text}"
 
 
 def exit_status(m, name, settle_tol, settle_window):
@@ -352,8 +357,8 @@ def exit_status(m, name, settle_tol, settle_window):
 def run(main, argv=None):
     """Run ``main(argv)`` and turn each kind of failure into one line and an exit status.
 
-    ``InputError`` -> 2; ``NumericalError`` and ``OutputError`` (a file the system refused) -> 1.
-    Anything else is a bug and keeps its traceback.
+    ``InputError`` -> 2; ``NumericalError`` and ``OutputError`` (a file the system refused) -> 1; an
+    interruption (Ctrl-C, SIGTERM) -> 130. Anything else is a bug and keeps its traceback.
     """
     previous = signal.signal(signal.SIGTERM, _terminate) if _main_thread() else None
     try:
@@ -367,6 +372,9 @@ def run(main, argv=None):
     except OutputError as err:
         print(f"{program()}: failed: cannot write {err}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the files being written were removed on the way out
+        print(f"{program()}: interrupted", file=sys.stderr)
+        return 130
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)

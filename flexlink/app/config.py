@@ -39,6 +39,7 @@ import numpy as np
 from cost import Q_TASK2, R_TASK2
 from dynamics import DT, METHODS, PARAM_NAMES, PARAMETER_SETS, Params
 from equilibrium import equilibria
+from flexlink.app.limits import GIF_MAX_DELAY_S, GIF_MAX_FPS, GIF_MAX_PIXELS, GIF_MIN_FPS
 from flexlink.base.errors import InputError
 from flexlink.loop.metrics import SETTLE_TOL, SETTLE_WINDOW
 from flexlink.solvers.estimator import MEASUREMENTS
@@ -92,6 +93,14 @@ def _vector(name, value, size, low=None, low_open=False):
     if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != size:
         raise InputError(f"{name} must be {size} numbers, got {value!r}")
     return tuple(_real(f"{name}[{i}]", v, low, low_open) for i, v in enumerate(value))
+
+
+def _set_number(value):
+    """A parameter set's number: an integer (not a bool, not 2.0) among ``PARAMETER_SETS``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise InputError(f"set must be an integer, one of {', '.join(map(str, sorted(PARAMETER_SETS)))}, "
+                         f"got {value!r}")
+    return _choice("set", value, sorted(PARAMETER_SETS))
 
 
 def _optional(check, name, value, *args, **kwargs):
@@ -211,7 +220,9 @@ class TrackingSettings(_WeightsMixin):
         for name in ("noise", "kf_noise"):
             value = getattr(self, name)
             if value is not None:
-                value = (value,) if isinstance(value, (int, float)) and not isinstance(value, bool) else value
+                value = (value,) if isinstance(value, (int, float, bool)) else value
+                if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
+                    raise InputError(f"{name} must be one number or a list of numbers, got {value!r}")
                 if len(value) not in (1, measured):
                     raise InputError(f"{name} must be 1 or {measured} numbers for measure = {self.measure}, "
                                      f"got {value!r}")
@@ -285,9 +296,15 @@ class AnimationSettings:
     def __post_init__(self):
         _choice("source", self.source, SOURCES)
         object.__setattr__(self, "skip", _optional(_integer, "skip", self.skip, 1))
-        object.__setattr__(self, "fps", _optional(_real, "fps", self.fps, 0.0, low_open=True, high=100.0))
+        object.__setattr__(self, "fps", _optional(_real, "fps", self.fps, GIF_MIN_FPS, high=GIF_MAX_FPS))
         object.__setattr__(self, "dpi", _integer("dpi", self.dpi, 10))
         object.__setattr__(self, "size", _vector("size", self.size, 2, low=1.0))
+        pixels = self.size[0] * self.dpi * self.size[1] * self.dpi
+        if not pixels <= GIF_MAX_PIXELS:
+            raise InputError(f"size x dpi = {self.size[0]:g} x {self.size[1]:g} in at {self.dpi} dpi gives "
+                             f"{pixels / 1e6:.3g} Mpx a frame, more than the {GIF_MAX_PIXELS / 1e6:g} Mpx a GIF "
+                             f"frame may have; the largest dpi for this size is "
+                             f"{int(math.sqrt(GIF_MAX_PIXELS / (self.size[0] * self.size[1])))}")
         if not isinstance(self.torque_bar, bool):
             raise InputError(f"torque_bar must be true or false, got {self.torque_bar!r}")
 
@@ -313,7 +330,7 @@ class Config:
     animation: AnimationSettings = dataclasses.field(default_factory=AnimationSettings)
 
     def __post_init__(self):
-        _choice("set", self.param_set, sorted(PARAMETER_SETS))
+        _set_number(self.param_set)
         if self.params is None:
             object.__setattr__(self, "params", PARAMETER_SETS[self.param_set])
         elif not isinstance(self.params, Params):
@@ -328,11 +345,8 @@ class Config:
             if round(T / self.dt) < 2:
                 raise InputError(f"T must hold at least two samples of dt = {self.dt:g} s, got T = {T:g}",
                                  field=f"{name}.T")
-        a = self.animation
-        if a.skip is not None and a.fps is None and 100 * a.skip * self.dt < 1 - 1e-9:
-            raise InputError(f"skip = {a.skip} gives frames of {a.skip * self.dt:g} s, shorter than the "
-                             f"0.01 s a GIF can show; choose skip >= {math.ceil(0.01 / self.dt - 1e-9)} or an fps",
-                             field="animation.skip")
+        self._check_windows()
+        self._check_animation()
         u_min, u_max = self.torque_bounds()
         if not u_min < u_max:
             given = [name for name in ("u_min", "u_max") if getattr(self.mpc, name) is not None]
@@ -341,6 +355,34 @@ class Config:
             raise InputError(f"u_min must be below u_max, got {u_min:g} >= {u_max:g}{default}",
                              field=f"mpc.{given[-1]}")
         return self
+
+    def _check_windows(self):
+        """Each smooth reference's transition window lies inside its horizon (a short T has no room)."""
+        for name in ("task1", "task1_compare", "task2"):
+            case = self.case(name)
+            if case.reference != "smooth":
+                continue
+            t_final = (round(case.T / self.dt) - 1) * self.dt
+            a, b = case.transition
+            if not 0 <= a < b <= t_final:
+                fields = (f"{name}.T", f"{name}.window")
+                raise InputError(f"T = {case.T:g} s ends at t = {t_final:g} s, before the end of the transition "
+                                 f"window [{a:g}, {b:g}] s: choose a longer T or a window inside [0, {t_final:g}] s",
+                                 field=fields)
+
+    def _check_animation(self):
+        """The GIF's frames are whole centiseconds of at most ``GIF_MAX_DELAY_S`` each."""
+        a = self.animation
+        if a.skip is None or a.fps is not None:
+            return
+        if 100 * a.skip * self.dt < 1 - 1e-9:
+            raise InputError(f"skip = {a.skip} gives frames of {a.skip * self.dt:g} s, shorter than the "
+                             f"0.01 s a GIF can show; choose skip >= {math.ceil(0.01 / self.dt - 1e-9)} or an fps",
+                             field="animation.skip")
+        if a.skip * self.dt > GIF_MAX_DELAY_S:
+            raise InputError(f"skip = {a.skip} gives frames of {a.skip * self.dt:g} s, longer than the "
+                             f"{GIF_MAX_DELAY_S:g} s a GIF frame can last; the largest skip is "
+                             f"{int(GIF_MAX_DELAY_S / self.dt)}", field="animation.skip")
 
     def torque_bounds(self):
         """Task 4's torque bounds ``(u_min, u_max)`` [N m]: the configured ones, or the report's Set 1
@@ -548,7 +590,7 @@ def _apply(config, path, value):
         field = _TOP[parts[0]]
         if field == "param_set":
             # a new set replaces the parameter values too (overrides are applied after it)
-            _choice("set", value, sorted(PARAMETER_SETS))
+            _set_number(value)
             return dataclasses.replace(config, param_set=value, params=PARAMETER_SETS[value])
         return dataclasses.replace(config, **{field: value})
     if parts[0] == "params" and len(parts) == 2:

@@ -1,15 +1,36 @@
 """What a configuration asks of the machine, checked before anything is computed.
 
-``available_memory`` reads what a new allocation may take; ``check_mpc_size``
-refuses an MPC horizon whose precomputed data would not fit, with the
-estimate and the largest horizon that fits. Errors name the configuration
-field (``InputError.field``), which each front end turns into its own words.
+Every size that a configuration implies is estimated from the configuration
+alone, as an upper bound of the bytes its run allocates: the samples of each
+horizon (``T / dt``) with Newton's iterations, the closed loops and the MPC's
+windows, the robustness trials, the GIF's frames and pixels. ``check`` refuses
+a run whose estimate passes half the memory available, naming the field, the
+estimate and the largest value that fits. Errors name the configuration field
+(``InputError.field``), which each front end turns into its own words (the
+command line into its flag, the explorer into its input). The estimates are
+calibrated against measured peaks (tracemalloc) in ``tests/app/test_limits.py``.
 """
 
+import math
 import os
 
+from dynamics import DT
 from flexlink.base.errors import InputError
 from solver_MPC import memory_estimate
+
+GIF_MAX_FPS = 100  # a GIF's delays are whole centiseconds: at most one frame per 0.01 s
+GIF_MAX_DELAY_S = 655.35  # and at most 65535 cs
+GIF_MIN_FPS = 1 / GIF_MAX_DELAY_S
+GIF_MAX_PIXELS = 4e6  # pixels of a GIF frame (2000 x 2000): the renderer keeps 16 frames to choose the palette
+GIF_MAX_FRAMES = 20000  # about two minutes of rendering
+GIF_DEFAULT_FRAMES = 350  # at most, with the default skip (animation.MAX_FRAMES)
+FRACTION = 0.5  # of the available memory that a run may take
+BYTES = 8  # of a double
+# doubles per sample (and per iteration, per trial) of each part of a run, measured with margin
+NEWTON_PER_ITERATION, NEWTON_FIXED = 12, 160  # iterates, directions, histories; workspace, references
+TRACKING_FIXED = 400  # linearization, TV-LQR, closed loops, filter, result arrays (Task 4 adds the MPC)
+PER_TRIAL = 24  # a trial's states, torques, noises, estimates and error norms
+GIF_BYTES_PER_PIXEL = 120  # the palette's 16 sample frames, their mosaic, the canvas
 
 
 def available_memory():
@@ -28,8 +49,13 @@ def available_memory():
 
 
 def _largest(fits, start=1):
-    """The largest integer ``n >= start`` with ``fits(n)`` (``fits`` monotone, ``fits(start)`` true)."""
-    lo = start
+    """The largest integer ``n >= start`` with ``fits(n)`` (``fits`` monotone decreasing), or ``start - 1``
+    when even ``start`` does not fit."""
+    if not fits(start):
+        return start - 1
+    if not fits(max(start, 1)):
+        return start
+    lo = max(start, 1)
     while fits(lo * 2):
         lo *= 2
     hi = lo * 2
@@ -39,19 +65,123 @@ def _largest(fits, start=1):
     return lo
 
 
-def check_mpc_size(config, available=None, fraction=0.5):
-    """Raise ``InputError`` (field ``mpc.horizon``) when the MPC's data would not fit in ``fraction`` of
-    the available memory, with the estimate and the largest horizon that fits."""
-    steps = round(config.task2.T / config.dt) - 1
-    H = config.mpc.horizon
-    available = available_memory() if available is None else available
-    if available is None:
+def samples(config, task):
+    """``N = round(T / dt)`` of a trajectory task, or of the nominal that Tasks 3 to 5 track."""
+    case = config.case(task if task in ("task1", "task1_compare") else "task2")
+    return round(case.T / config.dt)
+
+
+def newton_bytes(N, max_iter):
+    """Newton's method on ``N`` samples with at most ``max_iter`` iterations (all their iterates kept)."""
+    return BYTES * N * (NEWTON_PER_ITERATION * (max_iter + 2) + NEWTON_FIXED)
+
+
+def tracking_bytes(N, horizon=None):
+    """A task's closed loops on ``N`` samples (Task 3; with ``horizon``, Task 4 and its MPC)."""
+    mpc = 0 if horizon is None else memory_estimate(N - 1, horizon)
+    return BYTES * N * TRACKING_FIXED + mpc
+
+
+def trials_bytes(N, trials):
+    """``trials`` closed loops of ``N`` samples advanced together."""
+    return BYTES * N * trials * PER_TRIAL
+
+
+def gif_frames(config):
+    """The most frames the GIF can have (``GIF_DEFAULT_FRAMES`` with the default skip)."""
+    skip = config.animation.skip
+    return GIF_DEFAULT_FRAMES if skip is None else math.ceil(samples(config, "task5") / skip) + 1
+
+
+class _Budget:
+    def __init__(self, available):
+        self.available = available
+        self.bytes = None if available is None else FRACTION * available
+
+    def refuse(self, what, need, field, largest):
+        raise InputError(f"{what} needs about {_size(need)}, more than half of the {_size(self.available)} "
+                         f"available; {largest}", field=field)
+
+
+def _size(n):
+    for unit, scale in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20)):
+        if n >= scale:
+            return f"{n / scale:.3g} {unit}"
+    return f"{n / 2**10:.3g} KiB"
+
+
+def _horizon_field(config, task):
+    name = task if task in ("task1", "task1_compare") else "task2"
+    return (f"{name}.T", "dt") if config.dt != DT else f"{name}.T"
+
+
+def _check_newton(config, task, budget):
+    N, max_iter = samples(config, task), config.newton.max_iter
+    need = newton_bytes(N, max_iter)
+    if need <= budget.bytes:
         return
-    need = memory_estimate(steps, H)
-    budget = fraction * available
-    if need <= budget:
+    name = task if task in ("task1", "task1_compare") else "task2"
+    T_max = _largest(lambda n: newton_bytes(n, max_iter) <= budget.bytes, 2) * config.dt
+    if N <= 1_000_000 and config.newton.max_iter > 1000:  # a modest horizon: the iterations are the excess
+        fits = max(0, _largest(lambda k: newton_bytes(N, k) <= budget.bytes, 0))
+        budget.refuse(f"Newton's method with max_iter = {max_iter} on {N} samples", need, "newton.max_iter",
+                      f"the largest max_iter that fits is {fits}")
+    budget.refuse(f"{name}.T = {config.case(name).T:g} s ({N} samples of dt = {config.dt:g} s, max_iter = "
+                  f"{max_iter})", need, _horizon_field(config, task), f"the largest T that fits is {T_max:g} s")
+
+
+def _check_tracking(config, task, budget, trials):
+    N = samples(config, task)
+    H = config.mpc.horizon if task == "task4" else None
+    need = tracking_bytes(N, H)
+    if need > budget.bytes:
+        if H is not None and tracking_bytes(N, 1) <= budget.bytes:
+            fits = _largest(lambda h: tracking_bytes(N, h) <= budget.bytes)
+            budget.refuse(f"the MPC's {N - 1} windows of H = {H} steps", need, "mpc.horizon",
+                          f"the largest horizon that fits is H = {fits}")
+        T_max = _largest(lambda n: tracking_bytes(n, H) <= budget.bytes, 2) * config.dt
+        budget.refuse(f"the closed loops of {N} samples", need, _horizon_field(config, task),
+                      f"the largest T that fits is {T_max:g} s")
+    if trials_bytes(N, trials) > budget.bytes - need:
+        fits = max(0, int((budget.bytes - need) // trials_bytes(N, 1)))
+        budget.refuse(f"{trials} trials of {N} samples", need + trials_bytes(N, trials), "tracking.trials",
+                      f"the largest number of trials that fits is {fits}")
+
+
+def _check_gif(config, budget):
+    a = config.animation
+    frames = gif_frames(config)
+    if frames > GIF_MAX_FRAMES:
+        smallest = math.ceil(samples(config, "task5") / (GIF_MAX_FRAMES - 1))
+        raise InputError(f"skip = {a.skip} gives {frames} frames, more than the {GIF_MAX_FRAMES} a GIF may have; "
+                         f"the smallest skip is {smallest}", field="animation.skip")
+    need = GIF_BYTES_PER_PIXEL * a.size[0] * a.size[1] * a.dpi ** 2
+    if budget.bytes is not None and need > budget.bytes:
+        fits = int(math.sqrt(budget.bytes / (GIF_BYTES_PER_PIXEL * a.size[0] * a.size[1])))
+        budget.refuse(f"a GIF of {a.size[0]:g} x {a.size[1]:g} in at {a.dpi} dpi", need, "animation.dpi",
+                      f"the largest dpi that fits is {fits}")
+
+
+def check(config, tasks, available=None, trials=0):
+    """Raise ``InputError`` when a task of ``tasks`` ("task1", ..., "task5") would need more than half of the
+    ``available`` memory (default: what the system says; nothing is checked when it cannot say). ``trials``:
+    the trials a study runs besides the configuration's own.
+    """
+    if "task5" in tasks:
+        _check_gif(config, _Budget(None))  # the frame count does not depend on the memory
+    budget = _Budget(available_memory() if available is None else available)
+    if budget.bytes is None:
         return
-    fits = _largest(lambda h: memory_estimate(steps, h) <= budget)
-    raise InputError(f"the condensed QPs of {steps} windows of H = {H} steps need about "
-                     f"{need / 2**30:.1f} GiB, more than half of the {available / 2**30:.1f} GiB available; "
-                     f"the largest horizon that fits is H = {fits}", field="mpc.horizon")
+    for task in tasks:
+        if task in ("task1", "task1_compare", "task2"):
+            _check_newton(config, task, budget)
+        elif task in ("task3", "task4"):
+            _check_newton(config, "task2", budget)
+            _check_tracking(config, task, budget, max(config.tracking.trials, trials))
+        elif task == "task5":
+            _check_gif(config, budget)
+
+
+def check_mpc_size(config, available=None):
+    """The check of ``check`` for Task 4 alone (field ``mpc.horizon`` when the horizon is the excess)."""
+    check(config, ("task4",), available)

@@ -36,9 +36,10 @@ import numpy as np
 
 import dynamics
 from flexlink.app import config as config_mod
-from flexlink.base.files import atomic_write
+from flexlink.base.files import atomic_write, reason
 
 FORMAT_VERSION = 2  # of the result files; raised whenever their content changes
+MISSING = "is missing"
 ROLLOUT_TOL = 1e-9  # largest one-step defect |x[k+1] - f(x[k], u[k])|, relative to max(1, |x|)
 
 
@@ -91,11 +92,13 @@ KINDS = {
 
 
 def content_fingerprint(data):
-    """A hash of a result's configuration fingerprint and its ``x`` and ``u``: what a result computed
-    from it stores as ``source_fingerprint``."""
-    h = hashlib.sha256(str(data["fingerprint"]).encode())
-    for key in ("x", "u"):
-        h.update(np.ascontiguousarray(data[key], dtype=float).tobytes())
+    """A hash of every array and scalar of a result (names, types, shapes and bytes): what a result
+    computed from it stores as ``source_fingerprint``."""
+    h = hashlib.sha256()
+    for key in sorted(data):
+        value = np.ascontiguousarray(data[key])
+        h.update(f"{key}:{value.dtype.str}:{value.shape}:".encode())
+        h.update(value.tobytes())
     return h.hexdigest()[:16]
 
 
@@ -123,6 +126,11 @@ class Loaded(NamedTuple):
     data: dict  # None when the file cannot be used
     reason: str  # None when it can; else one line naming the file
 
+    @property
+    def missing(self):
+        """There is no file at all (a first run)."""
+        return self.reason is not None and self.reason.endswith(f": {MISSING}")
+
 
 def read(path, kind, config_slice, source_fingerprint="", params=None, method="euler", statuses=None):
     """Read a result file and prove that it fits the run (see the module docstring).
@@ -145,9 +153,13 @@ class _Unusable(Exception):
 
 
 def _load(path):
-    if not path.exists():
-        raise _Unusable("is missing")
-    if not path.is_file():
+    try:
+        exists, is_file = path.exists(), path.is_file()
+    except OSError as err:  # a name too long, a path through a file
+        raise _Unusable(f"cannot be read ({reason(err)})") from None
+    if not exists:
+        raise _Unusable(MISSING)
+    if not is_file:
         raise _Unusable("is not a file")
     try:
         with np.load(path, allow_pickle=False) as npz:

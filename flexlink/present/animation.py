@@ -54,13 +54,13 @@ from typing import NamedTuple
 import numpy as np
 
 import dynamics
+from flexlink.app.limits import GIF_MAX_DELAY_S, GIF_MAX_FPS, GIF_MIN_FPS
 from flexlink.base.errors import InputError
 from flexlink.base.files import atomic_write
 from flexlink.present import console, style
 
 MAX_FRAMES = 350  # keeps the GIF small and the rendering short
 MIN_DELAY_CS = 2  # browsers play shorter GIF delays (0 or 1 cs) as 10 cs
-MAX_FPS = 100  # one frame per centisecond, the finest GIF delay
 GIF_NAME = "task5_animation.gif"
 FONTSIZE = 10  # [pt] of the legend and the time label: 11 px at 80 dpi
 PALETTE_SAMPLES = 16  # frames stacked to choose the GIF's palette
@@ -109,9 +109,11 @@ def default_skip(N, dt, max_frames=MAX_FRAMES):
 
 
 def frame_delay_cs(fps):
-    """The GIF frame delay [cs] nearest to ``1 / fps``; ``fps`` in ``(0, MAX_FPS]``."""
-    if not (isinstance(fps, (int, float, np.floating, np.integer)) and math.isfinite(fps) and 0 < fps <= MAX_FPS):
-        raise InputError(f"fps must be a number in (0, {MAX_FPS}] (GIF delays are whole 1/100 s), got {fps!r}")
+    """The GIF frame delay [cs] nearest to ``1 / fps``; ``fps`` in ``[GIF_MIN_FPS, GIF_MAX_FPS]``."""
+    if not (isinstance(fps, (int, float, np.floating, np.integer)) and math.isfinite(fps)
+            and GIF_MIN_FPS <= fps <= GIF_MAX_FPS):
+        raise InputError(f"fps must be a number in [{GIF_MIN_FPS:.3g}, {GIF_MAX_FPS}] (GIF delays are whole "
+                         f"1/100 s, at most {GIF_MAX_DELAY_S:g} s), got {fps!r}")
     return max(1, round(100 / fps))
 
 

@@ -528,6 +528,16 @@ def solve(model, cost, x0, u_init, tol=TOL, max_iter=MAX_ITER, hessian=HESSIANS[
     return result
 
 
+def descent_norm(model, cost, x, u, hessian=HESSIANS[0], reg=1e-8):
+    """``||du||_2`` of Newton's direction at the trajectory ``x (N, 4)``, ``u (N-1,)``: one backward sweep
+    and the direction's linearized closed loop, what ``solve`` compares with its tolerance. A stored
+    optimum is stationary when this is at most the tolerance it was solved to."""
+    ws = Workspace(model, cost.N, hessian)
+    ws.bind(cost)
+    K, sigma, _, _ = _direction(ws, x, u, reg, [])
+    return float(np.linalg.norm(ws.rollout(x, u, K, sigma, 1.0, direction=True).du))
+
+
 def line_search_profile(result, iteration, model, cost, gammas, workspace=None):
     """True cost ``J(gamma)`` of the closed-loop update of ``iteration`` on the grid ``gammas``.
 

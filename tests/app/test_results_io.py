@@ -173,11 +173,14 @@ def test_a_tracking_result_from_another_nominal_is_not_reused(tmp_path, capsys):
     assert main_task3.main(args) == 0
     nominal_path = pipeline.result_path(CFG, "task2", root)
     data = arrays(nominal_path.read_bytes())
-    data["wall_time_s"] = np.array(99.0)  # a different run of the same configuration: same x and u
-    atomic_write(nominal_path, lambda fh: np.savez(fh, **data))
     capsys.readouterr()
     pipeline.ensure_tracking(CFG, "task3", root)
-    assert "recomputing" not in capsys.readouterr().out  # same content, same fingerprint: reused
+    assert "recomputing" not in capsys.readouterr().out  # the same file: reused
+    data["wall_time_s"] = np.array(99.0)  # any array differs: another content fingerprint
+    atomic_write(nominal_path, lambda fh: np.savez(fh, **data))
+    pipeline.ensure_tracking(CFG, "task3", root)
+    out = capsys.readouterr().out
+    assert "recomputing Task 3's closed loop" in out and "another source result" in out
     data["u"] = data["u"] * (1 + 1e-12)
     data["x"] = results_io_rollout(data)
     atomic_write(nominal_path, lambda fh: np.savez(fh, **data))

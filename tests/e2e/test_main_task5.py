@@ -84,7 +84,7 @@ def test_smoke_main_task5_replays_task4_with_a_torque_bar(tmp_path, capsys):
     _, durations = gif_timing(folder / "task5_animation.gif")
     assert len(durations) == len(shown_samples(N, 60)) and set(durations) == {300}
     out = capsys.readouterr().out
-    assert "recomputing Task 2's optimum" in out and "recomputing Task 4's closed loop" in out
+    assert "computing Task 2's optimum (" in out and "computing Task 4's closed loop (" in out
 
 
 @pytest.mark.parametrize("N_, skip, expected", [(10, 3, [0, 3, 6, 9]), (10, 4, [0, 4, 8, 9]), (5, 10, [0, 4]),
@@ -124,7 +124,7 @@ def test_frame_delay_is_the_nearest_centisecond(fps, cs):
 
 @pytest.mark.parametrize("fps", [0, -1, 101, float("nan"), "10"])
 def test_frame_delay_rejects_a_bad_fps(fps):
-    with pytest.raises(ValueError, match=r"fps must be a number in \(0, 100\]"):
+    with pytest.raises(ValueError, match=r"fps must be a number in \[0.00153, 100\]"):
         animation.frame_delay_cs(fps)
 
 
@@ -184,7 +184,7 @@ def test_arm_scene_places_links_and_joints_by_forward_kinematics():
     "args, message",
     [
         (["--skip", "0"], "--skip: animation.skip must be at least 1, got 0"),
-        (["--fps", "-1"], "--fps: animation.fps must be > 0, got -1.0"),
+        (["--fps", "-1"], "--fps: animation.fps must be >= 0.0015259, got -1.0"),
         (["--fps", "500"], "--fps: animation.fps must be <= 100, got 500.0"),
         (["--source", "task9"], "--source: animation.source must be one of task3, task4, got 'task9'"),
         (["--gif-dpi", "x"], "argument --gif-dpi: --gif-dpi must be an integer, got 'x'"),

@@ -34,7 +34,7 @@ def test_smoke_main_task3(results, tmp_path, capsys):
                  "torque_error", "robustness", "scenario_pulse"):
         assert (folder / f"{name}.png").stat().st_size > 10_000, name
     nominal = pipeline.ensure_nominal(cfg, results)
-    data, reason = pipeline.read(cfg, "task3", results, nominal.fingerprint)
+    data, reason = pipeline.read(cfg, "task3", results, nominal)
     assert reason is None
     np.testing.assert_array_equal(data["delta"], [0.441, 0.055, 0.413, 0.123])
     np.testing.assert_allclose(data["x"][0], data["x_opt"][0] + data["delta"])
@@ -79,7 +79,9 @@ def test_stale_nominal_is_recomputed_and_said(results, tmp_path, capsys):
     assert f"recomputing Task 2's optimum: {path}: is not a readable result file" in out
     assert results_io.read(path, "trajectory", short_config().slice("task2")).reason is None
     assert run(main_task3.main, results, tmp_path, "--no-plots", "--set", "2") == 0
-    assert "set-2/task2.npz: is missing" in capsys.readouterr().out  # another set has its own folder
+    out = capsys.readouterr().out  # another set has its own folder; a first run computes, it does not "recompute"
+    assert "computing Task 2's optimum (" in out and "set-2/task2.npz does not exist yet)" in out
+    assert "recomputing" not in out
 
 
 def test_a_diverging_closed_loop_writes_its_result_and_exits_1(results, tmp_path, capsys):

@@ -157,7 +157,7 @@ def test_noise_and_mismatch_are_in_the_result_files_configuration(short_results,
             "--results", str(tmp_path / "r")]
     assert main_task4.main(args) == 0
     cfg = short_config(("tracking.stiffness_mismatch", 0.2), ("tracking.friction_mismatch", -0.3))
-    loaded = pipeline.read(cfg, "task4", tmp_path / "r", pipeline.ensure_nominal(cfg, tmp_path / "r").fingerprint)
+    loaded = pipeline.read(cfg, "task4", tmp_path / "r", pipeline.ensure_nominal(cfg, tmp_path / "r"))
     assert loaded.reason is None
     plant = runs.plant_of(cfg, cfg.params)
     assert plant.k == pytest.approx(0.6) and plant.f1 == pytest.approx(0.7) and plant.m1 == 1.0
