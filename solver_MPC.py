@@ -74,13 +74,16 @@ STATUS_OK, STATUS_SOLVER, STATUS_INVALID = 0, 1, 2
 PATH_UNCONSTRAINED, PATH_QP = 0, 1  # how a step was solved
 CONDENSE_BLOCK = 64  # windows condensed together when a bound is first active (fewer for long horizons)
 CONDENSE_BYTES = 2**28  # the largest condensed block kept [bytes]: its Hessians are H x H each
+CONDENSE_FLOPS = 2e8  # the most work of one block: condensing a window takes about 4 H^3 operations
 BYTES_PER_DOUBLE = 8
 
 
 def condense_block(horizon):
     """How many windows are condensed at once: ``CONDENSE_BLOCK``, fewer when their Hessians would pass
-    ``CONDENSE_BYTES``, and at least one."""
-    return int(max(1, min(CONDENSE_BLOCK, CONDENSE_BYTES // (BYTES_PER_DOUBLE * 4 * horizon * horizon))))
+    ``CONDENSE_BYTES`` or their work ``CONDENSE_FLOPS`` (a long horizon), and at least one."""
+    H = horizon
+    return int(max(1, min(CONDENSE_BLOCK, CONDENSE_BYTES // (BYTES_PER_DOUBLE * 4 * H * H),
+                          CONDENSE_FLOPS // (4 * H**3))))
 
 
 class Condensed(NamedTuple):
@@ -90,7 +93,7 @@ class Condensed(NamedTuple):
     F: np.ndarray  # (steps, H, 4) linear terms: g = F dx0
     lb: np.ndarray  # (steps, H) lower bounds on dU
     ub: np.ndarray  # (steps, H) upper bounds on dU
-    G: np.ndarray  # (steps, H, 4) the unconstrained minimizer dU = G dx0
+    G: np.ndarray  # (steps, H, 4) the unconstrained minimizer dU = G dx0 (None unless asked for)
 
 
 def memory_estimate(steps, horizon):
@@ -168,14 +171,15 @@ def window_gains(A_ext, B_ext, Q, R, QT, horizon, steps):
     return G
 
 
-def condense(A, B, u_nom, Q, R, QT, horizon, u_min, u_max, A_pad, B_pad, u_pad, windows=None):
+def condense(A, B, u_nom, Q, R, QT, horizon, u_min, u_max, A_pad, B_pad, u_pad, windows=None, gains=False):
     """Condensed QP data of the windows that start at ``windows`` (default all), vectorized over them.
 
     ``A (steps, 4, 4)``, ``B (steps, 4, 1)``, ``u_nom (steps,)`` along the trajectory;
     ``QT`` the terminal weight, ``(4, 4)`` for all windows or ``(steps, 4, 4)``
     per window; ``A_pad (4, 4)``, ``B_pad (4, 1)``, ``u_pad`` the final
     equilibrium that pads windows running past ``steps``. Returns ``Condensed``
-    with one row per window of ``windows``.
+    with one row per window of ``windows``; its unconstrained minimizer ``G`` only with ``gains`` (a dense
+    solve per window, which the QP does not need).
     """
     steps = A.shape[0]
     H = horizon
@@ -197,7 +201,7 @@ def condense(A, B, u_nom, Q, R, QT, horizon, u_min, u_max, A_pad, B_pad, u_pad, 
         Hq += SW @ S
         F += SW @ Phi
     Hq = (Hq + Hq.transpose(0, 2, 1)) / 2
-    G = -np.linalg.solve(Hq, F)
+    G = -np.linalg.solve(Hq, F) if gains else None  # the QP needs Hq and F only
     rows = starts[:, None] + np.arange(H)[None, :]
     return Condensed(Hq=Hq, F=F, lb=u_min - u_ext[rows], ub=u_max - u_ext[rows], G=G)
 

@@ -19,6 +19,7 @@ import argparse
 import math
 import os
 import pathlib
+import re
 import signal
 import sys
 import tempfile
@@ -26,12 +27,18 @@ from typing import NamedTuple
 
 from flexlink.app import config, limits
 from flexlink.base.errors import InputError, NumericalError, OutputError
+from flexlink.base.files import make_folder, reason
 from flexlink.present.style import DPI
 from flexlink.present.style import FIGURE_FORMATS as FORMATS
 
 
 class ArgumentParser(argparse.ArgumentParser):
-    """``argparse`` with one-line errors (status 2)."""
+    """``argparse`` with one-line errors (status 2), and negative numbers in every notation (``-1e-6``)
+    taken as values, to be refused by range where a field must be positive."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|nan)$", re.I)
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message}\n")
@@ -285,15 +292,17 @@ def configuration(args, flags, extra=()):
 
 def check_folder(flag, path):
     """Create ``path`` if needed and prove it writable; raise ``InputError`` naming ``flag`` otherwise."""
+    if not str(path).strip():
+        raise InputError(f"{flag}: the folder name is empty")
     path = pathlib.Path(path)
-    if path.exists() and not path.is_dir():
-        raise InputError(f"{flag}: {path} is a file, not a folder")
     try:
-        path.mkdir(parents=True, exist_ok=True)
+        if path.exists() and not path.is_dir():
+            raise InputError(f"{flag}: {path} is a file, not a folder")
+        make_folder(path)
         with tempfile.NamedTemporaryFile(dir=path, prefix=".write-check."):
             pass
     except OSError as err:
-        raise InputError(f"{flag}: cannot write to {path} ({err.strerror or err})") from None
+        raise InputError(f"{flag}: cannot write to {path} ({reason(err)})") from None
     return path
 
 
@@ -338,7 +347,7 @@ def message(err):
     fields = getattr(err, "field", None) or ()
     fields = (fields,) if isinstance(fields, str) else fields
     flags = [f for f in (flag_of(name) for name in fields) if f is not None]
-    if not flags or text.startswith("-"):
+    if not flags or getattr(err, "source", None) or text.startswith("-"):  # it names where it came from
         return text
     return f"{', '.join(dict.fromkeys(flags))}: {text}"
 

@@ -64,6 +64,21 @@ def short_nominal(short_results):
     return nominal
 
 
+class SolverRan(Exception):
+    """Raised by the ``no_solver`` fixture: something was computed."""
+
+
+@pytest.fixture
+def no_solver(monkeypatch):
+    """Newton must not run: a mistake must be caught before any computing."""
+    from flexlink.solvers import newton
+
+    def refuse(*args, **kwargs):
+        raise SolverRan
+
+    monkeypatch.setattr(newton, "solve", refuse)
+
+
 def cli_error(main, args, capsys):
     """Run ``main(args)`` as the command line does; returns ``(status, stderr lines)``."""
     try:

@@ -581,7 +581,7 @@ def apply(config, path, value, source):
     try:
         return _apply(config, path, value)
     except InputError as err:
-        raise InputError(f"{source}: {err}", field=path) from None
+        raise InputError(f"{source}: {err}", field=path, source=source) from None
 
 
 def _apply(config, path, value):

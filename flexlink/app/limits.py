@@ -31,6 +31,7 @@ NEWTON_PER_ITERATION, NEWTON_FIXED = 12, 160  # iterates, directions, histories;
 TRACKING_FIXED = 400  # linearization, TV-LQR, closed loops, filter, result arrays (Task 4 adds the MPC)
 PER_TRIAL = 24  # a trial's states, torques, noises, estimates and error norms
 GIF_BYTES_PER_PIXEL = 120  # the palette's 16 sample frames, their mosaic, the canvas
+FIXED = 2**23  # the compiled kernels' buffers (chunks of 1024 stages) and the like, whatever the horizon
 
 
 def available_memory():
@@ -73,13 +74,13 @@ def samples(config, task):
 
 def newton_bytes(N, max_iter):
     """Newton's method on ``N`` samples with at most ``max_iter`` iterations (all their iterates kept)."""
-    return BYTES * N * (NEWTON_PER_ITERATION * (max_iter + 2) + NEWTON_FIXED)
+    return BYTES * N * (NEWTON_PER_ITERATION * (max_iter + 2) + NEWTON_FIXED) + FIXED
 
 
 def tracking_bytes(N, horizon=None):
     """A task's closed loops on ``N`` samples (Task 3; with ``horizon``, Task 4 and its MPC)."""
     mpc = 0 if horizon is None else memory_estimate(N - 1, horizon)
-    return BYTES * N * TRACKING_FIXED + mpc
+    return BYTES * N * TRACKING_FIXED + mpc + FIXED
 
 
 def trials_bytes(N, trials):

@@ -18,14 +18,16 @@ working for callers that do not care about the distinction.
 
 
 class InputError(ValueError):
-    """Invalid input; the message names the field and the value, ``field`` the configuration key (or None)."""
+    """Invalid input; the message names the field and the value. ``field``: the configuration key (or keys),
+    or None; ``source``: where the value came from when the message starts with it (a flag, a file)."""
 
-    def __init__(self, message, field=None):
+    def __init__(self, message, field=None, source=None):
         super().__init__(message)
         self.field = field
+        self.source = source
 
     def __reduce__(self):  # a worker process sends it back whole
-        return type(self), (str(self), self.field)
+        return type(self), (str(self), self.field, self.source)
 
 
 class NumericalError(RuntimeError):

@@ -15,6 +15,11 @@ import dynamics
 from dynamics import DT, PARAMETER_SETS
 
 SETS = sorted(PARAMETER_SETS)
+# every field distinct: a term with the wrong mass or length (m2 for m1, l2 for l1, ...) shows
+DISTINCT = dynamics.Params(m1=1.3, m2=0.7, l1=1.1, l2=0.9, lc1=0.45, lc2=0.55, I1=0.21, I2=0.34, f1=0.8, f2=1.2,
+                           k=0.6, g=9.7)
+PARAMS = {**PARAMETER_SETS, "distinct": DISTINCT}
+ALL = [*SETS, "distinct"]
 rng = np.random.default_rng(0)
 
 
@@ -46,9 +51,9 @@ def energy(x, p):
     return kinetic + gravity + elastic
 
 
-@pytest.mark.parametrize("param_set", SETS)
+@pytest.mark.parametrize("param_set", ALL)
 def test_mass_matrix_is_symmetric_positive_definite_and_matches_kinematics(param_set):
-    p = PARAMETER_SETS[param_set]
+    p = PARAMS[param_set]
     for x in random_states(50, rng):
         M = dynamics.mass_matrix(x, p)
         np.testing.assert_allclose(M, M.T, atol=0, err_msg="M not symmetric")
@@ -56,9 +61,9 @@ def test_mass_matrix_is_symmetric_positive_definite_and_matches_kinematics(param
         np.testing.assert_allclose(M, kinematic_mass_matrix(x, p), rtol=1e-13, err_msg="Wrong M")
 
 
-@pytest.mark.parametrize("param_set", SETS)
+@pytest.mark.parametrize("param_set", ALL)
 def test_energy_balance_of_continuous_dynamics(param_set):
-    p = PARAMETER_SETS[param_set]
+    p = PARAMS[param_set]
     h = 1e-30  # complex step: exact derivative to machine precision
     for x, u in zip(random_states(50, rng), rng.uniform(-20, 20, 50)):
         xdot = dynamics.continuous_dynamics(x, u, p)
@@ -68,9 +73,10 @@ def test_energy_balance_of_continuous_dynamics(param_set):
         assert dE_dt == pytest.approx(power, abs=1e-9), f"energy balance broken at x={x}, u={u}"
 
 
-def test_coriolis_satisfies_skew_symmetry():
+@pytest.mark.parametrize("param_set", [1, "distinct"])
+def test_coriolis_satisfies_skew_symmetry(param_set):
     # Mdot - 2 C is skew-symmetric for the Christoffel form of C.
-    p = PARAMETER_SETS[1]
+    p = PARAMS[param_set]
     for x in random_states(20, rng):
         h = 1e-30
         Mdot = kinematic_mass_matrix(x + 1j * h * np.r_[x[2:], 0, 0], p).imag / h
@@ -78,8 +84,9 @@ def test_coriolis_satisfies_skew_symmetry():
         np.testing.assert_allclose(N, -N.T, atol=1e-12)
 
 
-def test_gravity_vector_is_gradient_of_potential():
-    p = PARAMETER_SETS[2]
+@pytest.mark.parametrize("param_set", [2, "distinct"])
+def test_gravity_vector_is_gradient_of_potential(param_set):
+    p = PARAMS[param_set]
     h = 1e-30
     for x in random_states(20, rng):
         x0 = np.r_[x[:2], 0.0, 0.0]  # at rest the energy is the potential
@@ -93,9 +100,9 @@ def central_differences(fun, z, h):
 
 
 @pytest.mark.parametrize("method", ["euler", "rk4"])
-@pytest.mark.parametrize("param_set", SETS)
+@pytest.mark.parametrize("param_set", ALL)
 def test_jacobians_match_central_differences(param_set, method):
-    p = PARAMETER_SETS[param_set]
+    p = PARAMS[param_set]
     h = 1e-6
     for x, u in zip(random_states(10, rng), rng.uniform(-10, 10, 10)):
         A, B = dynamics.jacobians(x, u, p, DT, method)

@@ -80,7 +80,7 @@ def test_cost_to_go_terminal_makes_the_first_move_the_tvlqr_with_the_same_weight
 
 def test_condensed_cost_equals_the_simulated_cost():
     A, B, u_nom, A_pad, B_pad, u_pad = random_ltv()
-    qp = condense(A, B, u_nom, Q, R, 3 * Q, H, -1.0, 1.0, A_pad, B_pad, u_pad)
+    qp = condense(A, B, u_nom, Q, R, 3 * Q, H, -1.0, 1.0, A_pad, B_pad, u_pad, gains=True)
     rng = np.random.default_rng(4)
     t, dx0 = 50, rng.normal(size=4)
     Aw, Bw = padded(A, B, A_pad, B_pad, t)
@@ -251,7 +251,7 @@ def test_report_terminal_weight_q_leaves_the_set_1_mpc_slow(full_results):
 def test_window_lqr_gains_equal_the_condensed_minimizer(terminal):
     A, B, u_nom, A_pad, B_pad, u_pad = random_ltv()
     mpc = make_mpc(A, B, u_nom, A_pad, B_pad, u_pad, terminal=terminal)
-    full = condense(A, B, u_nom, Q, R, mpc.QT, H, -1e6, 1e6, A_pad, B_pad, u_pad)
+    full = condense(A, B, u_nom, Q, R, mpc.QT, H, -1e6, 1e6, A_pad, B_pad, u_pad, gains=True)
     np.testing.assert_allclose(mpc.G, full.G, rtol=1e-9, atol=1e-10 * np.abs(full.G).max())
     np.testing.assert_allclose(mpc.G, -np.linalg.solve(full.Hq, full.F), rtol=1e-9, atol=1e-10 * np.abs(full.G).max())
     np.testing.assert_allclose(mpc.window(37)[0], full.Hq[37], rtol=1e-12)
@@ -268,3 +268,32 @@ def test_a_given_cost_to_go_gives_the_terminal_weights_computed_without_it(short
     computed = LTVMPC(*args, terminal=terminal)
     np.testing.assert_allclose(given.QT, computed.QT, rtol=1e-12, atol=1e-12 * np.abs(computed.QT).max())
     np.testing.assert_allclose(given.G, computed.G, rtol=1e-12, atol=1e-12 * np.abs(computed.G).max())
+
+
+@pytest.mark.parametrize("excess", [-0.3, -1e-3, 1e-3, 0.3, 0.9])
+@pytest.mark.parametrize("batch", [False, True])
+def test_the_fast_path_is_taken_exactly_when_the_unconstrained_window_is_feasible(excess, batch):
+    """The window's unconstrained minimizer ``G dx`` (from the condensed QP, computed independently) is
+    scaled to pass the nearest bound by ``excess`` N m: the QP runs exactly when the window leaves its
+    bounds, and then its move is applied."""
+    A, B, u_nom, A_pad, B_pad, u_pad = random_ltv()
+    mpc = make_mpc(A, B, u_nom, A_pad, B_pad, u_pad, u_min=-6.0, u_max=6.0, terminal="Q")
+    qp = condense(A, B, u_nom, Q, R, Q, H, -6.0, 6.0, A_pad, B_pad, u_pad, gains=True)
+    rng = np.random.default_rng(5)
+    for t in (0, 20, 45):
+        v = rng.normal(size=4)
+        dU = qp.G[t] @ v
+        room = np.where(dU > 0, qp.ub[t], qp.lb[t]) / dU  # the scale at which each move reaches its bound
+        i = int(np.argmin(room))
+        dx = (room[i] + excess / abs(dU[i])) * v
+        window = qp.G[t] @ dx
+        feasible = bool(np.all(window >= qp.lb[t]) and np.all(window <= qp.ub[t]))
+        assert feasible == (excess < 0)  # the construction: the nearest bound is passed by the excess
+        mpc.reset()
+        u, status = mpc(t, dx[None]) if batch else mpc(t, dx)
+        assert (mpc.steps_qp == 1) == (not feasible), (t, excess)
+        if not feasible:
+            x, ok = solve_condensed_qp(qp.Hq[t], qp.F[t] @ dx, qp.lb[t], qp.ub[t], "qpoases")
+            assert ok and np.ravel(u)[0] == pytest.approx(u_nom[t] + x[0], abs=1e-6)
+        else:
+            assert np.ravel(u)[0] == pytest.approx(u_nom[t] + window[0], abs=1e-12)

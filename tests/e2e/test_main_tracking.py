@@ -9,7 +9,6 @@ import main_task3
 import main_task4
 from conftest import T_SHORT, cli_error, short_config
 from flexlink.app import config, pipeline, results_io
-from flexlink.solvers import newton
 
 N = round(T_SHORT / 0.005)
 
@@ -107,18 +106,6 @@ def test_bounds_that_cannot_hold_the_nominal_give_one_warning(results, tmp_path,
     run(main_task4.main, results, tmp_path, "--no-plots", "--u-max", "5")
     warnings = [line for line in capsys.readouterr().out.splitlines() if line.startswith("warning:")]
     assert len(warnings) == 1 and "the nominal torque leaves [-1.5, 5] N m at step" in warnings[0]
-
-
-class SolverRan(Exception):
-    pass
-
-
-@pytest.fixture
-def no_solver(monkeypatch):
-    """Newton must not run: the mistakes below are caught before any computing."""
-    def refuse(*args, **kwargs):
-        raise SolverRan
-    monkeypatch.setattr(newton, "solve", refuse)
 
 
 @pytest.mark.parametrize(

@@ -7,8 +7,7 @@ import pytest
 
 import dynamics
 from equilibrium import equilibria
-from flexlink import cli
-from flexlink.app import config, limits, runs
+from flexlink.app import config, runs
 from flexlink.app import trials as trials_mod
 from flexlink.base.errors import InputError
 from flexlink.loop import metrics as metrics_mod
@@ -151,24 +150,6 @@ def test_heavier_plant_leaves_a_steady_offset_under_tvlqr(short_nominal):
     heavier = dynamics.PARAMETER_SETS[1].scaled_masses(1.1)
     np.testing.assert_allclose(dynamics.step(run.closed.x[:-1], run.closed.u, heavier), run.closed.x[1:],
                                atol=1e-12)  # the loop ran on the heavier plant
-
-
-def test_mpc_memory_estimate_limits_the_horizon():
-    cfg = config.build([("mpc.horizon", 200_000, "--horizon")])
-    with pytest.raises(InputError, match=r"the condensed QPs .* need about .* GiB.* largest horizon that fits is H = \d+") \
-            as raised:
-        limits.check_mpc_size(cfg, available=24 * 2**30)
-    assert raised.value.field == "mpc.horizon" and cli.message(raised.value).startswith("--horizon: the condensed")
-    limits.check_mpc_size(config.DEFAULT, available=24 * 2**30)  # the default fits
-    from solver_MPC import memory_estimate
-
-    message = ""
-    try:
-        limits.check_mpc_size(cfg, available=24 * 2**30)
-    except InputError as err:
-        message = str(err)
-    H = int(message.rsplit("H = ", 1)[1])
-    assert memory_estimate(6099, H) <= 12 * 2**30 < memory_estimate(6099, H + 1)
 
 
 def test_compiled_gain_loop_reports_the_commanded_torque_like_the_stepped_loop(short_nominal):

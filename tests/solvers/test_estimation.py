@@ -192,3 +192,51 @@ def test_real_conditions_keep_every_trial_bounded(short_nominal):
     for summary in trials_mod.trials(cfg, short_nominal, items, log=lambda line: None, jobs=1):
         assert summary.diverged == 0 and summary.estimator_rms < 0.05
         assert np.isnan(summary.max_bound_violation) or summary.max_bound_violation == 0.0
+
+
+def test_the_filters_estimates_equal_a_dense_gaussian_conditioning(short_nominal):
+    """The estimates (not only the gains) of the filter along the nominal, with measurements near it (where
+    the non-linear prediction is the linear one to second order): the posterior means of the error and the
+    disturbance given y_1..y_t, by a dense conditioning of the joint Gaussian."""
+    T, nz, m = 8, 5, 2
+    nom = short_nominal.head(T)  # T steps: a gain for each of the T measurements
+    lin = nominal_mod.linearize(nom)
+    C = estimator.output_matrix("positions")
+    W = np.diag([1e-4, 1e-4, 1e-2, 1e-2, 1e-3]) ** 2
+    V = np.diag([2e-3, 3e-3]) ** 2
+    P0 = np.diag([1e-3, 1e-3, 0.5, 0.5, 1.0]) ** 2
+    gains = estimator.kalman_gains(lin.A, lin.B, C, W, V, P0, disturbance=True)
+    rng = np.random.default_rng(11)
+    y = nom.x[:T] @ C.T + 1e-6 * rng.normal(size=(T, m))
+    filt = estimator.Estimator(nom.model, nom.x, gains).start(y[0][None])
+    estimates = [filt.z[0].copy()]
+    for t in range(T - 1):
+        filt.predict(t, np.array([nom.u[t]]))
+        filt.correct(t + 1, y[t + 1][None])
+        estimates.append(filt.z[0].copy())
+    # dense, from step 1 (the first estimate is y_0 itself, and P_prior[1] is checked against a dense
+    # conditioning above): z_t = Phi_t (z_1, w_1..w_{t-1}), z_1 ~ N(A_0 z_hat_0, P_prior[1]),
+    # y_t - C x_opt_t = Cz z_t + v_t
+    Az = np.zeros((T - 1, nz, nz))
+    Az[:, :4, :4], Az[:, :4, 4], Az[:, 4, 4] = lin.A[: T - 1], lin.B[: T - 1, :, 0], 1.0
+    Cz = np.hstack([C, np.zeros((m, 1))])
+    n_in = nz * (T - 1)
+    maps = [None, np.eye(nz, n_in)]
+    for t in range(2, T):
+        maps.append(Az[t - 1] @ maps[t - 1])
+        maps[t][:, nz * (t - 1) : nz * t] += np.eye(nz)
+    cov = np.zeros((n_in, n_in))
+    cov[:nz, :nz] = gains.P_prior[1]
+    for t in range(2, T):
+        cov[nz * (t - 1) : nz * t, nz * (t - 1) : nz * t] = W
+    mean_in = np.zeros(n_in)
+    mean_in[:nz] = Az[0] @ estimates[0]
+    Vf = V + estimator.VARIANCE_FLOOR * np.eye(m)
+    for t in range(1, T):
+        Y = np.vstack([Cz @ maps[s] for s in range(1, t + 1)])
+        innovation = (y[1 : t + 1] - nom.x[1 : t + 1] @ C.T).ravel() - Y @ mean_in
+        Syy = Y @ cov @ Y.T + np.kron(np.eye(t), Vf)
+        posterior = maps[t] @ mean_in + maps[t] @ cov @ Y.T @ np.linalg.solve(Syy, innovation)
+        np.testing.assert_allclose(estimates[t], posterior, rtol=0, atol=1e-10 + 1e-4 * np.abs(posterior).max(),
+                                   err_msg=f"Wrong estimate at step {t}")
+    assert np.abs(estimates[-1][:2]).max() > 1e-8  # the measurements moved the estimate: the check has teeth

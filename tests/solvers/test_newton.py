@@ -14,6 +14,9 @@ from reference import costates, reduced_gradient
 
 T_SHORT = 2.0  # 400 samples: each solve takes milliseconds
 ARMIJO_ROUNDING = 1e-14  # the rounding of a rollout's cost, relative to J: what an accepted step may exceed by
+# Armijo's gamma0, beta and c: the report's for Gauss-Newton; c = 1/4 for the exact Hessian (docs/model.md)
+SPEC_ARMIJO = {"gauss-newton": newton.Armijo(gamma0=1.0, beta=0.7, c=0.5),
+               "exact": newton.Armijo(gamma0=1.0, beta=0.7, c=0.25)}
 
 
 def short_problem(kind, param_set=1, Q=(100.0, 100.0, 1.0, 1.0), R=1.0):
@@ -71,8 +74,10 @@ def test_costate_gradient_matches_finite_differences():
 def test_every_accepted_step_satisfies_armijo_and_the_cost_decreases(hessian):
     cost, x0, u_init, p = short_problem("step")
     res = newton.solve(dynamics.model(p), cost, x0, u_init, hessian=hessian, max_iter=50)
-    arm = newton.default_armijo(hessian)
+    arm = SPEC_ARMIJO[hessian]  # the specification's numbers, not the code's
     assert res.converged
+    if hessian == "gauss-newton":  # a step was rejected: the check of c below has teeth
+        assert any(len(trials) > 1 for trials in res.armijo_trials)
     J = res.cost_history
     slack = ARMIJO_ROUNDING * np.abs(J[:-1])
     assert np.all(np.diff(J) <= slack), "cost not monotonically decreasing"
