@@ -1,6 +1,7 @@
 """The command line of every script: flags, configuration, output paths, and exit statuses.
 
-Every flag that changes a result sets one field of ``config.Config`` (its
+The flags, their parsers and the wording of a bad value are the table of ``app.flags``, which the
+explorer reads too. Every flag that changes a result sets one field of ``config.Config`` (its
 ``path``); the configuration is the defaults, then ``--config FILE.toml``,
 then the flags (``config.build``). Output flags (``--out``, ``--results``,
 ``--format``, ``--dpi``, ``--no-plots``, ``--show``) are not part of it.
@@ -16,7 +17,6 @@ Exit statuses (``run``):
 """
 
 import argparse
-import math
 import os
 import pathlib
 import signal
@@ -25,6 +25,25 @@ import tempfile
 from typing import NamedTuple
 
 from flexlink.app import config, limits
+from flexlink.app.flags import (  # noqa: F401 (the table of flags, which the scripts read as cli.COMMON, ...)
+    ALL,
+    ANIMATION,
+    COMMON,
+    MPC,
+    NEWTON,
+    NOMINAL,
+    TASK1,
+    TASK2,
+    TRACKING,
+    WEIGHTS,
+    Flag,
+    default_text,
+    flag_of,
+    message,
+    number,
+    params_settings,
+    weight_flags,
+)
 from flexlink.base.errors import InputError, NumericalError, OutputError
 from flexlink.present.style import DPI
 from flexlink.present.style import FIGURE_FORMATS as FORMATS
@@ -35,179 +54,6 @@ class ArgumentParser(argparse.ArgumentParser):
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-# --------------------------------------------------------------------------
-# Text to values. Range checks live in config; these only parse.
-# --------------------------------------------------------------------------
-
-
-def _number(flag, kind=float):
-    def parse(text):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"{flag} must be {'an integer' if kind is int else 'a number'}, got {text!r}") from None
-        if isinstance(value, float) and not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"{flag} must be finite, got {text!r}")
-        return value
-
-    return parse
-
-
-def _numbers(flag, count):
-    def parse(text):
-        try:
-            values = tuple(float(p) for p in text.split(","))
-        except ValueError:
-            values = ()
-        if len(values) != count or not all(math.isfinite(v) for v in values):
-            names = ",".join("abcdefgh"[:count])
-            raise argparse.ArgumentTypeError(f"{flag} must be {count} finite numbers {names}, got {text!r}")
-        return values
-
-    return parse
-
-
-def _sigmas(flag):
-    def parse(text):
-        try:
-            values = tuple(float(p) for p in text.split(","))
-        except ValueError:
-            values = ()
-        if not values or not all(math.isfinite(v) for v in values):
-            raise argparse.ArgumentTypeError(f"{flag} must be one or more finite numbers a[,b,...], got {text!r}")
-        return values
-
-    return parse
-
-
-def _perturbation(text):
-    return text if text in ("report", "random") else _numbers("--perturbation", 4)(text)
-
-
-def _params(text):
-    """``KEY=VALUE[,KEY=VALUE...]`` or a TOML file: a list of ``(path, value, source)``."""
-    if "=" not in text:
-        return config.read_params_file(text)
-    items = []
-    for part in text.split(","):
-        key, sep, value = part.partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise InputError(f"--params: expected KEY=VALUE, got {part!r}")
-        try:
-            number = float(value)
-        except ValueError:
-            raise InputError(f"--params: {key} must be a number, got {value!r}") from None
-        items.append((f"params.{key}", number, "--params"))
-    return items
-
-
-class Flag(NamedTuple):
-    """A flag that sets the configuration field ``path``."""
-
-    name: str
-    path: str
-    type: object  # text -> value; None for a switch (store_true)
-    help: str
-    metavar: str = None
-
-
-def _default_text(path):
-    value = config._lookup(config.DEFAULT.to_dict(), path if path != "param_set" else "set")
-    if value is None:
-        return None
-    if isinstance(value, list):
-        return ",".join(f"{v:g}" for v in value)
-    return f"{value:g}" if isinstance(value, float) else str(value)
-
-
-def weight_flags(section, what):
-    """``--Q``, ``--R``, ``--QT`` setting the diagonal weights of ``section`` (e.g. ``"mpc"``)."""
-    return [
-        Flag("--Q", f"{section}.Q", _numbers("--Q", 4), f"diagonal of Q of {what}", "a,b,c,d"),
-        Flag("--R", f"{section}.R", _number("--R"), f"R of {what}", "r"),
-        Flag("--QT", f"{section}.QT", _numbers("--QT", 4), f"diagonal of QT of {what} (default: Q)", "a,b,c,d"),
-    ]
-
-
-COMMON = [
-    Flag("--set", "set", _number("--set", int), "parameter set: 1, 2 or 3"),
-    Flag("--dt", "dt", _number("--dt"), "sampling time [s]"),
-    Flag("--method", "method", str, "discretization: euler or rk4"),
-]
-NEWTON = [
-    Flag("--max-iter", "newton.max_iter", _number("--max-iter", int), "at most this many Newton iterations"),
-    Flag("--tol", "newton.tol", _number("--tol"), "stop when ||du||_2 <= tol [N m]"),
-    Flag("--hessian", "newton.hessian", str, "gauss-newton or exact"),
-]
-NOMINAL = [Flag("--T", "task2.T", _number("--T"), "horizon of the nominal (Task 2) trajectory [s]")]
-TRACKING = [
-    Flag("--perturbation", "tracking.perturbation", _perturbation,
-         "initial perturbation delta: report (the report's vector), random (U[0, 0.5]^4 from --seed) or a,b,c,d",
-         "report|random|a,b,c,d"),
-    Flag("--seed", "tracking.seed", _number("--seed", int), "seed of the random perturbation and the trials"),
-    Flag("--settle-tol", "tracking.settle_tol", _number("--settle-tol"),
-         "settled: largest |e| over the last 5 s below this [rad, rad/s]"),
-    Flag("--trials", "tracking.trials", _number("--trials", int),
-         "robustness study: N seeded perturbations from U[0, 0.5]^4 (0: none)", "N"),
-    Flag("--pulse", "tracking.pulse", None, "scenario: a +3 N m torque pulse for 0.2 s at the transition start"),
-    Flag("--mass-mismatch", "tracking.mass_mismatch", _number("--mass-mismatch"),
-         "plant masses and inertias larger by FRACTION than the model's (every closed loop)", "FRACTION"),
-    Flag("--stiffness-mismatch", "tracking.stiffness_mismatch", _number("--stiffness-mismatch"),
-         "plant stiffness k larger by FRACTION", "FRACTION"),
-    Flag("--friction-mismatch", "tracking.friction_mismatch", _number("--friction-mismatch"),
-         "plant frictions f1, f2 larger by FRACTION", "FRACTION"),
-    Flag("--measure", "tracking.measure", str, "what the controller measures: full (the state) or positions"),
-    Flag("--noise", "tracking.noise", _sigmas("--noise"),
-         "sigma of the seeded measurement noise [rad, rad/s]: one number or one per measured state", "SIGMA"),
-    Flag("--torque-noise", "tracking.torque_noise", _number("--torque-noise"),
-         "sigma of a seeded noise on the applied torque [N m]", "SIGMA"),
-    Flag("--estimator", "tracking.estimator", str,
-         "Kalman filter on the error: on, off or auto (on with --measure positions or --offset-free)"),
-    Flag("--offset-free", "tracking.offset_free", None,
-         "estimate a constant input disturbance and cancel it (integral action)"),
-    Flag("--kf-noise", "tracking.kf_noise", _sigmas("--kf-noise"),
-         "the filter's measurement sigma (default: --noise, at least 1e-6)", "SIGMA"),
-    Flag("--kf-process", "tracking.kf_process", _number("--kf-process"),
-         "the filter's process-noise sigma on the velocities per step [rad/s]", "SIGMA"),
-    Flag("--kf-disturbance", "tracking.kf_disturbance", _number("--kf-disturbance"),
-         "the filter's random-walk sigma of the disturbance per step [N m]", "SIGMA"),
-]
-MPC = [
-    Flag("--horizon", "mpc.horizon", _number("--horizon", int), "prediction horizon [steps]", "H"),
-    Flag("--terminal", "mpc.terminal", str, "terminal weight: cost-to-go, Q (the report's code) or dare"),
-    Flag("--u-min", "mpc.u_min", _number("--u-min"), "lower torque bound [N m] (default -1.5 for Set 1, "
-         "scaled with u_eq2 for the other sets)"),
-    Flag("--u-max", "mpc.u_max", _number("--u-max"), "upper torque bound [N m] (default 15 for Set 1, scaled)"),
-    Flag("--solver", "mpc.solver", str, "CasADi QP plugin: daqp, qpoases, osqp or proxqp"),
-]
-
-
-TASK1 = [
-    Flag("--T", "task1.T", _number("--T"), "horizon of the main case [s]"),
-    Flag("--T-compare", "task1_compare.T", _number("--T-compare"), "horizon of the comparison case [s]"),
-]
-TASK2 = [
-    Flag("--T", "task2.T", _number("--T"), "horizon [s]"),
-    Flag("--window", "task2.window", _numbers("--window", 2),
-         "transition window t_start,t_end [s] (default: [13, 17.5] s scaled to T)", "a,b"),
-]
-ANIMATION = [
-    Flag("--source", "animation.source", str, "closed loop to replay: task3 (TV-LQR) or task4 (MPC)"),
-    Flag("--skip", "animation.skip", _number("--skip", int),
-         "use every K-th sample (default: real-time frames of whole 1/100 s)", "K"),
-    Flag("--fps", "animation.fps", _number("--fps"),
-         "frame rate, at most 100 (default: real time; stored as whole 1/100 s per frame)", "F"),
-    Flag("--gif-dpi", "animation.dpi", _number("--gif-dpi", int), "resolution of the GIF"),
-    Flag("--size", "animation.size", _numbers("--size", 2), "size of the GIF [in]", "W,H"),
-    Flag("--torque-bar", "animation.torque_bar", None, "draw the torque as a bar beside the arm"),
-]
-WEIGHTS = {"task1": "the main case", "task2": "the problem", "tracking": "the TV-LQR", "mpc": "the MPC"}
-ALL = COMMON + NEWTON + NOMINAL + TRACKING + MPC + TASK1 + TASK2 + ANIMATION + [
-    f for section, what in WEIGHTS.items() for f in weight_flags(section, what)]
 
 
 def build_parser(doc, flags, *, outputs=True, plots=True):
@@ -221,7 +67,7 @@ def build_parser(doc, flags, *, outputs=True, plots=True):
                        help="override fields of the parameter set (m1 m2 l1 l2 lc1 lc2 I1 I2 f1 f2 k g), "
                             "e.g. f1=0.5,k=0, or read them from a TOML file")
     for flag in flags:
-        default = _default_text(flag.path)
+        default = default_text(flag.path)
         text = flag.help + (f" (default {default})" if default is not None and flag.type is not None else "")
         if flag.type is None:
             group.add_argument(flag.name, dest=_dest(flag), action="store_const", const=True, default=None, help=text)
@@ -236,10 +82,10 @@ def build_parser(doc, flags, *, outputs=True, plots=True):
             out.add_argument("--no-plots", action="store_true", help="write no figures")
         out.add_argument("--format", default="png", metavar="png[,pdf,svg]", type=_formats,
                          help="file formats of the figures, several separated by commas (default png)")
-        out.add_argument("--dpi", type=_number("--dpi", int), default=DPI,
+        out.add_argument("--dpi", type=number("--dpi", int), default=DPI,
                          help=f"resolution of the raster figures (default {DPI})")
         out.add_argument("--show", action="store_true", help="also open the figures in windows")
-        out.add_argument("--jobs", type=_number("--jobs", int), default=None,
+        out.add_argument("--jobs", type=number("--jobs", int), default=None,
                          help="processes for the trials and the figures (default: the cores; 1: this one only)")
     return parser
 
@@ -271,7 +117,7 @@ class Outputs(NamedTuple):
 def configuration(args, flags, extra=()):
     """The ``Config`` of parsed ``args``: defaults, ``--config``, ``--params``, the flags, then ``extra``
     ``(path, value, source)`` settings (a script's own, e.g. ``--fast``). Raises ``InputError``."""
-    settings = _params(args.params) if args.params is not None else []
+    settings = params_settings(args.params) if args.params is not None else []
     for flag in flags:
         value = getattr(args, _dest(flag))
         if value is not None:
@@ -314,24 +160,9 @@ def _terminate(signum, frame):
     raise KeyboardInterrupt
 
 
-def flag_of(field, flags=None):
-    """The flag that sets the configuration ``field`` (e.g. ``"--horizon"`` for ``"mpc.horizon"``), or None."""
-    for flag in ALL if flags is None else flags:
-        if flag.path == field:
-            return flag.name
-    return None
-
-
 def check_limits(cfg):
     """The size checks of ``app.limits``, before any computing."""
     limits.check_mpc_size(cfg)
-
-
-def message(err):
-    """The one line of an ``InputError``: with the flag of its field in front when it does not name it."""
-    text = str(err)
-    flag = flag_of(err.field) if getattr(err, "field", None) else None
-    return f"{flag}: {text}" if flag and not text.startswith(("-", flag)) else text
 
 
 def exit_status(m, name, settle_tol, settle_window):
