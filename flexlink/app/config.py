@@ -48,6 +48,7 @@ from solver_MPC import QP_SOLVERS, TERMINALS
 
 TASKS = ("task1", "task1_compare", "task2", "task3", "task4", "task5")
 SOURCES = ("task3", "task4")
+ESTIMATORS = ("auto", "on", "off")  # tracking.estimator: "auto" runs the filter with measure = positions or offset_free
 REPORT_PERTURBATIONS = {  # the report's initial perturbations of Tasks 3 and 4 [rad, rad, rad/s, rad/s]
     "task3": (0.441, 0.055, 0.413, 0.123),
     "task4": (0.286, 0.452, 0.402, 0.247),
@@ -217,7 +218,7 @@ class TrackingSettings(_WeightsMixin):
                                      f"got {value!r}")
                 object.__setattr__(self, name, _vector(name, value, len(value), low=0.0))
         object.__setattr__(self, "torque_noise", _real("torque_noise", self.torque_noise, 0.0))
-        _choice("estimator", self.estimator, ("auto", "on", "off"))
+        _choice("estimator", self.estimator, ESTIMATORS)
         if not isinstance(self.offset_free, bool):
             raise InputError(f"offset_free must be true or false, got {self.offset_free!r}")
         if self.estimator == "off" and (self.measure == "positions" or self.offset_free):
@@ -598,6 +599,37 @@ def read_toml(path, source=None):
             items.append((key, value, f"{path}: {key}"))
     # a new set must come first, so that [params] overrides apply to it
     return sorted(items, key=lambda item: item[0] != "set")
+
+
+def toml_text(settings):
+    """A TOML file of ``settings`` ``{dotted.path: value}`` in the tables of the configuration, which
+    ``read_toml`` reads back to the same values (``None`` is left out: an absent key is the default)."""
+    top, tables = [], {}
+    for path, value in settings.items():
+        if value is None:
+            continue
+        section, _, key = path.rpartition(".")
+        (tables.setdefault(section, []) if section else top).append((key, value))
+    lines = [f"{key} = {_toml_value(value)}" for key, value in top]
+    for section, items in tables.items():
+        lines += ["", f"[{section}]"] + [f"{key} = {_toml_value(value)}" for key, value in items]
+    return "\n".join(lines) + "\n"
+
+
+def _toml_value(value):
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        if not math.isfinite(value):
+            raise InputError(f"a TOML file cannot hold the number {value!r}")
+        return repr(float(value))
+    if isinstance(value, str):
+        return json.dumps(value)  # JSON's escapes are TOML's basic-string escapes
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise InputError(f"a TOML file cannot hold {value!r}")
 
 
 def read_params_file(path, source="--params"):

@@ -82,12 +82,18 @@ def params_settings(text):
         key = key.strip()
         if not sep or not key:
             raise InputError(f"--params: expected KEY=VALUE, got {part!r}")
-        try:
-            parsed = float(value)
-        except ValueError:
-            raise InputError(f"--params: {key} must be a number, got {value!r}") from None
-        items.append((f"params.{key}", parsed, "--params"))
+        items.append(param_setting(key, value))
     return items
+
+
+def param_setting(key, text):
+    """``("params.<key>", value, "--params")`` of one field of ``--params``; a value that is not a number
+    raises ``InputError`` (field ``params.<key>``)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(f"--params: {key} must be a number, got {text!r}", field=f"params.{key}") from None
+    return f"params.{key}", value, "--params"
 
 
 class Flag(NamedTuple):
@@ -208,4 +214,5 @@ def message(err):
     """The one line of an ``InputError``: with the flag of its field in front when it does not name it."""
     text = str(err)
     flag = flag_of(err.field) if getattr(err, "field", None) else None
-    return f"{flag}: {text}" if flag and not text.startswith(("-", flag)) else text
+    # a parse error is argparse's "argument --T: ...", which names its flag already
+    return f"{flag}: {text}" if flag and not text.startswith(("-", flag, "argument ")) else text

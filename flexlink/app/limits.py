@@ -2,7 +2,8 @@
 
 ``available_memory`` reads what a new allocation may take; ``check_mpc_size``
 refuses an MPC horizon whose precomputed data would not fit, with the
-estimate and the largest horizon that fits. Errors name the configuration
+estimate and the largest horizon that fits; ``check_steps`` bounds the steps
+of Task 2 for a front end that serves requests (the explorer). Errors name the configuration
 field (``InputError.field``), which each front end turns into its own words.
 """
 
@@ -55,3 +56,12 @@ def check_mpc_size(config, available=None, fraction=0.5):
     raise InputError(f"the condensed QPs of {steps} windows of H = {H} steps need about "
                      f"{need / 2**30:.1f} GiB, more than half of the {available / 2**30:.1f} GiB available; "
                      f"the largest horizon that fits is H = {fits}", field="mpc.horizon")
+
+
+def check_steps(config, max_steps, what):
+    """Raise ``InputError`` (field ``task2.T``) when Task 2's horizon holds more than ``max_steps`` steps of
+    ``dt``; ``what`` names the front end that sets the bound."""
+    steps = round(config.task2.T / config.dt) - 1
+    if steps > max_steps:
+        raise InputError(f"{what} solves at most {max_steps} steps, got T / dt = {config.task2.T:g} s / "
+                         f"{config.dt:g} s = {steps} steps; shorten T or lengthen dt", field="task2.T")

@@ -1,0 +1,218 @@
+"""The explorer's inputs: one per setting of the scripts, in groups, each named by its configuration key.
+
+A field's text is parsed by the parser of the command line's flag for that key (``app.flags``), with the
+flag as its source, so that a bad value is refused in the command line's words: ``--T: T must be > 0, got
+-1.0``, ``argument --horizon: --horizon must be an integer, got 'x'``, ``--params: Params.k must be
+non-negative, got -1.0``. A key that only TOML files set (``task2.reference``, ``tracking.settle_window``,
+...) is worded as a TOML file words it, without the file: ``[tracking] settle_window: ...``. An empty field
+is the default. ``tracker`` is the page's own choice of closed loop (``TRACKERS``), not a configuration key.
+"""
+
+import argparse
+from typing import NamedTuple
+
+from dynamics import METHODS, PARAM_NAMES, PARAMETER_SETS
+from flexlink.app import config, flags, limits
+from flexlink.base.errors import InputError
+from flexlink.solvers.estimator import MEASUREMENTS
+from flexlink.solvers.newton import HESSIANS
+from reference_curve import REFERENCES
+from solver_MPC import QP_SOLVERS, TERMINALS
+
+MAX_TEXT = 200  # characters in one field
+MAX_STEPS = 200_000  # steps of Task 2 one request may ask for (1000 s at dt = 5 ms); the scripts have no bound
+
+
+class Tracker(NamedTuple):
+    """A closed loop the page can show: the task whose run and metrics it is, and the settings it implies."""
+
+    name: str  # the value of the "tracker" select
+    label: str
+    task: str  # "task3" (app.runs.run_task3) or "task4" (app.runs.run_task4)
+    settings: tuple = ()  # ((dotted.key, value), ...) applied on top of the page's fields
+
+
+# One line per tracker. The non-linear MPC, once app/config.py has mpc.kind, is one more line:
+#     Tracker("nmpc", "non-linear MPC (Task 4)", "task4", (("mpc.kind", "nonlinear"),)),
+TRACKERS = (
+    Tracker("ltv-mpc", "LTV MPC (Task 4)", "task4"),
+    Tracker("tvlqr", "TV-LQR (Task 3)", "task3"),
+)
+DEFAULT_TRACKER = TRACKERS[0].name
+SWITCH = ("false", "true")
+
+CHOICES = {
+    "set": tuple(str(s) for s in sorted(PARAMETER_SETS)), "method": METHODS, "task2.reference": REFERENCES,
+    "newton.hessian": HESSIANS, "tracker": tuple(t.name for t in TRACKERS), "mpc.terminal": TERMINALS,
+    "mpc.solver": QP_SOLVERS, "tracking.measure": MEASUREMENTS, "tracking.estimator": config.ESTIMATORS,
+    "tracking.offset_free": SWITCH,
+}
+PARAM_UNITS = dict(m1="kg", m2="kg", l1="m", l2="m", lc1="m", lc2="m", I1="kg m²", I2="kg m²", f1="N m s/rad",
+                   f2="N m s/rad", k="N m/rad", g="m/s²")
+HELP = {  # keys without a flag of their own
+    "tracker": "the closed loop shown and animated: " + ", ".join(t.label for t in TRACKERS),
+    "task2.reference": "reference of Task 2: step, or smooth (trapezoidal velocity)",
+    "tracking.perturbation_high": "random perturbation: U[0, high]^4",
+    "tracking.settle_window": "settled: the largest |e| over this last window [s] is below settle_tol",
+    **{f"params.{name}": f"{name} of the parameter set [{unit}] (empty: the set's value)"
+       for name, unit in PARAM_UNITS.items()},
+}
+GROUPS = (
+    ("Model", ("set",) + tuple(f"params.{name}" for name in PARAM_NAMES) + ("dt", "method")),
+    ("Reference", ("task2.reference", "task2.T", "task2.window")),
+    ("Task 2: cost and Newton", ("task2.Q", "task2.R", "task2.QT", "newton.hessian", "newton.tol",
+                                 "newton.max_iter")),
+    ("Tracker", ("tracker", "mpc.horizon", "mpc.terminal", "mpc.u_min", "mpc.u_max", "mpc.solver", "mpc.Q",
+                 "mpc.R", "mpc.QT", "tracking.Q", "tracking.R", "tracking.QT")),
+    ("Perturbation", ("tracking.perturbation", "tracking.seed", "tracking.perturbation_high")),
+    ("Real conditions", ("tracking.measure", "tracking.noise", "tracking.torque_noise", "tracking.mass_mismatch",
+                         "tracking.stiffness_mismatch", "tracking.friction_mismatch", "tracking.estimator",
+                         "tracking.offset_free", "tracking.kf_noise", "tracking.kf_process",
+                         "tracking.kf_disturbance")),
+    ("Settling", ("tracking.settle_tol", "tracking.settle_window")),
+)
+
+
+WHOSE = {"mpc": "MPC", "tracking": "TV-LQR"}  # whose weights a section's Q, R, QT are
+
+
+class Field(NamedTuple):
+    """One input of the page."""
+
+    key: str  # the configuration key: the input's data-testid
+    group: str
+    label: str
+    choices: tuple  # the options of a select; () for a text field
+    help: str
+    flag: str  # the command line's flag for it, "" when only a TOML file sets it
+    tasks: tuple  # the tasks whose results it changes
+
+
+def _tasks(key):
+    if key.startswith("mpc."):
+        return ("task4",)
+    if key in ("tracking.Q", "tracking.R", "tracking.QT"):
+        return ("task3",)  # the MPC and its comparison use the MPC's weights
+    if key.startswith("tracking.") or key == "tracker":
+        return ("task3", "task4")
+    return ("task2", "task3", "task4")
+
+
+def _field(group, key):
+    flag = None if key.startswith("params.") else next((f for f in flags.ALL if f.path == key), None)
+    section, _, label = key.rpartition(".")
+    if section == "params":
+        label += f" [{PARAM_UNITS[label]}]"
+    elif section in WHOSE and label in ("Q", "R", "QT"):
+        label += f" ({WHOSE[section]})"
+    return Field(key, group, label, CHOICES.get(key, ()), flag.help if flag else HELP[key],
+                 flag.name if flag else ("--params" if key.startswith("params.") else ""), _tasks(key))
+
+
+FIELDS = {key: _field(group, key) for group, keys in GROUPS for key in keys}
+
+
+def setting(key, text):
+    """``(path, value, source)`` of ``text`` typed into the field ``key``, parsed as the command line parses
+    its flag. Raises ``InputError`` (``field = key``) in the command line's words."""
+    section, _, name = key.rpartition(".")
+    if section == "params":
+        return flags.param_setting(name, text)
+    flag = next((f for f in flags.ALL if f.path == key), None)
+    if flag is None:  # a key of the TOML files only: a number when it reads as one, as TOML would give it
+        try:
+            value = float(text)
+        except ValueError:
+            value = text
+        return key, value, f"[{section}] {name}"
+    if flag.type is None:  # a switch: the command line can only turn it on; here it is true or false
+        return key, {"true": True, "false": False}.get(text, text), flag.name
+    try:
+        return key, flag.type(text), flag.name
+    except argparse.ArgumentTypeError as err:  # argparse's own wording of a type error
+        raise InputError(f"argument {flag.name}: {err}", field=key) from None
+
+
+def read(raw):
+    """``(settings, tracker)`` of the page's fields ``{key: text}``; empty fields are the defaults.
+
+    Raises ``InputError`` naming the field for an unknown key, a text that is not a string or is too long,
+    or a value that does not parse.
+    """
+    if not isinstance(raw, dict):
+        raise InputError(f"the settings must be an object of field texts, got {type(raw).__name__}")
+    tracker = next(t for t in TRACKERS if t.name == DEFAULT_TRACKER)
+    settings = []
+    for key, text in raw.items():
+        if key not in FIELDS:
+            raise InputError(f"unknown setting {str(key)[:MAX_TEXT]!r}", field=None)
+        if not isinstance(text, str) or len(text) > MAX_TEXT:
+            raise InputError(f"{key} must be a text of at most {MAX_TEXT} characters, got {str(text)[:40]!r}",
+                             field=key)
+        text = text.strip()
+        if key == "tracker":
+            tracker = _tracker(text or DEFAULT_TRACKER)
+        elif text:
+            settings.append(setting(key, text))
+    return settings + [(k, v, f"tracker {tracker.name}") for k, v in tracker.settings], tracker
+
+
+def _tracker(name):
+    for tracker in TRACKERS:
+        if tracker.name == name:
+            return tracker
+    raise InputError(f"tracker must be one of {', '.join(t.name for t in TRACKERS)}, got {name!r}",
+                     field="tracker")
+
+
+def configure(raw, available=None):
+    """``(Config, Tracker)`` of the page's fields, through every check the scripts make before computing
+    (``config.build``; the MPC's memory check for an MPC, as ``main_task4`` makes it) and the explorer's
+    bound on the steps of one request. Raises ``InputError``; ``flags.message`` words it."""
+    settings, tracker = read(raw)
+    cfg = config.build(settings)
+    limits.check_steps(cfg, MAX_STEPS, what="the explorer")
+    if tracker.task == "task4":
+        limits.check_mpc_size(cfg, available)
+    return cfg, tracker
+
+
+def _text(value):
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return ",".join(_text(v) for v in value)
+    return config.short(value) if isinstance(value, float) else str(value)
+
+
+def values(cfg, tracker):
+    """``{key: text}`` of the value every field has in ``cfg``: the placeholders of empty fields (defaults
+    that depend on others included: the set's parameters, the scaled torque bounds, the transition window)."""
+    full = cfg.to_dict()
+    derived = {"mpc.u_min": cfg.torque_bounds()[0], "mpc.u_max": cfg.torque_bounds()[1],
+               "task2.window": cfg.task2.transition, "task2.QT": cfg.task2.Q, "tracking.QT": cfg.tracking.Q,
+               "mpc.QT": cfg.mpc.Q, "tracker": tracker.name}
+    out = {}
+    for key in FIELDS:
+        value = config._lookup(full, key)
+        value = derived.get(key) if value is None else value
+        out[key] = "" if value is None else _text(value)
+    return out
+
+
+def toml(cfg, raw):
+    """The page's settings as a TOML file that ``--config`` reads back to ``cfg`` (the same fingerprints),
+    headed by the command that runs them."""
+    settings, tracker = read(raw)
+    chosen = {path: value for path, value, _ in settings}
+    chosen["animation.source"] = tracker.task  # Task 5 replays the loop the page shows
+    script = "main_task3.py" if tracker.task == "task3" else "main_task4.py"
+    head = (f"# flexlink explorer, config {cfg.fingerprint(tracker.task)[:8]} ({tracker.label})\n"
+            f"# python {script} --config this-file.toml\n")
+    return head + config.toml_text(chosen)
+
+
+def describe():
+    """The fields as the page builds its form from them (JSON-ready)."""
+    return [dict(key=f.key, group=f.group, label=f.label, choices=list(f.choices), help=f.help, flag=f.flag,
+                 tasks=list(f.tasks)) for f in FIELDS.values()]
