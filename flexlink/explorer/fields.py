@@ -110,6 +110,11 @@ def _field(group, key):
 
 
 FIELDS = {key: _field(group, key) for group, keys in GROUPS for key in keys}
+# The order in which the command line applies a configuration's settings, which decides the field a check
+# across fields names: a TOML file's keys first (those without a flag: -1), then --params, then the flags
+# in their table's order.
+ORDER = {**{f"params.{name}": i for i, name in enumerate(PARAM_NAMES)},
+         **{flag.path: len(PARAM_NAMES) + i for i, flag in reversed(list(enumerate(flags.ALL)))}}
 
 
 def setting(key, text):
@@ -119,18 +124,23 @@ def setting(key, text):
     if section == "params":
         return flags.param_setting(name, text)
     flag = next((f for f in flags.ALL if f.path == key), None)
-    if flag is None:  # a key of the TOML files only: a number when it reads as one, as TOML would give it
-        try:
-            value = float(text)
-        except ValueError:
-            value = text
-        return key, value, f"[{section}] {name}"
+    if flag is None:  # a key of the TOML files only: an integer or a number when it reads as one, as in TOML
+        return key, _toml_like(text), f"[{section}] {name}"
     if flag.type is None:  # a switch: the command line can only turn it on; here it is true or false
         return key, {"true": True, "false": False}.get(text, text), flag.name
     try:
         return key, flag.type(text), flag.name
     except argparse.ArgumentTypeError as err:  # argparse's own wording of a type error
         raise InputError(f"argument {flag.name}: {err}", field=key) from None
+
+
+def _toml_like(text):
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
 
 
 def read(raw):
@@ -154,6 +164,7 @@ def read(raw):
             tracker = _tracker(text or DEFAULT_TRACKER)
         elif text:
             settings.append(setting(key, text))
+    settings.sort(key=lambda item: ORDER.get(item[0], -1))  # in the command line's order (see ORDER)
     return settings + [(k, v, f"tracker {tracker.name}") for k, v in tracker.settings], tracker
 
 

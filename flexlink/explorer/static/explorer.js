@@ -196,12 +196,12 @@
     const body = {settings, client: state.client, seq};
     const current = () => seq === state.seq;
     const tracking = () => post("/api/solve", {...body, stage: "tracking"}).then(reply => {
-      if (current() && accepted(reply, settings)) drawTracking(reply.data, seq);
+      if (current() && accepted(reply, settings, seq)) drawTracking(reply.data, seq);
     });
     let work;
     if (force || touchesTask2(settings)) {
       work = post("/api/solve", {...body, stage: "task2"}).then(answer => {
-        if (!current() || !accepted(answer, settings)) return null;
+        if (!current() || !accepted(answer, settings, seq)) return null;
         drawTask2(answer.data, seq);
         return tracking();
       });
@@ -210,13 +210,15 @@
       work = tracking();
     }
     work.catch(err => {
-      if (current()) message("the explorer's server does not answer (" + err.message + ")", "error");
+      if (!current()) return;
+      message("the explorer's server does not answer (" + err.message + ")", "error");
+      state.changes[seq].error = performance.now();
     }).finally(() => {
       if (current()) setBusy(false);
     });
   }
 
-  function accepted(answer, settings) {
+  function accepted(answer, settings, seq) {
     if (answer.status === 200) {
       clearErrors();
       state.applied = settings;
@@ -227,6 +229,7 @@
     if (answer.status === 409) return false;  // a newer change of this page superseded it
     showError((answer.data && answer.data.error) || {message: "HTTP " + answer.status});
     for (const chart of Object.values(state.charts)) chart.setPending(false);
+    if (state.changes[seq]) state.changes[seq].error = performance.now();
     return false;
   }
 
