@@ -73,7 +73,8 @@ class Worker:
             except BaseException as err:  # noqa: BLE001 (the thread must outlive every job; the caller gets it)
                 future.set_exception(err)
 
-    def close(self, timeout=5.0):
-        """Stop the thread after the job it is running."""
+    def close(self, timeout=0.5):
+        """Stop the thread after the job it is running (waiting ``timeout`` seconds at most: it is a daemon,
+        so a solve still running does not keep the process alive)."""
         self._queue.put(None)
         self._thread.join(timeout)

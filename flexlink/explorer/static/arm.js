@@ -98,11 +98,11 @@
       const P = (x, y) => [size / 2 + x * scale, size / 2 - y * scale];
       const width = Math.max(3, 0.07 * d.reach * scale);
       this.drawBase(ctx, P, d.reach, scale, width);
-      this.drawLinks(ctx, P, d.opt, k, width, "ghost");
       if (d.cl) {
         this.drawTrace(ctx, P, d.cl, k, Math.round(TRACE_S / d.dt));
         this.drawLinks(ctx, P, d.cl, k, width, "solid");
       }
+      this.drawLinks(ctx, P, d.opt, k, width, "ghost");  // over the closed loop, as in the GIF
       this.drawLabels(ctx, size, t, d);
       if (this.onTime) this.onTime(t);
     }
@@ -133,11 +133,11 @@
       if (!pts.every(p => Number.isFinite(p[0]) && Number.isFinite(p[1]))) return;
       ctx.lineCap = "round";
       if (kind === "ghost") {
-        ctx.strokeStyle = "rgba(0,114,178,0.20)";
+        ctx.strokeStyle = "rgba(0,114,178,0.22)";
         ctx.lineWidth = width;
         this.polyline(ctx, pts);
         ctx.strokeStyle = this.colors.optimal;
-        ctx.lineWidth = 1.2;
+        ctx.lineWidth = 1.6;
         ctx.setLineDash([5, 4]);
         this.polyline(ctx, pts);
         ctx.setLineDash([]);
@@ -191,7 +191,7 @@
       ctx.textBaseline = "top";
       ctx.fillText("t = " + t.toFixed(2) + " s", 10, 10);
       ctx.font = "12px system-ui, sans-serif";
-      const rows = [[this.colors.actual, d.cl ? "closed loop, " + d.label : "closed loop: computing…"],
+      const rows = [[this.colors.actual, d.cl ? "closed loop, " + d.label : "closed loop: " + d.missing],
                     [this.colors.optimal, "optimal (ghost)"]];
       rows.forEach(([color, text], i) => {
         const y = size - 40 + 18 * i;

@@ -281,8 +281,8 @@
     output("max-error", ran ? r.max_error : "", ran ? number(r.max_error) : "—", seq);
     output("tail-error", ran ? r.tail_error : "", ran ? number(r.tail_error) : "—", seq, ran && !ok);
     const bounded = ran && r.bounds !== null;
-    output("violation", ran ? r.violation : "", bounded ? number(r.violation) + " N m" : "no bounds", seq,
-           bounded && r.violation > 0);
+    output("violation", ran ? r.violation : "", !ran ? "—" : bounded ? number(r.violation) + " N m" : "no bounds",
+           seq, bounded && r.violation > 0);
     const line = ran ? r.label + ": " + r.line + (r.qp_steps !== undefined ? ", " + r.qp_steps + " QP steps" : "")
       : r.label + ": " + r.message;
     document.getElementById("tracking-line").textContent = line;
@@ -330,13 +330,14 @@
     const t0 = performance.now();
     const dt = n.r.dt, cl = c && c.a;
     const REF = {dash: [6, 4], width: 1.2}, THIN = {width: 1.1};
+    // the closed loop below, the optimum over it, the reference dashed on top (as in the figures)
     const statePanel = i => ({series: [
-      line(n.a["ref" + i], dt, "reference", "reference", REF),
-      line(n.a["x" + i], dt, "optimal", "optimal"),
-      ...(cl ? [line(cl["x" + i], dt, "actual", "closed loop", THIN)] : [])]});
+      ...(cl ? [line(cl["x" + i], dt, "actual", "closed loop", THIN)] : []),
+      line(n.a["x" + i], dt, "optimal", "optimal", {width: 1.4}),
+      line(n.a["ref" + i], dt, "reference", "reference", REF)]});
     state.charts.positions.set({panels: [statePanel(0), statePanel(1), {series: [
-      line(n.a.u_ref, dt, "reference", "reference", REF), line(n.a.u, dt, "optimal", "optimal"),
-      ...(cl ? [line(cl.u, dt, "actual", "closed loop", THIN)] : [])]}]});
+      ...(cl ? [line(cl.u, dt, "actual", "closed loop", THIN)] : []),
+      line(n.a.u, dt, "optimal", "optimal", {width: 1.4}), line(n.a.u_ref, dt, "reference", "reference", REF)]}]});
     state.charts.velocities.set({panels: [statePanel(2), statePanel(3)]});
     const iterations = n.r.cost.map((_, i) => i);
     state.charts.cost.set({xrange: [0, Math.max(1, iterations.length - 1)], note: "J* = " + n.r.J, panels: [
@@ -346,7 +347,8 @@
     state.timing.charts1 = performance.now() - t0;
     drawTrackingCharts(n, c, dt);
     state.timing.charts2 = performance.now() - t0;
-    state.arm.set({dt, N: n.r.N, reach: n.r.reach, label: c ? c.r.label : "", cl: cl ? {
+    state.arm.set({dt, N: n.r.N, reach: n.r.reach, label: c ? c.r.label : "", missing: c ? "not run" : "computing…",
+      cl: cl ? {
       elbow_x: cl.cl_elbow_x, elbow_y: cl.cl_elbow_y, tip_x: cl.cl_tip_x, tip_y: cl.cl_tip_y} : null,
       opt: {elbow_x: n.a.opt_elbow_x, elbow_y: n.a.opt_elbow_y, tip_x: n.a.opt_tip_x, tip_y: n.a.opt_tip_y}});
   }
