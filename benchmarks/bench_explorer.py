@@ -101,7 +101,7 @@ def measure(repeat, screenshot):
 
 def write_screenshot(page, path):
     """The default configuration, the arm 2 s into the transition, in a window that shows every plot."""
-    page.driver.set_window_size(1600, 1700)
+    page.driver.set_window_size(1600, 1900)
     page.open()
     page.driver.execute_script("""const s = document.querySelector('[data-testid="scrubber"]');
         s.value = Math.round(15 / 30.5 * s.max); s.dispatchEvent(new Event("input"));""")

@@ -49,7 +49,8 @@ def _pack(result, **columns):
     """Put the 1-D ``columns`` into ``result.blob`` as float32 and their places into ``result["arrays"]``."""
     index, parts, offset = {}, [], 0
     for name, values in columns.items():
-        data = np.ascontiguousarray(np.ravel(values), dtype="<f4")
+        with np.errstate(over="ignore"):  # beyond float32 (a diverged loop) is inf, which the page skips
+            data = np.ascontiguousarray(np.ravel(values), dtype="<f4")
         index[name] = [offset, int(data.size)]
         parts.append(data.tobytes())
         offset += int(data.size)

@@ -198,11 +198,14 @@ def _text(value):
 
 def values(cfg, tracker):
     """``{key: text}`` of the value every field has in ``cfg``: the placeholders of empty fields (defaults
-    that depend on others included: the set's parameters, the scaled torque bounds, the transition window)."""
+    that depend on others included: the set's parameters, the scaled torque bounds, the transition window;
+    words for an unset noise)."""
     full = cfg.to_dict()
     derived = {"mpc.u_min": cfg.torque_bounds()[0], "mpc.u_max": cfg.torque_bounds()[1],
                "task2.window": cfg.task2.transition, "task2.QT": cfg.task2.Q, "tracking.QT": cfg.tracking.Q,
-               "mpc.QT": cfg.mpc.Q, "tracker": tracker.name}
+               "mpc.QT": cfg.mpc.Q, "tracker": tracker.name, "tracking.noise": "none",
+               "tracking.kf_noise": "the noise", "tracking.mass_mismatch": 0.0, "tracking.stiffness_mismatch": 0.0,
+               "tracking.friction_mismatch": 0.0}
     out = {}
     for key in FIELDS:
         value = config._lookup(full, key)

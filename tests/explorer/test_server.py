@@ -129,6 +129,8 @@ BAD = [  # (method, path, body, headers) -> status
      {"Content-Type": "application/json"}, 400),
     ("POST", "/api/solve", b'{"stage": "task2", "settings": {"dt": "nan"}}', {"Content-Type": "application/json"},
      400),
+    ("POST", "/api/solve", b'{"stage": "task2", "settings": {"task2.T": "0.01"}}',  # refused by the reference
+     {"Content-Type": "application/json"}, 400),
     ("POST", "/api/solve", b"[" * 5000 + b"]" * 5000, {"Content-Type": "application/json"}, 400),
     ("POST", "/api/solve", b'{"stage": "task2"}', {"Content-Type": "text/plain"}, 415),
     ("POST", "/api/solve", b"x" * (server_mod.MAX_BODY + 1), {"Content-Type": "application/json"}, 413),
@@ -256,6 +258,14 @@ def test_the_server_listens_on_loopback_only_unless_told(explorer):
         server_mod.start("0.0.0.0", 0)
     with pytest.raises(InputError, match="--port: cannot listen on 127.0.0.1"):
         server_mod.start("127.0.0.1", explorer.server_address[1])  # taken
+    assert explorer.allowed_hosts == {f"{name}:{explorer.server_port}" for name in
+                                      ("127.0.0.1", "localhost", "[::1]")}
+    told = server_mod.start("127.0.0.1", 0, allow_remote=True)  # --allow-remote: any Host header
+    try:
+        assert told.allowed_hosts is None
+    finally:
+        told.server_close()
+        told.app.close()
 
 
 def test_explore_py_serves_prints_its_url_and_stops_on_ctrl_c(tmp_path):
