@@ -313,6 +313,11 @@ def start(host=HOST, port=PORT, allow_remote=False, available=None):
         raise InputError(f"--port: cannot listen on {host}:{port} ({err.strerror or err})") from None
 
 
+def _open(url, log):
+    if not webbrowser.open(url):
+        log(f"explorer: no browser could be opened here; open {url} in one")
+
+
 def serve(host=HOST, port=PORT, allow_remote=False, open_browser=True, log=print):
     """Serve the explorer until Ctrl-C (or SIGTERM); returns 0."""
     server = start(host, port, allow_remote)
@@ -322,7 +327,7 @@ def serve(host=HOST, port=PORT, allow_remote=False, open_browser=True, log=print
     server.app.warm()
     log(f"explorer: {server.url} (Ctrl-C stops it)")
     if open_browser:
-        threading.Thread(target=webbrowser.open, args=(server.url,), daemon=True).start()
+        threading.Thread(target=_open, args=(server.url, log), daemon=True).start()
     try:
         server.serve_forever(poll_interval=0.25)
     except KeyboardInterrupt:
