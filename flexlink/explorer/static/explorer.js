@@ -10,7 +10,7 @@
   const byTestId = id => document.querySelector(`[data-testid="${CSS.escape(id)}"]`);
   const state = {
     meta: null, fields: {}, client: randomId(), seq: 0, requested: null, applied: {},
-    view: {task2: null, tracking: null}, charts: {}, arm: null, timing: {}, changes: {},
+    view: {task2: null, tracking: null}, charts: {}, arm: null, changes: {},
   };
 
   // When each change started and when its results were on screen (the frame after their drawing), in ms
@@ -38,7 +38,6 @@
   }
 
   async function post(url, body) {
-    const t0 = performance.now();
     const response = await fetch(url, {method: "POST", headers: {"Content-Type": "application/json"},
                                        body: JSON.stringify(body)});
     let data;
@@ -48,7 +47,6 @@
     } catch (err) {
       data = {error: {message: "HTTP " + response.status}};
     }
-    state.timing["post_" + body.stage] = performance.now() - t0;
     return {status: response.status, data};
   }
 
@@ -251,7 +249,6 @@
   }
 
   function drawTask2(data, seq) {
-    const start = performance.now();
     const r = data.result;
     const view = {r, a: data.arrays, seq, tracker: data.tracker};
     const previous = state.view.tracking;
@@ -266,7 +263,6 @@
     placeholders(data.values, data.tracker);
     for (const id of ["errors", "torque"]) state.charts[id].setPending(true);
     drawCharts();
-    state.timing.task2 = performance.now() - start;
     painted(seq, "task2");
   }
 
@@ -327,7 +323,6 @@
   function drawCharts() {
     const n = state.view.task2, c = state.view.tracking;
     if (!n) return;
-    const t0 = performance.now();
     const dt = n.r.dt, cl = c && c.a;
     const REF = {dash: [6, 4], width: 1.2}, THIN = {width: 1.1};
     // the closed loop below, the optimum over it, the reference dashed on top (as in the figures)
@@ -344,9 +339,7 @@
       {series: [{x: iterations, y: n.r.cost, color: state.meta.styles.optimal, markers: true, label: "J"}]},
       {series: [{x: iterations.slice(0, -1), y: n.r.gap, color: state.meta.styles.optimal, markers: true,
                  label: "J − J*"}]}]});
-    state.timing.charts1 = performance.now() - t0;
     drawTrackingCharts(n, c, dt);
-    state.timing.charts2 = performance.now() - t0;
     state.arm.set({dt, N: n.r.N, reach: n.r.reach, label: c ? c.r.label : "", missing: c ? "not run" : "computing…",
       cl: cl ? {
       elbow_x: cl.cl_elbow_x, elbow_y: cl.cl_elbow_y, tip_x: cl.cl_tip_x, tip_y: cl.cl_tip_y} : null,
