@@ -49,7 +49,9 @@ class ArgumentParser(argparse.ArgumentParser):
 # --------------------------------------------------------------------------
 
 
-def _number(flag, kind=float):
+def number(flag, kind=float):
+    """A parser of one finite number (``kind`` float or int) for ``flag``."""
+
     def parse(text):
         try:
             value = kind(text)
@@ -63,7 +65,9 @@ def _number(flag, kind=float):
     return parse
 
 
-def _numbers(flag, count):
+def numbers(flag, count):
+    """A parser of ``count`` finite numbers separated by commas for ``flag``: a tuple."""
+
     def parse(text):
         try:
             values = tuple(float(p) for p in text.split(","))
@@ -77,7 +81,9 @@ def _numbers(flag, count):
     return parse
 
 
-def _sigmas(flag):
+def sigmas(flag):
+    """A parser of one or more finite numbers separated by commas for ``flag``: a tuple."""
+
     def parse(text):
         try:
             values = tuple(float(p) for p in text.split(","))
@@ -90,11 +96,12 @@ def _sigmas(flag):
     return parse
 
 
-def _perturbation(text):
-    return text if text in ("report", "random") else _numbers("--perturbation", 4)(text)
+def perturbation(text):
+    """``report``, ``random`` or four numbers ``a,b,c,d``."""
+    return text if text in ("report", "random") else numbers("--perturbation", 4)(text)
 
 
-def _params(text):
+def params_settings(text):
     """``KEY=VALUE[,KEY=VALUE...]`` or a TOML file: a list of ``(path, value, source)``."""
     if "=" not in text:
         return config.read_params_file(text)
@@ -104,12 +111,19 @@ def _params(text):
         key = key.strip()
         if not sep or not key:
             raise InputError(f"--params: expected KEY=VALUE, got {part!r}")
-        try:
-            number = float(value)
-        except ValueError:
-            raise InputError(f"--params: {key} must be a number, got {value!r}") from None
-        items.append((f"params.{key}", number, "--params"))
+        items.append(param_setting(key, value))
     return items
+
+
+def param_setting(key, text):
+    """``("params.<key>", value, "--params")`` of one field of ``--params``; a value that is not a number
+    raises ``InputError`` (field ``params.<key>``)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(f"--params: {key} must be a number, got {text!r}", field=f"params.{key}",
+                         source="--params") from None
+    return f"params.{key}", value, "--params"
 
 
 class Flag(NamedTuple):
@@ -122,7 +136,7 @@ class Flag(NamedTuple):
     metavar: str = None
 
 
-def _default_text(path):
+def default_text(path):
     value = config._lookup(config.DEFAULT.to_dict(), path if path != "param_set" else "set")
     if value is None:
         return None
@@ -134,86 +148,86 @@ def _default_text(path):
 def weight_flags(section, what):
     """``--Q``, ``--R``, ``--QT`` setting the diagonal weights of ``section`` (e.g. ``"mpc"``)."""
     return [
-        Flag("--Q", f"{section}.Q", _numbers("--Q", 4), f"diagonal of Q of {what}", "a,b,c,d"),
-        Flag("--R", f"{section}.R", _number("--R"), f"R of {what}", "r"),
-        Flag("--QT", f"{section}.QT", _numbers("--QT", 4), f"diagonal of QT of {what} (default: Q)", "a,b,c,d"),
+        Flag("--Q", f"{section}.Q", numbers("--Q", 4), f"diagonal of Q of {what}", "a,b,c,d"),
+        Flag("--R", f"{section}.R", number("--R"), f"R of {what}", "r"),
+        Flag("--QT", f"{section}.QT", numbers("--QT", 4), f"diagonal of QT of {what} (default: Q)", "a,b,c,d"),
     ]
 
 
 COMMON = [
-    Flag("--set", "set", _number("--set", int), "parameter set: 1, 2 or 3"),
-    Flag("--dt", "dt", _number("--dt"), "sampling time [s]"),
+    Flag("--set", "set", number("--set", int), "parameter set: 1, 2 or 3"),
+    Flag("--dt", "dt", number("--dt"), "sampling time [s]"),
     Flag("--method", "method", str, "discretization: euler or rk4"),
 ]
 NEWTON = [
-    Flag("--max-iter", "newton.max_iter", _number("--max-iter", int), "at most this many Newton iterations"),
-    Flag("--tol", "newton.tol", _number("--tol"), "stop when ||du||_2 <= tol [N m]"),
+    Flag("--max-iter", "newton.max_iter", number("--max-iter", int), "at most this many Newton iterations"),
+    Flag("--tol", "newton.tol", number("--tol"), "stop when ||du||_2 <= tol [N m]"),
     Flag("--hessian", "newton.hessian", str, "gauss-newton or exact"),
 ]
 _T = config.DEFAULT.tracking  # the defaults quoted in the help texts
 _HIGH = f"U[0, {_T.perturbation_high:g}]^4"
-NOMINAL = [Flag("--T", "task2.T", _number("--T"), "horizon of the nominal (Task 2) trajectory [s]")]
+NOMINAL = [Flag("--T", "task2.T", number("--T"), "horizon of the nominal (Task 2) trajectory [s]")]
 TRACKING = [
-    Flag("--perturbation", "tracking.perturbation", _perturbation,
+    Flag("--perturbation", "tracking.perturbation", perturbation,
          f"initial perturbation delta: report (the report's vector), random ({_HIGH} from --seed) or a,b,c,d",
          "report|random|a,b,c,d"),
-    Flag("--seed", "tracking.seed", _number("--seed", int), "seed of the random perturbation and the trials"),
-    Flag("--settle-tol", "tracking.settle_tol", _number("--settle-tol"),
+    Flag("--seed", "tracking.seed", number("--seed", int), "seed of the random perturbation and the trials"),
+    Flag("--settle-tol", "tracking.settle_tol", number("--settle-tol"),
          f"settled: largest |e| over the last {_T.settle_window:g} s below this [rad, rad/s]"),
-    Flag("--trials", "tracking.trials", _number("--trials", int),
+    Flag("--trials", "tracking.trials", number("--trials", int),
          f"robustness study: N seeded perturbations from {_HIGH} (0: none)", "N"),
     Flag("--pulse", "tracking.pulse", None, f"scenario: a {_T.pulse_amplitude:+g} N m torque pulse for "
          f"{_T.pulse_duration:g} s at the transition start"),
-    Flag("--mass-mismatch", "tracking.mass_mismatch", _number("--mass-mismatch"),
+    Flag("--mass-mismatch", "tracking.mass_mismatch", number("--mass-mismatch"),
          "plant masses and inertias larger by FRACTION than the model's (every closed loop)", "FRACTION"),
-    Flag("--stiffness-mismatch", "tracking.stiffness_mismatch", _number("--stiffness-mismatch"),
+    Flag("--stiffness-mismatch", "tracking.stiffness_mismatch", number("--stiffness-mismatch"),
          "plant stiffness k larger by FRACTION", "FRACTION"),
-    Flag("--friction-mismatch", "tracking.friction_mismatch", _number("--friction-mismatch"),
+    Flag("--friction-mismatch", "tracking.friction_mismatch", number("--friction-mismatch"),
          "plant frictions f1, f2 larger by FRACTION", "FRACTION"),
     Flag("--measure", "tracking.measure", str, "what the controller measures: full (the state) or positions"),
-    Flag("--noise", "tracking.noise", _sigmas("--noise"),
+    Flag("--noise", "tracking.noise", sigmas("--noise"),
          "sigma of the seeded measurement noise [rad, rad/s]: one number or one per measured state", "SIGMA"),
-    Flag("--torque-noise", "tracking.torque_noise", _number("--torque-noise"),
+    Flag("--torque-noise", "tracking.torque_noise", number("--torque-noise"),
          "sigma of a seeded noise on the applied torque [N m]", "SIGMA"),
     Flag("--estimator", "tracking.estimator", str,
          "Kalman filter on the error: on, off or auto (on with --measure positions or --offset-free)"),
     Flag("--offset-free", "tracking.offset_free", None,
          "estimate a constant input disturbance and cancel it (integral action)"),
-    Flag("--kf-noise", "tracking.kf_noise", _sigmas("--kf-noise"),
+    Flag("--kf-noise", "tracking.kf_noise", sigmas("--kf-noise"),
          "the filter's measurement sigma (default: --noise, at least 1e-6)", "SIGMA"),
-    Flag("--kf-process", "tracking.kf_process", _number("--kf-process"),
+    Flag("--kf-process", "tracking.kf_process", number("--kf-process"),
          "the filter's process-noise sigma on the velocities per step [rad/s]", "SIGMA"),
-    Flag("--kf-disturbance", "tracking.kf_disturbance", _number("--kf-disturbance"),
+    Flag("--kf-disturbance", "tracking.kf_disturbance", number("--kf-disturbance"),
          "the filter's random-walk sigma of the disturbance per step [N m]", "SIGMA"),
 ]
 MPC = [
-    Flag("--horizon", "mpc.horizon", _number("--horizon", int), "prediction horizon [steps]", "H"),
+    Flag("--horizon", "mpc.horizon", number("--horizon", int), "prediction horizon [steps]", "H"),
     Flag("--terminal", "mpc.terminal", str, "terminal weight: cost-to-go, Q (the report's code) or dare"),
-    Flag("--u-min", "mpc.u_min", _number("--u-min"), f"lower torque bound [N m] (default "
+    Flag("--u-min", "mpc.u_min", number("--u-min"), f"lower torque bound [N m] (default "
          f"{config.U_BOUNDS_SET1[0]:g} for Set 1, scaled with u_eq2 for the other sets)"),
-    Flag("--u-max", "mpc.u_max", _number("--u-max"), f"upper torque bound [N m] (default "
+    Flag("--u-max", "mpc.u_max", number("--u-max"), f"upper torque bound [N m] (default "
          f"{config.U_BOUNDS_SET1[1]:g} for Set 1, scaled)"),
     Flag("--solver", "mpc.solver", str, "CasADi QP plugin: daqp, qpoases, osqp or proxqp"),
 ]
 
 
 TASK1 = [
-    Flag("--T", "task1.T", _number("--T"), "horizon of the main case [s]"),
-    Flag("--T-compare", "task1_compare.T", _number("--T-compare"), "horizon of the comparison case [s]"),
+    Flag("--T", "task1.T", number("--T"), "horizon of the main case [s]"),
+    Flag("--T-compare", "task1_compare.T", number("--T-compare"), "horizon of the comparison case [s]"),
 ]
 TASK2 = [
-    Flag("--T", "task2.T", _number("--T"), "horizon [s]"),
-    Flag("--window", "task2.window", _numbers("--window", 2),
+    Flag("--T", "task2.T", number("--T"), "horizon [s]"),
+    Flag("--window", "task2.window", numbers("--window", 2),
          "transition window t_start,t_end [s] (default: [13, 17.5] s scaled to T)", "a,b"),
 ]
 ANIMATION = [
     Flag("--source", "animation.source", str, "closed loop to replay: task3 (TV-LQR) or task4 (MPC)"),
-    Flag("--skip", "animation.skip", _number("--skip", int),
+    Flag("--skip", "animation.skip", number("--skip", int),
          "use every K-th sample (default: real-time frames of whole 1/100 s)", "K"),
-    Flag("--fps", "animation.fps", _number("--fps"),
+    Flag("--fps", "animation.fps", number("--fps"),
          "frame rate, at most 100 (default: real time; stored as whole 1/100 s per frame)", "F"),
-    Flag("--gif-dpi", "animation.dpi", _number("--gif-dpi", int), "resolution of the GIF"),
-    Flag("--size", "animation.size", _numbers("--size", 2), "size of the GIF [in]", "W,H"),
+    Flag("--gif-dpi", "animation.dpi", number("--gif-dpi", int), "resolution of the GIF"),
+    Flag("--size", "animation.size", numbers("--size", 2), "size of the GIF [in]", "W,H"),
     Flag("--torque-bar", "animation.torque_bar", None, "draw the torque as a bar beside the arm"),
 ]
 WEIGHTS = {"task1": "the main case", "task2": "the problem", "tracking": "the TV-LQR", "mpc": "the MPC"}
@@ -232,7 +246,7 @@ def build_parser(doc, flags, *, outputs=True, plots=True):
                        help="override fields of the parameter set (m1 m2 l1 l2 lc1 lc2 I1 I2 f1 f2 k g), "
                             "e.g. f1=0.5,k=0, or read them from a TOML file")
     for flag in flags:
-        default = _default_text(flag.path)
+        default = default_text(flag.path)
         text = flag.help + (f" (default {default})" if default is not None and flag.type is not None else "")
         if flag.type is None:
             group.add_argument(flag.name, dest=_dest(flag), action="store_const", const=True, default=None, help=text)
@@ -247,10 +261,10 @@ def build_parser(doc, flags, *, outputs=True, plots=True):
             out.add_argument("--no-plots", action="store_true", help="write no figures")
         out.add_argument("--format", default="png", metavar="png[,pdf,svg]", type=_formats,
                          help="file formats of the figures, several separated by commas (default png)")
-        out.add_argument("--dpi", type=_number("--dpi", int), default=DPI,
+        out.add_argument("--dpi", type=number("--dpi", int), default=DPI,
                          help=f"resolution of the raster figures (default {DPI})")
         out.add_argument("--show", action="store_true", help="also open the figures in windows")
-        out.add_argument("--jobs", type=_number("--jobs", int), default=None,
+        out.add_argument("--jobs", type=number("--jobs", int), default=None,
                          help="processes for the trials and the figures (default: the cores; 1: this one only)")
     return parser
 
@@ -282,7 +296,7 @@ class Outputs(NamedTuple):
 def configuration(args, flags, extra=()):
     """The ``Config`` of parsed ``args``: defaults, ``--config``, ``--params``, the flags, then ``extra``
     ``(path, value, source)`` settings (a script's own, e.g. ``--fast``). Raises ``InputError``."""
-    settings = _params(args.params) if args.params is not None else []
+    settings = params_settings(args.params) if args.params is not None else []
     for flag in flags:
         value = getattr(args, _dest(flag))
         if value is not None:

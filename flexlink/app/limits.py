@@ -186,3 +186,12 @@ def check(config, tasks, available=None, trials=0):
 def check_mpc_size(config, available=None):
     """The check of ``check`` for Task 4 alone (field ``mpc.horizon`` when the horizon is the excess)."""
     check(config, ("task4",), available)
+
+
+def check_steps(config, max_steps, what):
+    """Raise ``InputError`` (field ``task2.T``) when Task 2's horizon holds more than ``max_steps`` steps of
+    ``dt``; ``what`` names the front end that sets the bound (the explorer bounds each request)."""
+    steps = round(config.task2.T / config.dt) - 1
+    if steps > max_steps:
+        raise InputError(f"{what} solves at most {max_steps} steps, got T / dt = {config.task2.T:g} s / "
+                         f"{config.dt:g} s = {steps} steps; shorten T or lengthen dt", field="task2.T")

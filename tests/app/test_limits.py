@@ -5,10 +5,10 @@ import tracemalloc
 
 import numpy as np
 import pytest
-from conftest import short_config
 
+from conftest import short_config
 from flexlink import cli
-from flexlink.app import config, limits, optimal_trajectory, pipeline, runs, trials
+from flexlink.app import config, limits, optimal_trajectory, runs, trials
 from flexlink.base.errors import InputError
 from flexlink.loop.nominal import linearize
 from solver_MPC import condense_block, memory_estimate

@@ -8,7 +8,6 @@ import subprocess
 import sys
 
 import pytest
-from conftest import cli_error
 
 import main_studies
 import main_task1
@@ -17,7 +16,7 @@ import main_task3
 import main_task4
 import main_task5
 import run_all
-from flexlink import cli
+from conftest import cli_error
 from flexlink.app import config, limits
 from flexlink.base.errors import InputError
 
@@ -38,7 +37,7 @@ def kind(flag):
     name = getattr(flag.type, "__qualname__", "")
     if flag.type is str:
         return "choice"
-    if "_numbers" in name or "_sigmas" in name or "_perturbation" in name:
+    if name.split(".")[0] in ("numbers", "sigmas", "perturbation"):
         return "vector"
     default = config._lookup(config.DEFAULT.to_dict(), flag.path if flag.path != "set" else "set")
     return "integer" if isinstance(default, int) and not isinstance(default, bool) or flag.name in (
