@@ -10,7 +10,7 @@ Checks out ``REV`` (default ``HEAD``) into a temporary git worktree, runs
 own, then compares:
 
 - every result file (``results/**/*.npz``): each numeric array to 1e-12
-  (``|a - b| <= 1e-12 max(1, |a|)``), except the wall and solve times; each
+  (``|a - b| <= 1e-12 max(1, |a|)``), except the wall, solve and step times; each
   string (status, configuration, fingerprints), except the studies' tables,
   which hold times;
 - every figure and the GIF (``images/**``): byte for byte. Figures that plot
@@ -49,7 +49,7 @@ def compare_arrays(name, a, b):
     """One line per array of ``a`` (npz) that differs from ``b``."""
     lines = []
     for key in sorted(set(a.files) | set(b.files)):
-        if key in TIMES or key.endswith("time_s"):
+        if key in TIMES or key.endswith(("time_s", "solve_s", "_us")):  # wall times, solve times, step times
             continue
         if key not in a.files or key not in b.files:
             lines.append(f"{name}: {key} only in {'the new' if key in b.files else 'the old'} file")
