@@ -302,10 +302,12 @@ class AnimationSettings:
         object.__setattr__(self, "size", _vector("size", self.size, 2, low=1.0))
         pixels = self.size[0] * self.dpi * self.size[1] * self.dpi
         if not pixels <= GIF_MAX_PIXELS:
+            largest = int(math.sqrt(GIF_MAX_PIXELS / (self.size[0] * self.size[1])))
+            fix = (f"the largest dpi for this size is {largest}" if largest >= 10 else
+                   "this size is too large at any dpi (at least 10)")
             raise InputError(f"size x dpi = {self.size[0]:g} x {self.size[1]:g} in at {self.dpi} dpi gives "
                              f"{pixels / 1e6:.3g} Mpx a frame, more than the {GIF_MAX_PIXELS / 1e6:g} Mpx a GIF "
-                             f"frame may have; the largest dpi for this size is "
-                             f"{int(math.sqrt(GIF_MAX_PIXELS / (self.size[0] * self.size[1])))}")
+                             f"frame may have; {fix}")
         if not isinstance(self.torque_bar, bool):
             raise InputError(f"torque_bar must be true or false, got {self.torque_bar!r}")
 

@@ -17,7 +17,7 @@ import numpy as np
 
 import dynamics
 from flexlink.app import optimal_trajectory, results_io, runs
-from flexlink.base.errors import NumericalError
+from flexlink.base.errors import NumericalError, OutputError
 from flexlink.loop.nominal import Nominal
 from flexlink.loop.simulate import Closed
 from flexlink.solvers import newton
@@ -33,11 +33,19 @@ def result_path(config, task, results_root):
     return config.folder(results_root, task) / f"{FILES[task]}.npz"
 
 
+def _writable(path):
+    """Refuse, before computing, a result path that the save could not replace (a folder in its place)."""
+    if path.is_dir():
+        raise OutputError(path, "it is a folder, not a file")
+    return path
+
+
 def compute_trajectory(config, task, results_root, log=None):
     """Solve the trajectory case ``task`` and save its result file (whatever its status).
 
     Returns ``(TrajectoryRun, path)``.
     """
+    _writable(result_path(config, task, results_root))
     run = optimal_trajectory.solve(config, task, log=log)
     path = results_io.save(result_path(config, task, results_root), "trajectory", config.slice(task),
                            optimal_trajectory.result_arrays(run, config))
@@ -164,6 +172,7 @@ def compute_tracking(config, task, results_root, nominal, lin=None):
     A closed loop that diverged is saved too (with its status), then ``NumericalError`` is raised
     by the caller that needs it (``ensure_tracking``) or reported by the script.
     """
+    _writable(result_path(config, task, results_root))
     run = (runs.run_task3 if task == "task3" else runs.run_task4)(config, nominal, lin)
     path = results_io.save(result_path(config, task, results_root), KINDS[task], config.slice(task),
                            runs.result_arrays(run, config), source_fingerprint=nominal.fingerprint)

@@ -81,7 +81,8 @@ LIMITS = [  # (script, args, what the line says)
     ("main_task5", ["--skip", "1000000"], r"--skip: skip = 1000000 gives frames of 5000 s, longer than the 655.35 s a "
                                           r"GIF frame can last; the largest skip is 131070"),
     ("main_task5", ["--fps", "1e-300"], r"--fps: animation.fps must be >= 0.0015259, got 1e-300"),
-    ("main_task5", ["--size", "1e300,5"], r"--size: animation.size x dpi = 1e\+300 x 5 in at 80 dpi gives"),
+    ("main_task5", ["--size", "1e300,5"], r"--size: animation.size x dpi = 1e\+300 x 5 in at 80 dpi gives .* this "
+                                          r"size is too large at any dpi"),
     ("main_task5", ["--size", "1000,1000"], r"the largest dpi for this size is 2"),
     ("main_task5", ["--gif-dpi", "100000"], r"--gif-dpi: animation.size x dpi = 5 x 5 in at 100000 dpi"),
     ("main_task4", ["--u-min", "20"], r"--u-min: u_min must be below u_max, got 20 >= 15 \(the default u_max"),
@@ -182,7 +183,7 @@ def test_a_full_disk_is_one_line_exit_1_and_leaves_no_temporary(script, args, tm
     assert not [p for p in tmp_path.rglob("*") if p.name.startswith(".") and p.name.endswith(".tmp")]
 
 
-def test_a_folder_where_the_result_file_goes_is_one_line_and_exit_1(tmp_path, capsys):
+def test_a_folder_where_the_result_file_goes_is_one_line_and_exit_1(tmp_path, capsys, no_solver):
     path = tmp_path / "r" / "T-2" / "task2.npz"
     path.mkdir(parents=True)
     status, lines = cli_error(main_task2.main, ["--T", "2", "--no-plots", "--results", str(tmp_path / "r")], capsys)
