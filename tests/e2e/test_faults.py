@@ -83,7 +83,8 @@ LIMITS = [  # (script, args, what the line says)
     ("main_task5", ["--fps", "1e-300"], r"--fps: animation.fps must be >= 0.0015259, got 1e-300"),
     ("main_task5", ["--size", "1e300,5"], r"--size: animation.size x dpi = 1e\+300 x 5 in at 80 dpi gives .* this "
                                           r"size is too large at any dpi"),
-    ("main_task5", ["--size", "1000,1000"], r"the largest dpi for this size is 2"),
+    ("main_task5", ["--size", "1000,1000"], r"this size is too large at any dpi"),
+    ("main_task5", ["--size", "50,50"], r"the largest dpi for this size is 40$"),
     ("main_task5", ["--gif-dpi", "100000"], r"--gif-dpi: animation.size x dpi = 5 x 5 in at 100000 dpi"),
     ("main_task4", ["--u-min", "20"], r"--u-min: u_min must be below u_max, got 20 >= 15 \(the default u_max"),
     ("run_all", ["--u-min", "20"], r"unrecognized arguments: --u-min 20"),
