@@ -25,7 +25,8 @@ def run(config, out, log=print, drawer=None):
     ``drawer``, see ``main_task1.run``). Returns ``(TrackingRun, files)``."""
     own = drawer is None
     drawer = plotting.Drawer.for_outputs(out) if own else drawer
-    nominal = pipeline.ensure_nominal(config, out.results, log)
+    upstream = []
+    nominal = pipeline.ensure_nominal(config, out.results, log, upstream)
     lin = linearize(nominal)
     result, path = pipeline.compute_tracking(config, "task3", out.results, nominal, lin)
     conditions = runs.conditions(config)
@@ -40,7 +41,7 @@ def run(config, out, log=print, drawer=None):
     if out.plots:
         for part in (0, 1):
             drawer.submit(plotting.tracking_task_figures, result, config, out, scenario_runs, summaries, part)
-    written = [path] + (drawer.wait() if own else [])
+    written = upstream + [path] + (drawer.wait() if own else [])
     return result, written
 
 

@@ -48,7 +48,8 @@ def run(config, out, log=print, drawer=None):
     ``drawer``, see ``main_task1.run``). Returns ``(TrackingRun, files)``."""
     own = drawer is None
     drawer = plotting.Drawer.for_outputs(out) if own else drawer
-    nominal = pipeline.ensure_nominal(config, out.results, log)
+    upstream = []
+    nominal = pipeline.ensure_nominal(config, out.results, log, upstream)
     lin = linearize(nominal)
     u_min, u_max = config.torque_bounds()
     warning = bounds_warning(nominal, u_min, u_max, lin.u_end)
@@ -61,7 +62,7 @@ def run(config, out, log=print, drawer=None):
     if out.plots:
         for part in (0, 1):
             drawer.submit(plotting.tracking_task_figures, result, config, out, scenario_runs, summaries, part)
-    written = [path] + (drawer.wait() if own else [])
+    written = upstream + [path] + (drawer.wait() if own else [])
     return result, written
 
 

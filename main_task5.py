@@ -23,7 +23,8 @@ CONTROLLERS = {"task3": "TV-LQR", "task4": "MPC"}
 def run(config, out, log=print):
     """Animate the source closed loop; returns ``(animation.Rendered, files)``."""
     s = config.animation
-    data = pipeline.ensure_tracking(config, s.source, out.results, log)
+    upstream = []
+    data = pipeline.ensure_tracking(config, s.source, out.results, log, upstream)
     t, dt = data["t"], float(data["dt"])
     transition = config.task2.transition
     stills = {"frame_start": t[0], "frame_transition": sum(transition) / 2, "frame_end": t[-1]}
@@ -43,7 +44,7 @@ def run(config, out, log=print):
     log(f"GIF: {len(played.durations_ms)} frames of {rendered.frame_ms} ms, {size_mb:.2f} MB, "
         f"rendered in {rendered.render_time_s:.1f} s; plays {played.total_s:.2f} s for {T:.2f} s simulated "
         f"({100 * (played.total_s / T - 1):+.1f} %)")
-    files = [rendered.gif] + [p for paths in rendered.still_files.values() for p in paths]
+    files = upstream + [rendered.gif] + [p for paths in rendered.still_files.values() for p in paths]
     return rendered, files
 
 

@@ -15,8 +15,12 @@ caption, beside the figures' folder (REPORT-<hash>.md for other settings).
 to 5 on 10 s, a small GIF and the studies' reduced grids.
 """
 
+import json
+import math
+import pathlib
 import sys
 import time
+from typing import NamedTuple
 
 import numpy as np
 
@@ -31,6 +35,7 @@ from flexlink import cli
 from flexlink.app import pipeline
 from flexlink.base.errors import InputError, NumericalError, OutputError
 from flexlink.base.executor import WorkerError
+from flexlink.base.files import write_text
 from flexlink.present import console, plotting, report, style
 
 FLAGS = cli.COMMON
@@ -47,65 +52,77 @@ def parse(argv):
     return parser.parse_args(argv)
 
 
-def _trajectory_text(run):
+class Row(NamedTuple):
+    """One line of the summary: what the report shows, and the times the console adds."""
+
+    name: str
+    status: str  # ok, not settled, FAIL
+    text: str  # counts and numbers: the same on every run of the same configuration
+    seconds: float = math.nan  # the task's wall time (its first row only)
+    timing: str = ""  # the solver's own times, for the console
+
+
+def _trajectory_row(title, run):
     r = run.result
-    return f"J = {r.cost:.10g}, {r.iterations} it., ||du|| {r.descent_norm_history[-1]:.1e}, {r.solve_time_s:.3f} s"
+    return Row(title, "ok" if r.converged else "FAIL",
+               f"J = {r.cost:.10g}, {r.iterations} it., ||du|| {r.descent_norm_history[-1]:.1e}",
+               timing=f"Newton {r.solve_time_s:.3f} s")
 
 
 def _status(metrics):
     return {"settled": "ok", "not_settled": "not settled", "diverged": "FAIL"}[metrics.status]
 
 
-def _tracking_text(run):
+def _tracking_row(name, run):
     m = run.metrics
     if m.status == "diverged":
-        return m.line()
+        return Row(name, _status(m), m.line())
     text = f"max |e| {m.max_error:.3f}, final {m.final_error:.1e}"
+    timing = ""
     if run.mpc is not None:
-        us = 1e6 * np.median(run.closed.step_time_s)
-        text += f", {run.mpc.steps_qp} QP, {us:.1f} us"
+        text += f", {run.mpc.steps_qp} QP"
         if run.mpc.fallbacks:
             text += f", {run.mpc.fallbacks} fallbacks"
-    return text
+        timing = f"step {1e6 * np.median(run.closed.step_time_s):.1f} us"
+    return Row(name, _status(m), text, timing=timing)
 
 
 def tasks(config, out, args, drawer, runs):
-    """``[(label, callable -> ([(row label, status, text)], files))]`` in the order they run; each callable
+    """``[(label, callable -> ([Row], files))]`` in the order they run; each callable
     also puts its task's result into ``runs``. The figures of Tasks 1 to 4 are drawn by ``drawer`` while the
     next task computes."""
     def task1():
         (main, compare), files = main_task1.run(config, out, drawer=drawer)
         runs["task1"] = (main, compare)
-        rows = [(main.title, main), (compare.title + " (compare)", compare)]
-        return [(title, "ok" if r.result.converged else "FAIL", _trajectory_text(r)) for title, r in rows], files
+        return [_trajectory_row(main.title, main), _trajectory_row(compare.title + " (compare)", compare)], files
 
     def task2():
         r, files = main_task2.run(config, out, drawer=drawer)
         runs["task2"] = r
-        return [(r.title, "ok" if r.result.converged else "FAIL", _trajectory_text(r))], files
+        return [_trajectory_row(r.title, r)], files
 
     def task3():
         r, files = main_task3.run(config, out, drawer=drawer)
         runs["task3"] = r
-        return [("Task 3, TV-LQR", _status(r.metrics), _tracking_text(r))], files
+        return [_tracking_row("Task 3, TV-LQR", r)], files
 
     def task4():
         r, files = main_task4.run(config, out, drawer=drawer)
         runs["task4"] = r
-        return [(f"Task 4, MPC ({r.mpc.terminal})", _status(r.metrics), _tracking_text(r))], files
+        return [_tracking_row(f"Task 4, MPC ({r.mpc.terminal})", r)], files
 
     def task5():
         rendered, files = main_task5.run(config, out)
         runs["task5"] = rendered
-        return [("Task 5, animation", "ok", f"GIF {rendered.gif.stat().st_size / 1e6:.2f} MB, "
-                 f"{len(rendered.frames)} frames of {rendered.frame_ms} ms")], files
+        return [Row("Task 5, animation", "ok", f"GIF {len(rendered.frames)} frames of {rendered.frame_ms} ms",
+                    timing=f"{rendered.gif.stat().st_size / 1e6:.2f} MB, rendered in {rendered.render_time_s:.1f} s")], \
+            files
 
     def studies():
         done, files = main_studies.run(config, out, quick=args.fast, log=lambda line: None)
         runs["studies"] = done
-        total = sum(s.time_s for s in done)
-        return [("Studies", "ok" if all(s.ok for s in done) else "FAIL", f"{len(done)} studies, {total:.1f} s")], \
-            files
+        names = ", ".join(s.name for s in done)
+        return [Row("Studies", "ok" if all(s.ok for s in done) else "FAIL", f"{len(done)} studies: {names}")], files
 
     items = [("Task 1", task1), ("Task 2", task2), ("Task 3", task3), ("Task 4", task4)]
     if not args.no_gif:
@@ -113,6 +130,35 @@ def tasks(config, out, args, drawer, runs):
     if not args.no_studies:
         items.append(("Studies", studies))
     return items
+
+
+def _run_tasks(config, out, args, drawer, runs):
+    """Every task in order; returns the summary ``[Row]`` and the files written."""
+    rows, written = [], []
+    for label, job in tasks(config, out, args, drawer, runs):
+        print(f"\n=== {label}", flush=True)
+        t0 = time.perf_counter()
+        try:
+            results, files = job()
+            written += files
+        except (NumericalError, InputError, OutputError) as err:
+            results = [Row(label, "FAIL", f"{type(err).__name__}: {err}")]
+            print(f"{label} failed: {err}")
+        rows += [r._replace(seconds=time.perf_counter() - t0) if i == 0 else r for i, r in enumerate(results)]
+    try:
+        written += drawer.wait()
+    except (WorkerError, OutputError) as err:  # a figure failed (a bug's traceback is above); the results stand
+        rows.append(Row("Figures", "FAIL", str(err)))
+    return rows, written
+
+
+def write_timings(rows, runs, folder, total):
+    """``timings.json`` beside the result files: every wall and solve time of the run (times change from run
+    to run, so they stay out of the committed REPORT.md)."""
+    times = {"total_s": total, "tasks": {r.name: {"wall_s": None if math.isnan(r.seconds) else r.seconds,
+                                                  "solver": r.timing} for r in rows}}
+    times["studies"] = {s.name: s.time_s for s in runs.get("studies", ())}
+    return write_text(pathlib.Path(folder) / "timings.json", json.dumps(times, indent=1) + "\n")
 
 
 def main(argv=None):
@@ -125,44 +171,33 @@ def main(argv=None):
     print(console.config_line(config, "all"))
     _, (x_eq2, u_eq2) = equilibria(config.params)
     x_deg = ", ".join(f"{v:g}" for v in np.degrees(x_eq2[:2]).round(4))
-    rows = [("Task 0, equilibria", "ok", f"u_eq2 = {u_eq2:.6g} N m at th = [{x_deg}] deg", 0.0)]
-    written = []
     t_all = time.perf_counter()
-    drawer = plotting.Drawer.for_outputs(out)
     runs = {}
-    for label, job in tasks(config, out, args, drawer, runs):
-        print(f"\n=== {label}", flush=True)
-        t0 = time.perf_counter()
-        try:
-            results, files = job()
-            written += files
-        except (NumericalError, InputError, OutputError) as err:
-            results = [(label, "FAIL", f"{type(err).__name__}: {err}")]
-            print(f"{label} failed: {err}")
-        seconds = time.perf_counter() - t0
-        rows += [(name, status, text, seconds if i == 0 else np.nan) for i, (name, status, text) in enumerate(results)]
-    try:
-        written += drawer.wait()
-    except (WorkerError, OutputError) as err:  # a figure failed (a bug's traceback is above); the results stand
-        rows.append(("Figures", "FAIL", str(err), np.nan))
+    rows, written = _run_tasks(config, out, args, plotting.Drawer.for_outputs(out), runs)
+    rows.insert(0, Row("Task 0, equilibria", "ok", f"u_eq2 = {u_eq2:.6g} N m at th = [{x_deg}] deg"))
     total = time.perf_counter() - t_all
-    table = summary_table(rows)
+    written.append(write_timings(rows, runs, config.folder(out.results, "all"), total))
     if not args.no_report and out.plots:
-        written.append(report.write(config, out.out, runs, table, runs.get("studies", ()), out.out, total))
+        written.append(report.write(config, out.out, runs, summary_table(rows, times=False),
+                                    runs.get("studies", ()), out.out, keep_studies=args.no_studies))
     print()
-    print(table)
-    print(f"total {total:.1f} s")
+    print(summary_table(rows))
+    print(f"total {total:.1f} s (each task's time includes the figures it queued; timings.json has them all)")
     console.files_written(map(pipeline.relative, written))
-    return 0 if all(row[1] in ("ok", "not settled") for row in rows) else 1
+    if not args.no_report and out.plots:
+        print(f"start with {pipeline.relative(report.report_path(config, out.out))}: every figure with its caption")
+    return 0 if all(row.status in ("ok", "not settled") for row in rows) else 1
 
 
-def summary_table(rows):
-    """The summary as fixed-width text: case, status, time, key numbers."""
-    width = max(len(r[0]) for r in rows)
-    lines = [f"{'case':{width}s}  {'status':11s}  {'time [s]':>8s}  key numbers"]
-    for name, status, text, seconds in rows:
-        time_text = "" if np.isnan(seconds) else f"{seconds:8.1f}"
-        lines.append(f"{name:{width}s}  {status:11s}  {time_text:>8s}  {text}")
+def summary_table(rows, times=True):
+    """The summary as fixed-width text: case, status, (wall time,) key numbers. The solvers' own times are
+    in each task's lines above it and in ``timings.json``."""
+    width = max(len(r.name) for r in rows)
+    head = f"{'case':{width}s}  {'status':11s}  " + (f"{'wall [s]':>8s}  " if times else "") + "key numbers"
+    lines = [head]
+    for r in rows:
+        wall = "" if math.isnan(r.seconds) else f"{r.seconds:8.1f}"
+        lines.append(f"{r.name:{width}s}  {r.status:11s}  " + (f"{wall:>8s}  " if times else "") + r.text)
     return "\n".join(lines)
 
 

@@ -147,10 +147,13 @@ def default_text(path):
 
 def weight_flags(section, what):
     """``--Q``, ``--R``, ``--QT`` setting the diagonal weights of ``section`` (e.g. ``"mpc"``)."""
+    QT = (f"diagonal of QT of {what}, the terminal weight of each window with --terminal Q (default: Q); the "
+          f"terminal weights cost-to-go and dare are computed, and it is not used" if section == "mpc" else
+          f"diagonal of QT of {what} (default: Q)")
     return [
         Flag("--Q", f"{section}.Q", numbers("--Q", 4), f"diagonal of Q of {what}", "a,b,c,d"),
         Flag("--R", f"{section}.R", number("--R"), f"R of {what}", "r"),
-        Flag("--QT", f"{section}.QT", numbers("--QT", 4), f"diagonal of QT of {what} (default: Q)", "a,b,c,d"),
+        Flag("--QT", f"{section}.QT", numbers("--QT", 4), QT, "a,b,c,d"),
     ]
 
 
@@ -235,6 +238,20 @@ ALL = COMMON + NEWTON + NOMINAL + TRACKING + MPC + TASK1 + TASK2 + ANIMATION + [
     f for section, what in WEIGHTS.items() for f in weight_flags(section, what)]
 
 
+METAVARS = {"--dt": "SECONDS", "--T": "SECONDS", "--T-compare": "SECONDS", "--tol": "N_M", "--u-min": "N_M",
+            "--u-max": "N_M", "--settle-tol": "X", "--fps": "FPS", "--gif-dpi": "DPI", "--seed": "N", "--set": "N"}
+
+
+def metavar(flag):
+    """The placeholder of a flag's value in ``--help``: its own, a plain word for its field, or ``NAME`` for a
+    choice and ``X`` or ``N`` for a number."""
+    if flag.metavar or flag.name in METAVARS:
+        return flag.metavar or METAVARS[flag.name]
+    if flag.type is str:
+        return "NAME"
+    return "N" if "int" in getattr(flag.type, "__qualname__", "") or "int" in repr(flag.type) else "X"
+
+
 def build_parser(doc, flags, *, outputs=True, plots=True):
     """A parser with ``--config``, ``--params``, the configuration ``flags`` and the output flags."""
     parser = ArgumentParser(description=doc.strip().split("\n\n")[0],
@@ -251,12 +268,13 @@ def build_parser(doc, flags, *, outputs=True, plots=True):
         if flag.type is None:
             group.add_argument(flag.name, dest=_dest(flag), action="store_const", const=True, default=None, help=text)
         else:
-            group.add_argument(flag.name, dest=_dest(flag), type=flag.type, default=None, metavar=flag.metavar,
+            group.add_argument(flag.name, dest=_dest(flag), type=flag.type, default=None, metavar=metavar(flag),
                                help=text)
     if outputs:
         out = parser.add_argument_group("outputs (not part of the configuration)")
-        out.add_argument("--out", default="images", help="root folder of the figures (default images)")
-        out.add_argument("--results", default="results", help="root folder of the result files (default results)")
+        out.add_argument("--out", default="images", metavar="FOLDER", help="root folder of the figures (default images)")
+        out.add_argument("--results", default="results", metavar="FOLDER",
+                         help="root folder of the result files (default results)")
         if plots:
             out.add_argument("--no-plots", action="store_true", help="write no figures")
         out.add_argument("--format", default="png", metavar="png[,pdf,svg]", type=_formats,
@@ -264,7 +282,7 @@ def build_parser(doc, flags, *, outputs=True, plots=True):
         out.add_argument("--dpi", type=number("--dpi", int), default=DPI,
                          help=f"resolution of the raster figures (default {DPI})")
         out.add_argument("--show", action="store_true", help="also open the figures in windows")
-        out.add_argument("--jobs", type=number("--jobs", int), default=None,
+        out.add_argument("--jobs", type=number("--jobs", int), default=None, metavar="N",
                          help="processes for the trials and the figures (default: the cores; 1: this one only)")
     return parser
 

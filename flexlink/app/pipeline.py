@@ -150,13 +150,16 @@ def _say(log, label, loaded):
         log(f"recomputing {label}: {loaded.reason}")
 
 
-def ensure_nominal(config, results_root, log=print):
-    """Task 2's optimum for ``config``: read when it fits, else recomputed (one line says why) and saved."""
+def ensure_nominal(config, results_root, log=print, written=None):
+    """Task 2's optimum for ``config``: read when it fits, else recomputed (one line says why) and saved
+    (its path appended to ``written``)."""
     path = result_path(config, "task2", results_root)
     loaded = _read(config, "task2", path)
     if loaded.data is None:
         _say(log, LABELS["task2"], loaded)
         run, _ = compute_trajectory(config, "task2", results_root)
+        if written is not None:
+            written.append(path)
         if not run.result.converged:
             raise NumericalError(run.result.status, f"{LABELS['task2']} did not converge: {run.result.message}")
         loaded = _read(config, "task2", path)
@@ -179,14 +182,17 @@ def compute_tracking(config, task, results_root, nominal, lin=None):
     return run, path
 
 
-def ensure_tracking(config, task, results_root, log=print):
-    """The result arrays of Task 3 or 4 for ``config`` (and its nominal), read or recomputed."""
-    nominal = ensure_nominal(config, results_root, log)
+def ensure_tracking(config, task, results_root, log=print, written=None):
+    """The result arrays of Task 3 or 4 for ``config`` (and its nominal), read or recomputed (the paths of
+    what was saved appended to ``written``)."""
+    nominal = ensure_nominal(config, results_root, log, written)
     path = result_path(config, task, results_root)
     loaded = _read(config, task, path, nominal.fingerprint, nominal)
     if loaded.data is None:
         _say(log, LABELS[task], loaded)
         run, _ = compute_tracking(config, task, results_root, nominal)
+        if written is not None:
+            written.append(path)
         if run.metrics.status == "diverged":
             raise NumericalError("diverged", f"{LABELS[task]} diverged: {run.metrics.line()}")
         loaded = _read(config, task, path, nominal.fingerprint, nominal)

@@ -85,9 +85,11 @@ def files_written(paths, log=print):
 
 
 def config_line(cfg, task):
-    """One short line: the fingerprint of ``task``'s slice and what differs from the defaults."""
+    """One short line: the fingerprint of ``task``'s slice (``"all"``: the whole run's) and what differs
+    from the defaults. A task's fingerprint covers only what it depends on, so it differs from the run's."""
     diffs = cfg.differences(task)
-    head, tail = f"config {cfg.fingerprint(task)[:8]}: ", f" (set {cfg.param_set}, dt = {cfg.dt:g} s)"
+    whose = "" if task == "all" else f"{task} "
+    head, tail = f"{whose}config {cfg.fingerprint(task)[:8]}: ", f" (set {cfg.param_set}, dt = {cfg.dt:g} s)"
     items = [f"{k}={short(v)}" for k, v in diffs] or ["defaults"]
     room = WIDTH - len(head) - len(tail)
     text = ", ".join(items)

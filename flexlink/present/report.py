@@ -7,7 +7,6 @@ versions of the software. Plain Markdown with relative links, so that it
 renders on a repository's web page.
 """
 
-import datetime
 import json
 import math
 import os
@@ -100,8 +99,7 @@ def _figure(report_dir, folder, name, number, what, look, numbers=""):
 
 def _trajectory_numbers(run):
     r = run.result
-    return (f"J* = {r.cost:.6f}, {r.iterations} iterations, final ||du|| = {r.descent_norm_history[-1]:.1e}, "
-            f"solve {r.solve_time_s:.3f} s")
+    return f"J* = {r.cost:.6f}, {r.iterations} iterations, final ||du|| = {r.descent_norm_history[-1]:.1e}"
 
 
 def _trajectory_figure_numbers(run, name):
@@ -152,10 +150,10 @@ def report_path(cfg, out_root):
     return parent / ("REPORT.md" if default else f"REPORT-{config_mod.fingerprint(cfg.to_dict())[:8]}.md")
 
 
-def _header(cfg, summary_table, total_s):
-    stamp = datetime.datetime.now().strftime("%Y-%m-%d")
+def _header(cfg, summary_table):
     return ["# Flexible link: the results of `python run_all.py`\n",
-            f"Written by `run_all.py` on {stamp}" + (f" in {total_s:.1f} s" if total_s else "") +
+            "Written by `run_all.py`; the same code and configuration write the same file (the run's times are "
+            "in `results/timings.json`)"
             f". Configuration {cfg.fingerprint('all')[:8]}: {config_line(cfg, 'all').split(': ', 1)[1]}. The model, "
             "the problems and the methods are described in [docs/model.md](docs/model.md); each figure's caption "
             "gives the number of the corresponding figure of the course report.\n",
@@ -220,7 +218,7 @@ def _task5(cfg, here, rendered):
 
 
 def _studies(cfg, here, study_results, study_out):
-    out = ["## Studies\n", "`python main_studies.py` (run by `run_all.py` unless `--no-studies`); each study's "
+    out = [STUDIES, "`python main_studies.py` (run by `run_all.py` unless `--no-studies`); each study's "
            "table, and its figure.\n"]
     folder = cfg.folder(study_out, "all", "Studies")
     for study in study_results:
@@ -232,13 +230,30 @@ def _studies(cfg, here, study_results, study_out):
     return out
 
 
-def write(cfg, out_root, runs, summary_table, study_results=(), study_out=None, total_s=None):
+STUDIES = "## Studies\n"
+
+
+def _kept_studies(path):
+    """The Studies section of the report already at ``path`` (up to the next section), or ``[]``."""
+    try:
+        text = path.read_text()
+    except OSError:
+        return []
+    if STUDIES not in text:
+        return []
+    section = text.split(STUDIES, 1)[1]
+    end = section.find("\n## ")
+    return [STUDIES + (section if end < 0 else section[: end + 1]).rstrip("\n") + "\n"]
+
+
+def write(cfg, out_root, runs, summary_table, study_results=(), study_out=None, keep_studies=False):
     """Write the report; ``runs`` maps ``task1``, ``task2``, ``task3``, ``task4``, ``task5`` to what
     ``run_all`` got (``[TrajectoryRun, TrajectoryRun]``, ``TrajectoryRun``, ``TrackingRun``, ``TrackingRun``,
-    ``animation.Rendered``); missing tasks are left out. Returns the path."""
+    ``animation.Rendered``); missing tasks are left out. With ``keep_studies`` and no ``study_results``, the
+    Studies section of the report already there is kept as it is. Returns the path."""
     path = report_path(cfg, out_root)
     here = path.parent
-    out = _header(cfg, summary_table, total_s)
+    out = _header(cfg, summary_table)
     if "task1" in runs:
         out += _task1(cfg, out_root, here, runs["task1"])
     if "task2" in runs:
@@ -250,6 +265,8 @@ def write(cfg, out_root, runs, summary_table, study_results=(), study_out=None, 
         out += _task5(cfg, here, runs["task5"])
     if study_results:
         out += _studies(cfg, here, study_results, study_out)
+    elif keep_studies:
+        out += _kept_studies(path)
     out += ["## Configuration\n", "The configuration of the run, as `--config FILE.toml` would give it (JSON):\n",
             "```json\n" + json.dumps(cfg.to_dict(), indent=1) + "\n```\n", "## Versions\n",
             "\n".join(f"- {k}: {v}" for k, v in versions().items()) + "\n"]

@@ -145,4 +145,4 @@ def test_tags_name_what_differs_and_stay_short():
 def test_summary_line_fits_100_columns():
     c = config.build([(f"params.{k}", 0.5 + i, "t") for i, k in enumerate(dynamics.PARAM_NAMES)])
     line = console.config_line(c, "task4")
-    assert len(line) <= 100 and "more" in line and line.startswith(f"config {c.fingerprint('task4')[:8]}: ")
+    assert len(line) <= 100 and "more" in line and line.startswith(f"task4 config {c.fingerprint('task4')[:8]}: ")

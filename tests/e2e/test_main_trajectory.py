@@ -34,7 +34,7 @@ def test_smoke_main_task1_writes_figures_and_results(tmp_path, capsys):
                                      cfg.slice("task1_compare"))
     assert reason is None and data10["R"][0, 0] == 0.1 and data10["Q"][2, 2] == 0.1
     out = capsys.readouterr().out
-    assert out.splitlines()[0].startswith("config ") and "task1.T=3" in out.splitlines()[0]
+    assert out.splitlines()[0].startswith("task1 config ") and "task1.T=3" in out.splitlines()[0]
     assert "wrote 20 files:" in out  # 2 result files and 18 figures, each listed
     assert all(len(line) <= 100 for line in out.splitlines() if not line.startswith("  "))
 

@@ -27,9 +27,15 @@ def test_fast_pipeline_runs_every_task_and_summarizes(tmp_path, capsys):
                             "Task 2, T = 10 s", "Task 3, TV-LQR", "Task 4, MPC (cost-to-go)", "Task 5, animation"]
     assert all(re.search(r"  (ok|not settled) ", line) for line in rows.values()), rows
     assert "u_eq2 = 14.715 N m at th = [90, -90] deg" in rows["Task 0, equilibria"]
-    assert all(len(line) <= 100 for line in text[text.index("case  "):].splitlines() if not line.startswith("  "))
-    assert " QP, " in rows["Task 4, MPC (cost-to-go)"] and "fallbacks" not in rows["Task 4, MPC (cost-to-go)"]
-    assert re.search(r"GIF [0-9.]+ MB, \d+ frames", rows["Task 5, animation"])
+    table = text[text.index("case  "):text.index("\ntotal ")]
+    assert all(len(line) <= 100 for line in table.splitlines()), [line for line in table.splitlines() if len(line) > 100]
+    assert re.search(r" \d+ QP$", rows["Task 4, MPC (cost-to-go)"])
+    assert "fallbacks" not in rows["Task 4, MPC (cost-to-go)"]
+    assert re.search(r"GIF \d+ frames of \d+ ms$", rows["Task 5, animation"])
+    assert re.search(r"start with \S*REPORT-\w+\.md: every figure with its caption$", text.strip())  # where to begin
+    written = list(tmp_path.glob("REPORT-*.md"))  # REPORT-<hash>.md for the --fast configuration
+    assert len(written) == 1 and "wall [s]" not in written[0].read_text()  # no times in the report
+    assert len(list(res.rglob("timings.json"))) == 1
     assert re.search(r"total [0-9.]+ s", text)
     # each task reused the one before: Tasks 3 and 4 track Task 2's optimum, Task 5 replays Task 3
     task2 = np.load(pipeline.result_path(FAST, "task2", res))
