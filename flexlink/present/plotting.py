@@ -116,27 +116,58 @@ def descent_norm(norms, title, tol):
     return fig
 
 
+def _armijo_limits(D, dJ, c):
+    """The value axis of a line-search plot: the decrease, the Armijo line and a margin; a rollout that
+    blows up must not flatten the picture (it is marked at the edge instead)."""
+    finite = D[np.isfinite(D)]
+    lo = min(finite.min() if len(finite) else dJ, c * dJ, 0.0)
+    hi = max(finite.max() if len(finite) else 0.0, 0.0)
+    hi = min(hi, abs(lo) * 1.5) if lo < 0 else hi
+    span = hi - lo if hi > lo else max(abs(dJ), 1e-300)
+    return lo - 0.08 * span, hi + 0.08 * span
+
+
+def _mark_clipped(ax, gammas, D, points, top, color):
+    """Points above the axis drawn at its edge with their value; where the curve leaves the axis, a note."""
+    for g, d in points:
+        if not d <= top:
+            ax.plot([g], [top], "^", color=color, markersize=8, clip_on=False, zorder=5)
+            value = "inf" if not np.isfinite(d) else f"{d:.3g}"
+            ax.annotate(f"γ = {g:.3g}: {value}", (g, top), textcoords="offset points", xytext=(-4, -14),
+                        ha="right", fontsize=FONT - 1, color=color)
+    out = np.flatnonzero(~(D <= top))
+    if len(out):
+        g = gammas[out[0]]
+        what = "blows up (not finite)" if not np.all(np.isfinite(D[out])) else "rises above the axis"
+        ax.annotate(f"the rollout's cost {what} from γ ≈ {g:.2g}", (g, top), textcoords="offset points",
+                    xytext=(-6, -28), ha="right", fontsize=FONT - 1, color=PALETTE["green"])
+
+
 def armijo(gammas, J_grid, J0, dJ, c, trials, accepted, title):
     """The line search of one iteration: ``J(gamma) - J(0)`` of closed-loop rollouts, the Armijo line,
-    the tangent, the rejected and the accepted steps (no axis offset: the values are what they say)."""
+    the tangent, the rejected and the accepted steps (no axis offset: the values are what they say). A
+    trial above the axis is drawn at its edge with its value."""
     fig, (ax,) = figure(1, title, height=3.6, width=7.5)
     D = J_grid - J0
-    ax.plot(gammas, D, color=PALETTE["green"], linewidth=1.8, label="J(γ) − J(0) (closed-loop rollouts)")
+    bottom, top = _armijo_limits(D, dJ, c)
+    with np.errstate(invalid="ignore"):
+        shown = np.where(D <= top, D, np.nan)
+    ax.plot(gammas, shown, color=PALETTE["green"], linewidth=1.8, label="J(γ) − J(0) (closed-loop rollouts)")
     ax.plot(gammas, c * gammas * dJ, "--", color=PALETTE["purple"], label=f"Armijo line c γ dJ, c = {c:g}")
     ax.plot(gammas, gammas * dJ, ":", color=PALETTE["black"], label="tangent γ dJ")
     rejected = trials[trials[:, 0] != accepted] if accepted is not None else trials
     if len(rejected):
-        ax.plot(rejected[:, 0], rejected[:, 1] - J0, "o", color=PALETTE["orange"], label="rejected steps")
+        inside = rejected[rejected[:, 1] - J0 <= top]
+        if len(inside):
+            ax.plot(inside[:, 0], inside[:, 1] - J0, "o", color=PALETTE["orange"], label="rejected steps")
+        if len(inside) < len(rejected):
+            ax.plot([], [], "^", color=PALETTE["orange"], label="rejected, above the axis (its value)")
+        _mark_clipped(ax, gammas, D, [(g, Jg - J0) for g, Jg in rejected], top, PALETTE["orange"])
     if accepted is not None:
         J_acc = trials[trials[:, 0] == accepted][0, 1]
         ax.plot([accepted], [J_acc - J0], "o", color=PALETTE["vermillion"], markersize=8,
                 label=f"accepted γ = {accepted:.4g}")
-    finite = D[np.isfinite(D)]
-    lo = min(finite.min() if len(finite) else dJ, c * dJ, 0.0)
-    hi = max(finite.max() if len(finite) else 0.0, 0.0)
-    hi = min(hi, abs(lo) * 1.5) if lo < 0 else hi  # a rollout that blows up must not flatten the picture
-    span = hi - lo if hi > lo else max(abs(dJ), 1e-300)
-    ax.set_ylim(lo - 0.08 * span, hi + 0.08 * span)
+    ax.set_ylim(bottom, top)
     ax.set_xlabel("step size γ [-]")
     ax.set_ylabel("J(γ) − J(0) [-]")
     ax.set_title(f"J(0) = {J0:.10g}, dJ = {dJ:.4g}", fontsize=FONT)
@@ -244,6 +275,33 @@ def error_figure(t, e, rows, title, style="actual", intervals=()):
     return fig
 
 
+def zoom_window(intervals, t_end):
+    """The start of a closed loop worth a closer look: the first second, or until shortly after the last
+    interval with a bound active when that is later (at most 3 s)."""
+    last = max((b for _, b in intervals), default=0.0)
+    return 0.0, min(max(1.0, last + 0.3), 3.0, t_end)
+
+
+def inset(ax, window, draw, where=(0.6, 0.1, 0.38, 0.5)):
+    """A zoomed copy of ``ax`` on the time ``window`` in its corner: ``draw(axes)`` draws the curves again;
+    the value axis fits what is inside the window. Returns the inset axes."""
+    zoom = ax.inset_axes(where)
+    draw(zoom)
+    zoom.set_xlim(*window)
+    values = [line.get_ydata()[(line.get_xdata() >= window[0]) & (line.get_xdata() <= window[1])]
+              for line in zoom.get_lines() if len(np.atleast_1d(line.get_xdata())) > 2]
+    values = np.concatenate([v[np.isfinite(v)] for v in values if len(v)]) if values else np.array([])
+    if len(values):
+        lo, hi = values.min(), values.max()
+        pad = 0.12 * (hi - lo) if hi > lo else 1.0
+        zoom.set_ylim(lo - pad, hi + pad)
+    zoom.tick_params(labelsize=FONT - 2)
+    zoom.set_title(f"the first {window[1]:.2g} s", fontsize=FONT - 1)
+    zoom.grid(True, alpha=0.3)
+    ax.indicate_inset_zoom(zoom, edgecolor=PALETTE["grey"])
+    return zoom
+
+
 def tracking_figures(run, writer, name, part=None):
     """The figures of Task 3 or 4 for ``run`` (``tracking.TrackingRun``); ``name`` e.g. "Task 4 (MPC)".
 
@@ -259,10 +317,18 @@ def tracking_figures(run, writer, name, part=None):
     if part in (None, 0):
         fig, axes = compare_states(t, series, (0, 1), f"{tag}: tracking, positions and torque", inputs)
         if bounds is not None:
+            def torques(ax):
+                for label, t_u, u, style in inputs:
+                    ax.plot(t_u, u, **STYLE[style])
+                for b in bounds:
+                    ax.axhline(b, **STYLE["bound"])
+                _shade(ax, intervals)
+
             for b, label in zip(bounds, ("u_min", "u_max")):
                 axes[-1].axhline(b, label=f"{label} = {b:g} N m", **STYLE["bound"])
             _shade(axes[-1], intervals, f"bound active ({sum(b - a for a, b in intervals):.2f} s)")
-            legend(axes[-1], ncol=2)
+            legend(axes[-1], ncol=2, loc="upper left")
+            inset(axes[-1], zoom_window(intervals, t[-1]), torques)
         writer(fig, "tracking_positions_torque")
         fig, _ = compare_states(t, series, (2, 3), f"{tag}: tracking, velocities")
         writer(fig, "tracking_velocities")
@@ -271,21 +337,34 @@ def tracking_figures(run, writer, name, part=None):
     e = closed.x - nominal.x
     writer(error_figure(t, e, (0, 1), f"{tag}: position errors", intervals=intervals), "position_errors")
     writer(error_figure(t, e, (2, 3), f"{tag}: velocity errors", intervals=intervals), "velocity_errors")
-    du = closed.u - nominal.u
+    writer(_correction_figure(t, closed.u - nominal.u, nominal.u, bounds, intervals, tag),
+           "torque_correction" if bounds is not None else "torque_error")
+
+
+def _correction_figure(t, du, u_opt, bounds, intervals, tag):
+    """The torque correction ``du = u - u_opt`` against the feasible band ``bounds - u_opt`` (Task 4, with a
+    zoom on the start where a bound is active) or alone (Task 3)."""
     fig, (ax,) = figure(1, f"{tag}: torque correction Δu = u − u_opt", height=3.0)
-    if bounds is not None:
-        lo, hi = bounds[0] - nominal.u, bounds[1] - nominal.u
-        ax.fill_between(t[:-1], lo, hi, label="feasible band (bounds - u_opt)", **BAND)
-        ax.plot(t[:-1], lo, **STYLE["bound"])
-        ax.plot(t[:-1], hi, **STYLE["bound"])
-    ax.plot(t[:-1], du, label="Δu", **STYLE["actual"])
-    ax.axhline(0.0, color=PALETTE["grey"], linewidth=0.8)
+
+    def draw(axes, labels=False):
+        if bounds is not None:
+            lo, hi = bounds[0] - u_opt, bounds[1] - u_opt
+            axes.fill_between(t[:-1], lo, hi, label="feasible band (bounds - u_opt)" if labels else None, **BAND)
+            axes.plot(t[:-1], lo, **STYLE["bound"])
+            axes.plot(t[:-1], hi, **STYLE["bound"])
+        axes.plot(t[:-1], du, label="Δu" if labels else None, **STYLE["actual"])
+        axes.axhline(0.0, color=PALETTE["grey"], linewidth=0.8)
+
+    draw(ax, labels=True)
     span = max(float(np.nanmax(np.abs(du))), 1e-3)
     ax.set_ylim(-1.3 * span, 1.3 * span)
     ax.set_ylabel("Δu [N m]")
     ax.set_xlabel(TIME_LABEL)
-    legend(ax)
-    writer(fig, "torque_correction" if bounds is not None else "torque_error")
+    legend(ax, loc="upper left")
+    if bounds is not None:
+        zoom = inset(ax, zoom_window(intervals, t[-1]), draw, where=(0.25, 0.52, 0.24, 0.44))
+        zoom.set_ylim(min(-0.3 * span, float(np.nanmin(du[t[:-1] <= 3.0])) * 1.3), 1.3 * span)
+    return fig
 
 
 def controller_comparison(run, writer, terminal):
@@ -302,13 +381,23 @@ def controller_comparison(run, writer, terminal):
     axes[3].plot(t[:-1], nominal.u, label="optimal", **STYLE["nominal"])
     for b, label in zip(run.bounds, ("u_min", "u_max")):
         axes[3].axhline(b, label=f"{label} = {b:g} N m", **STYLE["bound"])
+    intervals = active_intervals(t[:-1], run.closed.bound_active(*run.bounds))
+
+    def torques(ax):
+        for closed, style in ((run.comparison, "tvlqr"), (run.closed, "mpc")):
+            ax.plot(t[:-1], closed.u, **STYLE[style])
+        ax.plot(t[:-1], nominal.u, **STYLE["nominal"])
+        for b in run.bounds:
+            ax.axhline(b, **STYLE["bound"])
+
+    inset(axes[3], zoom_window(intervals, t[-1]), torques)
+    legend(axes[3], ncol=2, loc="upper left")
     axes[0].set_ylabel(ENORM_LABEL + "\n[rad, rad/s]")
     axes[0].grid(True, which="both", alpha=0.3)
     axes[1].set_ylabel(ERROR_LABELS[0])
     axes[2].set_ylabel(ERROR_LABELS[1])
     axes[3].set_ylabel(TORQUE_LABEL)
     legend(axes[0])
-    legend(axes[3], ncol=2)
     axes[-1].set_xlabel(TIME_LABEL)
     writer(fig, "mpc_vs_tvlqr")
 
