@@ -20,6 +20,13 @@ FLAGS = cli.COMMON + cli.NOMINAL + cli.ANIMATION
 CONTROLLERS = {"task3": "TV-LQR", "task4": "MPC"}
 
 
+def title(config, controller):
+    """The GIF's title: the controller, the parameter set, and the settings that differ from the defaults."""
+    settings = config.described(config.animation.source, skip=("set",))
+    return f"Task 5: {controller} closed loop, parameter set {config.param_set}" + (f"\n({settings})" if settings
+                                                                                  else "")
+
+
 def run(config, out, log=print):
     """Animate the source closed loop; returns ``(animation.Rendered, files)``."""
     s = config.animation
@@ -34,8 +41,8 @@ def run(config, out, log=print):
         torque = (data["u"], data["u_opt"], *bounds)
     controller = CONTROLLERS[s.source]
     rendered = animation.animate(
-        t, data["x"], data["x_opt"], config.params, dt, f"Task 5: {controller} closed loop, parameter set "
-        f"{config.param_set}", config.folder(out.out, "task5", "Task5"), stills=stills, skip=s.skip, fps=s.fps,
+        t, data["x"], data["x_opt"], config.params, dt, title(config, controller),
+        config.folder(out.out, "task5", "Task5"), stills=stills, skip=s.skip, fps=s.fps,
         dpi=s.dpi, size=tuple(s.size), torque=torque, formats=out.formats, still_dpi=out.dpi,
         actual_label=f"actual ({controller})", log=log)
     played = animation.read_playback(rendered.gif)

@@ -454,6 +454,12 @@ class Config:
             tag = tag[: MAX_TAG - 9].rstrip("_-,") + "_" + fingerprint(self.slice(task))[:8]
         return tag
 
+    def described(self, task, skip=()):
+        """The settings of ``task``'s slice that differ from the defaults, for a figure's title: ``"set 2,
+        k = 0.8"`` (``""`` for the defaults); keys in ``skip`` are left out."""
+        items = [_label(task, key, value, " = ") for key, value in self.differences(task) if key not in skip]
+        return ", ".join(item.replace("set = ", "set ") for item in sorted(items))
+
     def folder(self, root, task, name=None):
         """``root/name/tag`` (figures) or ``root/tag`` (results, ``name=None``)."""
         folder = pathlib.Path(root) if name is None else pathlib.Path(root) / name
@@ -544,7 +550,7 @@ _LABELS = {
 _PREFIX = {"task1": "task1", "task1_compare": "compare", "task2": "nominal", "tracking": "tvlqr", "mpc": "mpc"}
 
 
-def _label(task, key, value):
+def _label(task, key, value, sep="-"):
     parts = key.split(".")
     if parts[0] == "params":
         name = parts[1]
@@ -557,7 +563,7 @@ def _label(task, key, value):
     if value is True:
         return name
     text = short(value).strip("[]").replace(" ", "")
-    return f"{name}-{text}"
+    return f"{name}{sep}{text}"
 
 
 # --------------------------------------------------------------------------

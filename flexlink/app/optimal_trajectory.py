@@ -59,6 +59,8 @@ def solve(config, task, log=None, workspace=None):
     result = newton.solve(model, cost, x0, u_init, tol=s.tol, max_iter=s.max_iter, hessian=s.hessian, log=log,
                           workspace=workspace)
     title = f"{TITLES[task]}, T = {config.case(task).T:g} s"
+    settings = config.described(task, skip=(f"{task}.T",))
+    title += f" ({settings})" if settings else ""
     return TrajectoryRun(task, title, cost, np.arange(cost.N) * config.dt, model, result,
                          time.perf_counter() - t_start)
 

@@ -63,6 +63,7 @@ MAX_FRAMES = 350  # keeps the GIF small and the rendering short
 MIN_DELAY_CS = 2  # browsers play shorter GIF delays (0 or 1 cs) as 10 cs
 GIF_NAME = "task5_animation.gif"
 FONTSIZE = 10  # [pt] of the legend and the time label: 11 px at 80 dpi
+SCENE_IN = 5.0  # [in] the smaller side of the figure the scene is laid out on; --size scales it
 PALETTE_SAMPLES = 16  # frames stacked to choose the GIF's palette
 PALETTE_COLORS = 254  # quantized colours; with white at most 255, leaving one index for transparency
 WHITE_SNAP = 252  # palette entries with every channel >= this become pure white
@@ -293,13 +294,19 @@ class ArmScene:
         tax.axhline(0.0, color="0.35", linewidth=0.8, zorder=1.8)
         # static: grid 1.5, zero line 1.8, constant bounds 2, empty title 3; moving: varying bounds 3.1, bar 3.2,
         # optimal marker 4 (the bar hides a constant bound only where it covers it, the line is wider than the bar)
-        bound_style = dict(style.STYLE["bound"], zorder=2)
+        bound_style = dict(style.STYLE["bound"], zorder=2, linewidth=2.0)
         self.torque_bounds = []  # (line, values (N,)) of time-varying bounds, moving artists
-        for b in (torque.u_min, torque.u_max):
+        bottom, top = tax.get_ylim()
+        for b, outside, name in ((torque.u_min, (bottom, torque.u_min), "u_min"),
+                                 (torque.u_max, (torque.u_max, top), "u_max")):
             if b is None:
                 continue
-            if np.ndim(b) == 0:
+            if np.ndim(b) == 0:  # a constant bound: the torques beyond it shaded, and its name
                 tax.axhline(b, **bound_style)
+                tax.axhspan(*outside, color=style.PALETTE["purple"], alpha=0.18, linewidth=0, zorder=1.6)
+                tax.text(0.5, b, name, transform=tax.get_yaxis_transform(), ha="center",
+                         va="bottom" if name == "u_max" else "top", fontsize=FONTSIZE - 3,
+                         color=style.PALETTE["purple"], zorder=2.5)
             else:
                 (line,) = tax.plot([0, 1], [b[0], b[0]], **dict(bound_style, zorder=3.1))
                 self.torque_bounds.append((line, b))
@@ -567,20 +574,23 @@ def animate(t, x, x_opt, params, dt, title, folder, *, dpi, size, stills=None, s
 
     folder = pathlib.Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    scene = ArmScene(t, x, x_opt, params, title, size, actual_label, torque=torque)
+    # the scene is laid out on a figure whose smaller side is SCENE_IN and drawn at a dpi scaled to give the
+    # requested pixels: a larger --size scales the arm, the lines and the text alike
+    scale = min(size) / SCENE_IN
+    scene = ArmScene(t, x, x_opt, params, title, (size[0] / scale, size[1] / scale), actual_label, torque=torque)
     try:
         frames = frame_indices(N, skip)
         still_files = {}
         for name, k in still_samples.items():
             scene.draw(k)
-            still_files[name] = tuple(style.write_figure(scene.fig, folder / f"{name}.{fmt}", fmt, still_dpi)
+            still_files[name] = tuple(style.write_figure(scene.fig, folder / f"{name}.{fmt}", fmt, still_dpi * scale)
                                       for fmt in formats)
 
         log(f"rendering {len(frames)} frames (one in {skip} of {N} samples, {10 * delay_cs} ms each) at {dpi} dpi")
         t_start = time.perf_counter()
         gif = folder / GIF_NAME
         with console.Progress("GIF frames", len(frames)) as bar:
-            renderer = FrameRenderer(scene, dpi)
+            renderer = FrameRenderer(scene, dpi * scale)
             positions = _sample_positions(len(frames))
             samples = {}
             for i in positions:

@@ -451,7 +451,10 @@ def tracking_task_figures(run, config, out, scenario_runs, summaries, part):
     writer = Writer(config.folder(out.out, run.task, f"Task{number}"), out.formats, out.dpi)
     real = conditions(config)
     controller = "TV-LQR" if run.mpc is None else f"MPC, terminal {run.mpc.terminal}"
-    tracking_figures(run, writer, f"Task {number} ({controller}" + (f", {real})" if real else ")"), part)
+    settings = config.described(run.task, skip=[key for key, _ in config.differences(run.task)
+                                                if key.startswith("tracking.") and key != "tracking.perturbation"])
+    extra = ", ".join(part for part in (real, settings) if part)
+    tracking_figures(run, writer, f"Task {number} ({controller}" + (f", {extra})" if extra else ")"), part)
     if part == 0:
         if run.mpc is not None:
             controller_comparison(run, writer, run.mpc.terminal)

@@ -15,6 +15,8 @@ import platform
 
 import numpy as np
 
+from dynamics import PARAM_NAMES
+from equilibrium import equilibria
 from flexlink.app import config as config_mod
 from flexlink.base.files import write_text
 from flexlink.present.console import config_line
@@ -23,7 +25,7 @@ TASK1_FIGURES = [  # (report figure for T = 10 s, for T = 30.5 s, file, what it 
     ("2.1", "2.2", "optimal_positions_torque", "optimal positions and torque against the step reference",
      "the optimum anticipates the jump and reaches x_eq2 without the reference's discontinuity"),
     ("2.3", "2.4", "optimal_velocities", "optimal velocities against the reference's (zero) velocities",
-     "the velocity peaks: lower with the 30.5 s horizon and R = 1"),
+     "the velocity peaks: lower with the 30.5 s horizon and R = 1 than with the 10 s one and R = 0.1"),
     ("2.5", "2.6", "evolution_positions_torque", "positions and torque over the Newton iterations",
      "iteration 1 already has the shape of the final optimum (bold)"),
     ("2.7", "2.8", "evolution_velocities", "velocities over the Newton iterations",
@@ -32,16 +34,14 @@ TASK1_FIGURES = [  # (report figure for T = 10 s, for T = 30.5 s, file, what it 
      "the straight line of J - J*: linear convergence of the Gauss-Newton method"),
     ("2.11", "2.12", "descent_norm", "the norm of the descent direction against the iteration",
      "it falls below the tolerance: a stationary point, not only a flat cost"),
-    ("2.13", "2.14", "armijo_iter0", "the line search at iteration 0",
-     "J(gamma) - J(0) of closed-loop rollouts against the Armijo line and the tangent"),
+    ("2.13", "2.14", "armijo_iter0", "the line search at iteration 0", None),
     ("2.15", "2.16", "armijo_iter1", "the line search at iteration 1",
      "the tangent touches the curve at gamma = 0: the slope dJ is exact"),
-    ("2.17", "2.18", "armijo_iter5", "the line search at iteration 5",
-     "near the optimum the full step is accepted"),
+    ("2.17", "2.18", "armijo_iter5", "the line search at iteration 5", None),
 ]
 TASK2_FIGURES = [
     ("3.1", "optimal_positions_torque", "optimal positions and torque against the trapezoidal reference",
-     "smoother transition and torque than with the step, no residual oscillations"),
+     "a smoother transition and torque than with the step (Figure 2.2)"),
     ("3.2", "optimal_velocities", "optimal velocities against the trapezoidal velocity profile",
      "the velocity follows the trapezoid (acceleration, constant speed, deceleration)"),
     ("3.3", "evolution_positions_torque", "positions and torque over the iterations",
@@ -50,13 +50,13 @@ TASK2_FIGURES = [
      "the velocity profile refined iteration by iteration"),
     ("3.5", "cost", "the cost and J - J* against the iteration", "linear convergence to J*"),
     ("3.6", "descent_norm", "the norm of the descent direction", "it falls below the tolerance"),
-    ("3.7", "armijo_iter0", "the line search at iteration 0", "a large step is accepted at once"),
-    ("3.8", "armijo_iter1", "the line search at iteration 1", "the full step gamma = 1 is accepted"),
-    ("3.9", "armijo_iter2", "the line search at iteration 2", "the full step again"),
+    ("3.7", "armijo_iter0", "the line search at iteration 0", None),
+    ("3.8", "armijo_iter1", "the line search at iteration 1", None),
+    ("3.9", "armijo_iter2", "the line search at iteration 2", None),
 ]
 TASK3_FIGURES = [
     ("4.1", "tracking_positions_torque", "the closed loop (colour) against the optimum (black, dashed): positions "
-     "and torque", "the initial error removed within about 10 s, the corrective torque at the start"),
+     "and torque", "the initial error removed within the settling time, the corrective torque at the start"),
     ("4.2", "tracking_velocities", "the velocities of the closed loop against the optimum",
      "smooth transients, no chatter"),
     ("4.3", "position_errors", "the position errors, linear and on a log scale", "the exponential decay of the error"),
@@ -65,12 +65,14 @@ TASK3_FIGURES = [
 ]
 TASK4_FIGURES = [
     ("5.1", "tracking_positions_torque", "the MPC's closed loop against the optimum; the torque against the bounds",
-     "the torque stays within the bounds; shaded: where a bound is active"),
+     "the torque stays within the bounds; shaded: where a bound is active, which the inset shows on the start"),
     ("5.2", "tracking_velocities", "the MPC's velocities against the optimum", "no high-frequency chatter"),
     ("5.3", "position_errors", "the MPC's position errors, linear and on a log scale",
-     "the error converges as fast as the unconstrained TV-LQR's once no bound is active"),
+     "the exponential decay once no bound is active (the last figure of this section puts the unconstrained "
+     "TV-LQR's error beside it)"),
     ("-", "velocity_errors", "the MPC's velocity errors", "they converge too"),
-    ("5.4", "torque_correction", "the MPC's correction du against the feasible band", "du stays inside the band"),
+    ("5.4", "torque_correction", "the MPC's correction du against the feasible band",
+     "du stays inside the band; the inset shows the start, where it sits on the lower bound"),
     ("-", "mpc_vs_tvlqr", "the MPC against the TV-LQR with the same weights from the same state",
      "the same response wherever no bound is active; the TV-LQR alone leaves the bounds"),
 ]
@@ -88,6 +90,35 @@ def _alt(text):
     return text.replace("[", "(").replace("]", ")")
 
 
+def _armijo_look(run, k):
+    """What the line search of iteration ``k`` shows, read from its trials."""
+    r = run.result
+    trials = r.armijo_trials[k]
+    if k >= len(r.step_sizes):
+        return "no step satisfies the Armijo test"
+    gamma = r.step_sizes[k]
+    if len(trials) == 1 and gamma == 1:
+        return "the full step gamma = 1 is accepted at once (below the Armijo line)"
+    return (f"the full step gamma = 1 is rejected (above the Armijo line, marked at the top edge when it is off "
+            f"the axis); gamma = {gamma:.4g} is accepted after {len(trials)} trials")
+
+
+def _peaks(run):
+    """``peak |dth1/dt|, |dth2/dt|`` of a trajectory [rad/s] and the time of the first."""
+    x, t = run.result.x, run.t
+    k = int(np.argmax(np.abs(x[:, 2])))
+    return float(np.abs(x[:, 2]).max()), float(np.abs(x[:, 3]).max()), float(t[k])
+
+
+def _ringing(run, after):
+    """The largest ``|dth2/dt|`` after ``after`` seconds, and when it falls for good below 1/10 of it."""
+    v = np.abs(run.result.x[:, 3])
+    late = run.t >= after
+    peak = float(v[late].max())
+    above = np.flatnonzero(late & (v > 0.1 * peak))
+    return peak, float(run.t[above[-1]]) if len(above) else after
+
+
 def _figure(report_dir, folder, name, number, what, look, numbers=""):
     label = f"Figure {number}" if number != "-" else "Extra figure"
     path = pathlib.Path(folder) / f"{name}.png"
@@ -102,11 +133,18 @@ def _trajectory_numbers(run):
     return f"J* = {r.cost:.6f}, {r.iterations} iterations, final ||du|| = {r.descent_norm_history[-1]:.1e}"
 
 
-def _trajectory_figure_numbers(run, name):
+def _trajectory_figure_numbers(run, name, transition=None):
     """The numbers of a Task 1 or 2 figure's caption; ``None`` for a line search that did not happen."""
     d = run.result
     if name in ("cost", "descent_norm"):
         return _trajectory_numbers(run)
+    if name == "optimal_velocities":
+        v1, v2, when = _peaks(run)
+        return f"peak |dθ₁/dt| = {v1:.2f} rad/s (at t = {when:.2f} s), peak |dθ₂/dt| = {v2:.2f} rad/s"
+    if name == "optimal_positions_torque" and transition is not None:
+        peak, until = _ringing(run, transition[1])
+        return (f"after the transition (t > {transition[1]:g} s) θ₂ still rings: |dθ₂/dt| up to {peak:.2f} rad/s, "
+                f"below a tenth of that from t = {until:.1f} s; peak |u| = {np.abs(d.u).max():.2f} N m")
     if not name.startswith("armijo"):
         return ""
     k = int(name[len("armijo_iter"):])
@@ -160,6 +198,86 @@ def _header(cfg, summary_table):
             "## Summary\n", "```\n" + summary_table + "\n```\n"]
 
 
+UNITS = {"m1": "kg", "m2": "kg", "l1": "m", "l2": "m", "lc1": "m", "lc2": "m", "I1": "kg m²", "I2": "kg m²",
+         "f1": "N m s/rad", "f2": "N m s/rad", "k": "N m/rad", "g": "m/s²"}
+MEANING = {"m1": "mass of link 1", "m2": "mass of link 2", "l1": "length of link 1", "l2": "length of link 2",
+           "lc1": "joint 1 to the centre of mass of link 1", "lc2": "joint 2 to the centre of mass of link 2",
+           "I1": "inertia of link 1 about its centre of mass", "I2": "inertia of link 2 about its centre of mass",
+           "f1": "viscous friction of joint 1", "f2": "viscous friction of joint 2",
+           "k": "stiffness of the elastic joint", "g": "gravity"}
+
+
+def _task0(cfg):
+    """The model in brief, the parameters with units, the equilibria and the discretization."""
+    p = cfg.params
+    (x1, u1), (x2, u2) = equilibria(p)
+    rows = "\n".join(f"| `{name}` | {MEANING[name]} | {getattr(p, name):g} | {UNITS[name]} |" for name in PARAM_NAMES)
+    step = ("Forward Euler, `x[k+1] = x[k] + dt f(x[k], u[k])`" if cfg.method == "euler" else
+            "fourth-order Runge-Kutta on `f`")
+    deg = lambda x: ", ".join(f"{v:g}°" for v in np.degrees(x[:2]).round(4))  # noqa: E731
+    return ["## Task 0: the model (report, chapter 1)\n",
+            "A planar arm of two links; joint 1 is driven by the torque `u = τ` [N m], joint 2 is passive with "
+            "a non-linear spring. The state is `x = [θ₁, θ₂, dθ₁/dt, dθ₂/dt]` (rad, rad, rad/s, rad/s): θ₁ from "
+            "the downward vertical, θ₂ relative to link 1. The equations of motion are "
+            "`M(q) q̈ + C(q, q̇) q̇ + F q̇ + G(q) = [u, 0]` with "
+            "`M11 = I1 + I2 + lc1² m1 + m2 (l1² + 2 l1 lc2 cos θ₂ + lc2²)`, "
+            "`M12 = M21 = I2 + lc2 m2 (l1 cos θ₂ + lc2)`, `M22 = I2 + lc2² m2`, `F = diag(f1, f2)` and the "
+            "elastic torque `3 k sin θ₂ cos² θ₂` in `G2` (the gradient of the potential `-k cos³ θ₂`); "
+            "[docs/model.md](docs/model.md) has them all. SymPy derives `f(x, u)`, the discrete step and its "
+            "Jacobians once.\n",
+            f"Parameter set {cfg.param_set}:\n",
+            "| parameter | meaning | value | unit |\n|---|---|---|---|\n" + rows + "\n",
+            f"Equilibria: `x_eq1 = [{deg(x1)}, 0, 0]` with `u_eq1 = {u1:g} N m` (Newton on the static equations "
+            f"from θ₁ = 45°), and `x_eq2 = [{deg(x2)}, 0, 0]` with `u_eq2 = {u2:.6g} N m` (θ₁ = 90° given, θ₂ "
+            f"from `G2 = 0`). Discretization: {step}, `dt = {cfg.dt:g} s`; a horizon `T` has "
+            f"`N = round(T / dt)` samples (6100 for T = 30.5 s).\n"]
+
+
+def _definitions(cfg):
+    s = cfg.tracking
+    return ["## Definitions\n",
+            f"- **Error**: `e_t = x_t - x_opt_t`; its size is `max_i |e_t,i|` over the four states, in rad and rad/s "
+            f"(an angle and a rate side by side: 0.1 means 0.1 rad or 0.1 rad/s, whichever is larger).\n"
+            f"- **Largest error**: `max_t` of that size; **final error**: its value at the last sample.\n"
+            f"- **Last {s.settle_window:g} s**: the samples of the last {s.settle_window:g} s of the horizon, "
+            f"`t >= T - {s.settle_window:g} s`.\n"
+            f"- **Settled**: the largest error over the last {s.settle_window:g} s is below "
+            f"`settle_tol = {s.settle_tol:g}`; **not settled**: it came back, slowly; **diverged**: the state "
+            f"became non-finite or the error passed `max(π, 10 |e_0|)`.\n"
+            f"- **Settling time (2 %)**: the time from which the error stays below 2 % of its largest value.\n"
+            f"- **Bound violation**: by how much the commanded torque leaves `[u_min, u_max]` [N m].\n"
+            f"- **Success** of a trial: it settled (largest error over the last {s.settle_window:g} s below "
+            f"{s.settle_tol:g}).\n"]
+
+
+def _compared(cfg, runs):
+    """The report's stated numbers beside this run's, with why they differ (a table), or ``[]``."""
+    if "task1" not in runs or "task2" not in runs or cfg.tag("all"):  # the report's numbers are Set 1's defaults
+        return []
+    main, compare = runs["task1"]
+    _, (_, u2) = equilibria(cfg.params)
+    rows = [("u_eq2", "14.715 N m", f"{u2:.6g} N m", ""),
+            ("peak dθ₁/dt, Task 1, T = 10 s (Figure 2.3)", "about 2 rad/s", f"{_peaks(compare)[0]:.2f} rad/s", "*"),
+            ("peak dθ₁/dt, Task 1, T = 30.5 s (Figure 2.4)", "about 1.30 rad/s", f"{_peaks(main)[0]:.2f} rad/s", "*"),
+            ("peak dθ₁/dt, Task 2 (Figure 3.2)", "about 0.7 rad/s", f"{_peaks(runs['task2'])[0]:.2f} rad/s", "*")]
+    if "task3" in runs:
+        m = runs["task3"].metrics
+        rows.append(("Task 3: the error removed (Figure 4.1)", "within about 10 s",
+                     "settling (2 %) " + ("not settled" if math.isnan(m.settling_time) else
+                                         f"{m.settling_time:.1f} s"), ""))
+    if "task4" in runs:
+        rows.append(("Task 4's torque bounds", "-1.5 and 15 N m", f"{runs['task4'].mpc.u_min:g} and "
+                     f"{runs['task4'].mpc.u_max:g} N m", ""))
+    table = "| quantity | the report | this run | |\n|---|---|---|---|\n" + "\n".join(
+        f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows)
+    return ["## The report's numbers beside this run's\n", table + "\n",
+            "\\* The report's velocity peaks come from a model whose M11 has the term `2 l1 l2 cos θ₂` where the "
+            "dynamics have `2 l1 lc2 cos θ₂` (a public implementation of this assignment writes it so): with "
+            "that term the same optima peak at 2.11, 1.33 and 0.66 rad/s, the report's numbers "
+            "(`python -m benchmarks.wrong_m11` computes both). This run uses the right mass matrix, checked "
+            "against the link kinematics and the energy balance in the tests.\n"]
+
+
 def _task1(cfg, out_root, here, runs):
     main, compare = runs
     out = ["## Task 1: a step reference (report, chapter 2)\n",
@@ -172,7 +290,8 @@ def _task1(cfg, out_root, here, runs):
         for number, run, folder in ((n10, compare, folders[0]), (n30, main, folders[1])):
             numbers = _trajectory_figure_numbers(run, name)
             if numbers is not None:
-                out.append(_figure(here, folder, name, number, f"{run.title}, {what}", look, numbers))
+                seen = look or _armijo_look(run, int(name[len("armijo_iter"):]))
+                out.append(_figure(here, folder, name, number, f"{run.title}, {what}", seen, numbers))
     return out
 
 
@@ -183,9 +302,10 @@ def _task2(cfg, out_root, here, run):
            f"rests there; {_trajectory_numbers(run)}. This optimum is the nominal of Tasks 3 to 5.\n"]
     folder = cfg.folder(out_root, "task2", "Task2")
     for number, name, what, look in TASK2_FIGURES:
-        numbers = _trajectory_figure_numbers(run, name)
+        numbers = _trajectory_figure_numbers(run, name, w)
         if numbers is not None:
-            out.append(_figure(here, folder, name, number, f"{run.title}, {what}", look, numbers))
+            seen = look or _armijo_look(run, int(name[len("armijo_iter"):]))
+            out.append(_figure(here, folder, name, number, f"{run.title}, {what}", seen, numbers))
     return out
 
 
@@ -253,7 +373,7 @@ def write(cfg, out_root, runs, summary_table, study_results=(), study_out=None, 
     Studies section of the report already there is kept as it is. Returns the path."""
     path = report_path(cfg, out_root)
     here = path.parent
-    out = _header(cfg, summary_table)
+    out = _header(cfg, summary_table) + _task0(cfg) + _definitions(cfg) + _compared(cfg, runs)
     if "task1" in runs:
         out += _task1(cfg, out_root, here, runs["task1"])
     if "task2" in runs:

@@ -48,7 +48,7 @@ def test_smoke_main_task2_without_plots(tmp_path, capsys):
                                    cfg.slice("task2"))
     assert reason is None and str(data["hessian"]) == "exact"
     out = capsys.readouterr().out
-    assert "iteration  0: J = " in out and "Task 2, T = 30.5 s: converged" in out
+    assert "iteration  0: J = " in out and "Task 2, T = 30.5 s (hessian = exact): converged" in out
 
 
 def test_console_and_figures_count_iterations_from_zero(tmp_path, capsys):
@@ -64,7 +64,7 @@ def test_console_and_figures_count_iterations_from_zero(tmp_path, capsys):
 def test_a_run_that_does_not_converge_exits_1_with_its_status(tmp_path, capsys):
     status, lines = cli_error(main_task2.main, ["--max-iter", "2", "--no-plots", "--results", str(tmp_path)], capsys)
     assert status == 1
-    assert len(lines) == 1 and ": failed: max_iter: Task 2, T = 30.5 s: " in lines[0]
+    assert len(lines) == 1 and ": failed: max_iter: Task 2, T = 30.5 s (max-iter = 2): " in lines[0]
     assert "after 2 iterations" in lines[0]
     # the result of the failed run is written, with its status, and is never taken for a nominal
     cfg = config.build([("newton.max_iter", 2, "t")])
