@@ -99,6 +99,9 @@ def tasks(config, out, args, drawer, runs):
     def task2():
         r, files = main_task2.run(config, out, drawer=drawer)
         runs["task2"] = r
+        if out.plots and "task1" in runs and config.task1.T == config.task2.T:
+            drawer.submit(plotting.task1_vs_task2, runs["task1"][0], r, config.folder(out.out, "task2", "Task2"),
+                          out.formats, out.dpi)
         return [_trajectory_row(r.title, r)], files
 
     def task3():

@@ -222,6 +222,27 @@ def trajectory_task_figures(run, config, folder, formats, dpi, part=None):
     return writer.paths
 
 
+def task1_vs_task2(step, smooth, folder, formats, dpi):
+    """Task 1's optimum (step reference) beside Task 2's (trapezoidal reference), same horizon and weights:
+    positions, speeds and torque, with the peaks in the legend. Returns the paths."""
+    writer = Writer(folder, formats, dpi)
+    fig, axes = figure(5, "Task 1 (step reference) against Task 2 (trapezoidal reference): the optima", height=1.8)
+    for label, run, style in (("Task 1, step", step, "tvlqr"), ("Task 2, trapezoid", smooth, "optimal")):
+        x, u, t = run.result.x, run.result.u, run.t
+        for ax, i in zip(axes, range(4)):
+            peak = np.abs(x[:, i]).max()
+            name, unit = STATE_LABELS[i].split(" ")
+            ax.plot(t, x[:, i], label=f"{label} (peak |{name}| {peak:.2f} {unit.strip('[]')})", **STYLE[style])
+            ax.set_ylabel(STATE_LABELS[i])
+        axes[4].plot(t[:-1], u, label=f"{label} (peak |τ| {np.abs(u).max():.2f} N m)", **STYLE[style])
+    axes[4].set_ylabel(TORQUE_LABEL)
+    for ax in axes:
+        legend(ax, fontsize=FONT - 2)
+    axes[-1].set_xlabel(TIME_LABEL)
+    writer(fig, "task1_vs_task2")
+    return writer.paths
+
+
 def _convergence_figures(run, writer, profiles, armijo_c, tol):
     result, tag = run.result, run.title
     writer(cost_history(result.cost_history, f"{tag}: cost over the iterations"), "cost")

@@ -295,12 +295,20 @@ def _task1(cfg, out_root, here, runs):
     return out
 
 
-def _task2(cfg, out_root, here, run):
+def _task2(cfg, out_root, here, run, step=None):
     w = cfg.task2.transition
     out = ["## Task 2: a smooth trapezoidal reference (report, chapter 3)\n",
            f"The reference rests at eq1, moves to eq2 with a trapezoidal velocity on [{w[0]:g}, {w[1]:g}] s and "
            f"rests there; {_trajectory_numbers(run)}. This optimum is the nominal of Tasks 3 to 5.\n"]
     folder = cfg.folder(out_root, "task2", "Task2")
+    if step is not None:
+        v_step, v_smooth = _peaks(step), _peaks(run)
+        out.append(_figure(here, folder, "task1_vs_task2", "-", "Task 1's optimum (step reference) against Task 2's "
+                           "(trapezoidal reference), the same horizon and weights",
+                           "the trapezoid lowers every peak and spreads the motion over its window",
+                           f"peak |dθ₁/dt| {v_step[0]:.2f} rad/s against {v_smooth[0]:.2f} rad/s, peak |dθ₂/dt| "
+                           f"{v_step[1]:.2f} against {v_smooth[1]:.2f} rad/s, peak |τ| "
+                           f"{np.abs(step.result.u).max():.2f} against {np.abs(run.result.u).max():.2f} N m"))
     for number, name, what, look in TASK2_FIGURES:
         numbers = _trajectory_figure_numbers(run, name, w)
         if numbers is not None:
@@ -377,7 +385,8 @@ def write(cfg, out_root, runs, summary_table, study_results=(), study_out=None, 
     if "task1" in runs:
         out += _task1(cfg, out_root, here, runs["task1"])
     if "task2" in runs:
-        out += _task2(cfg, out_root, here, runs["task2"])
+        step = runs["task1"][0] if "task1" in runs and cfg.task1.T == cfg.task2.T else None
+        out += _task2(cfg, out_root, here, runs["task2"], step)
     for task in ("task3", "task4"):
         if task in runs:
             out += _tracking(cfg, out_root, here, task, runs[task])
