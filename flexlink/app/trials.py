@@ -108,14 +108,20 @@ class TrialSummary(NamedTuple):
     rms_last_window: float  # the largest RMS error over the last window among trials that did not diverge
     estimator_rms: float  # the largest estimator RMS error among them (nan without estimator)
     window_s: float  # the settle window [s]
+    noise_success_rate: float = math.nan  # with noise: the fraction within NOISE_FACTOR of the noise floor
 
     def line(self):
         violation = "" if math.isnan(self.max_bound_violation) else f", viol. {self.max_bound_violation:.2g}"
         mpc = f", {self.qp_steps} QP" if self.qp_steps else ""
         mpc += f", {self.fallbacks} fallbacks" if self.fallbacks else ""
-        return (f"{self.name}: success {100 * self.success_rate:.0f} %, {self.diverged} diverged, "
+        noise = "" if math.isnan(self.noise_success_rate) else \
+            f" ({100 * self.noise_success_rate:.0f} % within {NOISE_FACTOR:g}x the noise floor)"
+        return (f"{self.name}: success {100 * self.success_rate:.0f} %{noise}, {self.diverged} diverged, "
                 f"worst |e| {self.worst_error:.3g}, last {self.window_s:g} s {self.worst_last_window_error:.0e}"
                 f"{violation}{mpc}, {self.time_s:.1f} s")
+
+
+NOISE_FACTOR = 2.0  # success under noise: RMS over the last window at most this many times the noise floor's
 
 
 class _Part(NamedTuple):
@@ -125,12 +131,24 @@ class _Part(NamedTuple):
     error_norms: np.ndarray
     fallbacks: int
     qp_steps: int
+    floor_rms: np.ndarray = None  # with noise: each trial's noise floor, the RMS of the same loop from delta = 0
 
 
 def _worst(values):
     """The largest of ``values`` that is not NaN (NaN when there is none)."""
     values = [v for v in values if not math.isnan(v)]
     return max(values) if values else math.nan
+
+
+def _noise_success(parts):
+    """The fraction of trials within ``NOISE_FACTOR`` of their noise floor (a diverged one fails); nan
+    without noise."""
+    if parts[0].floor_rms is None:
+        return math.nan
+    ms = [m for p in parts for m in p.metrics]
+    floors = np.concatenate([p.floor_rms for p in parts])
+    return float(np.mean([m.status != "diverged" and m.rms_last_window <= NOISE_FACTOR * f
+                          for m, f in zip(ms, floors)]))
 
 
 def _summary(name, parts, window_s, time_s):
@@ -144,7 +162,7 @@ def _summary(name, parts, window_s, time_s):
         diverged=len(ms) - len(kept), error_norms=np.concatenate([p.error_norms for p in parts]),
         fallbacks=sum(p.fallbacks for p in parts), qp_steps=sum(p.qp_steps for p in parts), time_s=time_s,
         rms_last_window=_worst(m.rms_last_window for m in kept), estimator_rms=_worst(m.estimator_rms for m in kept),
-        window_s=window_s)
+        window_s=window_s, noise_success_rate=_noise_success(parts))
 
 
 def trials(config, nominal, items, log=print, jobs=None, progress=None):
@@ -156,6 +174,7 @@ def trials(config, nominal, items, log=print, jobs=None, progress=None):
     """
     s = config.tracking
     deltas = trial_perturbations(s.trials, s.seed, s.perturbation_high)
+    noisy = s.noise is not None or s.torque_noise > 0
     jobs = executor.cores() if jobs is None else jobs
     out = []
     for c in items:
@@ -167,7 +186,12 @@ def trials(config, nominal, items, log=print, jobs=None, progress=None):
             closed = c.simulate(nominal.x[0] + deltas[rows], ids=rows)
             ms = [metrics_of(config, nominal, loop(closed, i), c.bounds) for i in range(len(rows))]
             counters = (c.mpc.fallbacks, c.mpc.steps_qp) if c.mpc is not None else (0, 0)
-            return _Part(ms, error_norms(nominal, closed), *counters)
+            floor = None
+            if noisy:  # the same loops from the nominal itself, under the same noise (the same seeds)
+                still = c.simulate(np.repeat(nominal.x[:1], len(rows), axis=0), ids=rows)
+                floor = np.array([metrics_of(config, nominal, loop(still, i), c.bounds).rms_last_window
+                                  for i in range(len(rows))])
+            return _Part(ms, error_norms(nominal, closed), *counters, floor)
 
         parts = executor.split_map(part, np.arange(len(deltas)), jobs if len(deltas) >= 8 else 1)
         summary = _summary(c.name, parts, s.settle_window, time.perf_counter() - t0)
