@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 import main_studies
 import main_task2
@@ -95,3 +96,38 @@ def test_a_script_piped_to_a_file_prints_no_progress(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "\r" not in proc.stdout + proc.stderr and "trials" not in proc.stderr
     assert "TV-LQR: success" in proc.stdout
+
+
+@pytest.mark.slow
+def test_two_runs_of_the_pipeline_on_a_clean_clone_leave_git_status_clean(tmp_path):
+    """The committed figures, GIF and REPORT.md are what the code writes, byte for byte, on every run."""
+    clone = tmp_path / "clone"
+    subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
+    for _ in range(2):
+        done = subprocess.run([sys.executable, "run_all.py"], cwd=clone, capture_output=True, text=True)
+        assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+        status = subprocess.run(["git", "status", "--porcelain"], cwd=clone, capture_output=True, text=True).stdout
+        assert status == "", status
+
+
+def test_no_studies_keeps_the_reports_studies_section(tmp_path):
+    report = tmp_path / "REPORT.md"
+    text = (ROOT / "REPORT.md").read_text()
+    report.write_text(text)
+    from flexlink.present import report as report_mod
+
+    kept = report_mod._kept_studies(report)
+    section = text[text.index(report_mod.STUDIES):]
+    section = section[: section.find("\n## ", 1) + 1]
+    assert kept and kept[0].rstrip("\n") == section.rstrip("\n")
+
+
+@pytest.mark.parametrize("script", ["main_task1", "main_task2", "main_task3", "main_task4", "main_task5",
+                                    "main_studies", "run_all", "explore"])
+def test_help_shows_plain_placeholders(script, capsys):
+    import importlib
+
+    with pytest.raises(SystemExit) as stop:
+        importlib.import_module(script).main(["--help"])
+    out = capsys.readouterr().out
+    assert stop.value.code == 0 and "CFG_" not in out and "usage:" in out
