@@ -19,7 +19,7 @@ from flexlink.present import console, plotting, study_plots, style
 from reference_curve import T_DEFAULT
 
 NAMES = ("horizon", "hessians", "mpc_horizon", "parameter_sets", "robustness")
-FLAGS = cli.COMMON + cli.NOMINAL
+FLAGS = cli.COMMON + cli.NOMINAL + cli.MPC_KIND
 
 
 def parse(argv):

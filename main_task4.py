@@ -1,17 +1,22 @@
-"""Task 4: linear time-varying MPC with torque bounds, tracking Task 2's optimum.
+"""Task 4: MPC with torque bounds, tracking Task 2's optimum.
 
 At each step a condensed QP over the next --horizon steps (default 25,
 0.125 s) on the linearized error dynamics, Q = diag(200, 200, 1, 1), R = 0.1
 (--Q, --R), with u_min <= u_opt + du <= u_max; only the first correction is
 applied to the non-linear plant. The terminal weight is the cost-to-go of
 the unconstrained problem with the same weights (--terminal cost-to-go, the
-default), Q (the report's code) or the DARE solution. It is compared with
-the TV-LQR with the same weights from the same perturbation. Figures go to
-images/Task4/, results to results/task4.npz (under a sub-folder named after
-the settings when they differ from the defaults).
+default), Q (the report's code) or the DARE solution. --mpc nonlinear solves
+the same window problem on the non-linear model by real-time iteration (one
+QP a step, linearized along the previous solution; --sqp-iterations N
+iterates to convergence). It is compared with the TV-LQR with the same
+weights from the same perturbation. The run exits 1 when the closed loop
+diverged or was lost. Figures go to images/Task4/, results to
+results/task4.npz (under a sub-folder named after the settings when they
+differ from the defaults).
 
     python main_task4.py [--perturbation report|random|a,b,c,d] [--horizon 25] [--u-min -1.5] [--u-max 15]
-                         [--terminal cost-to-go|Q|dare] [--trials 200] [--pulse] [--mass-mismatch 0.1]
+                         [--terminal cost-to-go|Q|dare] [--mpc ltv|nonlinear] [--sqp-iterations 1]
+                         [--trials 200] [--pulse] [--mass-mismatch 0.1]
 """
 
 import sys
@@ -23,14 +28,15 @@ from flexlink.app import pipeline, runs, trials
 from flexlink.loop.nominal import bounds_warning, linearize
 from flexlink.present import console, plotting, style
 
-FLAGS = cli.COMMON + cli.NOMINAL + cli.TRACKING + cli.MPC + cli.weight_flags("mpc", cli.WEIGHTS["mpc"])
+FLAGS = (cli.COMMON + cli.NOMINAL + cli.TRACKING + cli.MPC + cli.MPC_KIND
+         + cli.weight_flags("mpc", cli.WEIGHTS["mpc"]))
 
 
 def _report(result, config, log):
-    mpc, m = result.mpc, result.metrics
+    mpc, m, name = result.mpc, result.metrics, config.mpc.label
     us = result.closed.step_time_s * 1e6
-    log(f"Task 4, MPC, H = {mpc.horizon}, {mpc.terminal}, [{mpc.u_min:g}, {mpc.u_max:g}] N m, "
-        f"delta = {result.delta.round(3).tolist()}: {m.status}")
+    log(f"Task 4, {name}, delta = {result.delta.round(3).tolist()}: {m.status}")
+    log(f"  H = {mpc.horizon}, terminal {mpc.terminal}, bounds [{mpc.u_min:g}, {mpc.u_max:g}] N m")
     log("  (TV-LQR: the MPC's weights, the DARE cost at the end, no bounds, from the same state)")
     conditions = runs.conditions(config)
     if conditions:
@@ -41,6 +47,9 @@ def _report(result, config, log):
     log(f"  TV-LQR: {result.comparison_metrics.line('over the bounds by')}")
     log(f"  MPC steps: {mpc.steps_unconstrained} unconstrained, {mpc.steps_qp} QP ({mpc.solver_name}), "
         f"{mpc.fallbacks} fallbacks; median {np.median(us):.1f} us, max {us.max():.0f} us")
+    if config.mpc.kind == "nonlinear":
+        log(f"  phases: preparation median {1e6 * np.median(mpc.prep_time_s):.1f} us, feedback median "
+            f"{1e6 * np.median(mpc.feedback_time_s):.1f} us; {mpc.iterations.mean():.2f} QPs a step on average")
 
 
 def run(config, out, log=print, drawer=None):

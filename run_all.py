@@ -53,13 +53,15 @@ def _trajectory_text(run):
 
 
 def _status(metrics):
-    return {"settled": "ok", "not_settled": "not settled", "diverged": "FAIL"}[metrics.status]
+    return {"settled": "ok", "not_settled": "not settled", "lost": "FAIL: lost", "diverged": "FAIL"}[metrics.status]
 
 
 def _tracking_text(run):
     m = run.metrics
     if m.status == "diverged":
         return m.line()
+    if m.status == "lost":
+        return m.lost_text()
     text = f"max |e| {m.max_error:.3f}, final {m.final_error:.1e}"
     if run.mpc is not None:
         us = 1e6 * np.median(run.closed.step_time_s)
@@ -92,7 +94,7 @@ def tasks(config, out, args, drawer, runs):
     def task4():
         r, files = main_task4.run(config, out, drawer=drawer)
         runs["task4"] = r
-        return [(f"Task 4, MPC ({r.mpc.terminal})", _status(r.metrics), _tracking_text(r))], files
+        return [(f"Task 4, {config.mpc.label}", _status(r.metrics), _tracking_text(r))], files
 
     def task5():
         rendered, files = main_task5.run(config, out)

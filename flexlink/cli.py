@@ -12,7 +12,8 @@ Exit statuses (``run``):
   ``prog: error: ...`` naming the flag or field and the value, no traceback,
   before any computing;
 - 1: a numerical failure (``errors.NumericalError``): one line
-  ``prog: failed: status: ...``.
+  ``prog: failed: status: ...``; a closed loop that diverged or was lost
+  (``loop.metrics``) is one.
 """
 
 import argparse
@@ -184,6 +185,12 @@ MPC = [
     Flag("--u-max", "mpc.u_max", _number("--u-max"), "upper torque bound [N m] (default 15 for Set 1, scaled)"),
     Flag("--solver", "mpc.solver", str, "CasADi QP plugin: daqp, qpoases, osqp or proxqp"),
 ]
+MPC_KIND = [
+    Flag("--mpc", "mpc.kind", str, "the MPC: ltv (on the error dynamics along the nominal) or nonlinear "
+         "(real-time iteration on the non-linear model)"),
+    Flag("--sqp-iterations", "mpc.sqp_iterations", _number("--sqp-iterations", int),
+         "--mpc nonlinear: QPs per step at most (1: the real-time iteration; more: SQP to convergence)", "N"),
+]
 
 
 TASK1 = [
@@ -206,7 +213,7 @@ ANIMATION = [
     Flag("--torque-bar", "animation.torque_bar", None, "draw the torque as a bar beside the arm"),
 ]
 WEIGHTS = {"task1": "the main case", "task2": "the problem", "tracking": "the TV-LQR", "mpc": "the MPC"}
-ALL = COMMON + NEWTON + NOMINAL + TRACKING + MPC + TASK1 + TASK2 + ANIMATION + [
+ALL = COMMON + NEWTON + NOMINAL + TRACKING + MPC + MPC_KIND + TASK1 + TASK2 + ANIMATION + [
     f for section, what in WEIGHTS.items() for f in weight_flags(section, what)]
 
 
@@ -336,9 +343,11 @@ def message(err):
 
 def exit_status(m, name, settle_tol, settle_window):
     """A script's exit for the closed loop's ``Metrics`` ``m``: 0 when settled or not settled (said in one
-    line), ``NumericalError`` when diverged."""
+    line), ``NumericalError`` (exit 1, one line) when diverged or lost."""
     if m.status == "diverged":
         raise NumericalError("diverged", f"{name}'s closed loop {m.line()}")
+    if m.status == "lost":
+        raise NumericalError("lost", m.lost_text())
     if m.status == "not_settled":
         print(f"{name}: not settled: largest error over the last {settle_window:g} s {m.last_window_error:.1e} "
               f"> {settle_tol:g} (slow, or an offset)")

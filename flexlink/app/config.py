@@ -42,6 +42,7 @@ from equilibrium import equilibria
 from flexlink.base.errors import InputError
 from flexlink.loop.metrics import SETTLE_TOL, SETTLE_WINDOW
 from flexlink.solvers.estimator import MEASUREMENTS
+from flexlink.solvers.nmpc import KINDS, SQP_ITERATIONS
 from flexlink.solvers.newton import HESSIANS, MAX_ITER, TOL
 from reference_curve import REFERENCES, T_DEFAULT, TRANSITION
 from solver_MPC import QP_SOLVERS, TERMINALS
@@ -251,7 +252,7 @@ class TrackingSettings(_WeightsMixin):
 
 @dataclasses.dataclass(frozen=True)
 class MPCSettings(_WeightsMixin):
-    """Task 4's LTV MPC."""
+    """Task 4's MPC: the LTV MPC (``kind = "ltv"``) or the non-linear MPC by real-time iteration."""
 
     Q: tuple = (200.0, 200.0, 1.0, 1.0)
     R: float = 0.1
@@ -261,6 +262,8 @@ class MPCSettings(_WeightsMixin):
     u_min: float = None  # [N m]; None: U_BOUNDS_SET1 scaled with u_eq2
     u_max: float = None
     solver: str = "daqp"
+    kind: str = KINDS[0]  # "ltv" (solver_MPC) or "nonlinear" (solvers.nmpc, the same window problem)
+    sqp_iterations: int = SQP_ITERATIONS  # nonlinear only: QPs per step at most (1: the real-time iteration)
 
     def __post_init__(self):
         _weights(self, "mpc.")
@@ -269,6 +272,16 @@ class MPCSettings(_WeightsMixin):
         object.__setattr__(self, "u_min", _optional(_real, "u_min", self.u_min))
         object.__setattr__(self, "u_max", _optional(_real, "u_max", self.u_max))
         _choice("solver", self.solver, QP_SOLVERS)
+        _choice("mpc.kind", self.kind, KINDS)
+        object.__setattr__(self, "sqp_iterations", _integer("sqp_iterations", self.sqp_iterations, 1))
+
+    @property
+    def label(self):
+        """The MPC's name in tables and titles: ``LTV MPC``, ``NMPC RTI`` (the real-time iteration) or
+        ``NMPC SQP N`` (at most ``N`` QPs a step)."""
+        if self.kind == "ltv":
+            return "LTV MPC"
+        return "NMPC RTI" if self.sqp_iterations == 1 else f"NMPC SQP {self.sqp_iterations}"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -340,6 +353,9 @@ class Config:
                                                   f"of these parameters)")
             raise InputError(f"u_min must be below u_max, got {u_min:g} >= {u_max:g}{default}",
                              field=f"mpc.{given[-1]}")
+        if self.mpc.kind == "ltv" and self.mpc.sqp_iterations != SQP_ITERATIONS:
+            raise InputError(f"sqp_iterations = {self.mpc.sqp_iterations} needs mpc.kind = nonlinear: the LTV MPC "
+                             "solves one QP a step", field="mpc.sqp_iterations")
         return self
 
     def torque_bounds(self):
@@ -494,7 +510,7 @@ _LABELS = {
     "set": "set", "dt": "dt", "method": "method", "newton.tol": "tol", "newton.max_iter": "max-iter",
     "newton.hessian": "hessian", "task1.T": "T", "task1_compare.T": "T-compare", "task2.T": "T",
     "task2.window": "window", "tracking.perturbation": "delta", "mpc.horizon": "horizon", "mpc.terminal": "terminal",
-    "mpc.u_min": "u-min", "mpc.u_max": "u-max", "mpc.solver": "solver",
+    "mpc.u_min": "u-min", "mpc.u_max": "u-max", "mpc.solver": "solver", "mpc.kind": "mpc",
 }
 _PREFIX = {"task1": "task1", "task1_compare": "compare", "task2": "nominal", "tracking": "tvlqr", "mpc": "mpc"}
 

@@ -9,6 +9,7 @@ field (``InputError.field``), which each front end turns into its own words.
 import os
 
 from flexlink.base.errors import InputError
+from flexlink.solvers import nmpc
 from solver_MPC import memory_estimate
 
 
@@ -47,11 +48,12 @@ def check_mpc_size(config, available=None, fraction=0.5):
     available = available_memory() if available is None else available
     if available is None:
         return
-    need = memory_estimate(steps, H)
+    estimate = nmpc.memory_estimate if config.mpc.kind == "nonlinear" else memory_estimate
+    need = estimate(steps, H)
     budget = fraction * available
     if need <= budget:
         return
-    fits = _largest(lambda h: memory_estimate(steps, h) <= budget)
+    fits = _largest(lambda h: estimate(steps, h) <= budget)
     raise InputError(f"the condensed QPs of {steps} windows of H = {H} steps need about "
                      f"{need / 2**30:.1f} GiB, more than half of the {available / 2**30:.1f} GiB available; "
                      f"the largest horizon that fits is H = {fits}", field="mpc.horizon")

@@ -95,6 +95,8 @@ def ensure_tracking(config, task, results_root, log=print):
         run, _ = compute_tracking(config, task, results_root, nominal)
         if run.metrics.status == "diverged":
             raise NumericalError("diverged", f"{LABELS[task]} diverged: {run.metrics.line()}")
+        if run.metrics.status == "lost":
+            raise NumericalError("lost", f"{LABELS[task]}: {run.metrics.lost_text()}")
         loaded = _read(config, task, path, nominal.fingerprint)
         if loaded.data is None:
             raise NumericalError("unreadable", f"the recomputed result does not read back: {loaded.reason}")

@@ -74,7 +74,8 @@ KINDS = {
         # (the comparison TV-LQR's x_tvlqr, u_tvlqr are stored too; they may be NaN after it diverged)
         arrays={**_TRACKING_ARRAYS, "qp_time_s": ("N-1",), "qp_status": ("N-1",), "qp_path": ("N-1",)},
         scalars={**_TRACKING_SCALARS, "u_min": "float", "u_max": "float", "horizon": "int", "fallbacks": "int",
-                 "terminal": "str", "qp_solves": "int"},
+                 "terminal": "str", "qp_solves": "int", "mpc_kind": "str", "mpc_name": "str",
+                 "sqp_iterations": "int"},
         statuses=("settled", "not_settled"),
     ),
     "study": Kind(  # the tables and arrays of main_studies.py; written for the record, not read back by the tasks

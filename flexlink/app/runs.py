@@ -12,8 +12,9 @@ from flexlink.loop import metrics as metrics_mod
 from flexlink.loop.nominal import Nominal, linearize, tvlqr
 from flexlink.loop.simulate import Closed, Sensing, gain_loop, simulate
 from flexlink.solvers.estimator import KF_NOISE_FLOOR, kalman_gains, output_matrix
+from flexlink.solvers.nmpc import NonlinearMPC
 from ltv_solver_LQR import dare, solve_lqr
-from solver_MPC import LTVMPC
+from solver_MPC import LTVMPC, terminal_weights
 
 
 def plant_params(params, mass_mismatch=None, stiffness_mismatch=None, friction_mismatch=None):
@@ -66,17 +67,24 @@ def sensing_of(config, nominal, lin):
 
 
 def build_mpc(config, nominal, lin):
-    """Task 4's ``LTVMPC`` along ``nominal`` and the TV-LQR with the same weights, from the DARE solution at
-    the end (its fallback and its comparison; with the default terminal weight, the MPC's first move
-    wherever no bound is active). Returns ``(mpc, K)``."""
+    """Task 4's MPC along ``nominal`` (``mpc.kind``: the ``LTVMPC`` or the ``NonlinearMPC`` of the same window
+    problem) and the TV-LQR with the same weights, from the DARE solution at the end (the LTV MPC's fallback
+    and the comparison; with the default terminal weight, the LTV MPC's first move wherever no bound is
+    active). Returns ``(mpc, K)``."""
     s = config.mpc
     Q, R, QT = s.matrices()
-    P_end = dare(lin.A_end, lin.B_end, Q, R)[0]
+    P_end, K_end = dare(lin.A_end, lin.B_end, Q, R)
     lqr = solve_lqr(lin.A, lin.B, Q, R, P_end)
     u_min, u_max = config.torque_bounds()
-    mpc = LTVMPC(lin.A, lin.B, nominal.u, Q, float(R[0, 0]), s.horizon, u_min, u_max, lin.A_end, lin.B_end,
-                 lin.u_end, lqr.K, terminal=s.terminal, QT=QT if s.QT is not None else None, solver=s.solver,
-                 cost_to_go=lqr.P)
+    QT = QT if s.QT is not None else None
+    if s.kind == "nonlinear":
+        W = terminal_weights(lin.A, lin.B, Q, float(R[0, 0]), s.horizon, s.terminal, lin.A_end, lin.B_end, QT,
+                             lqr.P)
+        mpc = NonlinearMPC(nominal.model, nominal.x, nominal.u, Q, float(R[0, 0]), s.horizon, u_min, u_max, W,
+                           lqr.K, K_end, lin.u_end, s.sqp_iterations, s.terminal, s.solver)
+    else:
+        mpc = LTVMPC(lin.A, lin.B, nominal.u, Q, float(R[0, 0]), s.horizon, u_min, u_max, lin.A_end, lin.B_end,
+                     lin.u_end, lqr.K, terminal=s.terminal, QT=QT, solver=s.solver, cost_to_go=lqr.P)
     return mpc, lqr.K
 
 
@@ -98,7 +106,7 @@ class TrackingRun(NamedTuple):
     bounds: tuple  # (u_min, u_max) for Task 4, (None, None) for Task 3
     comparison: Closed = None  # Task 4: the unconstrained TV-LQR with the MPC's weights (DARE cost at the end)
     comparison_metrics: metrics_mod.Metrics = None
-    mpc: object = None  # Task 4: the LTVMPC (its counters)
+    mpc: object = None  # Task 4: the LTVMPC or NonlinearMPC (its counters)
     wall_time_s: float = 0.0
 
 
@@ -157,7 +165,12 @@ def result_arrays(run, config):
         path = mpc.paths.copy()
         arrays.update(u_min=mpc.u_min, u_max=mpc.u_max, horizon=mpc.horizon, qp_time_s=closed.step_time_s,
                       qp_status=closed.status, qp_path=path, fallbacks=mpc.fallbacks, terminal=mpc.terminal,
-                      qp_solves=mpc.steps_qp, x_tvlqr=run.comparison.x, u_tvlqr=run.comparison.u)
+                      qp_solves=mpc.steps_qp, x_tvlqr=run.comparison.x, u_tvlqr=run.comparison.u,
+                      mpc_kind=config.mpc.kind, mpc_name=config.mpc.label,
+                      sqp_iterations=config.mpc.sqp_iterations)
+        if config.mpc.kind == "nonlinear":
+            arrays.update(prep_time_s=mpc.prep_time_s, feedback_time_s=mpc.feedback_time_s,
+                          qp_iterations=mpc.iterations)
     return arrays
 
 

@@ -253,7 +253,7 @@ def robustness(cfg, results_root, trials=None, jobs=None):
     summaries = _trial_summaries(base, nominal, lin, jobs)
     rows, arrays = [], {"t": nominal.t}
     for i, (label, summary) in enumerate(summaries):
-        rows.append((label, summary.name, f"{100 * summary.success_rate:.1f} %", summary.diverged,
+        rows.append((label, summary.name, f"{100 * summary.success_rate:.1f} %", summary.lost, summary.diverged,
                      summary.worst_error, summary.worst_last_window_error, summary.rms_last_window,
                      summary.max_bound_violation, summary.estimator_rms))
         arrays[f"{i}_error_norms"] = summary.error_norms
@@ -261,12 +261,12 @@ def robustness(cfg, results_root, trials=None, jobs=None):
     for name, _, scenario_runs in scenarios:
         for r in scenario_runs:
             m = r.metrics
-            rows.append((f"scenario: {name}", r.name, m.status, "-", m.max_error, m.last_window_error,
+            rows.append((f"scenario: {name}", r.name, m.status, "-", "-", m.max_error, m.last_window_error,
                          m.rms_last_window, m.bound_violation, m.estimator_rms))
             arrays[f"scenario_{name}_{r.name}_error"] = error_norms(nominal, r.closed)
     ok = True  # diverged trials are counted in the table: a finding, not a failure of the study
     study = Study("robustness", f"{trials} seeded perturbations from U[0, 0.5]^4 per controller, and scenarios",
-                  ("case", "controller", "success", "diverged", "worst max |e|", "worst last 5 s",
+                  ("case", "controller", "success", "lost", "diverged", "worst max |e|", "worst last 5 s",
                    "worst RMS last 5 s", "violation [N m]", "estimator RMS"), rows, arrays, ok,
                   time.perf_counter() - t0)
     return Robustness(study, summaries, scenarios, nominal)

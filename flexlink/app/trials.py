@@ -54,7 +54,7 @@ def controllers(config, task, nominal, lin):
     mpc, K = build_mpc(config, nominal, lin)
     run = lambda x0, w=None, ids=None: simulate(nominal, mpc, x0, plant, w, sensing, ids)  # noqa: E731
     return [Controller("TV-LQR, MPC weights", "tvlqr", gains(K), (None, None)),
-            Controller(f"MPC ({mpc.terminal})", "mpc", run, (mpc.u_min, mpc.u_max), mpc)]
+            Controller(f"{config.mpc.label} ({mpc.terminal})", "mpc", run, (mpc.u_min, mpc.u_max), mpc)]
 
 
 class ScenarioRun(NamedTuple):
@@ -108,12 +108,14 @@ class TrialSummary(NamedTuple):
     rms_last_window: float  # the largest RMS error over the last window among trials that did not diverge
     estimator_rms: float  # the largest estimator RMS error among them (nan without estimator)
     window_s: float  # the settle window [s]
+    lost: int = 0  # trials that were lost (loop.metrics)
 
     def line(self):
         violation = "" if math.isnan(self.max_bound_violation) else f", viol. {self.max_bound_violation:.2g}"
+        failed = "".join(f", {n} {what}" for n, what in ((self.lost, "lost"), (self.diverged, "diverged")) if n)
         mpc = f", {self.qp_steps} QP" if self.qp_steps else ""
         mpc += f", {self.fallbacks} fallbacks" if self.fallbacks else ""
-        return (f"{self.name}: success {100 * self.success_rate:.0f} %, {self.diverged} diverged, "
+        return (f"{self.name}: success {100 * self.success_rate:.0f} %{failed}, "
                 f"worst |e| {self.worst_error:.3g}, last {self.window_s:g} s {self.worst_last_window_error:.0e}"
                 f"{violation}{mpc}, {self.time_s:.1f} s")
 
@@ -144,7 +146,7 @@ def _summary(name, parts, window_s, time_s):
         diverged=len(ms) - len(kept), error_norms=np.concatenate([p.error_norms for p in parts]),
         fallbacks=sum(p.fallbacks for p in parts), qp_steps=sum(p.qp_steps for p in parts), time_s=time_s,
         rms_last_window=_worst(m.rms_last_window for m in kept), estimator_rms=_worst(m.estimator_rms for m in kept),
-        window_s=window_s)
+        window_s=window_s, lost=sum(m.status == "lost" for m in ms))
 
 
 def trials(config, nominal, items, log=print, jobs=None, progress=None):

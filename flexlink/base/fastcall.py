@@ -123,6 +123,18 @@ class Buffered:
         """The bound buffer of the output ``name`` (overwritten by each evaluation)."""
         return self.outputs[self.fn.index_out(name)]
 
+    def bind_input(self, name, array):
+        """Let the input ``name`` read ``array`` from now on instead of its own buffer (no copy): another
+        function's output buffer, say, so that one function feeds the next. ``array`` is a C-contiguous
+        float64 array of the input's size, kept alive here; returns it."""
+        i = self.fn.index_in(name)
+        if array.dtype != np.float64 or not array.flags.c_contiguous or array.size != self.inputs[i].size:
+            raise ValueError(f"input {name} of {self.fn.name()} needs a C-contiguous float64 array of "
+                             f"{self.inputs[i].size} numbers, got {array.dtype} {array.shape}")
+        self._buffer.set_arg(i, memoryview(array).cast("B"))
+        self.inputs[i] = array
+        return array
+
     def evaluate(self):
         """Run the function on the bound buffers; returns CasADi's return code (0 = success)."""
         self._evaluate()
@@ -418,6 +430,10 @@ class Sweep:
     constant : tuple of int
         Indices (into ``fn``'s inputs) of inputs that are the same at every
         stage; give them once with ``set_constant`` instead of with each call.
+    chunks : tuple of int
+        The kernel lengths it may use (default ``CHUNKS``); a sweep whose
+        stages are costly and whose lengths are short (a batch of closed
+        loops) wastes less on padding with a short one.
 
     Calling the sweep with the carry (if any) and one array per non-constant
     stage input, each with one row per stage (``(n, k)``, or ``(n,)`` when
@@ -433,8 +449,8 @@ class Sweep:
     exactly ``n`` stages in one call. The buffers belong to this object.
     """
 
-    def __init__(self, fn, accumulate=False, constant=()):
-        self.fn, self.accumulate = fn, accumulate
+    def __init__(self, fn, accumulate=False, constant=(), chunks=CHUNKS):
+        self.fn, self.accumulate, self.chunks = fn, accumulate, tuple(chunks)
         self.constant = tuple(constant)
         first = 1 if accumulate else 0
         if any(i < first or i >= fn.n_in() for i in self.constant):
@@ -466,8 +482,8 @@ class Sweep:
         """``(kernel length, compiled)`` of a sweep of ``n`` stages."""
         key = (n, jit_enabled())
         if key not in self._lengths:
-            fits = [c for c in CHUNKS if c >= n]
-            length = fits[0] if fits else CHUNKS[-1]
+            fits = [c for c in self.chunks if c >= n]
+            length = fits[0] if fits else self.chunks[-1]
             is_compiled = key[1] and _chunk_kernel(self.fn, length, self.accumulate)[1]
             # the virtual machine has no compile cost, so no padding either: exactly n stages
             self._lengths[key] = (length, True) if is_compiled else (n, False)

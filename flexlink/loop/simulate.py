@@ -4,7 +4,9 @@
 (the TV-LQR's ``GainController``, the MPCs) on a batch of initial states at
 once, with the real conditions of a ``Sensing`` (noisy or partial
 measurements, a Kalman filter, torque noise) and a plant that may differ
-from the model. ``simulate_gains`` is the compiled path of a gain sequence
+from the model. A controller that keeps a state per loop (the NMPC's
+previous solutions) has ``keep(mask)``: it is told which loops go on when
+some diverge. ``simulate_gains`` is the compiled path of a gain sequence
 with the exact state. Errors are ``e_t = x_t - x_opt_t`` and torques are
 ``u (N-1,)``, ``u[t]`` acting over ``[t_t, t_t+1)``.
 """
@@ -96,9 +98,9 @@ def _noises(sensing, ids, steps):
 class _Batch:
     """The state of a batch of closed loops while ``simulate`` steps them (the loops still alive)."""
 
-    def __init__(self, nominal, x0, plant, disturbance, sensing, ids):
+    def __init__(self, nominal, x0, plant, disturbance, sensing, ids, keep=None):
         n, steps = x0.shape[0], nominal.steps
-        self.nominal, self.sensing = nominal, sensing
+        self.nominal, self.sensing, self.keep = nominal, sensing, keep
         self.step = dynamics.model(nominal.params if plant is None else plant, nominal.dt, nominal.method).sweep(
             "step")
         w = np.zeros((n, steps)) if disturbance is None else np.asarray(disturbance, dtype=float)
@@ -150,6 +152,8 @@ class _Batch:
             alive, xn = alive[keep], xn[keep]
             if self.filter is not None:
                 self.filter.keep(keep)
+            if self.keep is not None:
+                self.keep(keep)
             self.alive = alive
         self.x[alive, t + 1] = xn
         self.xt = xn
@@ -175,7 +179,7 @@ def simulate(nominal, controller, x0, plant=None, disturbance=None, sensing=None
     """
     single = np.ndim(x0) == 1
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))
-    batch = _Batch(nominal, x0, plant, disturbance, sensing, ids)
+    batch = _Batch(nominal, x0, plant, disturbance, sensing, ids, getattr(controller, "keep", None))
     one = x0.shape[0] == 1
     clock = time.perf_counter
     for t in range(nominal.steps):

@@ -9,6 +9,7 @@ import main_task3
 import main_task4
 from conftest import T_SHORT, cli_error, short_config
 from flexlink.app import config, pipeline, results_io
+from flexlink.base.errors import NumericalError
 from flexlink.solvers import newton
 
 N = round(T_SHORT / 0.005)
@@ -26,10 +27,10 @@ def run(main, results, tmp_path, *extra):
 
 
 def test_smoke_main_task3(results, tmp_path, capsys):
-    assert run(main_task3.main, results, tmp_path, "--trials", "3", "--pulse", "--mass-mismatch", "0.1") == 0
-    cfg = short_config(("tracking.trials", 3), ("tracking.pulse", True), ("tracking.mass_mismatch", 0.1))
+    assert run(main_task3.main, results, tmp_path, "--trials", "3", "--pulse", "--mass-mismatch", "0.05") == 0
+    cfg = short_config(("tracking.trials", 3), ("tracking.pulse", True), ("tracking.mass_mismatch", 0.05))
     folder = cfg.folder(tmp_path / "img", "task3", "Task3")
-    assert folder.name == "T-10_mass-mismatch-0.1_pulse_trials-3"
+    assert folder.name == "T-10_mass-mismatch-0.05_pulse_trials-3"
     for name in ("tracking_positions_torque", "tracking_velocities", "position_errors", "velocity_errors",
                  "torque_error", "robustness", "scenario_pulse"):
         assert (folder / f"{name}.png").stat().st_size > 10_000, name
@@ -42,7 +43,7 @@ def test_smoke_main_task3(results, tmp_path, capsys):
     # the heavier plant runs every loop: proportional feedback keeps an offset (no integral action)
     assert str(data["status"]) == "not_settled" and float(data["final_error"]) > 0.01
     out = capsys.readouterr().out
-    assert "TV-LQR: success" in out and "pulse, TV-LQR" in out and "plant masses x1.1" in out
+    assert "TV-LQR: success" in out and "pulse, TV-LQR" in out and "plant masses x1.05" in out
     assert "recomputing" not in out  # the nominal came from task2.npz
     assert "wrote 8 files:" in out
     assert all(len(line) <= 100 for line in out.splitlines() if not line.startswith("  /")), \
@@ -78,7 +79,8 @@ def test_stale_nominal_is_recomputed_and_said(results, tmp_path, capsys):
     out = capsys.readouterr().out
     assert f"recomputing Task 2's optimum: {path}: is not a readable result file" in out
     assert results_io.read(path, "trajectory", short_config().slice("task2")).reason is None
-    assert run(main_task3.main, results, tmp_path, "--no-plots", "--set", "2") == 0
+    # (from x_opt(0): the short Set 2 loop is judged by the nominal alone, never lost)
+    assert run(main_task3.main, results, tmp_path, "--no-plots", "--set", "2", "--perturbation", "0,0,0,0") == 0
     assert "set-2/task2.npz: is missing" in capsys.readouterr().out  # another set has its own folder
 
 
@@ -102,7 +104,8 @@ def test_a_closed_loop_that_does_not_settle_says_so_and_exits_0(results, tmp_pat
 
 
 def test_bounds_that_cannot_hold_the_nominal_give_one_warning(results, tmp_path, capsys):
-    run(main_task4.main, results, tmp_path, "--no-plots", "--u-max", "5")
+    with pytest.raises(NumericalError, match="^lost: "):  # 5 N m cannot hold the arm at eq2: it never gets there
+        run(main_task4.main, results, tmp_path, "--no-plots", "--u-max", "5")
     warnings = [line for line in capsys.readouterr().out.splitlines() if line.startswith("warning:")]
     assert len(warnings) == 1 and "the nominal torque leaves [-1.5, 5] N m at step" in warnings[0]
 

@@ -24,11 +24,11 @@ def test_fast_pipeline_runs_every_task_and_summarizes(tmp_path, capsys):
     text = capsys.readouterr().out
     rows = summary_rows(text)
     assert sorted(rows) == ["Task 0, equilibria", "Task 1, T = 4 s (compare)", "Task 1, T = 6 s",
-                            "Task 2, T = 10 s", "Task 3, TV-LQR", "Task 4, MPC (cost-to-go)", "Task 5, animation"]
+                            "Task 2, T = 10 s", "Task 3, TV-LQR", "Task 4, LTV MPC", "Task 5, animation"]
     assert all(re.search(r"  (ok|not settled) ", line) for line in rows.values()), rows
     assert "u_eq2 = 14.715 N m at th = [90, -90] deg" in rows["Task 0, equilibria"]
     assert all(len(line) <= 100 for line in text[text.index("case  "):].splitlines() if not line.startswith("  "))
-    assert " QP, " in rows["Task 4, MPC (cost-to-go)"] and "fallbacks" not in rows["Task 4, MPC (cost-to-go)"]
+    assert " QP, " in rows["Task 4, LTV MPC"] and "fallbacks" not in rows["Task 4, LTV MPC"]
     assert re.search(r"GIF [0-9.]+ MB, \d+ frames", rows["Task 5, animation"])
     assert re.search(r"total [0-9.]+ s", text)
     # each task reused the one before: Tasks 3 and 4 track Task 2's optimum, Task 5 replays Task 3

@@ -1,0 +1,537 @@
+"""Non-linear MPC by real-time iteration (SQP-RTI) of the LTV MPC's window problem (docs/model.md, "NMPC").
+
+At step ``t``, with the measured state ``x_t = x_opt_t + dx`` and the input disturbance estimate ``s``
+(``shift``, 0 without the offset-free filter), over the window ``i = 0 .. H-1`` (times ``t+i``)::
+
+    minimize   sum_i 1/2 |x_i - xr_{t+i}|_Q^2 + 1/2 R (u_i - ur_{t+i})^2 + 1/2 |x_H - xr_{t+H}|_{P_t}^2
+    subject to x_{i+1} = f(x_i, u_i),   x_0 = x_t,   u_min <= u_i - s <= u_max,
+
+on the non-linear discrete model ``f`` of the run, with the LTV MPC's weights, bounds and terminal
+weights ``P_t`` (``solver_MPC.terminal_weights``). ``u_i`` is the torque that acts on the model; the
+commanded torque is ``u_0 - s``. The reference ``(xr, ur)`` is the nominal, continued past its end by
+the rollout of the final equilibrium's torque.
+
+Notation: a window's trajectory is ``Z = [X, U]``, ``X (H+1, 4)`` flattened row-major and ``U (H,)``
+(``nz = 4 (H+1) + H`` numbers). One step of the real-time iteration, around the linearization point
+``Zbar`` (the previous solution, shifted by one step)::
+
+    preparation (before x_t is known): shift, linearize (A_i, B_i, c_i = f(xbar_i, ubar_i) - xbar_{i+1}),
+        the affine LQR of the deviations (Riccati backward, ``ltv_solver_LQR.riccati_step``), and its
+        closed loop rolled forward as an affine map of the initial deviation:  dZ = M [dx0; 1];
+    feedback (once x_t is known): dx0 = x_t - xbar_0 (the initial-value embedding); dZ = M [dx0; 1] is
+        the QP's solution when it satisfies every bound (the fast path); otherwise the condensed QP
+        (Hessian ``Hc``, gradient ``-Hc dU*``) goes to DAQP through ``casadi.conic``.
+
+The whole preparation is one compiled CasADi function (``kernels``); a step in Python is a handful of
+numpy calls on preallocated buffers. ``sqp_iterations > 1`` re-linearizes at the new iterate (without the
+shift) until ``max |dZ| <= SQP_TOL`` or the iterations run out: converged SQP.
+
+The controller ``nmpc(t, dx, shift) -> (u, status)`` runs one closed loop (``dx (4,)``) or a batch
+(``dx (n, 4)``), each loop with its own previous solution; ``keep(mask)`` drops loops of a batch.
+"""
+
+import functools
+import time
+from typing import NamedTuple
+
+import casadi as ca
+import numpy as np
+
+from dynamics import NX
+from flexlink.base.fastcall import Buffered, Sweep, compiled, flat, mat
+from ltv_solver_LQR import riccati_stage
+from solver_MPC import (
+    BOUND_TOL,
+    BYTES_PER_DOUBLE,
+    PATH_QP,
+    PATH_UNCONSTRAINED,
+    QP_OPTIONS,
+    STATUS_INVALID,
+    STATUS_OK,
+    STATUS_SOLVER,
+)
+
+KINDS = ("ltv", "nonlinear")  # the MPCs of Task 4: solver_MPC.LTVMPC and this module's NonlinearMPC
+SQP_ITERATIONS = 1  # one QP a step: the real-time iteration
+SQP_TOL = 1e-10  # converged SQP: stop when max |dZ| is below this [rad, rad/s, N m]
+BATCH_CHUNKS = (64, 8)  # loops per call of the compiled batch kernels: blocks of 64, the rest by 8
+LIN = NX * NX + 2 * NX  # numbers per stage of the linearization: A (16), B (4), c (4)
+WEIGHTS = NX * NX + 3  # Q (16), R, u_min, u_max
+
+
+def _ref_size(H):
+    """Numbers of a window's reference row: xr (H+1, 4), ur (H,), P (16), the tail gain (4), the shift flag."""
+    return NX * (H + 1) + H + NX * NX + NX + 1
+
+
+def memory_estimate(steps, horizon):
+    """Bytes of the NMPC's precomputed data for ``steps`` windows of ``horizon``: one reference row per
+    step (``5 H + 25`` doubles) and the nominal's extension."""
+    return BYTES_PER_DOUBLE * (steps * (_ref_size(horizon) + NX * NX) + horizon * (NX + 1))
+
+
+# --------------------------------------------------------------------------
+# Stage functions (SX) and the compiled window kernels (MX with maps).
+# --------------------------------------------------------------------------
+
+
+def _backward_stage(model):
+    """One stage of the window's backward sweep: the linearization and the affine LQR's Riccati step.
+
+    ``(Pp = [P (16), p (4)]_{i+1}, [xbar_i, ubar_i, xbar_{i+1}, xr_i, ur_i] (14), w) -> (Pp_i,
+    [A (16), B (4), c (4), K (4), sigma])``: ``A, B`` the step's Jacobians at ``(xbar_i, ubar_i)``, ``c`` its
+    defect, ``q = Q (xbar_i - xr_i)``, ``r = R (ubar_i - ur_i)``, and ``ltv_solver_LQR.riccati_stage``
+    without cross weight.
+    """
+    Pp, z, w = ca.SX.sym("Pp", NX * NX + NX), ca.SX.sym("z", 3 * NX + 2), ca.SX.sym("w", WEIGHTS)
+    x, u, x_next, xr, ur = z[:NX], z[NX], z[NX + 1 : 2 * NX + 1], z[2 * NX + 1 : 3 * NX + 1], z[-1]
+    Q, R = mat(w[: NX * NX], NX, NX), w[NX * NX]
+    A_flat, B = model.jac(x, u)
+    A = mat(A_flat, NX, NX)
+    c = model.step(x, u) - x_next
+    K, sigma, _, P, p = riccati_stage(mat(Pp[: NX * NX], NX, NX), Pp[NX * NX :], A, B, Q, R, ca.SX.zeros(1, NX),
+                                      Q @ (x - xr), R * (u - ur), c)
+    return ca.Function("nmpc_backward", [Pp, z, w], [ca.vertcat(flat((P + P.T) / 2), p),
+                                                      ca.vertcat(A_flat, B, c, K.T, sigma)])
+
+
+def _policy_stage():
+    """The closed loop of the window's LQR policy as an affine map of ``[dx0; 1]``.
+
+    ``(T (4 x 5) row-major, [A, B, c, K, sigma]) -> (T_next, urow (5))`` with ``dx_i = T_i [dx0; 1]``,
+    ``du_i = K T_i [dx0; 1] + sigma``, ``dx_{i+1} = A dx_i + B du_i + c``.
+    """
+    T, d = ca.SX.sym("T", NX * (NX + 1)), ca.SX.sym("d", LIN + NX + 1)
+    A, B, c = mat(d[: NX * NX], NX, NX), d[NX * NX : NX * NX + NX], d[NX * NX + NX : LIN]
+    K, sigma = d[LIN : LIN + NX].T, d[-1]
+    Tm = mat(T, NX, NX + 1)
+    unit = ca.DM.zeros(1, NX + 1)
+    unit[NX] = 1
+    urow = K @ Tm + sigma * unit
+    T_next = A @ Tm + B @ urow + c @ unit
+    return ca.Function("nmpc_policy", [T, d], [flat(T_next), urow.T])
+
+
+def _reverse(M):
+    return M[:, list(range(M.shape[1] - 1, -1, -1))]
+
+
+class _Window(NamedTuple):
+    """The symbols of a window kernel's inputs, split into their parts (CasADi column-major: columns are
+    stages)."""
+
+    X: ca.MX  # (4, H+1)
+    U: ca.MX  # (1, H)
+    Xr: ca.MX  # (4, H+1)
+    Ur: ca.MX  # (1, H)
+    P: ca.MX  # (4, 4) terminal weight
+    K: ca.MX  # (1, 4) the tail's gain
+    flag: ca.MX  # 1: shift Z first; 0: linearize at Z itself
+    Q: ca.MX  # (4, 4)
+    R: ca.MX
+    u_min: ca.MX
+    u_max: ca.MX
+
+
+def _split(H, Z, ref, w):
+    nx = NX * (H + 1)
+    X, U = ca.reshape(Z[:nx], NX, H + 1), Z[nx:].T
+    o = nx + H
+    Xr, Ur = ca.reshape(ref[:nx], NX, H + 1), ref[nx:o].T
+    P, K, flag = mat(ref[o : o + NX * NX], NX, NX), ref[o + NX * NX : o + NX * NX + NX].T, ref[-1]
+    return _Window(X, U, Xr, Ur, P, K, flag, mat(w[: NX * NX], NX, NX), w[NX * NX], w[NX * NX + 1], w[NX * NX + 2])
+
+
+def _shifted(win, step):
+    """The linearization point: ``Z`` shifted by one step (``flag = 1``), its tail the tail gain's move
+    from the last state, or ``Z`` itself (``flag = 0``)."""
+    H = win.U.shape[1]
+    x_last = win.X[:, H]
+    u_tail = win.Ur[H - 1] + win.K @ (x_last - win.Xr[:, H - 1])
+    Xs = ca.horzcat(win.X[:, 1:], step(x_last, u_tail))
+    Us = ca.horzcat(win.U[:, 1:], u_tail)
+    return win.flag * Xs + (1 - win.flag) * win.X, win.flag * Us + (1 - win.flag) * win.U
+
+
+def _prepare_function(model, H):
+    """The preparation of one window as one CasADi function (see the module docstring).
+
+    Inputs ``Z (nz)``, ``ref`` (``_ref_size(H)``), ``w (19)``; outputs ``Zbar (nz)`` the linearization point,
+    ``M`` the affine map ``dZ = M [dx0; 1]`` as ``(4 (H+1) + 2 H, 5)`` row-major (the last ``H`` rows are
+    ``-dU``, for the bounds test), ``b (2H)`` the bounds of ``[dU; -dU]`` (with ``BOUND_TOL``), ``e0 (4)``
+    ``xbar_0 - xr_0``, ``lin (H, 24)`` the stages' ``A, B, c``. The stages are unrolled (``H`` calls of each
+    stage function), so that the weights reach every stage without copies.
+    """
+    Z, ref, w = ca.MX.sym("Z", NX * (H + 1) + H), ca.MX.sym("ref", _ref_size(H)), ca.MX.sym("w", WEIGHTS)
+    win = _split(H, Z, ref, w)
+    X, U = _shifted(win, model.step)
+    backward, policy = _backward_stage(model), _policy_stage()
+    Pp = ca.vertcat(flat(win.P), win.P @ (X[:, H] - win.Xr[:, H]))
+    stages = [None] * H
+    for i in reversed(range(H)):
+        Pp, stages[i] = backward(Pp, ca.vertcat(X[:, i], U[i], X[:, i + 1], win.Xr[:, i], win.Ur[i]), w)
+    T0 = ca.horzcat(ca.DM.eye(NX), ca.DM.zeros(NX, 1))
+    T, rows, urows = flat(T0), [T0.T], []
+    for i in range(H):
+        T, urow = policy(T, stages[i])
+        rows.append(ca.reshape(T, NX + 1, NX))
+        urows.append(urow)
+    urows = ca.horzcat(*urows)
+    M = ca.horzcat(*rows, urows, -urows)
+    b = ca.vertcat(win.u_max - U.T, U.T - win.u_min) + BOUND_TOL
+    lin = ca.vertcat(*[st[:LIN] for st in stages])
+    outputs = [ca.vertcat(ca.vec(X), U.T), ca.vec(M), b, X[:, 0] - win.Xr[:, 0], lin]
+    return ca.Function(f"nmpc_prepare_{H}", [Z, ref, w], [ca.densify(o) for o in outputs], ["Z", "ref", "w"],
+                       ["Zbar", "M", "b", "e0", "lin"])
+
+
+def _lyapunov_stage():
+    """``(V_{i+1} (16), [A, B, Q]) -> (V_i = Q + A' V_{i+1} A, b_i = V_{i+1} B)`` (backward)."""
+    V, d = ca.SX.sym("V", NX * NX), ca.SX.sym("d", 2 * NX * NX + NX)
+    Vm, A, B = mat(V, NX, NX), mat(d[: NX * NX], NX, NX), d[NX * NX : NX * NX + NX]
+    Q = mat(d[NX * NX + NX :], NX, NX)
+    return ca.Function("nmpc_lyapunov", [V, d], [flat(Q + A.T @ Vm @ A), Vm @ B])
+
+
+def _condense_stage(H):
+    """``(S (4 x H), [A, B, b, e]) -> (S_next = A S + B e', row = b' S_next)``: ``S_i`` is the response of
+    ``dx_i`` to ``dU``; row ``j`` of the condensed Hessian (below the diagonal) is ``B_j' V_{j+1} S_{j+1}``."""
+    S, d = ca.SX.sym("S", NX * H), ca.SX.sym("d", NX * NX + 2 * NX + H)
+    A, B, bj, e = mat(d[: NX * NX], NX, NX), d[NX * NX : NX * NX + NX], d[NX * NX + NX : NX * NX + 2 * NX], \
+        d[NX * NX + 2 * NX :]
+    S_next = A @ ca.reshape(S, NX, H) + B @ e.T
+    return ca.Function("nmpc_condense", [S, d], [ca.vec(S_next), (bj.T @ S_next).T])
+
+
+def _condense_function(H):
+    """What DAQP needs of a window's condensed QP ``min 1/2 dU' Hc dU + g' dU, lo <= dU <= hi``.
+
+    Inputs ``lin``, ``ref`` (its ``P``), ``w``, ``Zbar``, ``dU_free`` (the unconstrained minimizer, from the
+    affine map) and ``s`` (the shift); outputs ``Hc (H, H)`` with ``Hc_jk = R delta_jk + B_j' V_{j+1}
+    A_j ... A_{k+1} B_k`` (``j >= k``), ``V_H = P``, ``V_j = Q + A_j' V_{j+1} A_j``; ``g = -Hc dU_free``;
+    ``lo, hi = u_min + s - Ubar, u_max + s - Ubar``.
+    """
+    lin, ref, w = ca.MX.sym("lin", LIN * H), ca.MX.sym("ref", _ref_size(H)), ca.MX.sym("w", WEIGHTS)
+    Zbar, dU, s = ca.MX.sym("Zbar", NX * (H + 1) + H), ca.MX.sym("dU_free", H), ca.MX.sym("s")
+    win = _split(H, Zbar, ref, w)
+    stages = ca.reshape(lin, LIN, H)
+    A, B = stages[: NX * NX, :], stages[NX * NX : NX * NX + NX, :]
+    _, bs = _lyapunov_stage().mapaccum(H)(flat(win.P), _reverse(ca.vertcat(A, B, ca.repmat(flat(win.Q), 1, H))))
+    _, rows = _condense_stage(H).mapaccum(H)(ca.DM.zeros(NX * H), ca.vertcat(A, B, _reverse(bs), ca.DM.eye(H)))
+    L = rows.T  # lower triangle with the diagonal, row j = stage j
+    Hc = L + L.T - ca.diag(ca.diag(L)) + win.R * ca.DM.eye(H)
+    outputs = [ca.vec(Hc), -Hc @ dU, win.u_min + s - win.U.T, win.u_max + s - win.U.T]
+    return ca.Function(f"nmpc_condense_{H}", [lin, ref, w, Zbar, dU, s], [ca.densify(o) for o in outputs],
+                       ["lin", "ref", "w", "Zbar", "dU_free", "s"], ["Hc", "g", "lo", "hi"])
+
+
+def _rollout_function(H):
+    """``(lin, dx0 (4), dU (H)) -> dX (4 (H+1))``: the linearized dynamics ``dx_{i+1} = A dx_i + B du_i + c``."""
+    x, d = ca.SX.sym("x", NX), ca.SX.sym("d", LIN + 1)
+    step = ca.Function("nmpc_linear_step", [x, d], [mat(d[: NX * NX], NX, NX) @ x + d[NX * NX : NX * NX + NX]
+                                                    * d[-1] + d[NX * NX + NX : LIN]])
+    lin, dx0, dU = ca.MX.sym("lin", LIN * H), ca.MX.sym("dx0", NX), ca.MX.sym("dU", H)
+    xs = step.mapaccum(H)(dx0, ca.vertcat(ca.reshape(lin, LIN, H), dU.T))
+    return ca.Function(f"nmpc_rollout_{H}", [lin, dx0, dU], [ca.densify(ca.vertcat(dx0, ca.vec(xs)))],
+                       ["lin", "dx0", "dU"],
+                       ["dX"])
+
+
+class Kernels(NamedTuple):
+    """The window functions of one model and horizon (CasADi, not yet compiled)."""
+
+    prepare: ca.Function
+    condense: ca.Function
+    rollout: ca.Function
+
+
+@functools.lru_cache(maxsize=16)
+def kernels(model, horizon):
+    """The ``Kernels`` of ``model`` (a ``dynamics.Model``) for windows of ``horizon`` steps, built once."""
+    return Kernels(_prepare_function(model, horizon), _condense_function(horizon), _rollout_function(horizon))
+
+
+@functools.lru_cache(maxsize=16)
+def _compiled(model, horizon):
+    k = kernels(model, horizon)
+    return Kernels(*(compiled(f) for f in k))
+
+
+# --------------------------------------------------------------------------
+# The controller.
+# --------------------------------------------------------------------------
+
+
+def extended_nominal(model, x_nom, u_nom, u_pad, horizon):
+    """The nominal ``x (steps+1+H, 4)``, ``u (steps+H,)`` continued past its end by ``H`` steps of the
+    final equilibrium's torque ``u_pad`` from its last state (a rollout, so the nominal stays a solution)."""
+    x = [np.asarray(x_nom, dtype=float)]
+    last = x[0][-1]
+    step = Buffered(model.step)
+    for _ in range(horizon):
+        (last,) = step(last, u_pad)
+        x.append(last[None])
+    return np.concatenate(x), np.concatenate([np.asarray(u_nom, dtype=float), np.full(horizon, float(u_pad))])
+
+
+def reference_rows(x_ext, u_ext, terminal_weights, tail_gains, horizon):
+    """One reference row per window ``t`` (``_ref_size(H)`` numbers): ``x_ext[t:t+H+1]``, ``u_ext[t:t+H]``,
+    ``P_t``, the tail gain of step ``t+H-1`` and the shift flag 1."""
+    H, steps = horizon, terminal_weights.shape[0]
+    win_x = np.lib.stride_tricks.sliding_window_view(x_ext[: steps + H], H + 1, axis=0)[:steps]  # (steps, 4, H+1)
+    win_u = np.lib.stride_tricks.sliding_window_view(u_ext[: steps + H - 1], H)[:steps]
+    return np.ascontiguousarray(np.concatenate([
+        win_x.transpose(0, 2, 1).reshape(steps, -1), win_u, terminal_weights.reshape(steps, -1),
+        tail_gains[H - 1 : H - 1 + steps], np.ones((steps, 1))], axis=1))
+
+
+class Move(NamedTuple):
+    """The feedback of one loop: the window's increment ``dZ (nz)``, how it was solved, its status."""
+
+    dZ: np.ndarray
+    path: int  # PATH_UNCONSTRAINED or PATH_QP
+    status: int  # STATUS_OK, or why the QP failed (then dZ is the clipped unconstrained move)
+
+
+class _QPBuffers(NamedTuple):
+    """The arrays that the QP path of a step writes and reads (bound to the kernels)."""
+
+    lin: np.ndarray
+    ref: np.ndarray
+    zbar: np.ndarray
+    du: np.ndarray  # the unconstrained minimizer
+    s: np.ndarray  # (1,) the shift
+    dx0: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    x: np.ndarray  # the QP's solution
+    dX: np.ndarray  # the states' increments
+
+
+class NonlinearMPC:
+    """The real-time iteration of the module docstring: ``nmpc(t, dx, shift) -> (u_t, status)``.
+
+    Parameters
+    ----------
+    model : dynamics.Model, the model the windows predict with (the nominal's).
+    x_nom, u_nom : (steps+1, 4), (steps,) the nominal.
+    Q : (4, 4); R : float; horizon : int >= 1; u_min, u_max : torque bounds [N m].
+    terminal_weights : (steps, 4, 4) the terminal weight of each window (``solver_MPC.terminal_weights``).
+    gains : (steps, 1, 4) the TV-LQR gains with these weights; ``gain_end (1, 4)`` the DARE gain at the
+        final equilibrium: the move appended to a shifted window (``u = ur + K (x - xr)``).
+    u_pad : the final equilibrium's torque, which continues the nominal past its end.
+    sqp_iterations : QPs per step at most (1: the real-time iteration).
+    terminal : the name of the terminal weight (``solver_MPC.TERMINALS``), for the records.
+    solver, solver_options : the CasADi conic plugin of the QPs and its options.
+
+    ``prep_time_s`` and ``feedback_time_s`` ``(steps,)`` time each step's phases, ``iterations (steps,)``
+    counts its QPs; the counters ``steps_unconstrained``, ``steps_qp``, ``fallbacks`` and ``paths`` are
+    those of ``solver_MPC.LTVMPC``.
+    """
+
+    def __init__(self, model, x_nom, u_nom, Q, R, horizon, u_min, u_max, terminal_weights, gains, gain_end, u_pad,
+                 sqp_iterations=SQP_ITERATIONS, terminal="cost-to-go", solver="daqp", solver_options=None):
+        H = self.horizon = int(horizon)
+        self.u_min, self.u_max, self.terminal = float(u_min), float(u_max), terminal
+        self.sqp_iterations, self.solver_name = int(sqp_iterations), solver
+        self.model, self.steps = model, len(u_nom)
+        K = np.asarray(gains, dtype=float).reshape(-1, NX)
+        K_ext = np.concatenate([K, np.broadcast_to(np.asarray(gain_end, dtype=float).reshape(NX), (H, NX))])
+        self.x_ext, self.u_ext = extended_nominal(model, x_nom, u_nom, u_pad, H)
+        self.refs = reference_rows(self.x_ext, self.u_ext, np.asarray(terminal_weights, dtype=float), K_ext, H)
+        self.weights = np.concatenate([np.asarray(Q, dtype=float).ravel(), [float(R), self.u_min, self.u_max]])
+        self.nx, self.nz = NX * (H + 1), NX * (H + 1) + H
+        self._sign = np.concatenate([np.ones(H), -np.ones(H)])
+        self._build(solver, solver_options)
+        self.reset()
+
+    def _build(self, solver, solver_options):
+        """The compiled kernels on their buffers (one loop), the batch kernel, the QP solver."""
+        H = self.horizon
+        fns = _compiled(self.model, H)
+        self._prep, self._cond, self._roll = Buffered(fns.prepare), Buffered(fns.condense), Buffered(fns.rollout)
+        self._prep.input("w")[:] = self.weights
+        self._cond.input("w")[:] = self.weights
+        out = self._prep.output
+        self._zbar, self._b, self._e0, self._lin = out("Zbar"), out("b"), out("e0"), out("lin")
+        self._M = out("M").reshape(-1, NX + 1)
+        self._z_in, self._ref_in = self._prep.input("Z"), self._prep.input("ref")
+        self._batch = [Sweep(kernels(self.model, H).prepare, constant=(1, 2), chunks=(c,)) for c in BATCH_CHUNKS]
+        for sweep in self._batch:
+            sweep.set_constant(2, self.weights)
+        opts = dict(QP_OPTIONS[solver], error_on_fail=False)
+        opts.update(solver_options or {})
+        self.solver = ca.conic("nmpc_qp", solver, {"h": ca.Sparsity.dense(H, H), "a": ca.Sparsity(0, H)}, opts)
+        self._qp = Buffered(self.solver)
+        self._qpb = self._bind_qp()  # the QP's x0 stays 0 (DAQP starts cold)
+        self._dx1 = np.ones(NX + 1)
+        self._dz = np.zeros(self.nz + H)
+
+    def _bind_qp(self):
+        """The QP path's buffers: the condensing kernel's outputs are the QP's inputs, the QP's solution and
+        the condensing kernel's ``lin`` the rollout's inputs (no copies between the three)."""
+        cond, qp, roll = self._cond, self._qp, self._roll
+        for name, out in (("h", "Hc"), ("g", "g"), ("lbx", "lo"), ("ubx", "hi")):
+            qp.bind_input(name, cond.output(out))
+        roll.bind_input("lin", cond.input("lin"))
+        roll.bind_input("dU", qp.output("x"))
+        return _QPBuffers(cond.input("lin"), cond.input("ref"), cond.input("Zbar"), cond.input("dU_free"),
+                          cond.input("s"), roll.input("dx0"), cond.output("lo"), cond.output("hi"), qp.output("x"),
+                          roll.output("dX"))
+
+    def reset(self):
+        """Zero the counters and forget the previous solutions (before a new closed loop)."""
+        self.fallbacks = self.steps_unconstrained = self.steps_qp = 0
+        self.paths = np.zeros(self.steps, dtype=int)
+        self.prep_time_s, self.feedback_time_s = np.zeros(self.steps), np.zeros(self.steps)
+        self.iterations = np.zeros(self.steps, dtype=int)
+        self._next = None  # the step that continues the current loop(s)
+        self._state = None  # a batch's (Zbar, dZ) after its last step
+
+    def keep(self, mask):
+        """Keep only the loops ``mask`` of a batch (``loop.simulate`` drops the diverged ones)."""
+        if self._state is not None:
+            self._state = tuple(a[mask] for a in self._state)
+
+    def _cold_row(self, t):
+        """The reference row of step ``t`` that linearizes at ``Z`` itself (a loop's first step)."""
+        ref = self.refs[t].copy()
+        ref[-1] = 0.0
+        return ref
+
+    def __call__(self, t, dx, shift=None):
+        """The applied torque at step ``t`` for the (estimated) error ``dx`` (``(4,)`` or ``(n, 4)``) and
+        the status (0: solved). ``shift`` is the input disturbance estimate: the model's torque is the
+        commanded one plus ``shift``, and the bounds hold the commanded one. A call at a step that does not
+        continue the previous call starts new loops from the nominal's window."""
+        if np.ndim(dx) == 1:
+            return self._one(t, dx, 0.0 if shift is None else float(shift))
+        dx = np.asarray(dx, dtype=float)
+        n = dx.shape[0]
+        s = np.zeros(n) if shift is None else np.broadcast_to(np.asarray(shift, dtype=float), (n,))
+        return self._many(t, dx, s)
+
+    # ---- one loop ----------------------------------------------------------
+
+    def _one(self, t, dx, s):
+        clock = time.perf_counter
+        c0 = clock()
+        if self._next == t and self._state is None:  # continue: the previous solution, shifted in the kernel
+            np.add(self._zbar, self._dz[: self.nz], out=self._z_in)
+            self._ref_in[:] = self.refs[t]
+        else:
+            self._ref_in[:] = self._cold_row(t)
+            self._z_in[:] = self._ref_in[: self.nz]
+            self._state = None
+        self._prep.evaluate()
+        c1 = clock()
+        path, status = self._feedback_one(dx, s)
+        iterations = 1
+        while iterations < self.sqp_iterations and np.abs(self._dz[: self.nz]).max() > SQP_TOL:
+            np.add(self._zbar, self._dz[: self.nz], out=self._z_in)
+            self._ref_in[-1] = 0.0
+            self._prep.evaluate()
+            again, st = self._feedback_one(dx, s)
+            path, status, iterations = max(path, again), max(status, st), iterations + 1
+        u = self._zbar[self.nx] + self._dz[self.nx] - s
+        self._count(t, path, iterations)
+        self._next = t + 1
+        self.feedback_time_s[t], self.prep_time_s[t] = clock() - c1, c1 - c0
+        return min(max(u, self.u_min), self.u_max), status
+
+    def _count(self, t, path, iterations):
+        self.iterations[t] = iterations
+        if path == PATH_QP:
+            self.steps_qp += 1
+            self.paths[t] = PATH_QP
+        else:
+            self.steps_unconstrained += 1
+
+    def _feedback_one(self, dx, s):
+        """Embed the measured state and solve the window's QP on the kernel's buffers; ``(path, status)``."""
+        dx1, dz = self._dx1, self._dz
+        np.subtract(dx, self._e0, out=dx1[:NX])
+        np.matmul(self._M, dx1, out=dz)
+        v = dz[self.nx :]
+        if (v <= self._b).all() if s == 0.0 else (v - s * self._sign <= self._b).all():
+            return PATH_UNCONSTRAINED, STATUS_OK
+        return PATH_QP, self._solve_qp(self._lin, self._ref_in, self._zbar, dz, dx1[:NX], s)
+
+    def _solve_qp(self, lin, ref, zbar, dz, dx0, s):
+        """The condensed QP of one loop's window by the conic solver; writes its solution into ``dz[:nz]``
+        (the states by the linearized dynamics) and returns the status. On a failure ``dz`` holds the
+        unconstrained move clipped to the bounds, and a fallback is counted."""
+        H, nx, q = self.horizon, self.nx, self._qpb
+        q.lin[:], q.ref[:], q.zbar[:], q.du[:], q.s[0], q.dx0[:] = lin, ref, zbar, dz[nx : nx + H], s, dx0
+        self._cond.evaluate()
+        code = self._qp.evaluate()
+        status = STATUS_OK
+        if code != 0 or not self._qp.stats()["success"]:
+            status = STATUS_SOLVER
+        elif not (np.isfinite(q.x).all() and (q.x >= q.lo - BOUND_TOL).all() and (q.x <= q.hi + BOUND_TOL).all()):
+            status = STATUS_INVALID
+        if status != STATUS_OK:
+            self.fallbacks += 1
+            np.clip(q.du, q.lo, q.hi, out=q.x)
+        self._roll.evaluate()
+        dz[:nx] = q.dX
+        dz[nx : nx + H] = q.x
+        return status
+
+    # ---- a batch of loops ---------------------------------------------------
+
+    def _prepare_batch(self, Z, ref):
+        """The preparation kernel on every row of ``Z (n, nz)`` with the reference row ``ref``: the arrays
+        ``(Zbar, M, b, e0, lin)``, one row per loop (whole blocks of 64 loops, then the rest by 8: the
+        compiled kernels' lengths, so that little is padded)."""
+        big = Z.shape[0] - Z.shape[0] % BATCH_CHUNKS[0]
+        parts = []
+        for sweep, rows in zip(self._batch, (slice(0, big), slice(big, None))):
+            if rows.stop != rows.start and len(Z[rows]):
+                sweep.set_constant(1, ref)
+                parts.append(sweep(Z[rows]))
+        if len(parts) == 1:
+            return parts[0]
+        return [np.concatenate([p[k] for p in parts]) for k in range(len(parts[0]))]
+
+    def _feedback_many(self, dx, s, prepared, ref):
+        """``_feedback_one`` for a batch: ``(dZ (n, nz + H), qp (n,) bool, status (n,))``."""
+        zbar, M, b, e0, lin = prepared
+        n = dx.shape[0]
+        dx1 = np.ones((n, NX + 1))
+        np.subtract(dx, e0, out=dx1[:, :NX])
+        dZ = np.matmul(M.reshape(n, -1, NX + 1), dx1[:, :, None])[:, :, 0]
+        inside = np.all(dZ[:, self.nx :] - s[:, None] * self._sign <= b, axis=1)
+        status = np.zeros(n, dtype=int)
+        for i in np.flatnonzero(~inside):
+            status[i] = self._solve_qp(lin[i], ref, zbar[i], dZ[i], dx1[i, :NX], s[i])
+        return dZ, ~inside, status
+
+    def _many(self, t, dx, s):
+        clock = time.perf_counter
+        c0 = clock()
+        n, nz = dx.shape[0], self.nz
+        if self._next == t and self._state is not None and len(self._state[0]) == n:
+            zbar, dZ = self._state
+            ref, Z = self.refs[t], zbar + dZ
+        else:
+            ref = self._cold_row(t)
+            Z = np.broadcast_to(ref[:nz], (n, nz))
+        prepared = self._prepare_batch(Z, ref)
+        c1 = clock()
+        dZ, qp, status = self._feedback_many(dx, s, prepared, ref)
+        iterations = 1
+        while iterations < self.sqp_iterations and np.abs(dZ[:, :nz]).max() > SQP_TOL:
+            ref = self._cold_row(t)
+            prepared = self._prepare_batch(prepared[0] + dZ[:, :nz], ref)
+            dZ, again, st = self._feedback_many(dx, s, prepared, ref)
+            qp, status, iterations = qp | again, np.maximum(status, st), iterations + 1
+        zbar = prepared[0]
+        self._state, self._next = (zbar, dZ[:, :nz]), t + 1
+        self.iterations[t] = iterations
+        n_qp = int(np.count_nonzero(qp))
+        self.steps_qp += n_qp
+        self.steps_unconstrained += n - n_qp
+        u = np.clip(zbar[:, self.nx] + dZ[:, self.nx] - s, self.u_min, self.u_max)
+        self.feedback_time_s[t], self.prep_time_s[t] = clock() - c1, c1 - c0
+        return u, status
