@@ -15,6 +15,9 @@ them; ``REPORT.md`` embeds their figures.
 - ``robustness``: seeded trials for every controller, with the pulse,
   mass-mismatch and noise scenarios, and the trials under real conditions
   (angles only with noise, torque noise, a heavier plant, offset-free).
+- ``attraction``: the region of attraction of the TV-LQR, the LTV MPC and the
+  NMPC: the report's Task 4 perturbation scaled by 1 to 8, and seeded random
+  directions at five radii; the statuses of every loop.
 """
 
 import math
@@ -27,9 +30,9 @@ from flexlink.app import config as config_mod
 from flexlink.app import optimal_trajectory, pipeline, runs
 from flexlink.app import trials as trials_mod
 from flexlink.base import executor
-from flexlink.loop.metrics import error_norms
+from flexlink.loop.metrics import STATUSES, error_norms
 from flexlink.loop.nominal import linearize
-from flexlink.loop.simulate import simulate
+from flexlink.loop.simulate import loop, simulate
 from flexlink.solvers.newton import HESSIANS
 from flexlink.solvers.ocp_ipopt import solve_ipopt
 from solver_MPC import TERMINALS
@@ -39,7 +42,12 @@ GRIDS = {  # the default grids; --quick uses the second
     "mpc_horizon": ((5, 10, 15, 25, 50, 100), (10, 25)),
     "sets": ((1, 2, 3), (2,)),
     "trials": (200, 8),
+    "attraction": (20, 2),  # random directions per radius
 }
+ATTRACTION_SCALES = tuple(1.0 + 0.5 * k for k in range(15))  # the report's Task 4 delta times 1, 1.5, ..., 8
+ATTRACTION_RADII = (1.0, 2.0, 3.0, 4.0, 5.0)  # random directions at these multiples of |delta_report|_2
+ATTRACTION_FULL = 100  # directions per radius with --full
+CONVERGED_SQP = 20  # QPs a step at most of the converged SQP
 REAL_CONDITIONS = [("tracking.measure", "positions"), ("tracking.noise", (1e-3,)), ("tracking.torque_noise", 0.05),
                    ("tracking.mass_mismatch", 0.05), ("mpc.u_max", 17.0), ("tracking.offset_free", True)]
 
@@ -270,3 +278,104 @@ def robustness(cfg, results_root, trials=None, jobs=None):
                    "worst RMS last 5 s", "violation [N m]", "estimator RMS"), rows, arrays, ok,
                   time.perf_counter() - t0)
     return Robustness(study, summaries, scenarios, nominal)
+
+
+class Outcomes(NamedTuple):
+    """One controller's loops of a study, one entry per case."""
+
+    status: np.ndarray  # (n,) str, of loop.metrics.STATUSES
+    last_window_error: np.ndarray  # (n,)
+    max_error: np.ndarray  # (n,)
+    violation: np.ndarray  # (n,) [N m], nan for a controller without bounds
+    time_s: float
+
+
+def outcomes(config, nominal, controller, deltas, jobs=None):
+    """The ``Outcomes`` of a ``trials.Controller`` from ``x_opt_0 + deltas (n, 4)``: the loops advance
+    together, split over ``jobs`` processes (default: the cores) as the trials are, every ``jobs``-th case to
+    each, so that the costly ones (far out, bounds active) spread over the workers."""
+    t0 = time.perf_counter()
+    jobs = min(jobs or executor.cores(), len(deltas))
+    order = np.concatenate([np.arange(len(deltas))[k::jobs] for k in range(jobs)])
+    if hasattr(controller.mpc, "prepare_batch"):
+        controller.mpc.prepare_batch()
+
+    def part(rows):
+        if controller.mpc is not None:
+            controller.mpc.reset()
+        closed = controller.simulate(nominal.x[0] + deltas[rows], ids=rows)
+        ms = [runs.metrics_of(config, nominal, loop(closed, i), controller.bounds) for i in range(len(rows))]
+        return [(m.status, m.last_window_error, m.max_error, m.bound_violation) for m in ms]
+
+    rows = [r for chunk in executor.split_map(part, order, jobs) for r in chunk]
+    back = np.empty(len(order), dtype=int)
+    back[order] = np.arange(len(order))
+    rows = [rows[i] for i in back]
+    return Outcomes(np.array([r[0] for r in rows]), *(np.array([r[k] for r in rows], dtype=float) for k in (1, 2, 3)),
+                    time.perf_counter() - t0)
+
+
+def attraction_cases(cfg, directions):
+    """The perturbations of the attraction study: ``ATTRACTION_SCALES`` times the report's Task 4 delta, then
+    ``directions`` seeded unit directions (the same at every radius) at each of ``ATTRACTION_RADII`` times
+    its 2-norm. Returns ``(scaled (15, 4), random (5 directions, 4))``."""
+    delta = np.array(config_mod.REPORT_PERTURBATIONS["task4"])
+    rng = np.random.default_rng(cfg.tracking.seed)
+    unit = rng.standard_normal((directions, 4))
+    unit /= np.linalg.norm(unit, axis=1)[:, None]
+    scaled = np.array(ATTRACTION_SCALES)[:, None] * delta
+    radii = np.linalg.norm(delta) * np.repeat(ATTRACTION_RADII, directions)
+    return scaled, radii[:, None] * np.tile(unit, (len(ATTRACTION_RADII), 1))
+
+
+def _attraction_controllers(cfg, nominal, lin):
+    """``{key: (label, Controller)}``: the TV-LQR with the MPC's weights, the LTV MPC, the NMPC by real-time
+    iteration and with converged SQP, each with the configuration's terminal weight, bounds and conditions."""
+    ltv = trials_mod.controllers(_set(cfg, ("mpc.kind", "ltv"), ("mpc.sqp_iterations", 1)), "task4", nominal, lin)
+    rti = trials_mod.controllers(_set(cfg, ("mpc.kind", "nonlinear"), ("mpc.sqp_iterations", 1)), "task4", nominal,
+                                 lin)[1]
+    sqp = trials_mod.controllers(_set(cfg, ("mpc.kind", "nonlinear"), ("mpc.sqp_iterations", CONVERGED_SQP)),
+                                 "task4", nominal, lin)[1]
+    return {"tvlqr": ("TV-LQR", ltv[0]), "ltv": ("LTV MPC", ltv[1]), "rti": ("NMPC RTI", rti),
+            "sqp": (f"NMPC SQP {CONVERGED_SQP}", sqp)}
+
+
+def _counts(status):
+    """``settled/not settled/lost/diverged`` counts of ``status`` as one cell."""
+    return "/".join(str(int(np.count_nonzero(status == s))) for s in STATUSES)
+
+
+def attraction(cfg, results_root, directions=None, jobs=None):
+    """The region of attraction: every controller of ``_attraction_controllers`` from the scaled and the
+    random perturbations of ``attraction_cases`` (the converged SQP on the scaled ones only)."""
+    t0 = time.perf_counter()
+    directions = GRIDS["attraction"][0] if directions is None else directions
+    nominal = pipeline.ensure_nominal(cfg, results_root)
+    lin = linearize(nominal)
+    scaled, random = attraction_cases(cfg, directions)
+    every = np.concatenate([scaled, random])
+    found = {}
+    for key, (label, controller) in _attraction_controllers(cfg, nominal, lin).items():
+        found[key] = (label, outcomes(cfg, nominal, controller, scaled if key == "sqp" else every, jobs))
+    n = len(scaled)
+    rows = [(f"delta x {s:g}", float(np.linalg.norm(d)), *(o.status[i] for _, o in found.values()))
+            for i, (s, d) in enumerate(zip(ATTRACTION_SCALES, scaled))]
+    arrays = {"scales": np.array(ATTRACTION_SCALES), "radii": np.array(ATTRACTION_RADII), "statuses": np.array(STATUSES),
+              "delta_norm": np.array(float(np.linalg.norm(scaled[0])))}
+    for k, r in enumerate(ATTRACTION_RADII):
+        part = slice(n + k * directions, n + (k + 1) * directions)
+        rows.append((f"{directions} directions at r = {r:g}", float(r * np.linalg.norm(scaled[0])),
+                     *(_counts(o.status[part]) for key, (_, o) in found.items() if key != "sqp"), "-"))
+    for key, (label, o) in found.items():
+        arrays[f"{key}_status"] = o.status
+        arrays[f"{key}_last_window_error"] = o.last_window_error
+        arrays[f"{key}_violation"] = o.violation
+        arrays[f"{key}_time_s"] = np.array(o.time_s)
+        if key != "sqp":
+            settled = (o.status[n:] == "settled").reshape(len(ATTRACTION_RADII), directions)
+            arrays[f"{key}_success"] = settled.mean(axis=1)
+    arrays["labels"] = np.array([label for label, _ in found.values()])
+    title = (f"Region of attraction: the report's Task 4 delta scaled, and {directions} seeded directions per "
+             "radius (counts settled/not settled/lost/diverged)")
+    return Study("attraction", title, ("case", "|delta|_2", *(label for label, _ in found.values())), rows, arrays,
+                 True, time.perf_counter() - t0)

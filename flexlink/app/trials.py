@@ -162,6 +162,8 @@ def trials(config, nominal, items, log=print, jobs=None, progress=None):
     out = []
     for c in items:
         t0 = time.perf_counter()
+        if hasattr(c.mpc, "prepare_batch"):  # the NMPC's batch kernels, loaded once before the workers fork
+            c.mpc.prepare_batch()
 
         def part(rows, c=c):
             if c.mpc is not None:

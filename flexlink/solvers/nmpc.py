@@ -24,7 +24,10 @@ Notation: a window's trajectory is ``Z = [X, U]``, ``X (H+1, 4)`` flattened row-
 
 The whole preparation is one compiled CasADi function (``kernels``); a step in Python is a handful of
 numpy calls on preallocated buffers. ``sqp_iterations > 1`` re-linearizes at the new iterate (without the
-shift) until ``max |dZ| <= SQP_TOL`` or the iterations run out: converged SQP.
+shift) and solves the QP again, until the applied torque changes by at most ``SQP_TOL`` or the iterations
+run out: SQP, converged in what the step applies. The rest of the window is warm-started at the next step
+and converges there; ``windows_converged`` counts the steps whose whole iterate also moved by at most
+``SQP_TOL`` (with the Gauss-Newton Hessian SQP converges linearly, slowly where the errors are large).
 
 The controller ``nmpc(t, dx, shift) -> (u, status)`` runs one closed loop (``dx (4,)``) or a batch
 (``dx (n, 4)``), each loop with its own previous solution; ``keep(mask)`` drops loops of a batch.
@@ -53,8 +56,9 @@ from solver_MPC import (
 
 KINDS = ("ltv", "nonlinear")  # the MPCs of Task 4: solver_MPC.LTVMPC and this module's NonlinearMPC
 SQP_ITERATIONS = 1  # one QP a step: the real-time iteration
-SQP_TOL = 1e-10  # converged SQP: stop when max |dZ| is below this [rad, rad/s, N m]
-BATCH_CHUNKS = (64, 8)  # loops per call of the compiled batch kernels: blocks of 64, the rest by 8
+SQP_TOL = 1e-10  # converged SQP: stop when the applied torque moves by at most this [N m]
+BATCH_CHUNKS = (64, 8)  # loops per call of the compiled batch kernels: blocks of 64, the rest by 8 ...
+BATCH_PAD = 16  # ... unless a 64-block padded by at most this many loops does it in one call
 LIN = NX * NX + 2 * NX  # numbers per stage of the linearization: A (16), B (4), c (4)
 WEIGHTS = NX * NX + 3  # Q (16), R, u_min, u_max
 
@@ -75,13 +79,15 @@ def memory_estimate(steps, horizon):
 # --------------------------------------------------------------------------
 
 
-def _backward_stage(model):
+def _backward_stage(model, exact=False):
     """One stage of the window's backward sweep: the linearization and the affine LQR's Riccati step.
 
     ``(Pp = [P (16), p (4)]_{i+1}, [xbar_i, ubar_i, xbar_{i+1}, xr_i, ur_i] (14), w) -> (Pp_i,
     [A (16), B (4), c (4), K (4), sigma])``: ``A, B`` the step's Jacobians at ``(xbar_i, ubar_i)``, ``c`` its
-    defect, ``q = Q (xbar_i - xr_i)``, ``r = R (ubar_i - ur_i)``, and ``ltv_solver_LQR.riccati_stage``
-    without cross weight.
+    defect, ``q = Q (xbar_i - xr_i)``, ``r = R (ubar_i - ur_i)``, and ``ltv_solver_LQR.riccati_stage`` with
+    the cost's Hessians (Gauss-Newton). With ``exact``, a last input ``lam_{i+1} (4)``: the stage Hessian is
+    that of the Lagrangian, ``blkdiag(Q, R) + hess(lam' f)``, and two more outputs, that Hessian as
+    ``W = [Q_i (16), S_i (4), R_i]`` and the stage's ``Huu``.
     """
     Pp, z, w = ca.SX.sym("Pp", NX * NX + NX), ca.SX.sym("z", 3 * NX + 2), ca.SX.sym("w", WEIGHTS)
     x, u, x_next, xr, ur = z[:NX], z[NX], z[NX + 1 : 2 * NX + 1], z[2 * NX + 1 : 3 * NX + 1], z[-1]
@@ -89,10 +95,18 @@ def _backward_stage(model):
     A_flat, B = model.jac(x, u)
     A = mat(A_flat, NX, NX)
     c = model.step(x, u) - x_next
-    K, sigma, _, P, p = riccati_stage(mat(Pp[: NX * NX], NX, NX), Pp[NX * NX :], A, B, Q, R, ca.SX.zeros(1, NX),
-                                      Q @ (x - xr), R * (u - ur), c)
-    return ca.Function("nmpc_backward", [Pp, z, w], [ca.vertcat(flat((P + P.T) / 2), p),
-                                                      ca.vertcat(A_flat, B, c, K.T, sigma)])
+    inputs, Qi, Si, Ri = [Pp, z, w], Q, ca.SX.zeros(1, NX), R
+    if exact:
+        lam = ca.SX.sym("lam", NX)
+        inputs.append(lam)
+        Hm = mat(model.hess(x, u, lam), NX + 1, NX + 1)
+        Qi, Si, Ri = Q + Hm[:NX, :NX], Hm[NX, :NX], R + Hm[NX, NX]
+    K, sigma, Huu, P, p = riccati_stage(mat(Pp[: NX * NX], NX, NX), Pp[NX * NX :], A, B, Qi, Ri, Si,
+                                        Q @ (x - xr), R * (u - ur), c)
+    outputs = [ca.vertcat(flat((P + P.T) / 2), p), ca.vertcat(A_flat, B, c, K.T, sigma)]
+    if exact:
+        outputs += [ca.vertcat(flat(Qi), Si.T, Ri), Huu]
+    return ca.Function("nmpc_backward_exact" if exact else "nmpc_backward", inputs, outputs)
 
 
 def _policy_stage():
@@ -153,23 +167,28 @@ def _shifted(win, step):
     return win.flag * Xs + (1 - win.flag) * win.X, win.flag * Us + (1 - win.flag) * win.U
 
 
-def _prepare_function(model, H):
+def _prepare_function(model, H, exact=False):
     """The preparation of one window as one CasADi function (see the module docstring).
 
     Inputs ``Z (nz)``, ``ref`` (``_ref_size(H)``), ``w (19)``; outputs ``Zbar (nz)`` the linearization point,
     ``M`` the affine map ``dZ = M [dx0; 1]`` as ``(4 (H+1) + 2 H, 5)`` row-major (the last ``H`` rows are
     ``-dU``, for the bounds test), ``b (2H)`` the bounds of ``[dU; -dU]`` (with ``BOUND_TOL``), ``e0 (4)``
     ``xbar_0 - xr_0``, ``lin (H, 24)`` the stages' ``A, B, c``. The stages are unrolled (``H`` calls of each
-    stage function), so that the weights reach every stage without copies.
+    stage function), so that the weights reach every stage without copies. With ``exact`` (an SQP
+    iteration at the same step, ``flag = 0``): the input ``lam (H, 4)``, the multipliers of the dynamics
+    (``lam_{i+1}`` for stage ``i``), and the outputs ``W (H, 21)`` the stages' Hessians and ``huu`` the
+    smallest ``Huu`` of the window (positive: the window's QP is convex).
     """
     Z, ref, w = ca.MX.sym("Z", NX * (H + 1) + H), ca.MX.sym("ref", _ref_size(H)), ca.MX.sym("w", WEIGHTS)
+    lam = ca.MX.sym("lam", NX * H)
     win = _split(H, Z, ref, w)
     X, U = _shifted(win, model.step)
-    backward, policy = _backward_stage(model), _policy_stage()
+    backward, policy = _backward_stage(model, exact), _policy_stage()
     Pp = ca.vertcat(flat(win.P), win.P @ (X[:, H] - win.Xr[:, H]))
-    stages = [None] * H
+    stages, extra = [None] * H, [None] * H
     for i in reversed(range(H)):
-        Pp, stages[i] = backward(Pp, ca.vertcat(X[:, i], U[i], X[:, i + 1], win.Xr[:, i], win.Ur[i]), w)
+        args = [Pp, ca.vertcat(X[:, i], U[i], X[:, i + 1], win.Xr[:, i], win.Ur[i]), w]
+        Pp, stages[i], *extra[i] = backward(*args, lam[NX * i : NX * (i + 1)]) if exact else backward(*args)
     T0 = ca.horzcat(ca.DM.eye(NX), ca.DM.zeros(NX, 1))
     T, rows, urows = flat(T0), [T0.T], []
     for i in range(H):
@@ -181,48 +200,81 @@ def _prepare_function(model, H):
     b = ca.vertcat(win.u_max - U.T, U.T - win.u_min) + BOUND_TOL
     lin = ca.vertcat(*[st[:LIN] for st in stages])
     outputs = [ca.vertcat(ca.vec(X), U.T), ca.vec(M), b, X[:, 0] - win.Xr[:, 0], lin]
-    return ca.Function(f"nmpc_prepare_{H}", [Z, ref, w], [ca.densify(o) for o in outputs], ["Z", "ref", "w"],
-                       ["Zbar", "M", "b", "e0", "lin"])
+    names_in, names_out = ["Z", "ref", "w"], ["Zbar", "M", "b", "e0", "lin"]
+    if exact:
+        outputs += [ca.vertcat(*[e[0] for e in extra]), ca.mmin(ca.vertcat(*[e[1] for e in extra]))]
+        names_in, names_out = names_in + ["lam"], names_out + ["W", "huu"]
+    name = f"nmpc_prepare_exact_{H}" if exact else f"nmpc_prepare_{H}"
+    return ca.Function(name, [Z, ref, w] + ([lam] if exact else []), [ca.densify(o) for o in outputs], names_in,
+                       names_out)
+
+
+STAGE_HESSIAN = NX * NX + NX + 1  # a stage's Hessian W = [Q_i (16), S_i (4), R_i]
 
 
 def _lyapunov_stage():
-    """``(V_{i+1} (16), [A, B, Q]) -> (V_i = Q + A' V_{i+1} A, b_i = V_{i+1} B)`` (backward)."""
-    V, d = ca.SX.sym("V", NX * NX), ca.SX.sym("d", 2 * NX * NX + NX)
+    """``(V_{j+1} (16), [A, B, W_j]) -> (V_j = Q_j + A' V_{j+1} A, [a_j = A' V_{j+1} B + S_j', d_j = R_j +
+    B' V_{j+1} B])`` (backward)."""
+    V, d = ca.SX.sym("V", NX * NX), ca.SX.sym("d", NX * NX + NX + STAGE_HESSIAN)
     Vm, A, B = mat(V, NX, NX), mat(d[: NX * NX], NX, NX), d[NX * NX : NX * NX + NX]
-    Q = mat(d[NX * NX + NX :], NX, NX)
-    return ca.Function("nmpc_lyapunov", [V, d], [flat(Q + A.T @ Vm @ A), Vm @ B])
+    o = NX * NX + NX
+    Qj, Sj, Rj = mat(d[o : o + NX * NX], NX, NX), d[o + NX * NX : o + NX * NX + NX], d[-1]
+    VB = Vm @ B
+    return ca.Function("nmpc_lyapunov", [V, d], [flat(Qj + A.T @ Vm @ A), ca.vertcat(A.T @ VB + Sj, Rj + B.T @ VB)])
 
 
 def _condense_stage(H):
-    """``(S (4 x H), [A, B, b, e]) -> (S_next = A S + B e', row = b' S_next)``: ``S_i`` is the response of
-    ``dx_i`` to ``dU``; row ``j`` of the condensed Hessian (below the diagonal) is ``B_j' V_{j+1} S_{j+1}``."""
-    S, d = ca.SX.sym("S", NX * H), ca.SX.sym("d", NX * NX + 2 * NX + H)
-    A, B, bj, e = mat(d[: NX * NX], NX, NX), d[NX * NX : NX * NX + NX], d[NX * NX + NX : NX * NX + 2 * NX], \
-        d[NX * NX + 2 * NX :]
-    S_next = A @ ca.reshape(S, NX, H) + B @ e.T
-    return ca.Function("nmpc_condense", [S, d], [ca.vec(S_next), (bj.T @ S_next).T])
+    """``(S_j (4 x H), [A, B, a_j, d_j, e_j]) -> (S_{j+1} = A S_j + B e_j', row_j = a_j' S_j + d_j e_j')``:
+    ``S_j`` is the response of ``dx_j`` to ``dU`` (zero in the columns ``k >= j``), ``row_j`` row ``j`` of the
+    condensed Hessian up to its diagonal."""
+    S, d = ca.SX.sym("S", NX * H), ca.SX.sym("d", NX * NX + 2 * NX + 1 + H)
+    A, B, aj = mat(d[: NX * NX], NX, NX), d[NX * NX : NX * NX + NX], d[NX * NX + NX : NX * NX + 2 * NX]
+    dj, e = d[NX * NX + 2 * NX], d[NX * NX + 2 * NX + 1 :]
+    Sm = ca.reshape(S, NX, H)
+    return ca.Function("nmpc_condense", [S, d], [ca.vec(A @ Sm + B @ e.T), (aj.T @ Sm).T + dj * e])
 
 
 def _condense_function(H):
     """What DAQP needs of a window's condensed QP ``min 1/2 dU' Hc dU + g' dU, lo <= dU <= hi``.
 
-    Inputs ``lin``, ``ref`` (its ``P``), ``w``, ``Zbar``, ``dU_free`` (the unconstrained minimizer, from the
-    affine map) and ``s`` (the shift); outputs ``Hc (H, H)`` with ``Hc_jk = R delta_jk + B_j' V_{j+1}
-    A_j ... A_{k+1} B_k`` (``j >= k``), ``V_H = P``, ``V_j = Q + A_j' V_{j+1} A_j``; ``g = -Hc dU_free``;
-    ``lo, hi = u_min + s - Ubar, u_max + s - Ubar``.
+    Inputs ``lin``, ``W (H, 21)`` the stages' Hessians, ``ref`` (its ``P``), ``w``, ``Zbar``, ``dU_free`` (the
+    unconstrained minimizer, from the affine map) and ``s`` (the shift); outputs ``Hc (H, H)``:
+    ``Hc_jj = R_j + B_j' V_{j+1} B_j`` and ``Hc_jk = (B_j' V_{j+1} A_j + S_j) A_{j-1} ... A_{k+1} B_k``
+    (``j > k``), with ``V_H = P``, ``V_j = Q_j + A_j' V_{j+1} A_j`` (O(H^2) numbers, never the states'
+    sensitivities of every stage); ``g = -Hc dU_free``; ``lo, hi = u_min + s - Ubar, u_max + s - Ubar``.
     """
-    lin, ref, w = ca.MX.sym("lin", LIN * H), ca.MX.sym("ref", _ref_size(H)), ca.MX.sym("w", WEIGHTS)
+    lin, W, ref, w = (ca.MX.sym("lin", LIN * H), ca.MX.sym("W", STAGE_HESSIAN * H), ca.MX.sym("ref", _ref_size(H)),
+                      ca.MX.sym("w", WEIGHTS))
     Zbar, dU, s = ca.MX.sym("Zbar", NX * (H + 1) + H), ca.MX.sym("dU_free", H), ca.MX.sym("s")
     win = _split(H, Zbar, ref, w)
     stages = ca.reshape(lin, LIN, H)
     A, B = stages[: NX * NX, :], stages[NX * NX : NX * NX + NX, :]
-    _, bs = _lyapunov_stage().mapaccum(H)(flat(win.P), _reverse(ca.vertcat(A, B, ca.repmat(flat(win.Q), 1, H))))
-    _, rows = _condense_stage(H).mapaccum(H)(ca.DM.zeros(NX * H), ca.vertcat(A, B, _reverse(bs), ca.DM.eye(H)))
+    _, ad = _lyapunov_stage().mapaccum(H)(flat(win.P), _reverse(ca.vertcat(A, B, ca.reshape(W, STAGE_HESSIAN, H))))
+    _, rows = _condense_stage(H).mapaccum(H)(ca.DM.zeros(NX * H), ca.vertcat(A, B, _reverse(ad), ca.DM.eye(H)))
     L = rows.T  # lower triangle with the diagonal, row j = stage j
-    Hc = L + L.T - ca.diag(ca.diag(L)) + win.R * ca.DM.eye(H)
+    Hc = L + L.T - ca.diag(ca.diag(L))
     outputs = [ca.vec(Hc), -Hc @ dU, win.u_min + s - win.U.T, win.u_max + s - win.U.T]
-    return ca.Function(f"nmpc_condense_{H}", [lin, ref, w, Zbar, dU, s], [ca.densify(o) for o in outputs],
-                       ["lin", "ref", "w", "Zbar", "dU_free", "s"], ["Hc", "g", "lo", "hi"])
+    return ca.Function(f"nmpc_condense_{H}", [lin, W, ref, w, Zbar, dU, s], [ca.densify(o) for o in outputs],
+                       ["lin", "W", "ref", "w", "Zbar", "dU_free", "s"], ["Hc", "g", "lo", "hi"])
+
+
+def _costate_function(H):
+    """The QP's multipliers of the dynamics at its solution, ``lam (H, 4) = lam_1 .. lam_H``, for the next
+    SQP iteration's Hessian: ``lam_H = P (x_H - xr_H)``, ``lam_i = Q (xbar_i - xr_i) + Q_i dx_i + S_i' du_i +
+    A_i' lam_{i+1}`` (stationarity of the QP in ``dx_i``), ``x = xbar + dx``. Inputs ``lin``, ``W``, ``ref``, ``w``,
+    ``Zbar``, ``dZ`` (the QP's solution)."""
+    lin, W, ref, w = (ca.MX.sym("lin", LIN * H), ca.MX.sym("W", STAGE_HESSIAN * H), ca.MX.sym("ref", _ref_size(H)),
+                      ca.MX.sym("w", WEIGHTS))
+    Zbar, dZ = ca.MX.sym("Zbar", NX * (H + 1) + H), ca.MX.sym("dZ", NX * (H + 1) + H)
+    win, step = _split(H, Zbar, ref, w), _split(H, dZ, ref, w)
+    lam = [None] * (H + 1)
+    lam[H] = win.P @ (win.X[:, H] + step.X[:, H] - win.Xr[:, H])
+    for i in reversed(range(1, H)):
+        A, Wi = mat(lin[LIN * i : LIN * i + NX * NX], NX, NX), W[STAGE_HESSIAN * i : STAGE_HESSIAN * (i + 1)]
+        Qi, Si = mat(Wi[: NX * NX], NX, NX), Wi[NX * NX : NX * NX + NX]
+        lam[i] = win.Q @ (win.X[:, i] - win.Xr[:, i]) + Qi @ step.X[:, i] + Si * step.U[i] + A.T @ lam[i + 1]
+    return ca.Function(f"nmpc_costates_{H}", [lin, W, ref, w, Zbar, dZ], [ca.densify(ca.vertcat(*lam[1:]))],
+                       ["lin", "W", "ref", "w", "Zbar", "dZ"], ["lam"])
 
 
 def _rollout_function(H):
@@ -237,18 +289,42 @@ def _rollout_function(H):
                        ["dX"])
 
 
+def qp_path_function(compiled_kernels, qp, H):
+    """The feedback's QP path as one function: the condensed QP (``compiled_kernels.condense``), its
+    solution by the conic solver ``qp``, the states by the linearized dynamics (``rollout``), and its
+    optimality certificate. Inputs those of the condensing kernel and ``dx0``; outputs ``dX (4 (H+1))``,
+    ``dU (H)`` and ``kkt``, the largest of the bounds' violation and the box QP's natural residual
+    ``|dU - clip(dU - (Hc dU + g) / diag(Hc), lo, hi)|`` [N m], which is 0 exactly at the QP's solution (a
+    check of the solution that does not rely on the solver's own report)."""
+    cond, roll = compiled_kernels.condense, compiled_kernels.rollout
+    args = [ca.MX.sym(cond.name_in(i), cond.sparsity_in(i)) for i in range(cond.n_in())]
+    dx0 = ca.MX.sym("dx0", NX)
+    Hc, g, lo, hi = cond(*args)
+    Hm = ca.reshape(Hc, H, H)
+    dU = qp(h=Hm, g=g, lbx=lo, ubx=hi, x0=ca.DM.zeros(H))["x"]
+    step = dU - ca.fmin(ca.fmax(dU - (Hm @ dU + g) / ca.diag(Hm), lo), hi)
+    kkt = ca.fmax(ca.mmax(ca.fabs(step)), ca.mmax(ca.fmax(lo - dU, dU - hi)))
+    names = [cond.name_in(i) for i in range(cond.n_in())]
+    return ca.Function(f"nmpc_qp_path_{H}", args + [dx0], [roll(args[0], dx0, dU), dU, kkt], names + ["dx0"],
+                       ["dX", "dU", "kkt"])
+
+
 class Kernels(NamedTuple):
     """The window functions of one model and horizon (CasADi, not yet compiled)."""
 
-    prepare: ca.Function
+    prepare: ca.Function  # Gauss-Newton: the real-time iteration's preparation
+    prepare_exact: ca.Function  # the exact Hessian of the Lagrangian: SQP iterations after the first
     condense: ca.Function
     rollout: ca.Function
+    costates: ca.Function
 
 
 @functools.lru_cache(maxsize=16)
 def kernels(model, horizon):
     """The ``Kernels`` of ``model`` (a ``dynamics.Model``) for windows of ``horizon`` steps, built once."""
-    return Kernels(_prepare_function(model, horizon), _condense_function(horizon), _rollout_function(horizon))
+    H = horizon
+    return Kernels(_prepare_function(model, H), _prepare_function(model, H, exact=True), _condense_function(H),
+                   _rollout_function(H), _costate_function(H))
 
 
 @functools.lru_cache(maxsize=16)
@@ -285,27 +361,34 @@ def reference_rows(x_ext, u_ext, terminal_weights, tail_gains, horizon):
         tail_gains[H - 1 : H - 1 + steps], np.ones((steps, 1))], axis=1))
 
 
-class Move(NamedTuple):
-    """The feedback of one loop: the window's increment ``dZ (nz)``, how it was solved, its status."""
+class _Prepared(NamedTuple):
+    """A preparation kernel's output buffers (one loop), or one loop's rows of a batch's: what the feedback reads."""
 
-    dZ: np.ndarray
-    path: int  # PATH_UNCONSTRAINED or PATH_QP
-    status: int  # STATUS_OK, or why the QP failed (then dZ is the clipped unconstrained move)
+    zbar: np.ndarray  # (nz) the linearization point
+    M: np.ndarray  # (4 (H+1) + 2 H, 5) the affine map of the initial deviation
+    b: np.ndarray  # (2H) the bounds of [dU; -dU]
+    e0: np.ndarray  # (4)
+    lin: np.ndarray  # (24 H)
+    W: np.ndarray  # (21 H) the stages' Hessians of the QP
 
 
 class _QPBuffers(NamedTuple):
-    """The arrays that the QP path of a step writes and reads (bound to the kernels)."""
+    """The inputs and outputs of the QP path (``qp_path_function``) on their buffers."""
 
     lin: np.ndarray
+    W: np.ndarray
     ref: np.ndarray
     zbar: np.ndarray
     du: np.ndarray  # the unconstrained minimizer
     s: np.ndarray  # (1,) the shift
     dx0: np.ndarray
-    lo: np.ndarray
-    hi: np.ndarray
-    x: np.ndarray  # the QP's solution
     dX: np.ndarray  # the states' increments
+    dU: np.ndarray  # the QP's solution
+    kkt: np.ndarray  # (1,) its optimality residual
+
+
+HUU_FLOOR = 1e-9  # an exact-Hessian SQP iteration needs every Huu of its window above this (a convex QP)
+KKT_TOL = 1e-8  # [N m] a QP solution whose optimality residual (qp_path_function) is above this is a failure
 
 
 class NonlinearMPC:
@@ -320,13 +403,16 @@ class NonlinearMPC:
     gains : (steps, 1, 4) the TV-LQR gains with these weights; ``gain_end (1, 4)`` the DARE gain at the
         final equilibrium: the move appended to a shifted window (``u = ur + K (x - xr)``).
     u_pad : the final equilibrium's torque, which continues the nominal past its end.
-    sqp_iterations : QPs per step at most (1: the real-time iteration).
+    sqp_iterations : QPs per step at most (1: the real-time iteration). The first is the Gauss-Newton RTI
+        step; the others use the exact Hessian of the Lagrangian (the multipliers of the QP before), or
+        Gauss-Newton where that window's QP would not be convex.
     terminal : the name of the terminal weight (``solver_MPC.TERMINALS``), for the records.
     solver, solver_options : the CasADi conic plugin of the QPs and its options.
 
-    ``prep_time_s`` and ``feedback_time_s`` ``(steps,)`` time each step's phases, ``iterations (steps,)``
-    counts its QPs; the counters ``steps_unconstrained``, ``steps_qp``, ``fallbacks`` and ``paths`` are
-    those of ``solver_MPC.LTVMPC``.
+    ``prep_time_s`` and ``feedback_time_s`` ``(steps,)`` time each step's phases (the SQP iterations after the
+    first count as feedback: they need the measurement), ``iterations (steps,)`` counts its QPs; the counters
+    ``steps_unconstrained``, ``steps_qp``, ``fallbacks`` and ``paths`` are those of ``solver_MPC.LTVMPC``,
+    ``windows_converged`` counts the steps whose whole window iterate converged.
     """
 
     def __init__(self, model, x_nom, u_nom, Q, R, horizon, u_min, u_max, terminal_weights, gains, gain_end, u_pad,
@@ -339,22 +425,23 @@ class NonlinearMPC:
         K_ext = np.concatenate([K, np.broadcast_to(np.asarray(gain_end, dtype=float).reshape(NX), (H, NX))])
         self.x_ext, self.u_ext = extended_nominal(model, x_nom, u_nom, u_pad, H)
         self.refs = reference_rows(self.x_ext, self.u_ext, np.asarray(terminal_weights, dtype=float), K_ext, H)
-        self.weights = np.concatenate([np.asarray(Q, dtype=float).ravel(), [float(R), self.u_min, self.u_max]])
+        Q = np.asarray(Q, dtype=float)
+        self.weights = np.concatenate([Q.ravel(), [float(R), self.u_min, self.u_max]])
+        self._W_gn = np.tile(np.concatenate([Q.ravel(), np.zeros(NX), [float(R)]]), H)  # Gauss-Newton's Hessians
         self.nx, self.nz = NX * (H + 1), NX * (H + 1) + H
         self._sign = np.concatenate([np.ones(H), -np.ones(H)])
         self._build(solver, solver_options)
         self.reset()
 
     def _build(self, solver, solver_options):
-        """The compiled kernels on their buffers (one loop), the batch kernel, the QP solver."""
+        """The compiled kernels on their buffers (one loop), the batch kernels, the QP solver."""
         H = self.horizon
         fns = _compiled(self.model, H)
-        self._prep, self._cond, self._roll = Buffered(fns.prepare), Buffered(fns.condense), Buffered(fns.rollout)
-        self._prep.input("w")[:] = self.weights
-        self._cond.input("w")[:] = self.weights
-        out = self._prep.output
-        self._zbar, self._b, self._e0, self._lin = out("Zbar"), out("b"), out("e0"), out("lin")
-        self._M = out("M").reshape(-1, NX + 1)
+        self._prep, self._exact = Buffered(fns.prepare), Buffered(fns.prepare_exact)
+        self._roll, self._lam = Buffered(fns.rollout), Buffered(fns.costates)
+        for k in (self._prep, self._exact, self._lam):
+            k.input("w")[:] = self.weights
+        self._gn = self._view(self._prep, self._W_gn)
         self._z_in, self._ref_in = self._prep.input("Z"), self._prep.input("ref")
         self._batch = [Sweep(kernels(self.model, H).prepare, constant=(1, 2), chunks=(c,)) for c in BATCH_CHUNKS]
         for sweep in self._batch:
@@ -362,31 +449,35 @@ class NonlinearMPC:
         opts = dict(QP_OPTIONS[solver], error_on_fail=False)
         opts.update(solver_options or {})
         self.solver = ca.conic("nmpc_qp", solver, {"h": ca.Sparsity.dense(H, H), "a": ca.Sparsity(0, H)}, opts)
-        self._qp = Buffered(self.solver)
-        self._qpb = self._bind_qp()  # the QP's x0 stays 0 (DAQP starts cold)
+        self._path = Buffered(qp_path_function(fns, self.solver, H))
+        self._path.input("w")[:] = self.weights
+        self._qpb = _QPBuffers(*(self._path.input(k) for k in ("lin", "W", "ref", "Zbar", "dU_free", "s", "dx0")),
+                               *(self._path.output(k) for k in ("dX", "dU", "kkt")))
         self._dx1 = np.ones(NX + 1)
         self._dz = np.zeros(self.nz + H)
 
-    def _bind_qp(self):
-        """The QP path's buffers: the condensing kernel's outputs are the QP's inputs, the QP's solution and
-        the condensing kernel's ``lin`` the rollout's inputs (no copies between the three)."""
-        cond, qp, roll = self._cond, self._qp, self._roll
-        for name, out in (("h", "Hc"), ("g", "g"), ("lbx", "lo"), ("ubx", "hi")):
-            qp.bind_input(name, cond.output(out))
-        roll.bind_input("lin", cond.input("lin"))
-        roll.bind_input("dU", qp.output("x"))
-        return _QPBuffers(cond.input("lin"), cond.input("ref"), cond.input("Zbar"), cond.input("dU_free"),
-                          cond.input("s"), roll.input("dx0"), cond.output("lo"), cond.output("hi"), qp.output("x"),
-                          roll.output("dX"))
+    @staticmethod
+    def _view(kernel, W=None):
+        """The ``_Prepared`` of a preparation kernel's output buffers (``W``: Gauss-Newton's, when it has none)."""
+        out = kernel.output
+        return _Prepared(out("Zbar"), out("M").reshape(-1, NX + 1), out("b"), out("e0"), out("lin"),
+                         out("W") if W is None else W)
+
+    def prepare_batch(self):
+        """Build (compile, or load) the batch kernels now: before forking workers, so that they share them."""
+        for sweep, length in zip(self._batch, BATCH_CHUNKS):
+            sweep.prepare(length)
+        return self
 
     def reset(self):
         """Zero the counters and forget the previous solutions (before a new closed loop)."""
-        self.fallbacks = self.steps_unconstrained = self.steps_qp = 0
+        self.fallbacks = self.steps_unconstrained = self.steps_qp = self.windows_converged = 0
         self.paths = np.zeros(self.steps, dtype=int)
         self.prep_time_s, self.feedback_time_s = np.zeros(self.steps), np.zeros(self.steps)
         self.iterations = np.zeros(self.steps, dtype=int)
         self._next = None  # the step that continues the current loop(s)
         self._state = None  # a batch's (Zbar, dZ) after its last step
+        self._last = self._gn  # whose buffers hold one loop's last linearization point
 
     def keep(self, mask):
         """Keep only the loops ``mask`` of a batch (``loop.simulate`` drops the diverged ones)."""
@@ -417,7 +508,7 @@ class NonlinearMPC:
         clock = time.perf_counter
         c0 = clock()
         if self._next == t and self._state is None:  # continue: the previous solution, shifted in the kernel
-            np.add(self._zbar, self._dz[: self.nz], out=self._z_in)
+            np.add(self._last.zbar, self._dz[: self.nz], out=self._z_in)
             self._ref_in[:] = self.refs[t]
         else:
             self._ref_in[:] = self._cold_row(t)
@@ -425,74 +516,106 @@ class NonlinearMPC:
             self._state = None
         self._prep.evaluate()
         c1 = clock()
-        path, status = self._feedback_one(dx, s)
-        iterations = 1
-        while iterations < self.sqp_iterations and np.abs(self._dz[: self.nz]).max() > SQP_TOL:
-            np.add(self._zbar, self._dz[: self.nz], out=self._z_in)
-            self._ref_in[-1] = 0.0
-            self._prep.evaluate()
-            again, st = self._feedback_one(dx, s)
-            path, status, iterations = max(path, again), max(status, st), iterations + 1
-        u = self._zbar[self.nx] + self._dz[self.nx] - s
-        self._count(t, path, iterations)
+        path, status = self._feedback_one(self._gn, dx, s, self._ref_in)
+        self._last, iterations = self._gn, 1
+        if self.sqp_iterations > 1:
+            self._last, path, status, iterations = self._iterate(dx, s, self.refs[t], self._gn, path, status)
+        u = self._last.zbar[self.nx] + self._dz[self.nx] - s
+        self._count(t, path, iterations, np.abs(self._dz[: self.nz]).max() <= SQP_TOL)
         self._next = t + 1
         self.feedback_time_s[t], self.prep_time_s[t] = clock() - c1, c1 - c0
         return min(max(u, self.u_min), self.u_max), status
 
-    def _count(self, t, path, iterations):
+    def _count(self, t, path, iterations, converged):
         self.iterations[t] = iterations
+        self.windows_converged += int(converged)
         if path == PATH_QP:
             self.steps_qp += 1
             self.paths[t] = PATH_QP
         else:
             self.steps_unconstrained += 1
 
-    def _feedback_one(self, dx, s):
-        """Embed the measured state and solve the window's QP on the kernel's buffers; ``(path, status)``."""
+    def _feedback_one(self, prep, dx, s, ref):
+        """Embed the measured state and solve the window's QP prepared in ``prep`` (with the reference row
+        ``ref``) into ``self._dz``; returns ``(path, status)``."""
         dx1, dz = self._dx1, self._dz
-        np.subtract(dx, self._e0, out=dx1[:NX])
-        np.matmul(self._M, dx1, out=dz)
+        np.subtract(dx, prep.e0, out=dx1[:NX])
+        np.matmul(prep.M, dx1, out=dz)
         v = dz[self.nx :]
-        if (v <= self._b).all() if s == 0.0 else (v - s * self._sign <= self._b).all():
+        if (v <= prep.b).all() if s == 0.0 else (v - s * self._sign <= prep.b).all():
             return PATH_UNCONSTRAINED, STATUS_OK
-        return PATH_QP, self._solve_qp(self._lin, self._ref_in, self._zbar, dz, dx1[:NX], s)
+        return PATH_QP, self._solve_qp(prep, ref, dz, dx1[:NX], s)
 
-    def _solve_qp(self, lin, ref, zbar, dz, dx0, s):
-        """The condensed QP of one loop's window by the conic solver; writes its solution into ``dz[:nz]``
-        (the states by the linearized dynamics) and returns the status. On a failure ``dz`` holds the
-        unconstrained move clipped to the bounds, and a fallback is counted."""
+    def _iterate(self, dx, s, ref, prep, path, status):
+        """The SQP iterations after the first at one step, on the single-loop buffers: ``prep`` holds the last
+        linearization point, ``self._dz`` its QP's solution. Each iteration prepares the window at the new
+        iterate with the exact Hessian and the last QP's multipliers (Gauss-Newton where that QP would not be
+        convex), and solves its QP, until the applied torque moves by at most ``SQP_TOL``.
+        Returns ``(prep, path, status, iterations)``."""
+        ref = ref.copy()
+        ref[-1] = 0.0  # linearize at the iterate itself
+        lam, exact, iterations = self._lam, self._exact, 1
+        while iterations < self.sqp_iterations and abs(self._dz[self.nx]) > SQP_TOL:
+            lam.input("lin")[:], lam.input("W")[:], lam.input("ref")[:] = prep.lin, prep.W, ref
+            lam.input("Zbar")[:], lam.input("dZ")[:] = prep.zbar, self._dz[: self.nz]
+            lam.evaluate()
+            np.add(prep.zbar, self._dz[: self.nz], out=exact.input("Z"))
+            exact.input("ref")[:], exact.input("lam")[:] = ref, lam.output("lam")
+            exact.evaluate()
+            if exact.output("huu")[0] > HUU_FLOOR:
+                prep = self._view(exact)
+            else:  # not convex there: a Gauss-Newton iteration
+                self._z_in[:] = exact.input("Z")
+                self._ref_in[:] = ref
+                self._prep.evaluate()
+                prep = self._gn
+            again, st = self._feedback_one(prep, dx, s, ref)
+            path, status, iterations = max(path, again), max(status, st), iterations + 1
+        return prep, path, status, iterations
+
+    def _solve_qp(self, prep, ref, dz, dx0, s):
+        """The condensed QP of one loop's window (``prep``) by the conic solver, checked by its optimality
+        residual; writes its solution into ``dz[:nz]`` (the states by the linearized dynamics) and returns the
+        status. On a failure ``dz`` holds the unconstrained move clipped to the bounds, and a fallback is
+        counted."""
         H, nx, q = self.horizon, self.nx, self._qpb
-        q.lin[:], q.ref[:], q.zbar[:], q.du[:], q.s[0], q.dx0[:] = lin, ref, zbar, dz[nx : nx + H], s, dx0
-        self._cond.evaluate()
-        code = self._qp.evaluate()
-        status = STATUS_OK
-        if code != 0 or not self._qp.stats()["success"]:
-            status = STATUS_SOLVER
-        elif not (np.isfinite(q.x).all() and (q.x >= q.lo - BOUND_TOL).all() and (q.x <= q.hi + BOUND_TOL).all()):
-            status = STATUS_INVALID
-        if status != STATUS_OK:
-            self.fallbacks += 1
-            np.clip(q.du, q.lo, q.hi, out=q.x)
-        self._roll.evaluate()
-        dz[:nx] = q.dX
-        dz[nx : nx + H] = q.x
-        return status
+        q.lin[:], q.W[:], q.ref[:], q.zbar[:] = prep.lin, prep.W, ref, prep.zbar
+        q.du[:], q.s[0], q.dx0[:] = dz[nx : nx + H], s, dx0
+        self._path.evaluate()
+        if q.kkt[0] <= KKT_TOL:
+            dz[:nx], dz[nx : nx + H] = q.dX, q.dU
+            return STATUS_OK
+        self.fallbacks += 1
+        ubar = prep.zbar[nx:]
+        roll = self._roll
+        roll.input("lin")[:], roll.input("dx0")[:] = prep.lin, dx0
+        np.clip(q.du, self.u_min + s - ubar, self.u_max + s - ubar, out=roll.input("dU"))
+        roll.evaluate()
+        dz[:nx], dz[nx : nx + H] = roll.output("dX"), roll.input("dU")
+        return STATUS_INVALID if np.isfinite(q.kkt[0]) else STATUS_SOLVER
 
     # ---- a batch of loops ---------------------------------------------------
 
     def _prepare_batch(self, Z, ref):
         """The preparation kernel on every row of ``Z (n, nz)`` with the reference row ``ref``: the arrays
-        ``(Zbar, M, b, e0, lin)``, one row per loop (whole blocks of 64 loops, then the rest by 8: the
-        compiled kernels' lengths, so that little is padded)."""
-        big = Z.shape[0] - Z.shape[0] % BATCH_CHUNKS[0]
+        ``(Zbar, M, b, e0, lin)``, one row per loop. The compiled kernels have fixed lengths
+        (``BATCH_CHUNKS``): whole blocks of 64 loops, then the rest by 8, or by one more block of 64 when
+        that pads at most ``BATCH_PAD`` loops."""
+        n, big = Z.shape[0], BATCH_CHUNKS[0]
+        split = n - n % big if n % big <= big - BATCH_PAD else n
         parts = []
-        for sweep, rows in zip(self._batch, (slice(0, big), slice(big, None))):
-            if rows.stop != rows.start and len(Z[rows]):
+        for sweep, rows in zip(self._batch, (slice(0, split), slice(split, n))):
+            if rows.stop > rows.start:
                 sweep.set_constant(1, ref)
                 parts.append(sweep(Z[rows]))
         if len(parts) == 1:
             return parts[0]
         return [np.concatenate([p[k] for p in parts]) for k in range(len(parts[0]))]
+
+    def _rows(self, prepared, i):
+        """Loop ``i``'s ``_Prepared`` in a batch's arrays."""
+        zbar, M, b, e0, lin = (a[i] for a in prepared)
+        return _Prepared(zbar, M.reshape(-1, NX + 1), b, e0, lin, self._W_gn)
 
     def _feedback_many(self, dx, s, prepared, ref):
         """``_feedback_one`` for a batch: ``(dZ (n, nz + H), qp (n,) bool, status (n,))``."""
@@ -504,8 +627,21 @@ class NonlinearMPC:
         inside = np.all(dZ[:, self.nx :] - s[:, None] * self._sign <= b, axis=1)
         status = np.zeros(n, dtype=int)
         for i in np.flatnonzero(~inside):
-            status[i] = self._solve_qp(lin[i], ref, zbar[i], dZ[i], dx1[i, :NX], s[i])
+            status[i] = self._solve_qp(self._rows(prepared, i), ref, dZ[i], dx1[i, :NX], s[i])
         return dZ, ~inside, status
+
+    def _iterate_many(self, dx, s, ref, prepared, dZ, qp, status):
+        """The SQP iterations after the first for every loop of a batch whose applied torque moved by more
+        than ``SQP_TOL``, one loop at a time on the single-loop buffers (``_iterate``). Returns the
+        linearization points ``Zbar (n, nz)`` and the iterations of the step (the largest)."""
+        zbar, iterations = prepared[0].copy(), 1
+        for i in np.flatnonzero(np.abs(dZ[:, self.nx]) > SQP_TOL):
+            self._dz[:] = dZ[i]
+            prep, path, st, k = self._iterate(dx[i], s[i], ref, self._rows(prepared, i), PATH_QP if qp[i] else 0,
+                                              status[i])
+            zbar[i], dZ[i], qp[i], status[i] = prep.zbar, self._dz, qp[i] or path == PATH_QP, st
+            iterations = max(iterations, k)
+        return zbar, iterations
 
     def _many(self, t, dx, s):
         clock = time.perf_counter
@@ -520,15 +656,12 @@ class NonlinearMPC:
         prepared = self._prepare_batch(Z, ref)
         c1 = clock()
         dZ, qp, status = self._feedback_many(dx, s, prepared, ref)
-        iterations = 1
-        while iterations < self.sqp_iterations and np.abs(dZ[:, :nz]).max() > SQP_TOL:
-            ref = self._cold_row(t)
-            prepared = self._prepare_batch(prepared[0] + dZ[:, :nz], ref)
-            dZ, again, st = self._feedback_many(dx, s, prepared, ref)
-            qp, status, iterations = qp | again, np.maximum(status, st), iterations + 1
-        zbar = prepared[0]
+        zbar, iterations = prepared[0], 1
+        if self.sqp_iterations > 1:
+            zbar, iterations = self._iterate_many(dx, s, self.refs[t], prepared, dZ, qp, status)
         self._state, self._next = (zbar, dZ[:, :nz]), t + 1
         self.iterations[t] = iterations
+        self.windows_converged += int(np.count_nonzero(np.abs(dZ[:, :nz]).max(axis=1) <= SQP_TOL))
         n_qp = int(np.count_nonzero(qp))
         self.steps_qp += n_qp
         self.steps_unconstrained += n - n_qp

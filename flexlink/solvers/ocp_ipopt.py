@@ -85,3 +85,60 @@ def solve_ipopt(cost, x0, x_init, u_init, params=PARAMETER_SETS[1], dt=DT, metho
         objective_history=tuple(stats["iterations"]["obj"]) if history else (),
         infeasibility_history=tuple(stats["iterations"]["inf_pr"]) if history else (),
     )
+
+
+class WindowSolution(NamedTuple):
+    """Outcome of ``WindowNLP.solve``."""
+
+    x: np.ndarray  # (H+1, 4)
+    u: np.ndarray  # (H,) the torques that act on the model
+    status: str
+    success: bool
+    iterations: int
+    solve_time_s: float
+
+
+class WindowNLP:
+    """One window of the non-linear MPC (``solvers.nmpc``) as an NLP for IPOPT, built once per horizon.
+
+    ``minimize sum_i 1/2 |x_i - xr_i|_Q^2 + 1/2 R (u_i - ur_i)^2 + 1/2 |x_H - xr_H|_P^2`` subject to
+    ``x_{i+1} = f(x_i, u_i)``, ``x_0`` given, ``lo <= u_i <= hi``, by multiple shooting with the exact
+    Hessian: the independent reference of the NMPC in the tests and ``benchmarks/bench_nmpc.py``. The
+    parameters of a solve are the initial state, the reference window, ``P`` and the bounds.
+    """
+
+    def __init__(self, model, horizon, Q, R, tol=1e-12, solver="ipopt", options=None):
+        H = self.horizon = int(horizon)
+        X, U = ca.MX.sym("X", NX, H + 1), ca.MX.sym("U", 1, H)
+        x0, Xr, Ur, P = ca.MX.sym("x0", NX), ca.MX.sym("Xr", NX, H + 1), ca.MX.sym("Ur", 1, H), ca.MX.sym("P", NX, NX)
+        dX, dU = X - Xr, U - Ur
+        Q = ca.DM(np.asarray(Q, dtype=float))
+        J = 0.5 * ca.sum2(ca.sum1(dX[:, :H] * (Q @ dX[:, :H]))) + 0.5 * float(R) * ca.sumsqr(dU) \
+            + 0.5 * ca.bilin(P, dX[:, H], dX[:, H])
+        g = ca.vertcat(X[:, 0] - x0, ca.vec(model.step.map(H)(X[:, :H], U) - X[:, 1:]))
+        nlp = {"x": ca.vertcat(ca.vec(X), U.T), "f": J, "g": g, "p": ca.vertcat(x0, ca.vec(Xr), Ur.T, ca.vec(P))}
+        opts = {"print_time": False}
+        if solver == "ipopt":
+            opts.update({"ipopt.tol": tol, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": 500})
+        opts.update(options or {})
+        self.solver = ca.nlpsol("window", solver, nlp, opts)
+        self.n_g = g.shape[0]
+
+    def solve(self, x0, x_ref, u_ref, P, lo, hi, guess=None):
+        """The window from ``x0 (4,)`` with the reference ``x_ref (H+1, 4)``, ``u_ref (H,)``, the terminal weight
+        ``P (4, 4)`` and the bounds ``lo``, ``hi`` (``(H,)`` or scalars) on ``u``; ``guess = (x (H+1, 4), u (H,))``
+        (default: the reference). Returns ``WindowSolution``."""
+        H = self.horizon
+        x_ref, u_ref = np.asarray(x_ref, dtype=float), np.asarray(u_ref, dtype=float)
+        gx, gu = (x_ref, u_ref) if guess is None else guess
+        p = np.concatenate([x0, x_ref.ravel(), u_ref, np.asarray(P, dtype=float).T.ravel()])
+        inf = np.full(NX * (H + 1), np.inf)
+        lbx = np.concatenate([-inf, np.broadcast_to(lo, (H,))])
+        ubx = np.concatenate([inf, np.broadcast_to(hi, (H,))])
+        t0 = time.perf_counter()
+        sol = self.solver(x0=np.concatenate([np.asarray(gx).ravel(), gu]), p=p, lbx=lbx, ubx=ubx, lbg=0, ubg=0)
+        elapsed = time.perf_counter() - t0
+        stats = self.solver.stats()
+        w = np.asarray(sol["x"]).ravel()
+        return WindowSolution(w[: NX * (H + 1)].reshape(H + 1, NX), w[NX * (H + 1) :], stats["return_status"],
+                              bool(stats["success"]), int(stats.get("iter_count", -1)), elapsed)
