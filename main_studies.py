@@ -1,12 +1,16 @@
-"""The studies: horizon, Hessians, MPC horizon, parameter sets and robustness.
+"""The studies: horizon, Hessians, MPC horizon, parameter sets, robustness and region of attraction.
 
 Each study prints its table, writes its result file (results/studies/<name>.npz)
 and its figure (images/Studies/<name>.png; the robustness study also one
 figure per scenario), all under a sub-folder named after the settings when
-they differ from the defaults. --quick runs reduced grids (for the tests).
-See studies.py for what each study computes.
+they differ from the defaults. --quick runs reduced grids (for the tests);
+--full runs the attraction study with 100 random directions per radius
+instead of 20. --mpc and --sqp-iterations choose the MPC of the studies of
+Task 4 (the attraction study runs every MPC). See studies.py for what each
+study computes.
 
-    python main_studies.py [--only horizon,hessians,mpc_horizon,parameter_sets,robustness] [--quick]
+    python main_studies.py [--only horizon,hessians,mpc_horizon,parameter_sets,robustness,attraction]
+                           [--quick] [--full]
 """
 
 import sys
@@ -18,7 +22,7 @@ from flexlink.base.errors import InputError, NumericalError
 from flexlink.present import console, plotting, study_plots, style
 from reference_curve import T_DEFAULT
 
-NAMES = ("horizon", "hessians", "mpc_horizon", "parameter_sets", "robustness")
+NAMES = ("horizon", "hessians", "mpc_horizon", "parameter_sets", "robustness", "attraction")
 FLAGS = cli.COMMON + cli.NOMINAL + cli.MPC_KIND
 
 
@@ -26,6 +30,8 @@ def parse(argv):
     parser = cli.build_parser(__doc__, FLAGS)
     parser.add_argument("--only", default=",".join(NAMES), help="studies to run, separated by commas")
     parser.add_argument("--quick", action="store_true", help="reduced grids (a few seconds in all)")
+    parser.add_argument("--full", action="store_true",
+                        help=f"the attraction study with {studies.ATTRACTION_FULL} random directions per radius")
     return parser.parse_args(argv)
 
 
@@ -64,15 +70,21 @@ def _study(name, cfg, out, grids, figures):
     elif name == "parameter_sets":
         study = studies.parameter_sets(cfg, out.results, grids["sets"])
         figures(study_plots.parameter_set_study(study, cfg.tracking.settle_tol), name)
+    elif name == "attraction":
+        study = studies.attraction(cfg, out.results, *grids["attraction"], jobs=out.jobs)
+        figures(study_plots.attraction_study(study, cfg.tracking.settle_tol), name)
     else:
         study = _robustness(cfg, out, grids, figures)
     return study
 
 
-def run(cfg, out, names=NAMES, quick=False, log=print):
-    """Run the studies ``names``; save, print and draw each. Returns ``([Study], files)``."""
+def run(cfg, out, names=NAMES, quick=False, log=print, full=False):
+    """Run the studies ``names``; save, print and draw each (``full``: the attraction study's long grid).
+    Returns ``([Study], files)``."""
     pick = 1 if quick else 0
     grids = {k: v[pick] for k, v in studies.GRIDS.items()}
+    if full:
+        grids["attraction"] = (grids["attraction"][0], studies.ATTRACTION_FULL)
     results_folder = cfg.folder(out.results, "all", "studies")
     figures = style.Writer(cfg.folder(out.out, "all", "Studies"), out.formats, out.dpi)
     done, files = [], []
@@ -98,7 +110,7 @@ def main(argv=None):
     style.setup(out.show)
     print(console.config_line(cfg, "all"))
     t0 = time.perf_counter()
-    done, files = run(cfg, out, names, args.quick)
+    done, files = run(cfg, out, names, args.quick, full=args.full)
     print(f"\nstudies: {time.perf_counter() - t0:.1f} s")
     style.show()
     console.files_written(map(pipeline.relative, files))

@@ -36,3 +36,16 @@ def cli_error(main, args, capsys):
     except SystemExit as stop:
         status = stop.code
     return status, capsys.readouterr().err.strip().splitlines()
+
+
+@pytest.fixture(scope="session")
+def full_results(tmp_path_factory):
+    """A results root holding Task 2's optimum on the default horizon (Set 1, T = 30.5 s)."""
+    folder = tmp_path_factory.mktemp("full")
+    pipeline.ensure_nominal(config.DEFAULT, folder, log=lambda line: None)
+    return folder
+
+
+@pytest.fixture(scope="session")
+def full_nominal(full_results):
+    return pipeline.ensure_nominal(config.DEFAULT, full_results, log=lambda line: None)

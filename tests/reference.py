@@ -1,5 +1,7 @@
 """Independent references that only the tests use: open-loop costates, one-off QP solves, the MPC's
-decision for one step."""
+decision for one step, a dense KKT solve of an NMPC window."""
+
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -50,3 +52,43 @@ def mpc_decision(mpc, t, dx, shift=0.0):
         return dU, STATUS_OK, PATH_UNCONSTRAINED
     dU, status = mpc.solve_qp(t, dx, shift)
     return dU, status, PATH_QP
+
+
+class DenseWindow(NamedTuple):
+    """The solution of a window's equality-constrained QP by one dense KKT solve."""
+
+    dx: np.ndarray  # (H+1, 4)
+    du: np.ndarray  # (H,)
+    lam: np.ndarray  # (H, 4) the multipliers of the dynamics lam_1 .. lam_H (L = J + lam' (f - x+))
+    hessian: np.ndarray  # (H, H) the reduced Hessian in du (the condensed QP's)
+
+
+def window_kkt(A, B, c, W, P, x_bar, u_bar, x_ref, u_ref, Q, R, dx0):
+    """The window QP around ``(x_bar (H+1, 4), u_bar (H,))`` with the stage Hessians ``W (H, 21)``
+    (``[Q_i, S_i, R_i]``) and the cost's gradients, the dynamics ``dx_{i+1} = A_i dx_i + B_i du_i + c_i`` and
+    ``dx_0 = dx0``, without bounds: one dense KKT solve in all the states and inputs (numpy).
+    Returns ``DenseWindow``."""
+    H = len(u_bar)
+    nx, n = NX * (H + 1), NX * (H + 1) + H
+    Hd, f = np.zeros((n, n)), np.zeros(n)
+    for i in range(H):
+        xs, ui = slice(NX * i, NX * (i + 1)), nx + i
+        Qi, Si, Ri = W[i, : NX * NX].reshape(NX, NX), W[i, NX * NX : NX * NX + NX], W[i, -1]
+        Hd[xs, xs], Hd[ui, xs], Hd[xs, ui], Hd[ui, ui] = Qi, Si, Si, Ri
+        f[xs], f[ui] = Q @ (x_bar[i] - x_ref[i]), R * (u_bar[i] - u_ref[i])
+    last = slice(NX * H, nx)
+    Hd[last, last], f[last] = P, P @ (x_bar[H] - x_ref[H])
+    C, d = np.zeros((nx, n)), np.zeros(nx)
+    C[:NX, :NX], d[:NX] = np.eye(NX), dx0
+    for i in range(H):
+        rows = slice(NX * (i + 1), NX * (i + 2))
+        C[rows, NX * (i + 1) : NX * (i + 2)] = np.eye(NX)
+        C[rows, NX * i : NX * (i + 1)] = -A[i]
+        C[rows, nx + i] = -B[i]
+        d[rows] = c[i]
+    kkt = np.block([[Hd, C.T], [C, np.zeros((nx, nx))]])
+    sol = np.linalg.solve(kkt, np.concatenate([-f, d]))
+    # condensed: dx = G du + const with G the response of the states to du
+    G = np.linalg.solve(C[:, :nx], -C[:, nx:])
+    T = np.vstack([G, np.eye(H)])
+    return DenseWindow(sol[:nx].reshape(H + 1, NX), sol[nx:n], -sol[n + NX :].reshape(H, NX), T.T @ Hd @ T)

@@ -272,7 +272,7 @@ class MPCSettings(_WeightsMixin):
         object.__setattr__(self, "u_min", _optional(_real, "u_min", self.u_min))
         object.__setattr__(self, "u_max", _optional(_real, "u_max", self.u_max))
         _choice("solver", self.solver, QP_SOLVERS)
-        _choice("mpc.kind", self.kind, KINDS)
+        _choice("kind", self.kind, KINDS)
         object.__setattr__(self, "sqp_iterations", _integer("sqp_iterations", self.sqp_iterations, 1))
 
     @property

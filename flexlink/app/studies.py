@@ -42,9 +42,8 @@ GRIDS = {  # the default grids; --quick uses the second
     "mpc_horizon": ((5, 10, 15, 25, 50, 100), (10, 25)),
     "sets": ((1, 2, 3), (2,)),
     "trials": (200, 8),
-    "attraction": (20, 2),  # random directions per radius
+    "attraction": ((tuple(1.0 + 0.5 * k for k in range(15)), 20), ((1.0, 4.0), 1)),  # (scales, directions)
 }
-ATTRACTION_SCALES = tuple(1.0 + 0.5 * k for k in range(15))  # the report's Task 4 delta times 1, 1.5, ..., 8
 ATTRACTION_RADII = (1.0, 2.0, 3.0, 4.0, 5.0)  # random directions at these multiples of |delta_report|_2
 ATTRACTION_FULL = 100  # directions per radius with --full
 CONVERGED_SQP = 20  # QPs a step at most of the converged SQP
@@ -315,15 +314,15 @@ def outcomes(config, nominal, controller, deltas, jobs=None):
                     time.perf_counter() - t0)
 
 
-def attraction_cases(cfg, directions):
-    """The perturbations of the attraction study: ``ATTRACTION_SCALES`` times the report's Task 4 delta, then
+def attraction_cases(cfg, scales, directions):
+    """The perturbations of the attraction study: ``scales`` times the report's Task 4 delta, then
     ``directions`` seeded unit directions (the same at every radius) at each of ``ATTRACTION_RADII`` times
-    its 2-norm. Returns ``(scaled (15, 4), random (5 directions, 4))``."""
+    its 2-norm. Returns ``(scaled (len(scales), 4), random (5 directions, 4))``."""
     delta = np.array(config_mod.REPORT_PERTURBATIONS["task4"])
     rng = np.random.default_rng(cfg.tracking.seed)
     unit = rng.standard_normal((directions, 4))
     unit /= np.linalg.norm(unit, axis=1)[:, None]
-    scaled = np.array(ATTRACTION_SCALES)[:, None] * delta
+    scaled = np.array(scales)[:, None] * delta
     radii = np.linalg.norm(delta) * np.repeat(ATTRACTION_RADII, directions)
     return scaled, radii[:, None] * np.tile(unit, (len(ATTRACTION_RADII), 1))
 
@@ -345,26 +344,29 @@ def _counts(status):
     return "/".join(str(int(np.count_nonzero(status == s))) for s in STATUSES)
 
 
-def attraction(cfg, results_root, directions=None, jobs=None):
+def attraction(cfg, results_root, scales=None, directions=None, jobs=None):
     """The region of attraction: every controller of ``_attraction_controllers`` from the scaled and the
     random perturbations of ``attraction_cases`` (the converged SQP on the scaled ones only)."""
     t0 = time.perf_counter()
-    directions = GRIDS["attraction"][0] if directions is None else directions
+    scales = GRIDS["attraction"][0][0] if scales is None else tuple(scales)
+    directions = GRIDS["attraction"][0][1] if directions is None else directions
     nominal = pipeline.ensure_nominal(cfg, results_root)
     lin = linearize(nominal)
-    scaled, random = attraction_cases(cfg, directions)
+    scaled, random = attraction_cases(cfg, scales, directions)
     every = np.concatenate([scaled, random])
     found = {}
     for key, (label, controller) in _attraction_controllers(cfg, nominal, lin).items():
         found[key] = (label, outcomes(cfg, nominal, controller, scaled if key == "sqp" else every, jobs))
     n = len(scaled)
     rows = [(f"delta x {s:g}", float(np.linalg.norm(d)), *(o.status[i] for _, o in found.values()))
-            for i, (s, d) in enumerate(zip(ATTRACTION_SCALES, scaled))]
-    arrays = {"scales": np.array(ATTRACTION_SCALES), "radii": np.array(ATTRACTION_RADII), "statuses": np.array(STATUSES),
-              "delta_norm": np.array(float(np.linalg.norm(scaled[0])))}
+            for i, (s, d) in enumerate(zip(scales, scaled))]
+    delta = scaled[0] / scales[0]
+    arrays = {"scales": np.array(scales), "radii": np.array(ATTRACTION_RADII), "statuses": np.array(STATUSES),
+              "delta_norm": np.array(float(np.linalg.norm(delta))), "delta_max": np.array(float(np.abs(delta).max())),
+              "directions": np.array(directions)}
     for k, r in enumerate(ATTRACTION_RADII):
         part = slice(n + k * directions, n + (k + 1) * directions)
-        rows.append((f"{directions} directions at r = {r:g}", float(r * np.linalg.norm(scaled[0])),
+        rows.append((f"{directions} directions at r = {r:g}", float(r * np.linalg.norm(delta)),
                      *(_counts(o.status[part]) for key, (_, o) in found.items() if key != "sqp"), "-"))
     for key, (label, o) in found.items():
         arrays[f"{key}_status"] = o.status

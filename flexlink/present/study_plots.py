@@ -1,5 +1,5 @@
 """The figures of the studies (``app.studies``): the horizon, the Hessians, the MPC's horizon, the
-parameter sets."""
+parameter sets, the region of attraction."""
 
 import numpy as np
 
@@ -97,4 +97,32 @@ def parameter_set_study(study, settle_tol):
     for ax in axes:
         ax.set_xticks(x, [f"Set {s}" for s in a["set"]])
     legend(axes[0])
+    return fig
+
+
+ATTRACTION_STYLE = {"tvlqr": ("tvlqr", "o"), "ltv": ("mpc", "s"), "rti": ("nmpc", "^"), "sqp": ("sqp", "v")}
+
+
+def attraction_study(study, settle_tol):
+    """Along the report's delta: each controller's largest error over the last 5 s against the scale, with the
+    thresholds of settled and lost; along the random directions: the fraction that settled against the radius."""
+    a = study.arrays
+    fig, axes = figure(1, study.title.split(":")[0], height=3.4, cols=2, sharex=False)
+    scales, n = a["scales"], len(a["scales"])
+    for (key, (style, marker)), label in zip(ATTRACTION_STYLE.items(), a["labels"]):
+        last = a[f"{key}_last_window_error"][:n]
+        axes[0].semilogy(scales, np.where(np.isfinite(last), last, np.nan), marker=marker, label=label,
+                         **STYLE[style])
+        if f"{key}_success" in a:
+            axes[1].plot(a["radii"], 100 * a[f"{key}_success"], marker=marker, label=label, **STYLE[style])
+    axes[0].axhline(settle_tol, label=f"settled below {settle_tol:g}", **STYLE["bound"])
+    axes[0].plot(scales, 0.5 * scales * a["delta_max"], label="lost above half |δ₀|∞", **STYLE["reference"])
+    axes[0].set_xlabel("δ = s × the report's Task 4 δ: s [-]")
+    axes[0].set_ylabel("max |e| over the last 5 s")
+    axes[1].set_xlabel(f"radius r: |δ|₂ = r × {float(a['delta_norm']):.3g} [-]")
+    axes[1].set_ylabel(f"settled [%] of {int(a['directions'])} directions")
+    axes[1].set_ylim(-5, 105)
+    for ax in axes:
+        ax.grid(True, which="both", alpha=0.3)
+        legend(ax, fontsize=FONT - 2)
     return fig

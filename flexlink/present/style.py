@@ -29,6 +29,8 @@ STYLE = {
     "actual": dict(color=PALETTE["vermillion"], linewidth=1.4),
     "tvlqr": dict(color=PALETTE["orange"], linewidth=1.4),
     "mpc": dict(color=PALETTE["blue"], linewidth=1.4),
+    "nmpc": dict(color=PALETTE["green"], linewidth=1.4),  # the non-linear MPC (real-time iteration)
+    "sqp": dict(color=PALETTE["purple"], linewidth=1.4, linestyle="--"),  # the non-linear MPC, converged SQP
     "estimate": dict(color=PALETTE["green"], linewidth=1.1),
     "bound": dict(color=PALETTE["purple"], linestyle=":", linewidth=1.3),
 }

@@ -56,7 +56,7 @@ from solver_MPC import (
 
 KINDS = ("ltv", "nonlinear")  # the MPCs of Task 4: solver_MPC.LTVMPC and this module's NonlinearMPC
 SQP_ITERATIONS = 1  # one QP a step: the real-time iteration
-SQP_TOL = 1e-10  # converged SQP: stop when the applied torque moves by at most this [N m]
+SQP_TOL = 1e-8  # converged SQP: stop when the applied torque moves by at most this [N m]
 BATCH_CHUNKS = (64, 8)  # loops per call of the compiled batch kernels: blocks of 64, the rest by 8 ...
 BATCH_PAD = 16  # ... unless a 64-block padded by at most this many loops does it in one call
 LIN = NX * NX + 2 * NX  # numbers per stage of the linearization: A (16), B (4), c (4)
@@ -106,7 +106,8 @@ def _backward_stage(model, exact=False):
     outputs = [ca.vertcat(flat((P + P.T) / 2), p), ca.vertcat(A_flat, B, c, K.T, sigma)]
     if exact:
         outputs += [ca.vertcat(flat(Qi), Si.T, Ri), Huu]
-    return ca.Function("nmpc_backward_exact" if exact else "nmpc_backward", inputs, outputs)
+    # the step, its Jacobians and its Hessian share most of their terms: each is computed once
+    return ca.Function("nmpc_backward_exact" if exact else "nmpc_backward", inputs, ca.cse(outputs))
 
 
 def _policy_stage():
@@ -361,6 +362,31 @@ def reference_rows(x_ext, u_ext, terminal_weights, tail_gains, horizon):
         tail_gains[H - 1 : H - 1 + steps], np.ones((steps, 1))], axis=1))
 
 
+class WindowQP(NamedTuple):
+    """One prepared window (``NonlinearMPC.prepare_window``): its linearization point, stages and reference."""
+
+    t: int
+    x_bar: np.ndarray  # (H+1, 4)
+    u_bar: np.ndarray  # (H,)
+    A: np.ndarray  # (H, 4, 4)
+    B: np.ndarray  # (H, 4)
+    c: np.ndarray  # (H, 4) the defects f(xbar_i, ubar_i) - xbar_{i+1}
+    W: np.ndarray  # (H, 21) the stages' Hessians [Q_i (16), S_i (4), R_i]
+    x_ref: np.ndarray  # (H+1, 4)
+    u_ref: np.ndarray  # (H,)
+    P: np.ndarray  # (4, 4) the terminal weight
+
+
+class WindowMove(NamedTuple):
+    """The solution of a prepared window's QP for one measured error (``NonlinearMPC.solve_window``)."""
+
+    dx: np.ndarray  # (H+1, 4) the states' increments (dx[0] embeds the measurement)
+    du: np.ndarray  # (H,) the torques' increments
+    lam: np.ndarray  # (H, 4) the multipliers of the dynamics, lam_1 .. lam_H
+    path: int
+    status: int
+
+
 class _Prepared(NamedTuple):
     """A preparation kernel's output buffers (one loop), or one loop's rows of a batch's: what the feedback reads."""
 
@@ -441,8 +467,12 @@ class NonlinearMPC:
         self._roll, self._lam = Buffered(fns.rollout), Buffered(fns.costates)
         for k in (self._prep, self._exact, self._lam):
             k.input("w")[:] = self.weights
-        self._gn = self._view(self._prep, self._W_gn)
+        self._gn, self._ex = self._view(self._prep, self._W_gn), self._view(self._exact)
         self._z_in, self._ref_in = self._prep.input("Z"), self._prep.input("ref")
+        self._ex_in = tuple(self._exact.input(k) for k in ("Z", "ref", "lam"))
+        self._ex_huu = self._exact.output("huu")
+        self._lam_in = tuple(self._lam.input(k) for k in ("lin", "W", "ref", "Zbar", "dZ"))
+        self._lam_out = self._lam.output("lam")
         self._batch = [Sweep(kernels(self.model, H).prepare, constant=(1, 2), chunks=(c,)) for c in BATCH_CHUNKS]
         for sweep in self._batch:
             sweep.set_constant(2, self.weights)
@@ -476,13 +506,51 @@ class NonlinearMPC:
         self.prep_time_s, self.feedback_time_s = np.zeros(self.steps), np.zeros(self.steps)
         self.iterations = np.zeros(self.steps, dtype=int)
         self._next = None  # the step that continues the current loop(s)
-        self._state = None  # a batch's (Zbar, dZ) after its last step
+        self._state = None  # a batch's (Zbar, dZ) after its last step (and its multipliers with SQP)
+        self._lam_next = None  # one loop's multipliers for the next step (SQP)
         self._last = self._gn  # whose buffers hold one loop's last linearization point
 
     def keep(self, mask):
         """Keep only the loops ``mask`` of a batch (``loop.simulate`` drops the diverged ones)."""
         if self._state is not None:
             self._state = tuple(a[mask] for a in self._state)
+
+    def prepare_window(self, t, x_bar=None, u_bar=None, lam=None):
+        """Prepare the window of step ``t`` at ``x_bar (H+1, 4)``, ``u_bar (H,)`` (default: the nominal's window),
+        without the shift; with ``lam (H, 4)`` with the exact Hessian of the Lagrangian. For inspection and the
+        tests: it uses the single-loop buffers, and the next call of the controller starts a new loop.
+        Returns ``WindowQP``."""
+        H, ref = self.horizon, self._cold_row(t)
+        z = ref[: self.nz] if x_bar is None else np.concatenate([np.ravel(x_bar), u_bar])
+        if lam is None:
+            self._z_in[:], self._ref_in[:] = z, ref
+            self._prep.evaluate()
+            prep = self._gn
+        else:
+            self._exact.input("Z")[:], self._exact.input("ref")[:], self._exact.input("lam")[:] = z, ref, np.ravel(lam)
+            self._exact.evaluate()
+            prep = self._view(self._exact)
+        self._window, self._next = (prep, ref), None
+        lin = prep.lin.reshape(H, LIN)
+        nx = self.nx
+        return WindowQP(t, prep.zbar[:nx].reshape(H + 1, NX).copy(), prep.zbar[nx:].copy(),
+                        lin[:, : NX * NX].reshape(H, NX, NX).copy(), lin[:, NX * NX : NX * NX + NX].copy(),
+                        lin[:, NX * NX + NX :].copy(), prep.W.reshape(H, STAGE_HESSIAN).copy(),
+                        ref[:nx].reshape(H + 1, NX).copy(), ref[nx : nx + H].copy(),
+                        ref[nx + H : nx + H + NX * NX].reshape(NX, NX).copy())
+
+    def solve_window(self, dx, shift=0.0):
+        """The QP of the window prepared last for the measured error ``dx (4,)`` (relative to the nominal) and
+        ``shift``: the fast path or the conic solver, as in a step. Returns ``WindowMove``."""
+        prep, ref = self._window
+        path, status = self._feedback_one(prep, np.asarray(dx, dtype=float), float(shift), ref)
+        lam = self._lam
+        lam.input("lin")[:], lam.input("W")[:], lam.input("ref")[:] = prep.lin, prep.W, ref
+        lam.input("Zbar")[:], lam.input("dZ")[:] = prep.zbar, self._dz[: self.nz]
+        lam.evaluate()
+        H, nx = self.horizon, self.nx
+        return WindowMove(self._dz[:nx].reshape(H + 1, NX).copy(), self._dz[nx : self.nz].copy(),
+                          lam.output("lam").reshape(H, NX).copy(), path, status)
 
     def _cold_row(self, t):
         """The reference row of step ``t`` that linearizes at ``Z`` itself (a loop's first step)."""
@@ -505,6 +573,8 @@ class NonlinearMPC:
     # ---- one loop ----------------------------------------------------------
 
     def _one(self, t, dx, s):
+        if self.sqp_iterations > 1:
+            return self._one_sqp(t, dx, s)
         clock = time.perf_counter
         c0 = clock()
         if self._next == t and self._state is None:  # continue: the previous solution, shifted in the kernel
@@ -517,14 +587,52 @@ class NonlinearMPC:
         self._prep.evaluate()
         c1 = clock()
         path, status = self._feedback_one(self._gn, dx, s, self._ref_in)
-        self._last, iterations = self._gn, 1
-        if self.sqp_iterations > 1:
-            self._last, path, status, iterations = self._iterate(dx, s, self.refs[t], self._gn, path, status)
-        u = self._last.zbar[self.nx] + self._dz[self.nx] - s
-        self._count(t, path, iterations, np.abs(self._dz[: self.nz]).max() <= SQP_TOL)
+        self._last = self._gn
+        u = self._gn.zbar[self.nx] + self._dz[self.nx] - s
+        self._count(t, path, 1, np.abs(self._dz[: self.nz]).max() <= SQP_TOL)
         self._next = t + 1
         self.feedback_time_s[t], self.prep_time_s[t] = clock() - c1, c1 - c0
         return min(max(u, self.u_min), self.u_max), status
+
+    def _one_sqp(self, t, dx, s):
+        """``_one`` with SQP iterations: ``_sqp_step`` from the previous solution and multipliers."""
+        c0 = time.perf_counter()
+        if self._next == t and self._state is None:
+            Z, lam = self._last.zbar + self._dz[: self.nz], self._lam_next
+        else:
+            Z, lam, self._state = self.refs[t, : self.nz], None, None
+        self._last, path, status, iterations, self._lam_next, prep_s = self._sqp_step(t, dx, s, Z, lam)
+        u = self._last.zbar[self.nx] + self._dz[self.nx] - s
+        self._count(t, path, iterations, np.abs(self._dz[: self.nz]).max() <= SQP_TOL)
+        self._next = t + 1
+        self.feedback_time_s[t], self.prep_time_s[t] = time.perf_counter() - c0 - prep_s, prep_s
+        return min(max(u, self.u_min), self.u_max), status
+
+    def _sqp_step(self, t, dx, s, Z, lam):
+        """One SQP step of one loop on the single-loop buffers, from its previous solution ``Z`` (to be shifted)
+        and the multipliers ``lam (H, 4)`` of its last QP, shifted; ``lam = None`` starts a loop at ``Z``, the
+        nominal's window. The first QP uses the exact Hessian too (Gauss-Newton at a start, or where it would
+        not be convex); the iterations follow (``_iterate``). Returns ``(prep, path, status, iterations,
+        multipliers for the next step, preparation time)``."""
+        c0 = time.perf_counter()
+        ref = self.refs[t] if lam is not None else self._cold_row(t)
+        prep = self._gn
+        if lam is not None:
+            (ex_Z, ex_ref, ex_lam) = self._ex_in
+            ex_Z[:], ex_ref[:], ex_lam[:] = Z, ref, lam
+            self._exact.evaluate()
+            prep = self._ex if self._ex_huu[0] > HUU_FLOOR else self._gn
+        if prep is self._gn:
+            self._z_in[:], self._ref_in[:] = Z, ref
+            self._prep.evaluate()
+        prep_s = time.perf_counter() - c0
+        path, status = self._feedback_one(prep, dx, s, ref)
+        prep, path, status, iterations = self._iterate(dx, s, self.refs[t], prep, path, status)
+        lin, W, lam_ref, zbar, dZ = self._lam_in
+        lin[:], W[:], lam_ref[:], zbar[:], dZ[:] = prep.lin, prep.W, ref, prep.zbar, self._dz[: self.nz]
+        self._lam.evaluate()
+        lam_next = self._lam_out.reshape(self.horizon, NX)
+        return prep, path, status, iterations, np.concatenate([lam_next[1:], lam_next[-1:]]).ravel(), prep_s
 
     def _count(self, t, path, iterations, converged):
         self.iterations[t] = iterations
@@ -554,18 +662,18 @@ class NonlinearMPC:
         Returns ``(prep, path, status, iterations)``."""
         ref = ref.copy()
         ref[-1] = 0.0  # linearize at the iterate itself
-        lam, exact, iterations = self._lam, self._exact, 1
+        (lin, W, lam_ref, zbar, dZ), (Z, ex_ref, lam), iterations = self._lam_in, self._ex_in, 1
+        lam_ref[:], ex_ref[:] = ref, ref
         while iterations < self.sqp_iterations and abs(self._dz[self.nx]) > SQP_TOL:
-            lam.input("lin")[:], lam.input("W")[:], lam.input("ref")[:] = prep.lin, prep.W, ref
-            lam.input("Zbar")[:], lam.input("dZ")[:] = prep.zbar, self._dz[: self.nz]
-            lam.evaluate()
-            np.add(prep.zbar, self._dz[: self.nz], out=exact.input("Z"))
-            exact.input("ref")[:], exact.input("lam")[:] = ref, lam.output("lam")
-            exact.evaluate()
-            if exact.output("huu")[0] > HUU_FLOOR:
-                prep = self._view(exact)
+            lin[:], W[:], zbar[:], dZ[:] = prep.lin, prep.W, prep.zbar, self._dz[: self.nz]
+            self._lam.evaluate()
+            np.add(prep.zbar, self._dz[: self.nz], out=Z)
+            lam[:] = self._lam_out
+            self._exact.evaluate()
+            if self._ex_huu[0] > HUU_FLOOR:
+                prep = self._ex
             else:  # not convex there: a Gauss-Newton iteration
-                self._z_in[:] = exact.input("Z")
+                self._z_in[:] = Z
                 self._ref_in[:] = ref
                 self._prep.evaluate()
                 prep = self._gn
@@ -630,20 +738,30 @@ class NonlinearMPC:
             status[i] = self._solve_qp(self._rows(prepared, i), ref, dZ[i], dx1[i, :NX], s[i])
         return dZ, ~inside, status
 
-    def _iterate_many(self, dx, s, ref, prepared, dZ, qp, status):
-        """The SQP iterations after the first for every loop of a batch whose applied torque moved by more
-        than ``SQP_TOL``, one loop at a time on the single-loop buffers (``_iterate``). Returns the
-        linearization points ``Zbar (n, nz)`` and the iterations of the step (the largest)."""
-        zbar, iterations = prepared[0].copy(), 1
-        for i in np.flatnonzero(np.abs(dZ[:, self.nx]) > SQP_TOL):
-            self._dz[:] = dZ[i]
-            prep, path, st, k = self._iterate(dx[i], s[i], ref, self._rows(prepared, i), PATH_QP if qp[i] else 0,
-                                              status[i])
-            zbar[i], dZ[i], qp[i], status[i] = prep.zbar, self._dz, qp[i] or path == PATH_QP, st
-            iterations = max(iterations, k)
-        return zbar, iterations
+    def _many_sqp(self, t, dx, s):
+        """``_many`` with SQP iterations: each loop's ``_sqp_step`` in turn, its state kept in the batch's
+        arrays (``(Zbar, dZ, lam)``)."""
+        n, nz = dx.shape[0], self.nz
+        if self._next == t and self._state is not None and len(self._state[0]) == n:
+            zbar, dZ, lam = self._state
+            Z = zbar + dZ
+        else:
+            Z, lam = np.broadcast_to(self.refs[t, :nz], (n, nz)), [None] * n
+        zbar, dZ, lam_next = np.empty((n, nz)), np.empty((n, nz)), np.empty((n, NX * self.horizon))
+        u, status, prep_s, iterations, c0 = np.empty(n), np.zeros(n, dtype=int), 0.0, 1, time.perf_counter()
+        for i in range(n):
+            prep, path, status[i], k, lam_next[i], p_s = self._sqp_step(t, dx[i], s[i], Z[i], lam[i])
+            zbar[i], dZ[i] = prep.zbar, self._dz[:nz]
+            u[i], prep_s, iterations = zbar[i, self.nx] + dZ[i, self.nx] - s[i], prep_s + p_s, max(iterations, k)
+            self._count(t, path, k, np.abs(dZ[i]).max() <= SQP_TOL)
+        self.iterations[t] = iterations
+        self._state, self._next = (zbar, dZ, lam_next), t + 1
+        self.feedback_time_s[t], self.prep_time_s[t] = time.perf_counter() - c0 - prep_s, prep_s
+        return np.clip(u, self.u_min, self.u_max), status
 
     def _many(self, t, dx, s):
+        if self.sqp_iterations > 1:
+            return self._many_sqp(t, dx, s)
         clock = time.perf_counter
         c0 = clock()
         n, nz = dx.shape[0], self.nz
@@ -656,11 +774,9 @@ class NonlinearMPC:
         prepared = self._prepare_batch(Z, ref)
         c1 = clock()
         dZ, qp, status = self._feedback_many(dx, s, prepared, ref)
-        zbar, iterations = prepared[0], 1
-        if self.sqp_iterations > 1:
-            zbar, iterations = self._iterate_many(dx, s, self.refs[t], prepared, dZ, qp, status)
+        zbar = prepared[0]
         self._state, self._next = (zbar, dZ[:, :nz]), t + 1
-        self.iterations[t] = iterations
+        self.iterations[t] = 1
         self.windows_converged += int(np.count_nonzero(np.abs(dZ[:, :nz]).max(axis=1) <= SQP_TOL))
         n_qp = int(np.count_nonzero(qp))
         self.steps_qp += n_qp

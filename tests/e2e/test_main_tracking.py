@@ -136,6 +136,11 @@ def no_solver(monkeypatch):
         (main_task3, ["--mass-mismatch", "-1"], "--mass-mismatch: tracking.mass_mismatch must be > -1, got -1.0"),
         (main_task3, ["--settle-tol", "0"], "--settle-tol: tracking.settle_tol must be > 0, got 0.0"),
         (main_task4, ["--Q", "1,1,1,-1"], "--Q: mpc.Q[3] must be >= 0, got -1.0"),
+        (main_task4, ["--mpc", "quadratic"], "--mpc: mpc.kind must be one of ltv, nonlinear, got 'quadratic'"),
+        (main_task4, ["--mpc", "nonlinear", "--sqp-iterations", "0"],
+         "--sqp-iterations: mpc.sqp_iterations must be at least 1, got 0"),
+        (main_task4, ["--sqp-iterations", "3"],
+         "--sqp-iterations: sqp_iterations = 3 needs mpc.kind = nonlinear: the LTV MPC solves one QP a step"),
     ],
 )
 def test_command_line_mistakes_exit_2_with_one_line_before_any_computing(script, args, message, tmp_path, capsys,
@@ -179,3 +184,41 @@ def test_robustness_commands_do_not_overwrite_each_other_or_the_defaults():
     results = {pipeline.result_path(c, "task4", "results") for c in (config.DEFAULT, a, b)}
     assert len(folders) == 3 and len(results) == 3
     assert pipeline.result_path(a, "task2", "results") == pipeline.result_path(config.DEFAULT, "task2", "results")
+
+
+FOUR = "1.144,1.808,1.608,0.988"  # four times the report's Task 4 delta
+
+
+@pytest.fixture
+def full(full_results, tmp_path):
+    folder = tmp_path / "full"
+    shutil.copytree(full_results, folder)
+    return folder
+
+
+@pytest.mark.parametrize("script, args, initial", [(main_task3, ["--perturbation", "3,3,3,3"], "3"),
+                                                  (main_task4, ["--perturbation", FOUR], "1.81")])
+def test_a_lost_closed_loop_exits_1_with_one_line(script, args, initial, full, capsys):
+    status, lines = cli_error(script.main, [*args, "--no-plots", "--results", str(full)], capsys)
+    assert status == 1 and len(lines) == 1, lines
+    assert lines[0].endswith(f"failed: lost: the error over the last 5 s ({lines[0].split('(')[1].split(')')[0]}) "
+                             f"is not below half the initial error ({initial})")
+    assert float(lines[0].split("(")[1].split(")")[0]) > 4.0
+
+
+def test_the_nmpc_settles_from_four_times_the_reports_delta_and_records_its_phases(full, capsys):
+    assert main_task4.main(["--perturbation", FOUR, "--mpc", "nonlinear", "--no-plots", "--results", str(full)]) == 0
+    out = capsys.readouterr().out
+    assert "Task 4, NMPC RTI, delta = [1.144, 1.808, 1.608, 0.988]: settled" in out
+    assert "phases: preparation median" in out and "feedback median" in out
+    cfg = config.build([("tracking.perturbation", (1.144, 1.808, 1.608, 0.988), "t"), ("mpc.kind", "nonlinear", "t")])
+    path = pipeline.result_path(cfg, "task4", full)
+    assert path.parent.name == "delta-1.144,1.808,1.608,0.988_mpc-nonlinear"
+    nominal = pipeline.ensure_nominal(cfg, full)
+    data, reason = results_io.read(path, "mpc", cfg.slice("task4"), nominal.fingerprint)
+    assert reason is None
+    assert str(data["mpc_kind"]) == "nonlinear" and str(data["mpc_name"]) == "NMPC RTI"
+    assert int(data["sqp_iterations"]) == 1 and np.all(data["qp_iterations"] == 1)
+    steps = data["u"].shape[0]
+    assert data["prep_time_s"].shape == data["feedback_time_s"].shape == (steps,) and data["prep_time_s"].min() > 0
+    assert float(data["last_window_error"]) < 1e-5 and data["u"].max() <= 15.0 and data["u"].min() >= -1.5

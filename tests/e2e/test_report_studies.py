@@ -44,7 +44,7 @@ def test_studies_on_reduced_grids_write_their_figures_and_result_files(tmp_path,
     cfg = config.build([("task2.T", 10.0, "test")])
     figures = cfg.folder(out, "all", "Studies")
     for name in ("horizon", "hessians", "mpc_horizon", "parameter_sets", "robustness", "scenario_pulse",
-                 "scenario_mass_mismatch", "scenario_noise"):
+                 "scenario_mass_mismatch", "scenario_noise", "attraction"):
         assert (figures / f"{name}.png").stat().st_size > 10_000, name
     folder = cfg.folder(res, "all", "studies")
     for name in main_studies.NAMES:
@@ -55,6 +55,10 @@ def test_studies_on_reduced_grids_write_their_figures_and_result_files(tmp_path,
     hessians = np.load(folder / "hessians.npz")
     assert hessians["exact_norm"][-1] < 1e-10 and len(hessians["exact_norm"]) < len(hessians["gauss-newton_norm"])
     assert "IPOPT (exact Hessian)  Solve_Succeeded" in text
+    attraction = np.load(folder / "attraction.npz")
+    assert list(attraction["labels"]) == ["TV-LQR", "LTV MPC", "NMPC RTI", "NMPC SQP 20"]
+    assert attraction["sqp_status"].shape == (2,) and attraction["rti_status"].shape == (2 + 5,)
+    assert set(attraction["rti_status"]) <= {"settled", "not_settled", "lost", "diverged"}
 
 
 def test_a_bad_study_name_exits_2(tmp_path, capsys):

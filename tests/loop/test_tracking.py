@@ -72,6 +72,28 @@ def test_metrics_against_a_hand_made_error():
     assert math.isnan(settled.bound_violation) and "bound" not in settled.line()  # no bounds, no violation
 
 
+def test_a_loop_that_never_comes_back_is_lost_and_a_slow_one_is_not_settled():
+    cases = [  # (e(t), status): e_0 = 1; lost when the last 5 s and the end are at least half of it
+        (lambda t: np.where(t < 1, 1.0, 0.6), "lost"),  # came to rest elsewhere
+        (lambda t: 1.0 + 0.5 * np.sin(3 * t), "lost"),  # keeps moving
+        (lambda t: np.where(t < 1, 1.0, 0.4), "not_settled"),  # an offset below half the initial error
+        (lambda t: np.exp(-t / 4), "not_settled"),  # comes back slowly: 0.29 at 5 s, 0.08 at 10 s
+        (lambda t: np.where(t < 9.9, 1.0, 0.2), "not_settled"),  # still coming back at the end
+        (lambda t: np.exp(-2 * t), "settled"),
+    ]
+    for e_of_t, status in cases:
+        m = metrics_mod.metrics(*hand_made(e_of_t))
+        assert m.status == status, (status, m)
+        assert m.initial_error == 1.0
+    lost = metrics_mod.metrics(*hand_made(lambda t: np.where(t < 1, 1.0, 0.6)))
+    assert lost.lost_text() == "the error over the last 5 s (0.6) is not below half the initial error (1)"
+    assert "lost" in lost.line() and math.isnan(lost.settling_time)
+    # no initial error to come back from (a scenario from x_opt(0)), or no time to: judged by the tolerance alone
+    assert metrics_mod.metrics(*hand_made(lambda t: np.where(t > 1, 0.5, 0.0))).status == "not_settled"
+    assert metrics_mod.metrics(*hand_made(lambda t: np.where(t < 1, 1.0, 0.6), N=801)).status == "not_settled"
+    assert metrics_mod.STATUSES == ("settled", "not_settled", "lost", "diverged")
+
+
 def test_divergence_is_detected_past_the_bound_and_stops_the_loop(short_nominal):
     nom = short_nominal
     K = task3_gains(nom)
