@@ -288,12 +288,12 @@ def tracking_figures(run, writer, name, part=None):
     writer(fig, "torque_correction" if bounds is not None else "torque_error")
 
 
-def controller_comparison(run, writer, terminal):
-    """Task 4: the MPC against the TV-LQR with the same weights, from the same perturbation."""
+def controller_comparison(run, writer, terminal, name="LTV MPC"):
+    """Task 4: the MPC (``name``) against the TV-LQR with the same weights, from the same perturbation."""
     nominal = run.nominal
     t = nominal.t
-    fig, axes = figure(4, f"Task 4: MPC (terminal {terminal}) vs TV-LQR, same weights, {_delta_text(run.delta)}")
-    for label, closed, style in (("TV-LQR (unconstrained)", run.comparison, "tvlqr"), ("MPC", run.closed, "mpc")):
+    fig, axes = figure(4, f"Task 4: {name} (terminal {terminal}) vs TV-LQR, same weights, {_delta_text(run.delta)}")
+    for label, closed, style in (("TV-LQR (unconstrained)", run.comparison, "tvlqr"), (name, run.closed, "mpc")):
         e = closed.x - nominal.x
         axes[0].semilogy(t, np.maximum(np.abs(e).max(axis=1), np.finfo(float).tiny), label=label, **STYLE[style])
         axes[1].plot(t, e[:, 0], label=label, **STYLE[style])
@@ -361,11 +361,11 @@ def tracking_task_figures(run, config, out, scenario_runs, summaries, part):
     number = run.task[-1]
     writer = Writer(config.folder(out.out, run.task, f"Task{number}"), out.formats, out.dpi)
     real = conditions(config)
-    controller = "TV-LQR" if run.mpc is None else f"MPC, terminal {run.mpc.terminal}"
+    controller = "TV-LQR" if run.mpc is None else f"{config.mpc.label}, terminal {run.mpc.terminal}"
     tracking_figures(run, writer, f"Task {number} ({controller}" + (f", {real})" if real else ")"), part)
     if part == 0:
         if run.mpc is not None:
-            controller_comparison(run, writer, run.mpc.terminal)
+            controller_comparison(run, writer, run.mpc.terminal, config.mpc.label)
         return writer.paths
     study_figures(run.nominal, scenario_runs, summaries, config, writer, f"Task {number}")
     if run.closed.e_hat is not None:

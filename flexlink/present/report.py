@@ -198,7 +198,8 @@ def _tracking(cfg, out_root, here, task, run):
     intro = f"From x_opt(0) + delta, delta = [{delta}]: {_tracking_numbers(run)}."
     if run.mpc is not None:
         m = run.comparison_metrics
-        intro += (f" Horizon {run.mpc.horizon} steps, terminal weight {run.mpc.terminal}, bounds "
+        intro += (f" The MPC: {cfg.mpc.label} (`--mpc {cfg.mpc.kind}`). Horizon {run.mpc.horizon} steps, terminal "
+                  f"weight {run.mpc.terminal}, bounds "
                   f"[{run.mpc.u_min:g}, {run.mpc.u_max:g}] N m. The TV-LQR with the same weights from the same "
                   f"state: largest error {m.max_error:.3f}, last 5 s {m.last_window_error:.1e}, and it would "
                   f"exceed the bounds by {m.bound_violation:.3g} N m.")
@@ -226,6 +227,10 @@ def _studies(cfg, here, study_results, study_out):
     for study in study_results:
         out += [f"### {study.title}\n", study.markdown() + "\n",
                 f"![{_alt(study.title)}]({_link(here, folder / (study.name + '.png'))})\n"]
+        if study.name == "attraction":
+            out.append("A loop is `lost` when its largest error over the last 5 s and its final error are at least "
+                       "half its initial error (docs/model.md, \"Statuses of a closed loop\"); the cells of the "
+                       "random directions count settled/not settled/lost/diverged.\n")
         if study.name == "robustness":
             for scenario in ("pulse", "mass_mismatch", "noise"):
                 out.append(f"![Scenario: {scenario}]({_link(here, folder / ('scenario_' + scenario + '.png'))})\n")

@@ -56,7 +56,7 @@ from solver_MPC import (
 
 KINDS = ("ltv", "nonlinear")  # the MPCs of Task 4: solver_MPC.LTVMPC and this module's NonlinearMPC
 SQP_ITERATIONS = 1  # one QP a step: the real-time iteration
-SQP_TOL = 1e-8  # converged SQP: stop when the applied torque moves by at most this [N m]
+SQP_TOL = 1e-6  # converged SQP: stop when the applied torque moves by at most this [N m]
 BATCH_CHUNKS = (64, 8)  # loops per call of the compiled batch kernels: blocks of 64, the rest by 8 ...
 BATCH_PAD = 16  # ... unless a 64-block padded by at most this many loops does it in one call
 LIN = NX * NX + 2 * NX  # numbers per stage of the linearization: A (16), B (4), c (4)
@@ -514,6 +514,11 @@ class NonlinearMPC:
         """Keep only the loops ``mask`` of a batch (``loop.simulate`` drops the diverged ones)."""
         if self._state is not None:
             self._state = tuple(a[mask] for a in self._state)
+
+    def reference(self, t):
+        """The window problem of step ``t``: ``(x_ref (H+1, 4), u_ref (H,), P (4, 4))``."""
+        H, nx, ref = self.horizon, self.nx, self.refs[t]
+        return ref[:nx].reshape(H + 1, NX), ref[nx : nx + H], ref[nx + H : nx + H + NX * NX].reshape(NX, NX)
 
     def prepare_window(self, t, x_bar=None, u_bar=None, lam=None):
         """Prepare the window of step ``t`` at ``x_bar (H+1, 4)``, ``u_bar (H,)`` (default: the nominal's window),

@@ -119,7 +119,9 @@ class WindowNLP:
         nlp = {"x": ca.vertcat(ca.vec(X), U.T), "f": J, "g": g, "p": ca.vertcat(x0, ca.vec(Xr), Ur.T, ca.vec(P))}
         opts = {"print_time": False}
         if solver == "ipopt":
-            opts.update({"ipopt.tol": tol, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": 500})
+            # bound_relax_factor 0: IPOPT's default moves the bounds by 1e-8 |bound| (1.5e-7 N m at 15 N m)
+            opts.update({"ipopt.tol": tol, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": 500,
+                         "ipopt.bound_relax_factor": 0.0})
         opts.update(options or {})
         self.solver = ca.nlpsol("window", solver, nlp, opts)
         self.n_g = g.shape[0]
