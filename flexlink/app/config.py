@@ -42,8 +42,8 @@ from equilibrium import equilibria
 from flexlink.base.errors import InputError
 from flexlink.loop.metrics import SETTLE_TOL, SETTLE_WINDOW
 from flexlink.solvers.estimator import MEASUREMENTS
-from flexlink.solvers.nmpc import KINDS, SQP_ITERATIONS
 from flexlink.solvers.newton import HESSIANS, MAX_ITER, TOL
+from flexlink.solvers.nmpc import KINDS, SQP_ITERATIONS
 from reference_curve import REFERENCES, T_DEFAULT, TRANSITION
 from solver_MPC import QP_SOLVERS, TERMINALS
 

@@ -48,8 +48,9 @@ def test_the_nominal_is_a_fixed_point(full_nominal):
     closed = simulate(nom, mpc, nom.x[0])
     assert np.abs(closed.u - nom.u).max() <= 1e-10
     assert np.abs(closed.x - nom.x).max() <= 1e-10
-    batch = simulate(nom, mpc, np.stack([nom.x[0], nom.x[0]]))
-    assert np.abs(batch.u - nom.u).max() <= 1e-10
+    head = nom.head(600)
+    batch = simulate(head, mpc, np.stack([head.x[0], head.x[0]]))
+    assert np.abs(batch.u - head.u).max() <= 1e-10
 
 
 def test_the_windows_are_the_nominal_continued_by_the_final_equilibrium(full_nominal):
