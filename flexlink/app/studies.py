@@ -71,9 +71,10 @@ class Study(NamedTuple):
         return "\n".join(lines)
 
     def markdown(self):
-        """The table as Markdown."""
-        lines = ["| " + " | ".join(self.columns) + " |", "|" + "---|" * len(self.columns)]
-        lines += ["| " + " | ".join(_cell(v) for v in row) + " |" for row in self.rows]
+        """The table as Markdown (a cell's own ``|``, as in ``max |e|``, escaped so that it stays one cell)."""
+        esc = lambda text: str(text).replace("|", "\\|")  # noqa: E731
+        lines = ["| " + " | ".join(esc(c) for c in self.columns) + " |", "|" + "---|" * len(self.columns)]
+        lines += ["| " + " | ".join(esc(_cell(v)) for v in row) + " |" for row in self.rows]
         return "\n".join(lines)
 
 

@@ -1,4 +1,5 @@
-"""Non-linear MPC by real-time iteration (SQP-RTI) of the LTV MPC's window problem (docs/model.md, "NMPC").
+"""Non-linear MPC by real-time iteration (SQP-RTI) of the LTV MPC's window problem (docs/model.md,
+"Non-linear MPC by real-time iteration").
 
 At step ``t``, with the measured state ``x_t = x_opt_t + dx`` and the input disturbance estimate ``s``
 (``shift``, 0 without the offset-free filter), over the window ``i = 0 .. H-1`` (times ``t+i``)::
@@ -16,18 +17,20 @@ Notation: a window's trajectory is ``Z = [X, U]``, ``X (H+1, 4)`` flattened row-
 ``Zbar`` (the previous solution, shifted by one step)::
 
     preparation (before x_t is known): shift, linearize (A_i, B_i, c_i = f(xbar_i, ubar_i) - xbar_{i+1}),
-        the affine LQR of the deviations (Riccati backward, ``ltv_solver_LQR.riccati_step``), and its
-        closed loop rolled forward as an affine map of the initial deviation:  dZ = M [dx0; 1];
+        the affine LQR of the deviations (backward, ``ltv_solver_LQR.riccati_stage``), and its closed
+        loop rolled forward as an affine map of the initial deviation:  dZ = M [dx0; 1];
     feedback (once x_t is known): dx0 = x_t - xbar_0 (the initial-value embedding); dZ = M [dx0; 1] is
         the QP's solution when it satisfies every bound (the fast path); otherwise the condensed QP
-        (Hessian ``Hc``, gradient ``-Hc dU*``) goes to DAQP through ``casadi.conic``.
+        (Hessian ``Hc``, gradient ``-Hc dU*``) goes to DAQP through ``casadi.conic``, and its solution is
+        checked by the box QP's optimality residual.
 
-The whole preparation is one compiled CasADi function (``kernels``); a step in Python is a handful of
-numpy calls on preallocated buffers. ``sqp_iterations > 1`` re-linearizes at the new iterate (without the
-shift) and solves the QP again, until the applied torque changes by at most ``SQP_TOL`` or the iterations
-run out: SQP, converged in what the step applies. The rest of the window is warm-started at the next step
-and converges there; ``windows_converged`` counts the steps whose whole iterate also moved by at most
-``SQP_TOL`` (with the Gauss-Newton Hessian SQP converges linearly, slowly where the errors are large).
+The whole preparation is one compiled CasADi function (``kernels``), the QP path another
+(``qp_path_function``); a step in Python is a handful of numpy calls on preallocated buffers. The
+real-time iteration uses the Gauss-Newton Hessian (the cost's). ``sqp_iterations > 1`` solves the QP
+again at the new iterate (no shift), with the exact Hessian of the Lagrangian and the last QP's
+multipliers (Gauss-Newton where that QP would not be convex), until the applied torque moves by at most
+``SQP_TOL`` or the iterations run out; the first QP of a step starts from the step before's multipliers.
+``windows_converged`` counts the steps whose whole window iterate also moved by at most ``SQP_TOL``.
 
 The controller ``nmpc(t, dx, shift) -> (u, status)`` runs one closed loop (``dx (4,)``) or a batch
 (``dx (n, 4)``), each loop with its own previous solution; ``keep(mask)`` drops loops of a batch.
@@ -415,6 +418,8 @@ class _QPBuffers(NamedTuple):
 
 HUU_FLOOR = 1e-9  # an exact-Hessian SQP iteration needs every Huu of its window above this (a convex QP)
 KKT_TOL = 1e-8  # [N m] a QP solution whose optimality residual (qp_path_function) is above this is a failure
+# the plugins' options on top of solver_MPC.QP_OPTIONS: ProxQP's default accuracy (1e-5) fails KKT_TOL
+QP_ACCURACY = {"proxqp": {"proxqp": {"eps_abs": 1e-11, "eps_rel": 0.0}}}
 
 
 class NonlinearMPC:
@@ -477,6 +482,7 @@ class NonlinearMPC:
         for sweep in self._batch:
             sweep.set_constant(2, self.weights)
         opts = dict(QP_OPTIONS[solver], error_on_fail=False)
+        opts.update(QP_ACCURACY.get(solver, {}))
         opts.update(solver_options or {})
         self.solver = ca.conic("nmpc_qp", solver, {"h": ca.Sparsity.dense(H, H), "a": ca.Sparsity(0, H)}, opts)
         self._path = Buffered(qp_path_function(fns, self.solver, H))

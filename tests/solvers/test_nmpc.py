@@ -9,7 +9,7 @@ import dynamics
 from flexlink.app import config, runs
 from flexlink.loop.nominal import linearize
 from flexlink.loop.simulate import gain_loop, simulate
-from flexlink.solvers.nmpc import PATH_QP, PATH_UNCONSTRAINED, STATUS_OK
+from flexlink.solvers.nmpc import PATH_QP, PATH_UNCONSTRAINED, STATUS_OK, NonlinearMPC
 from flexlink.solvers.ocp_ipopt import WindowNLP
 from ltv_solver_LQR import dare, solve_lqr
 from reference import window_kkt
@@ -115,9 +115,10 @@ def stagewise_qp(win, dx0, Q, R, u_min, u_max):
     return np.asarray(sol.value(DX)).T, np.asarray(sol.value(DU)).ravel()
 
 
-def test_with_active_bounds_the_window_qp_equals_a_stagewise_qp(full_nominal):
+@pytest.mark.parametrize("solver", ["daqp", "qpoases", "osqp", "proxqp"])
+def test_with_active_bounds_the_window_qp_equals_a_stagewise_qp(full_nominal, solver):
     nom = full_nominal
-    mpc, cfg = nonlinear(nom)
+    mpc, cfg = build(nom, ("mpc.kind", "nonlinear"), ("mpc.solver", solver))
     Q, R, _ = cfg.mpc.matrices()
     u_min, u_max = cfg.torque_bounds()
     win = mpc.prepare_window(0)
@@ -130,6 +131,24 @@ def test_with_active_bounds_the_window_qp_equals_a_stagewise_qp(full_nominal):
     assert u.min() >= u_min - 1e-9 and u.max() <= u_max + 1e-9
     np.testing.assert_allclose(move.du, dU, atol=1e-6)
     np.testing.assert_allclose(move.dx, dX, atol=1e-6)
+
+
+def test_a_failed_qp_applies_the_clipped_unconstrained_move_and_counts_a_fallback(full_nominal):
+    nom = full_nominal
+    cfg = config.build([("mpc.kind", "nonlinear", "test")])
+    lin = linearize(nom)
+    Q, R, _ = cfg.mpc.matrices()
+    P_end, K_end = dare(lin.A_end, lin.B_end, Q, R)
+    lqr = solve_lqr(lin.A, lin.B, Q, R, P_end)
+    W = terminal_weights(lin.A, lin.B, Q, float(R[0, 0]), 25, "cost-to-go", lin.A_end, lin.B_end, None, lqr.P)
+    mpc = NonlinearMPC(nom.model, nom.x, nom.u, Q, float(R[0, 0]), 25, *cfg.torque_bounds(), W, lqr.K, K_end,
+                       lin.u_end, solver_options={"daqp": {"iter_limit": 1}})  # far too few: the QP fails
+    win = mpc.prepare_window(0)
+    move = mpc.solve_window(3 * DELTA)
+    assert move.path == PATH_QP and move.status != STATUS_OK and mpc.fallbacks == 1
+    free = window_kkt(win.A, win.B, win.c, win.W, win.P, win.x_bar, win.u_bar, win.x_ref, win.u_ref, Q,
+                      float(R[0, 0]), 3 * DELTA).du  # the window's unconstrained move, by a dense solve
+    np.testing.assert_allclose(win.u_bar + move.du, np.clip(win.u_bar + free, -1.5, 15.0), rtol=0, atol=1e-9)
 
 
 def test_converged_sqp_gives_ipopts_first_move_on_the_window(full_nominal):
