@@ -9,7 +9,7 @@ with --no-studies), then REPORT.md, which embeds every figure with its
 caption, beside the figures' folder (REPORT-<hash>.md for other settings).
 
     python run_all.py [--set 1] [--params k=0.6] [--config FILE.toml] [--dt 0.005] [--fast] [--no-gif]
-                      [--no-studies]
+                      [--no-studies] [--mpc ltv|nonlinear] [--sqp-iterations N]
 
 --fast runs short horizons (for the tests): Task 1 on 6 s and 4 s, Tasks 2
 to 5 on 10 s, a small GIF and the studies' reduced grids.
@@ -33,7 +33,7 @@ from flexlink.base.errors import InputError, NumericalError, OutputError
 from flexlink.base.executor import WorkerError
 from flexlink.present import console, plotting, report, style
 
-FLAGS = cli.COMMON
+FLAGS = cli.COMMON + cli.MPC_KIND
 FAST = [("task1.T", 6.0, "--fast"), ("task1_compare.T", 4.0, "--fast"), ("task2.T", 10.0, "--fast"),
         ("animation.skip", 100, "--fast"), ("animation.dpi", 40, "--fast")]
 
