@@ -280,6 +280,15 @@ def robustness(cfg, results_root, trials=None, jobs=None):
     return Robustness(study, summaries, scenarios, nominal)
 
 
+class _Loop(NamedTuple):
+    """One loop's outcome, as a worker sends it back."""
+
+    status: str
+    last_window_error: float
+    max_error: float
+    violation: float
+
+
 class Outcomes(NamedTuple):
     """One controller's loops of a study, one entry per case."""
 
@@ -305,13 +314,14 @@ def outcomes(config, nominal, controller, deltas, jobs=None):
             controller.mpc.reset()
         closed = controller.simulate(nominal.x[0] + deltas[rows], ids=rows)
         ms = [runs.metrics_of(config, nominal, loop(closed, i), controller.bounds) for i in range(len(rows))]
-        return [(m.status, m.last_window_error, m.max_error, m.bound_violation) for m in ms]
+        return [_Loop(m.status, m.last_window_error, m.max_error, m.bound_violation) for m in ms]
 
     rows = [r for chunk in executor.split_map(part, order, jobs) for r in chunk]
     back = np.empty(len(order), dtype=int)
     back[order] = np.arange(len(order))
     rows = [rows[i] for i in back]
-    return Outcomes(np.array([r[0] for r in rows]), *(np.array([r[k] for r in rows], dtype=float) for k in (1, 2, 3)),
+    return Outcomes(np.array([r.status for r in rows]), np.array([r.last_window_error for r in rows]),
+                    np.array([r.max_error for r in rows]), np.array([r.violation for r in rows]),
                     time.perf_counter() - t0)
 
 

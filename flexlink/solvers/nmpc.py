@@ -416,6 +416,17 @@ class _QPBuffers(NamedTuple):
     kkt: np.ndarray  # (1,) its optimality residual
 
 
+class _Solved(NamedTuple):
+    """What a step's QPs left: whose buffers hold the last linearization point, how the step was solved."""
+
+    prep: _Prepared
+    path: int  # PATH_QP if any QP of the step needed the conic solver
+    status: int  # the worst status of its QPs
+    iterations: int  # QPs of the step
+    lam_next: np.ndarray = None  # SQP: the last QP's multipliers shifted by one stage, for the next step
+    prep_s: float = 0.0  # SQP: the time of the preparation before the measurement [s]
+
+
 HUU_FLOOR = 1e-9  # an exact-Hessian SQP iteration needs every Huu of its window above this (a convex QP)
 KKT_TOL = 1e-8  # [N m] a QP solution whose optimality residual (qp_path_function) is above this is a failure
 # the plugins' options on top of solver_MPC.QP_OPTIONS: ProxQP's default accuracy (1e-5) fails KKT_TOL
@@ -612,19 +623,20 @@ class NonlinearMPC:
             Z, lam = self._last.zbar + self._dz[: self.nz], self._lam_next
         else:
             Z, lam, self._state = self.refs[t, : self.nz], None, None
-        self._last, path, status, iterations, self._lam_next, prep_s = self._sqp_step(t, dx, s, Z, lam)
+        step = self._sqp_step(t, dx, s, Z, lam)
+        self._last, self._lam_next = step.prep, step.lam_next
         u = self._last.zbar[self.nx] + self._dz[self.nx] - s
-        self._count(t, path, iterations, np.abs(self._dz[: self.nz]).max() <= SQP_TOL)
+        self._count(t, step.path, step.iterations, np.abs(self._dz[: self.nz]).max() <= SQP_TOL)
         self._next = t + 1
-        self.feedback_time_s[t], self.prep_time_s[t] = time.perf_counter() - c0 - prep_s, prep_s
-        return min(max(u, self.u_min), self.u_max), status
+        self.feedback_time_s[t], self.prep_time_s[t] = time.perf_counter() - c0 - step.prep_s, step.prep_s
+        return min(max(u, self.u_min), self.u_max), step.status
 
     def _sqp_step(self, t, dx, s, Z, lam):
         """One SQP step of one loop on the single-loop buffers, from its previous solution ``Z`` (to be shifted)
         and the multipliers ``lam (H, 4)`` of its last QP, shifted; ``lam = None`` starts a loop at ``Z``, the
         nominal's window. The first QP uses the exact Hessian too (Gauss-Newton at a start, or where it would
-        not be convex); the iterations follow (``_iterate``). Returns ``(prep, path, status, iterations,
-        multipliers for the next step, preparation time)``."""
+        not be convex); the iterations follow (``_iterate``). Returns ``_Solved`` with the multipliers for
+        the next step and the preparation's time."""
         c0 = time.perf_counter()
         ref = self.refs[t] if lam is not None else self._cold_row(t)
         prep = self._gn
@@ -638,12 +650,12 @@ class NonlinearMPC:
             self._prep.evaluate()
         prep_s = time.perf_counter() - c0
         path, status = self._feedback_one(prep, dx, s, ref)
-        prep, path, status, iterations = self._iterate(dx, s, self.refs[t], prep, path, status)
+        done = self._iterate(dx, s, self.refs[t], prep, path, status)
         lin, W, lam_ref, zbar, dZ = self._lam_in
-        lin[:], W[:], lam_ref[:], zbar[:], dZ[:] = prep.lin, prep.W, ref, prep.zbar, self._dz[: self.nz]
+        lin[:], W[:], lam_ref[:], zbar[:], dZ[:] = done.prep.lin, done.prep.W, ref, done.prep.zbar, self._dz[: self.nz]
         self._lam.evaluate()
-        lam_next = self._lam_out.reshape(self.horizon, NX)
-        return prep, path, status, iterations, np.concatenate([lam_next[1:], lam_next[-1:]]).ravel(), prep_s
+        lam = self._lam_out.reshape(self.horizon, NX)
+        return done._replace(lam_next=np.concatenate([lam[1:], lam[-1:]]).ravel(), prep_s=prep_s)
 
     def _count(self, t, path, iterations, converged):
         self.iterations[t] = iterations
@@ -669,8 +681,7 @@ class NonlinearMPC:
         """The SQP iterations after the first at one step, on the single-loop buffers: ``prep`` holds the last
         linearization point, ``self._dz`` its QP's solution. Each iteration prepares the window at the new
         iterate with the exact Hessian and the last QP's multipliers (Gauss-Newton where that QP would not be
-        convex), and solves its QP, until the applied torque moves by at most ``SQP_TOL``.
-        Returns ``(prep, path, status, iterations)``."""
+        convex), and solves its QP, until the applied torque moves by at most ``SQP_TOL``. Returns ``_Solved``."""
         ref = ref.copy()
         ref[-1] = 0.0  # linearize at the iterate itself
         (lin, W, lam_ref, zbar, dZ), (Z, ex_ref, lam), iterations = self._lam_in, self._ex_in, 1
@@ -690,7 +701,7 @@ class NonlinearMPC:
                 prep = self._gn
             again, st = self._feedback_one(prep, dx, s, ref)
             path, status, iterations = max(path, again), max(status, st), iterations + 1
-        return prep, path, status, iterations
+        return _Solved(prep, path, status, iterations)
 
     def _solve_qp(self, prep, ref, dz, dx0, s):
         """The condensed QP of one loop's window (``prep``) by the conic solver, checked by its optimality
@@ -761,10 +772,11 @@ class NonlinearMPC:
         zbar, dZ, lam_next = np.empty((n, nz)), np.empty((n, nz)), np.empty((n, NX * self.horizon))
         u, status, prep_s, iterations, c0 = np.empty(n), np.zeros(n, dtype=int), 0.0, 1, time.perf_counter()
         for i in range(n):
-            prep, path, status[i], k, lam_next[i], p_s = self._sqp_step(t, dx[i], s[i], Z[i], lam[i])
-            zbar[i], dZ[i] = prep.zbar, self._dz[:nz]
-            u[i], prep_s, iterations = zbar[i, self.nx] + dZ[i, self.nx] - s[i], prep_s + p_s, max(iterations, k)
-            self._count(t, path, k, np.abs(dZ[i]).max() <= SQP_TOL)
+            step = self._sqp_step(t, dx[i], s[i], Z[i], lam[i])
+            zbar[i], dZ[i], lam_next[i], status[i] = step.prep.zbar, self._dz[:nz], step.lam_next, step.status
+            u[i], prep_s = zbar[i, self.nx] + dZ[i, self.nx] - s[i], prep_s + step.prep_s
+            iterations = max(iterations, step.iterations)
+            self._count(t, step.path, step.iterations, np.abs(dZ[i]).max() <= SQP_TOL)
         self.iterations[t] = iterations
         self._state, self._next = (zbar, dZ, lam_next), t + 1
         self.feedback_time_s[t], self.prep_time_s[t] = time.perf_counter() - c0 - prep_s, prep_s
