@@ -9,7 +9,7 @@ with --no-studies), then REPORT.md, which embeds every figure with its
 caption, beside the figures' folder (REPORT-<hash>.md for other settings).
 
     python run_all.py [--set 1] [--params k=0.6] [--config FILE.toml] [--dt 0.005] [--fast] [--no-gif]
-                      [--no-studies]
+                      [--no-studies] [--mpc ltv|nonlinear] [--sqp-iterations N]
 
 --fast runs short horizons (for the tests): Task 1 on 6 s and 4 s, Tasks 2
 to 5 on 10 s, a small GIF and the studies' reduced grids.
@@ -38,7 +38,7 @@ from flexlink.base.executor import WorkerError
 from flexlink.base.files import write_text
 from flexlink.present import console, plotting, report, style
 
-FLAGS = cli.COMMON
+FLAGS = cli.COMMON + cli.MPC_KIND
 FAST = [("task1.T", 6.0, "--fast"), ("task1_compare.T", 4.0, "--fast"), ("task2.T", 10.0, "--fast"),
         ("animation.skip", 100, "--fast"), ("animation.dpi", 40, "--fast")]
 
@@ -70,13 +70,15 @@ def _trajectory_row(title, run):
 
 
 def _status(metrics):
-    return {"settled": "ok", "not_settled": "not settled", "diverged": "FAIL"}[metrics.status]
+    return {"settled": "ok", "not_settled": "not settled", "lost": "FAIL: lost", "diverged": "FAIL"}[metrics.status]
 
 
 def _tracking_row(name, run):
     m = run.metrics
     if m.status == "diverged":
         return Row(name, _status(m), m.line())
+    if m.status == "lost":
+        return Row(name, _status(m), m.lost_text())
     text = f"max |e| {m.max_error:.3f}, final {m.final_error:.1e}"
     timing = ""
     if run.mpc is not None:
@@ -112,7 +114,7 @@ def tasks(config, out, args, drawer, runs):
     def task4():
         r, files = main_task4.run(config, out, drawer=drawer)
         runs["task4"] = r
-        return [_tracking_row(f"Task 4, MPC ({r.mpc.terminal})", r)], files
+        return [_tracking_row(f"Task 4, {config.mpc.label}", r)], files
 
     def task5():
         rendered, files = main_task5.run(config, out)

@@ -16,6 +16,7 @@ import os
 
 from dynamics import DT
 from flexlink.base.errors import InputError
+from flexlink.solvers import nmpc
 from solver_MPC import memory_estimate
 
 GIF_MAX_FPS = 100  # a GIF's delays are whole centiseconds: at most one frame per 0.01 s
@@ -77,9 +78,10 @@ def newton_bytes(N, max_iter):
     return BYTES * N * (NEWTON_PER_ITERATION * (max_iter + 2) + NEWTON_FIXED) + FIXED
 
 
-def tracking_bytes(N, horizon=None):
-    """A task's closed loops on ``N`` samples (Task 3; with ``horizon``, Task 4 and its MPC)."""
-    mpc = 0 if horizon is None else memory_estimate(N - 1, horizon)
+def tracking_bytes(N, horizon=None, kind="ltv"):
+    """A task's closed loops on ``N`` samples (Task 3; with ``horizon``, Task 4 and its MPC of ``kind``)."""
+    estimate = nmpc.memory_estimate if kind == "nonlinear" else memory_estimate
+    mpc = 0 if horizon is None else estimate(N - 1, horizon)
     return BYTES * N * TRACKING_FIXED + mpc + FIXED
 
 
@@ -133,14 +135,14 @@ def _check_newton(config, task, budget):
 
 def _check_tracking(config, task, budget, trials):
     N = samples(config, task)
-    H = config.mpc.horizon if task == "task4" else None
-    need = tracking_bytes(N, H)
+    H, kind = (config.mpc.horizon if task == "task4" else None), config.mpc.kind
+    need = tracking_bytes(N, H, kind)
     if need > budget.bytes:
-        if H is not None and tracking_bytes(N, 1) <= budget.bytes:
-            fits = _largest(lambda h: tracking_bytes(N, h) <= budget.bytes)
+        if H is not None and tracking_bytes(N, 1, kind) <= budget.bytes:
+            fits = _largest(lambda h: tracking_bytes(N, h, kind) <= budget.bytes)
             budget.refuse(f"the MPC's {N - 1} windows of H = {H} steps", need, "mpc.horizon",
                           f"the largest horizon that fits is H = {fits}")
-        T_max = _largest(lambda n: tracking_bytes(n, H) <= budget.bytes, 2) * config.dt
+        T_max = _largest(lambda n: tracking_bytes(n, H, kind) <= budget.bytes, 2) * config.dt
         budget.refuse(f"the closed loops of {N} samples", need, _horizon_field(config, task),
                       f"the largest T that fits is {T_max:g} s")
     if trials_bytes(N, trials) > budget.bytes - need:

@@ -33,11 +33,11 @@ class Tracker(NamedTuple):
     settings: tuple = ()  # ((dotted.key, value), ...) applied on top of the page's fields
 
 
-# One line per tracker. The non-linear MPC, once app/config.py has mpc.kind, is one more line:
-#     Tracker("nmpc", "non-linear MPC (Task 4)", "task4", (("mpc.kind", "nonlinear"),)),
+# One line per tracker.
 TRACKERS = (
     Tracker("ltv-mpc", "LTV MPC (Task 4)", "task4"),
     Tracker("tvlqr", "TV-LQR (Task 3)", "task3"),
+    Tracker("nmpc", "non-linear MPC, RTI (Task 4, --mpc nonlinear)", "task4", (("mpc.kind", "nonlinear"),)),
 )
 DEFAULT_TRACKER = TRACKERS[0].name
 SWITCH = ("false", "true")
@@ -63,7 +63,7 @@ GROUPS = (
     ("Reference", ("task2.reference", "task2.T", "task2.window")),
     ("Task 2: cost and Newton", ("task2.Q", "task2.R", "task2.QT", "newton.hessian", "newton.tol",
                                  "newton.max_iter")),
-    ("Tracker", ("tracker", "mpc.horizon", "mpc.terminal", "mpc.u_min", "mpc.u_max", "mpc.solver", "mpc.Q",
+    ("Tracker", ("tracker", "mpc.sqp_iterations", "mpc.horizon", "mpc.terminal", "mpc.u_min", "mpc.u_max", "mpc.solver", "mpc.Q",
                  "mpc.R", "mpc.QT", "tracking.Q", "tracking.R", "tracking.QT")),
     ("Perturbation", ("tracking.perturbation", "tracking.seed", "tracking.perturbation_high")),
     ("Real conditions", ("tracking.measure", "tracking.noise", "tracking.torque_noise", "tracking.mass_mismatch",

@@ -9,6 +9,7 @@ import main_task3
 import main_task4
 from conftest import T_SHORT, cli_error, short_config
 from flexlink.app import config, pipeline, results_io
+from flexlink.base.errors import NumericalError
 
 N = round(T_SHORT / 0.005)
 
@@ -25,10 +26,10 @@ def run(main, results, tmp_path, *extra):
 
 
 def test_smoke_main_task3(results, tmp_path, capsys):
-    assert run(main_task3.main, results, tmp_path, "--trials", "3", "--pulse", "--mass-mismatch", "0.1") == 0
-    cfg = short_config(("tracking.trials", 3), ("tracking.pulse", True), ("tracking.mass_mismatch", 0.1))
+    assert run(main_task3.main, results, tmp_path, "--trials", "3", "--pulse", "--mass-mismatch", "0.05") == 0
+    cfg = short_config(("tracking.trials", 3), ("tracking.pulse", True), ("tracking.mass_mismatch", 0.05))
     folder = cfg.folder(tmp_path / "img", "task3", "Task3")
-    assert folder.name == "T-10_mass-mismatch-0.1_pulse_trials-3"
+    assert folder.name == "T-10_mass-mismatch-0.05_pulse_trials-3"
     for name in ("tracking_positions_torque", "tracking_velocities", "position_errors", "velocity_errors",
                  "torque_error", "robustness", "scenario_pulse"):
         assert (folder / f"{name}.png").stat().st_size > 10_000, name
@@ -41,7 +42,7 @@ def test_smoke_main_task3(results, tmp_path, capsys):
     # the heavier plant runs every loop: proportional feedback keeps an offset (no integral action)
     assert str(data["status"]) == "not_settled" and float(data["final_error"]) > 0.01
     out = capsys.readouterr().out
-    assert "TV-LQR: success" in out and "pulse, TV-LQR" in out and "plant masses x1.1" in out
+    assert "TV-LQR: success" in out and "pulse, TV-LQR" in out and "plant masses x1.05" in out
     assert "recomputing" not in out  # the nominal came from task2.npz
     assert "wrote 8 files:" in out
     assert all(len(line) <= 100 for line in out.splitlines() if not line.startswith("  /")), \
@@ -77,7 +78,8 @@ def test_stale_nominal_is_recomputed_and_said(results, tmp_path, capsys):
     out = capsys.readouterr().out
     assert f"recomputing Task 2's optimum: {path}: is not a readable result file" in out
     assert results_io.read(path, "trajectory", short_config().slice("task2")).reason is None
-    assert run(main_task3.main, results, tmp_path, "--no-plots", "--set", "2") == 0
+    # (from x_opt(0): the short Set 2 loop is judged by the nominal alone, never lost)
+    assert run(main_task3.main, results, tmp_path, "--no-plots", "--set", "2", "--perturbation", "0,0,0,0") == 0
     out = capsys.readouterr().out  # another set has its own folder; a first run computes, it does not "recompute"
     assert "computing Task 2's optimum (" in out and "set-2/task2.npz does not exist yet)" in out
     assert "recomputing" not in out
@@ -103,7 +105,8 @@ def test_a_closed_loop_that_does_not_settle_says_so_and_exits_0(results, tmp_pat
 
 
 def test_bounds_that_cannot_hold_the_nominal_give_one_warning(results, tmp_path, capsys):
-    run(main_task4.main, results, tmp_path, "--no-plots", "--u-max", "5")
+    with pytest.raises(NumericalError, match="^lost: "):  # 5 N m cannot hold the arm at eq2: it never gets there
+        run(main_task4.main, results, tmp_path, "--no-plots", "--u-max", "5")
     warnings = [line for line in capsys.readouterr().out.splitlines() if line.startswith("warning:")]
     assert len(warnings) == 1 and "the nominal torque leaves [-1.5, 5] N m at step" in warnings[0]
 
@@ -122,6 +125,11 @@ def test_bounds_that_cannot_hold_the_nominal_give_one_warning(results, tmp_path,
         (main_task3, ["--mass-mismatch", "-1"], "--mass-mismatch: tracking.mass_mismatch must be > -1, got -1.0"),
         (main_task3, ["--settle-tol", "0"], "--settle-tol: tracking.settle_tol must be > 0, got 0.0"),
         (main_task4, ["--Q", "1,1,1,-1"], "--Q: mpc.Q[3] must be >= 0, got -1.0"),
+        (main_task4, ["--mpc", "quadratic"], "--mpc: mpc.kind must be one of ltv, nonlinear, got 'quadratic'"),
+        (main_task4, ["--mpc", "nonlinear", "--sqp-iterations", "0"],
+         "--sqp-iterations: mpc.sqp_iterations must be at least 1, got 0"),
+        (main_task4, ["--sqp-iterations", "3"],
+         "--sqp-iterations: sqp_iterations = 3 needs mpc.kind = nonlinear: the LTV MPC solves one QP a step"),
     ],
 )
 def test_command_line_mistakes_exit_2_with_one_line_before_any_computing(script, args, message, tmp_path, capsys,
@@ -165,3 +173,41 @@ def test_robustness_commands_do_not_overwrite_each_other_or_the_defaults():
     results = {pipeline.result_path(c, "task4", "results") for c in (config.DEFAULT, a, b)}
     assert len(folders) == 3 and len(results) == 3
     assert pipeline.result_path(a, "task2", "results") == pipeline.result_path(config.DEFAULT, "task2", "results")
+
+
+FOUR = "1.144,1.808,1.608,0.988"  # four times the report's Task 4 delta
+
+
+@pytest.fixture
+def full(full_results, tmp_path):
+    folder = tmp_path / "full"
+    shutil.copytree(full_results, folder)
+    return folder
+
+
+@pytest.mark.parametrize("script, args, initial", [(main_task3, ["--perturbation", "3,3,3,3"], "3"),
+                                                  (main_task4, ["--perturbation", FOUR], "1.81")])
+def test_a_lost_closed_loop_exits_1_with_one_line(script, args, initial, full, capsys):
+    status, lines = cli_error(script.main, [*args, "--no-plots", "--results", str(full)], capsys)
+    assert status == 1 and len(lines) == 1, lines
+    assert lines[0].endswith(f"failed: lost: the error over the last 5 s ({lines[0].split('(')[1].split(')')[0]}) "
+                             f"is not below half the initial error ({initial})")
+    assert float(lines[0].split("(")[1].split(")")[0]) > 4.0
+
+
+def test_the_nmpc_settles_from_four_times_the_reports_delta_and_records_its_phases(full, capsys):
+    assert main_task4.main(["--perturbation", FOUR, "--mpc", "nonlinear", "--no-plots", "--results", str(full)]) == 0
+    out = capsys.readouterr().out
+    assert "Task 4, NMPC RTI, delta = [1.144, 1.808, 1.608, 0.988]: settled" in out
+    assert "phases: preparation median" in out and "feedback median" in out
+    cfg = config.build([("tracking.perturbation", (1.144, 1.808, 1.608, 0.988), "t"), ("mpc.kind", "nonlinear", "t")])
+    path = pipeline.result_path(cfg, "task4", full)
+    assert path.parent.name == "delta-1.144,1.808,1.608,0.988_mpc-nonlinear"
+    nominal = pipeline.ensure_nominal(cfg, full)
+    data, reason = results_io.read(path, "mpc", cfg.slice("task4"), nominal.fingerprint)
+    assert reason is None
+    assert str(data["mpc_kind"]) == "nonlinear" and str(data["mpc_name"]) == "NMPC RTI"
+    assert int(data["sqp_iterations"]) == 1 and np.all(data["qp_iterations"] == 1)
+    steps = data["u"].shape[0]
+    assert data["prep_time_s"].shape == data["feedback_time_s"].shape == (steps,) and data["prep_time_s"].min() > 0
+    assert float(data["last_window_error"]) < 1e-5 and data["u"].max() <= 15.0 and data["u"].min() >= -1.5

@@ -24,13 +24,13 @@ def test_fast_pipeline_runs_every_task_and_summarizes(tmp_path, capsys):
     text = capsys.readouterr().out
     rows = summary_rows(text)
     assert sorted(rows) == ["Task 0, equilibria", "Task 1, T = 4 s (compare)", "Task 1, T = 6 s",
-                            "Task 2, T = 10 s", "Task 3, TV-LQR", "Task 4, MPC (cost-to-go)", "Task 5, animation"]
+                            "Task 2, T = 10 s", "Task 3, TV-LQR", "Task 4, LTV MPC", "Task 5, animation"]
     assert all(re.search(r"  (ok|not settled) ", line) for line in rows.values()), rows
     assert "u_eq2 = 14.715 N m at th = [90, -90] deg" in rows["Task 0, equilibria"]
     table = text[text.index("case  "):text.index("\ntotal ")]
     assert all(len(line) <= 100 for line in table.splitlines()), [line for line in table.splitlines() if len(line) > 100]
-    assert re.search(r" \d+ QP$", rows["Task 4, MPC (cost-to-go)"])
-    assert "fallbacks" not in rows["Task 4, MPC (cost-to-go)"]
+    assert re.search(r" \d+ QP$", rows["Task 4, LTV MPC"])
+    assert "fallbacks" not in rows["Task 4, LTV MPC"]
     assert re.search(r"GIF \d+ frames of \d+ ms$", rows["Task 5, animation"])
     assert re.search(r"start with \S*REPORT-\w+\.md: every figure with its caption$", text.strip())  # where to begin
     written = list(tmp_path.glob("REPORT-*.md"))  # REPORT-<hash>.md for the --fast configuration
