@@ -55,8 +55,9 @@ def _robustness(cfg, out, grids, figures):
     figures(plotting.trial_error_norms(r.nominal.t, labelled, f"{grids['trials']} seeded perturbations per "
                                        "controller", s.settle_tol, s.settle_window), "robustness")
     for scenario, label, scenario_runs in r.scenarios:
+        bounds = next((x.bounds for x in scenario_runs if x.bounds[0] is not None), (None, None))
         fig = plotting.scenario_figure(r.nominal.t, [(x.name, x.style, x.closed, r.nominal.x) for x in scenario_runs],
-                                       f"Scenario from x_opt(0): {label}")
+                                       f"Scenario from x_opt(0): {label}", bounds)
         figures(fig, f"scenario_{scenario}")
     return r.study
 

@@ -247,7 +247,7 @@ def _scenario(cfg, name, settings, nominal, lin):
     for item in items:
         closed = item.simulate(nominal.x[0])
         scenario_runs.append(trials_mod.ScenarioRun(item.name, item.style, closed,
-                                                    runs.metrics_of(c, nominal, closed, item.bounds)))
+                                                    runs.metrics_of(c, nominal, closed, item.bounds), item.bounds))
     return name, runs.conditions(c), scenario_runs
 
 

@@ -64,6 +64,7 @@ class ScenarioRun(NamedTuple):
     style: str
     closed: object  # Closed
     metrics: object  # Metrics
+    bounds: tuple = (None, None)  # the controller's torque bounds [N m]
 
 
 class Scenario(NamedTuple):
@@ -88,7 +89,7 @@ def pulse_scenario(config, nominal, items, log=print):
         closed = c.simulate(nominal.x[0], w)
         m = metrics_of(config, nominal, closed, c.bounds)
         log(f" pulse, {c.name}:\n   {m.line()}")
-        runs.append(ScenarioRun(c.name, c.style, closed, m))
+        runs.append(ScenarioRun(c.name, c.style, closed, m, c.bounds))
     return Scenario(label, "scenario_pulse", runs)
 
 

@@ -7,7 +7,7 @@ from flexlink.app.runs import conditions
 from flexlink.base import executor
 from flexlink.present.style import (
     BAND,
-    ENORM_LABEL,
+    ENORM_UNITS,
     ERROR_LABELS,
     FONT,
     ITERATION_COLORS,
@@ -413,7 +413,7 @@ def controller_comparison(run, writer, terminal, name="LTV MPC"):
 
     inset(axes[3], zoom_window(intervals, t[-1]), torques)
     legend(axes[3], ncol=2, loc="upper left")
-    axes[0].set_ylabel(ENORM_LABEL + "\n[rad, rad/s]")
+    axes[0].set_ylabel(ENORM_UNITS)
     axes[0].grid(True, which="both", alpha=0.3)
     axes[1].set_ylabel(ERROR_LABELS[0])
     axes[2].set_ylabel(ERROR_LABELS[1])
@@ -426,7 +426,7 @@ def controller_comparison(run, writer, terminal, name="LTV MPC"):
 def trial_error_norms(t, summaries, title, settle_tol, settle_window):
     """The error norm of every trial on a log scale, one panel per controller, shared limits; the
     success threshold and the window where it is checked."""
-    fig, axes = figure(len(summaries), title, height=2.6)
+    fig, axes = figure(len(summaries), title, height=2.6, titled=True)
     finite = np.concatenate([s.error_norms[np.isfinite(s.error_norms)] for s in summaries])
     lo = max(1e-12, 0.3 * finite[finite > 0].min()) if np.any(finite > 0) else 1e-12
     hi = 3 * finite.max() if len(finite) else 1.0
@@ -439,24 +439,42 @@ def trial_error_norms(t, summaries, title, settle_tol, settle_window):
         ax.set_ylim(lo, hi)
         ax.set_title(f"{s.name}: {len(s.error_norms)} trials, success {100 * s.success_rate:.0f} %, "
                      f"worst last-window error {s.worst_last_window_error:.2e}", fontsize=FONT)
-        ax.set_ylabel(ENORM_LABEL)
+        ax.set_ylabel(ENORM_UNITS)
         ax.grid(True, which="both", alpha=0.3)
         legend(ax, loc="upper right")
     axes[-1].set_xlabel(TIME_LABEL)
     return fig
 
 
-def scenario_figure(t, runs, title):
-    """A scenario (torque pulse, heavier plant, noise): error norms and torques of each controller.
+def _floor(errors):
+    """The lower end of an error axis: where the data starts to matter (rounding before a disturbance, 1e-16,
+    is left below it)."""
+    values = np.concatenate([e[np.isfinite(e)] for e in errors])
+    big = values.max() if len(values) else 1.0
+    late = [e[np.argmax(e > 1e-6 * big):] for e in errors if np.any(e > 1e-6 * big)]
+    small = min((float(np.min(v[v > 0])) for v in late if np.any(v > 0)), default=1e-12)
+    return max(1e-14, 0.3 * small)
 
-    ``runs`` is ``[(label, style, Closed, u_opt)]``.
+
+def scenario_figure(t, runs, title, bounds=(None, None)):
+    """A scenario (torque pulse, heavier plant, noise): error norms and torques of each controller, with the
+    torque bounds of the one that has them.
+
+    ``runs`` is ``[(label, style, Closed, x_opt)]``.
     """
     fig, axes = figure(2, title, height=2.5)
+    errors = []
     for label, style, closed, x_opt in runs:
         e = np.abs(closed.x - x_opt).max(axis=1)
-        axes[0].semilogy(t, np.maximum(e, 1e-14), label=label, **STYLE[style])
+        errors.append(e)
+        axes[0].semilogy(t, np.maximum(e, 1e-300), label=label, **STYLE[style])
         axes[1].plot(t[:-1], closed.u, label=label, **STYLE[style])
-    axes[0].set_ylabel(ENORM_LABEL)
+    if bounds[0] is not None:
+        for b, name in zip(bounds, ("u_min", "u_max")):
+            axes[1].axhline(b, label=f"{name} = {b:g} N m", **STYLE["bound"])
+        legend(axes[1], fontsize=FONT - 2, ncol=2)
+    axes[0].set_ylim(bottom=_floor(errors))
+    axes[0].set_ylabel(ENORM_UNITS)
     axes[0].grid(True, which="both", alpha=0.3)
     axes[1].set_ylabel(TORQUE_LABEL)
     legend(axes[0])
@@ -490,8 +508,10 @@ def tracking_task_figures(run, config, out, scenario_runs, summaries, part):
 def study_figures(nominal, scenario_runs, summaries, config, writer, task_name):
     """The scenario figures (one per scenario) and the robustness figure of a task's studies."""
     for scenario in scenario_runs:
-        runs = [(name, style, closed, nominal.x) for name, style, closed, _ in scenario.runs]
-        writer(scenario_figure(nominal.t, runs, f"{task_name}: {scenario.label}, from x_opt(0)"), scenario.name)
+        runs = [(r.name, r.style, r.closed, nominal.x) for r in scenario.runs]
+        bounds = next((r.bounds for r in scenario.runs if r.bounds[0] is not None), (None, None))
+        writer(scenario_figure(nominal.t, runs, f"{task_name}: {scenario.label}, from x_opt(0)", bounds),
+               scenario.name)
     if summaries:
         s = config.tracking
         fig = trial_error_norms(nominal.t, summaries, f"{task_name}: {s.trials} perturbed starts "

@@ -28,11 +28,12 @@ def horizon_study(study, report_T, u_max):
 
 
 def hessian_study(study, tol):
-    """``||du||`` and ``J - J*`` against the iteration for Gauss-Newton, the exact Hessian and IPOPT."""
+    """``||du||`` and ``J - J*`` against the iteration for Gauss-Newton, the exact Hessian and IPOPT, and
+    IPOPT's dynamics defect (its iterates are not feasible trajectories) on an axis of its own."""
     from matplotlib.ticker import MaxNLocator
 
     a = study.arrays
-    fig, axes = figure(1, study.title, height=3.4, cols=2, sharex=False)
+    fig, axes = figure(1, study.title, height=3.4, width=12.0, cols=3, sharex=False)
     styles = {"gauss-newton": dict(color=PALETTE["orange"], marker="o", label="Newton, Gauss-Newton"),
               "exact": dict(color=PALETTE["blue"], marker="s", label="Newton, exact Hessian")}
     for h, style in styles.items():
@@ -44,11 +45,14 @@ def hessian_study(study, tol):
     axes[0].axhline(tol, label=f"tol = {tol:g}", **STYLE["bound"])
     ip = a["ipopt_gap"]
     k = np.flatnonzero(ip > 0)
-    axes[1].semilogy(k, ip[k], "-", color=PALETTE["green"], marker="^", label="IPOPT |J - J*| (infeasible iterates)")
-    axes[1].semilogy(range(len(a["ipopt_infeasibility"])), np.maximum(a["ipopt_infeasibility"], 1e-17), ":",
-                     color=PALETTE["green"], label="IPOPT dynamics defect")
+    ipopt = dict(color=PALETTE["green"], marker="^")
+    axes[1].semilogy(k, ip[k], "-", label="IPOPT |J - J*| (infeasible iterates)", **ipopt)
+    defect = a["ipopt_infeasibility"]
+    axes[2].semilogy(range(len(defect)), np.maximum(defect, 1e-17), "-", label="IPOPT", **ipopt)
     axes[0].set_ylabel("‖Δu‖₂ [N m]")
-    axes[1].set_ylabel("J − J* [-]")
+    axes[1].set_ylabel("|J − J*| [-]")
+    axes[2].set_ylabel("largest dynamics defect [rad, rad/s]")
+    axes[2].set_title("Newton's iterates are rollouts: no defect", fontsize=FONT - 1)
     for ax in axes:
         ax.set_xlabel("iteration")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))

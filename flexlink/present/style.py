@@ -42,6 +42,7 @@ ERROR_LABELS = ("Δθ₁ [rad]", "Δθ₂ [rad]", "Δ dθ₁/dt [rad/s]", "Δ d�
 TORQUE_LABEL = "τ [N m]"
 TIME_LABEL = "t [s]"
 ENORM_LABEL = "‖x − x_opt‖∞"
+ENORM_UNITS = ENORM_LABEL + "\n[rad, rad/s]"  # the norm mixes angles and rates: both units
 DPI = 110
 FONT = 9
 
@@ -63,14 +64,16 @@ def _plt():
     return plt
 
 
-def figure(rows, title, height=2.1, width=9.0, sharex=True, cols=1):
-    """A figure with ``rows`` x ``cols`` axes, a title, and fixed margins."""
+def figure(rows, title, height=2.1, width=9.0, sharex=True, cols=1, titled=False):
+    """A figure with ``rows`` x ``cols`` axes, a title, and fixed margins (room for the axes' own titles too
+    when ``titled``)."""
     plt = _plt()
-    total = 0.75 + height * rows
+    top = 0.95 if titled else 0.62  # [in] above the first row
+    total = top + 0.13 + height * rows
     fig, axes = plt.subplots(rows, cols, figsize=(width, total), sharex=sharex, squeeze=False)
     fig.suptitle(title, fontsize=FONT + 2)
-    fig.subplots_adjust(left=min(0.16, 0.95 / width), right=0.98, top=1 - 0.62 / total, bottom=0.42 / total,
-                        hspace=0.28, wspace=0.28)
+    fig.subplots_adjust(left=min(0.16, 0.95 / width), right=0.98, top=1 - top / total, bottom=0.42 / total,
+                        hspace=0.45 if titled else 0.28, wspace=0.28)
     return fig, list(axes.ravel())
 
 
