@@ -50,6 +50,7 @@ matrix arguments as flat vectors in row-major order (see ``mat``), so a numpy
 """
 
 import contextlib
+import ctypes
 import functools
 import hashlib
 import os
@@ -331,24 +332,28 @@ def _build(compiler, code, library, name):
         _remove(source)
 
 
-def _compiled(fn):
+def _cached(name, code, load):
+    """``load(path)`` of the library of ``code`` in the cache, built first when it is absent or broken."""
     compiler = _compiler()
     folder = _existing_cache_folder()
-    code = _c_source(fn)
-    library = folder / f"{fn.name()}_{_cache_key(code, compiler)}.so"
-    ext = _load(fn, library)
-    if ext is not None:
-        return ext
+    library = folder / f"{name}_{_cache_key(code, compiler)}.so"
+    loaded = load(library)
+    if loaded is not None:
+        return loaded
     # Absent, or broken: rebuilt once, which also replaces a corrupt file.
-    _build(compiler, code, library, fn.name())
-    ext = _load(fn, library)
-    if ext is None:
+    _build(compiler, code, library, name)
+    loaded = load(library)
+    if loaded is None:
         _remove(library)
-        raise _Fallback(f"the compiled {fn.name()} in {folder} does not load or run")
+        raise _Fallback(f"the compiled {name} in {folder} does not load or run")
     # After the build, not before: a failed compile prints only its warning.
     _print_once("compiling", f"compiling kernels to C into {folder} "
                 f"(once per kernel; {JIT_ENV}=0 turns this off)")
-    return ext
+    return loaded
+
+
+def _compiled(fn):
+    return _cached(fn.name(), _c_source(fn), lambda library: _load(fn, library))
 
 
 def jit_enabled():
@@ -371,6 +376,43 @@ def compiled(fn):
     except _Fallback as reason:
         _print_once("warning", f"{reason}; using CasADi's virtual machine")
         return fn
+
+
+def c_code(name, functions):
+    """The C code of CasADi ``functions`` in one file (each callable by its name), for ``library``."""
+    gen = ca.CodeGenerator(name, {"with_header": False})
+    for fn in functions:
+        gen.add(fn)
+    return gen.dump()
+
+
+def _load_library(library, check):
+    """``ctypes.CDLL`` of ``library`` when it is sealed, loads and passes ``check(lib)``; else None."""
+    if not _is_sealed(library):
+        return None
+    try:
+        lib = ctypes.CDLL(str(library))
+    except OSError:
+        return None
+    return lib if check(lib) else None
+
+
+def library(name, code, check=lambda lib: True):
+    """The C ``code`` compiled into the cache of kernels and loaded with ``ctypes``, or None.
+
+    For C loops written around CasADi's generated stage functions (``c_code``), called on numpy
+    buffers by address. The cache, its key (the code, the compiler, ``CFLAGS``, CasADi's version), its
+    seal and its messages are those of ``compiled``; ``check(lib)`` is the first evaluation (a library
+    that fails it is rebuilt once). None, with the same one warning line, wherever ``compiled`` would fall
+    back to the virtual machine (silently for ``FLEXLINK_JIT=0``): the caller has a path without it.
+    """
+    if not jit_enabled():
+        return None
+    try:
+        return _cached(name, code, lambda path: _load_library(path, check))
+    except _Fallback as reason:
+        _print_once("warning", f"{reason}; using CasADi's virtual machine")
+        return None
 
 
 # --------------------------------------------------------------------------

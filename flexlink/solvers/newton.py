@@ -60,17 +60,15 @@ result holds the best (last accepted) iterate and the whole history.
 """
 
 import dataclasses
-import functools
+import math
 import time
 from typing import NamedTuple
 
-import casadi as ca
 import numpy as np
 
-from dynamics import NU, NX, Model
+from dynamics import NX, Model
 from flexlink.base.errors import InputError
-from flexlink.base.fastcall import CHUNKS, Sweep, mat
-from ltv_solver_LQR import riccati_stage
+from flexlink.solvers import newton_kernels
 
 STATUSES = ("converged", "max_iter", "line_search_failed", "diverged")
 HESSIANS = ("gauss-newton", "exact")
@@ -83,7 +81,6 @@ ALPHA_TRIALS = 5  # halvings of the second-order term before the exact Hessian f
 # ROUNDING_SLACK |J|, so that near the optimum the full step is not rejected
 # for noise alone; ||du|| then falls to about 1e-13 instead of stalling near 1e-6.
 ROUNDING_SLACK = 1e-14
-NW = NX * NX + 1  # the weights of a stage, Q row-major and R, as one kernel input
 
 
 @dataclasses.dataclass(frozen=True)
@@ -157,122 +154,13 @@ class NewtonResult:
         return float(self.cost_history[-1])
 
 
-# --------------------------------------------------------------------------
-# Kernels: one stage of each sweep, as CasADi functions of the model.
-# --------------------------------------------------------------------------
-
-
-def _stage_cost_terms(x, u, xr, ur, w):
-    Q, R = mat(w[: NX * NX], NX, NX), w[NX * NX]
-    return Q, R, Q @ (x - xr), R * (u - ur)
-
-
-_UPPER = [(i, j) for i in range(NX) for j in range(i, NX)]  # the 10 entries of a symmetric 4 x 4 matrix
-NP = len(_UPPER)
-
-
-def _symmetric(v):
-    """The symmetric ``(4, 4)`` SX matrix of its upper triangle ``v (10,)`` (row by row)."""
-    M = ca.SX(NX, NX)
-    for k, (i, j) in enumerate(_UPPER):
-        M[i, j] = v[k]
-        M[j, i] = v[k]
-    return M
-
-
-def _upper(M):
-    return ca.vertcat(*[M[i, j] for i, j in _UPPER])
-
-
-def upper_triangle(P):
-    """The upper triangle ``(10,)`` of a symmetric numpy ``(4, 4)``, as the kernels carry it."""
-    return np.array([P[i, j] for i, j in _UPPER])
-
-
-def _riccati(A, B, Wxx, Wuu, Wux, q, r, P, p, lam):
-    """One backward step of the affine LQR (``ltv_solver_LQR.riccati_stage``, no drift), and the
-    closed-loop costate.
-
-    Returns ``K, sigma, Huu, P_t, p_t``, the costate ``lambda_t = q + K' r + (A + B K)' lambda_{t+1}``
-    and this stage's term ``(r + B' lambda_{t+1}) sigma`` of the slope ``dJ`` along the closed-loop update.
-    ``P_t`` is symmetric; only its upper triangle is carried.
-    """
-    K, sigma, Huu, P_new, p_new = riccati_stage(P, p, A, B, Wxx, Wuu, Wux, q, r, ca.SX(NX, 1))
-    lam_new = q + K.T @ r + (A + B @ K).T @ lam
-    slope = (r + B.T @ lam) * sigma
-    return K, sigma, Huu, P_new, p_new, lam_new, slope
-
-
-def _backward_kernel(model, exact):
-    """Backward stage ``t``: the carried ``(P, p, lambda)`` at ``t+1`` to ``t`` (with the exact Hessian,
-    the Gauss-Newton triple, whose costate weights the second-order term, and the exact one);
-    per stage ``K (4), sigma, Huu`` and the stage's term of ``dJ``."""
-    x, u, xr, ur = ca.SX.sym("x", NX), ca.SX.sym("u"), ca.SX.sym("xr", NX), ca.SX.sym("ur")
-    w, alpha = ca.SX.sym("w", NW), ca.SX.sym("alpha")
-    A_flat, B = model.jac(x, u)
-    A = mat(A_flat, NX, NX)
-    Q, R, q, r = _stage_cost_terms(x, u, xr, ur, w)
-    n1 = NP + 2 * NX
-    carry = ca.SX.sym("carry", n1 * (2 if exact else 1))
-    P, p, lam = _symmetric(carry[:NP]), carry[NP : NP + NX], carry[NP + NX : n1]
-    K, sigma, Huu, P_new, p_new, lam_new, slope = _riccati(A, B, Q, R, ca.SX.zeros(1, NX), q, r, P, p, lam)
-    carry_new = [_upper(P_new), p_new, lam_new]
-    if exact:
-        Pe, pe, lame = _symmetric(carry[n1 : n1 + NP]), carry[n1 + NP : n1 + NP + NX], carry[n1 + NP + NX :]
-        H = mat(model.hess(x, u, lam), NX + NU, NX + NU)  # lam: the Gauss-Newton closed-loop costate
-        K, sigma, Huu, Pe_new, pe_new, lame_new, slope = _riccati(
-            A, B, Q + alpha * H[:NX, :NX], R + alpha * H[NX, NX], alpha * H[NX:, :NX], q, r, Pe, pe, lame)
-        carry_new += [_upper(Pe_new), pe_new, lame_new]
-    outputs = [ca.vertcat(*carry_new), ca.vertcat(ca.vec(K.T), sigma, Huu, slope)]
-    inputs = [carry, x, u, xr, ur, w] + ([alpha] if exact else [])
-    return ca.Function("newton_backward" + ("_exact" if exact else ""), inputs, outputs)
-
-
-def _update_kernel(model, with_direction):
-    """Forward stage of the closed-loop update ``u_t = u_t + gamma sigma_t + K_t (x_new_t - x_t)``: the new
-    state and input, the stage's cost and its accurate difference ``1/2 (a - b)' W (a + b - 2 ref)``.
-
-    ``with_direction`` also propagates the linearized closed loop of the direction, ``du = sigma + K dx``,
-    ``dx+ = A dx + B du`` (the Jacobians recomputed from ``x_t, u_t``), for ``||du||``.
-    """
-    xn, x, u, xr, ur = ca.SX.sym("xn", NX), ca.SX.sym("x", NX), ca.SX.sym("u"), ca.SX.sym("xr", NX), ca.SX.sym("ur")
-    K, sigma, w, gamma = ca.SX.sym("K", NX), ca.SX.sym("sigma"), ca.SX.sym("w", NW), ca.SX.sym("gamma")
-    Q, R = mat(w[: NX * NX], NX, NX), w[NX * NX]
-    un = u + gamma * sigma + ca.dot(K, xn - x)
-    diff = 0.5 * ca.dot(xn - x, Q @ (xn + x - 2 * xr)) + 0.5 * R * (un - u) * (un + u - 2 * ur)
-    stage = 0.5 * ca.dot(xn - xr, Q @ (xn - xr)) + 0.5 * R * (un - ur) ** 2
-    carry_in, carry_out, outs = [xn], [model.step(xn, un)], [un, stage, diff]
-    if with_direction:
-        dx = ca.SX.sym("dx", NX)
-        A_flat, B = model.jac(x, u)
-        du = sigma + ca.dot(K, dx)
-        carry_in.append(dx)
-        carry_out.append(mat(A_flat, NX, NX) @ dx + B * du)
-        outs.append(du)
-    carry = ca.vertcat(*carry_in)
-    name = "newton_update" + ("_direction" if with_direction else "")
-    fn = ca.Function("stage", [xn] + carry_in[1:] + [x, u, K, sigma, xr, ur, w, gamma],
-                     [ca.vertcat(*carry_out), ca.vertcat(*outs)])
-    c = ca.SX.sym("carry", carry.numel())
-    args = [c[:NX]] + ([c[NX:]] if with_direction else [])
-    stage_in = [x, u, K, sigma, xr, ur, w, gamma]
-    result = fn(*args, *stage_in)
-    return ca.Function(name, [c] + stage_in, list(result))
-
-
-@functools.lru_cache(maxsize=32)
-def _kernels(model, hessian):
-    """The compiled kernels of a model (size-independent, see ``fastcall.Sweep``)."""
-    return dict(backward=_backward_kernel(model, hessian == "exact"), update=_update_kernel(model, False),
-                first=_update_kernel(model, True))
-
-
 class Workspace:
-    """The kernels and buffers of Newton's method for one model, horizon and Hessian.
+    """The compiled sweeps and buffers of Newton's method for one model, horizon and Hessian.
 
-    ``Workspace(model, N, hessian)`` compiles (or loads) the kernels; ``solve``
-    builds one when it is given none. Reusing a workspace for several solves
-    of the same size saves that time; its buffers are overwritten by each.
+    ``Workspace(model, N, hessian)`` compiles (or loads) the sweeps of ``newton_kernels``: the fused C
+    loops, or the chunked CasADi kernels where they cannot be compiled; ``solve`` builds one when it is
+    given none. Reusing a workspace for several solves of the same size saves that time; its buffers are
+    overwritten by each (the results own their arrays).
     """
 
     def __init__(self, model, N, hessian="gauss-newton"):
@@ -280,34 +168,55 @@ class Workspace:
             raise InputError(f"hessian must be one of {HESSIANS}, got {hessian!r}")
         t0 = time.perf_counter()
         self.model, self.N, self.hessian = model, int(N), hessian
-        kernels = _kernels(model, hessian)
-        constants = (5, 6) if hessian == "exact" else (5,)  # the weights w (and the exact Hessian's alpha)
-        self.backward = Sweep(kernels["backward"], accumulate=True, constant=constants)
-        self.update = Sweep(kernels["update"], accumulate=True, constant=(7, 8))
-        self.first = Sweep(kernels["first"], accumulate=True, constant=(7, 8))
-        for sweep in (self.backward, self.update, self.first):
-            sweep.prepare(self.N - 1)
-        # outputs that the sweeps write in place every iteration, padded to whole chunks (no copies)
-        rows = -(-(self.N - 1) // CHUNKS[-1]) * CHUNKS[-1]
-        self._stages = np.empty((rows, NX + 3))
-        self._carries = np.empty((rows, 2 * NX))
-        self._out = np.empty((rows, 4))
-        self._out3 = np.empty((rows, 3))
+        fused = newton_kernels.Fused(model, self.N, hessian)
+        self.sweeps = fused if fused.available else newton_kernels.Chunked(model, self.N, hessian)
+        self.zeros = dict(x=np.zeros((self.N, NX)), K=np.zeros((self.N - 1, NX)), sigma=np.zeros(self.N - 1))
         self.setup_time_s = time.perf_counter() - t0
 
     def bind(self, cost):
         """Write the cost's references and weights into the buffers (once per solve)."""
-        steps = self.N - 1
         if cost.N != self.N:
             raise InputError(f"cost has {cost.N} samples, the workspace {self.N}")
-        w = np.concatenate([cost.Q.ravel(), cost.R.ravel()])
-        for sweep, index in ((self.backward, 5), (self.update, 7), (self.first, 7)):
-            sweep.set_constant(index, w)
         self.cost = cost
-        self.xr_rev = np.ascontiguousarray(cost.x_ref[steps - 1 :: -1])
-        self.ur_rev = np.ascontiguousarray(cost.u_ref[steps - 1 :: -1])
-        self.xr = cost.x_ref[:steps]
-        self.ur = cost.u_ref[:steps]
+        self.sweeps.bind(cost, np.concatenate([cost.Q.ravel(), cost.R.ravel()]))
+        self._P_end = newton_kernels.upper_triangle(cost.QT)
+
+    def backward_into(self, x, u, alpha, K, sigma, keep=False):
+        """The backward sweep at ``(x, u)`` into ``K (N-1, 4)``, ``sigma (N-1,)``: returns ``(dJ, min Huu)``.
+        ``keep`` keeps its Jacobians for the next ``rollout_into(..., kept=True)`` at the same ``(x, u)``.
+        Arrays are C-contiguous floats of these shapes (``backward_sweep`` checks them)."""
+        cost = self.cost
+        qT = cost.QT @ (x[-1] - cost.x_ref[-1])
+        triple = [self._P_end, qT, qT]  # P, p and the costate at the last sample
+        carry = np.concatenate(triple * 2 if self.hessian == "exact" else triple)
+        return self.sweeps.backward(carry, x, u, alpha, K, sigma, keep)
+
+    def rollout_into(self, x, u, K, sigma, gamma, x_new, u_new, du=None, kept=False):
+        """The closed-loop update of ``(x, u)`` with step ``gamma`` into ``x_new (N, 4)``, ``u_new (N-1,)``
+        (and, with ``du (N-1,)``, the direction's input): returns ``(J, J - J_old)``, both inf when the
+        rollout blows up. Arrays are C-contiguous floats of these shapes (``rollout`` checks them)."""
+        cost = self.cost
+        cost_sum, diff_sum = self.sweeps.rollout(x, u, K, sigma, gamma, x_new, u_new, du, kept)
+        with np.errstate(all="ignore"):
+            e_end = x_new[-1] - cost.x_ref[-1]
+            total = float(cost_sum + 0.5 * e_end @ cost.QT @ e_end)
+            ddx = x_new[-1] - x[-1]
+            diff = float(diff_sum + 0.5 * ddx @ cost.QT @ (x_new[-1] + x[-1] - 2 * cost.x_ref[-1]))
+        if not (math.isfinite(total) and math.isfinite(diff)):
+            return math.inf, math.inf
+        return total, diff
+
+    def _inputs(self, **arrays):
+        """The arrays as C-contiguous floats, each checked against its shape."""
+        steps = self.N - 1
+        shapes = dict(x=(self.N, NX), u=(steps,), K=(steps, NX), sigma=(steps,))
+        out = []
+        for name, a in arrays.items():
+            a = np.ascontiguousarray(a, dtype=float)
+            if a.shape != shapes[name]:
+                raise InputError(f"{name} must have shape {shapes[name]}, got {a.shape}")
+            out.append(a)
+        return out
 
     def rollout(self, x, u, K, sigma, gamma, direction=False):
         """The closed-loop update of ``(x, u)`` with step ``gamma`` on the model: a ``Rollout``.
@@ -315,48 +224,18 @@ class Workspace:
         ``K (N-1, 4)`` and ``sigma (N-1,)`` as ``backward_sweep`` returns them; with ``direction`` the
         rollout also propagates the direction's linearized closed loop, for its ``du``.
         """
-        cost = self.cost
-        steps = self.N - 1
-        x_new = np.empty_like(x)
-        x_new[0] = x[0]
-        if direction:
-            self.first.set_constant(8, gamma)
-            self.first(np.concatenate([x[0], np.zeros(NX)]), x[:-1], u, K, sigma, self.xr, self.ur,
-                       out=[self._carries, self._out])
-            x_new[1:] = self._carries[:steps, :NX]
-            out = self._out[:steps]
-        else:
-            self.update.set_constant(8, gamma)
-            self.update(x[0], x[:-1], u, K, sigma, self.xr, self.ur, out=[x_new[1:], self._out3])
-            out = self._out3[:steps]
-        u_new = out[:, 0].copy()
-        with np.errstate(all="ignore"):
-            e_end = x_new[-1] - cost.x_ref[-1]
-            total = float(out[:, 1].sum() + 0.5 * e_end @ cost.QT @ e_end)
-            ddx = x_new[-1] - x[-1]
-            diff = float(out[:, 2].sum() + 0.5 * ddx @ cost.QT @ (x_new[-1] + x[-1] - 2 * cost.x_ref[-1]))
-        if not (np.isfinite(total) and np.isfinite(diff)):
-            total = diff = np.inf
-        return Rollout(x_new, u_new, total, diff, out[:, 3].copy() if direction else None)
+        x, u, K, sigma = self._inputs(x=x, u=u, K=K, sigma=sigma)
+        x_new, u_new = np.empty_like(x), np.empty_like(u)
+        du = np.empty_like(u) if direction else None
+        J, decrease = self.rollout_into(x, u, K, sigma, float(gamma), x_new, u_new, du)
+        return Rollout(x_new, u_new, J, decrease, du)
 
     def backward_sweep(self, x, u, alpha=1.0):
         """The backward sweep at ``(x, u)``: ``(K (N-1, 4), sigma (N-1,), dJ, min Huu)``, fresh arrays."""
-        cost = self.cost
-        steps = self.N - 1
-        qT = cost.QT @ (x[-1] - cost.x_ref[-1])
-        triple = [upper_triangle(cost.QT), qT, qT]  # P, p and the costate at the last sample
-        if self.hessian == "exact":
-            triple = triple * 2
-            self.backward.set_constant(6, alpha)
-        x_rev = np.ascontiguousarray(x[steps - 1 :: -1])
-        u_rev = np.ascontiguousarray(u[::-1])
-        self.backward(np.concatenate(triple), x_rev, u_rev, self.xr_rev, self.ur_rev, carries=False,
-                      out=[self._stages])
-        stages = self._stages[steps - 1 :: -1]
-        Huu = stages[:, NX + 1]
-        min_huu = float(np.min(Huu)) if np.all(np.isfinite(Huu)) else -np.inf
-        return (np.ascontiguousarray(stages[:, :NX]), np.ascontiguousarray(stages[:, NX]),
-                float(stages[:, NX + 2].sum()), min_huu)
+        x, u = self._inputs(x=x, u=u)
+        K, sigma = np.empty((self.N - 1, NX)), np.empty(self.N - 1)
+        dJ, min_huu = self.backward_into(x, u, float(alpha), K, sigma)
+        return K, sigma, dJ, min_huu
 
 
 def default_armijo(hessian):
@@ -388,22 +267,23 @@ def _check_solve_args(model, cost, x0, u_init, tol, max_iter):
     return x0, u.copy()
 
 
-def _direction(ws, x, u, reg, alphas):
-    """The backward sweep of one iteration; with the exact Hessian, ``alpha`` is halved until it is well
-    posed (each iteration's ``alpha`` is appended to ``alphas``). Returns ``(K, sigma, dJ, min Huu)``."""
+def _direction(ws, x, u, reg, alphas, K, sigma):
+    """The backward sweep of one iteration into ``K``, ``sigma`` (its Jacobians kept for the first rollout);
+    with the exact Hessian, ``alpha`` is halved until it is well posed (each iteration's ``alpha`` is
+    appended to ``alphas``). Returns ``(dJ, min Huu)``."""
     if ws.hessian == "gauss-newton":
-        return ws.backward_sweep(x, u)
+        return ws.backward_into(x, u, 1.0, K, sigma, keep=True)
     alpha = 1.0
     for _ in range(ALPHA_TRIALS):
-        K, sigma, dJ, min_huu = ws.backward_sweep(x, u, alpha)
+        dJ, min_huu = ws.backward_into(x, u, alpha, K, sigma, keep=True)
         if min_huu >= reg:
             break
         alpha /= 2
     else:
         alpha = 0.0
-        K, sigma, dJ, min_huu = ws.backward_sweep(x, u, alpha)
+        dJ, min_huu = ws.backward_into(x, u, alpha, K, sigma, keep=True)
     alphas.append(alpha)
-    return K, sigma, dJ, min_huu
+    return dJ, min_huu
 
 
 def armijo_accepts(decrease, gamma, dJ, J, c):
@@ -411,34 +291,64 @@ def armijo_accepts(decrease, gamma, dJ, J, c):
     return decrease <= c * gamma * dJ + ROUNDING_SLACK * abs(J)
 
 
-def _line_search(ws, armijo, x, u, J, K, sigma, dJ, first):
-    """Armijo backtracking from ``first``, the ``Rollout`` at ``gamma0`` (done with the direction).
-    Returns ``(accepted gamma or None, trials (n, 2), the accepted Rollout or None)``."""
+def _line_search(ws, armijo, x, u, J, K, sigma, dJ, first, trial):
+    """Armijo backtracking from ``first = (J, decrease)`` at ``gamma0`` (the rollout with the direction,
+    already in ``trial``); the later trials are rolled out into ``trial = (x, u)``, which ends holding the
+    accepted one. Returns ``(accepted gamma or None, trials (n, 2), its J or None)``."""
     gamma = armijo.gamma0
     trials = []
     for i in range(armijo.max_backtracks + 1):
-        trial = first if i == 0 else ws.rollout(x, u, K, sigma, gamma)
-        trials.append((gamma, J + trial.decrease))
-        if armijo_accepts(trial.decrease, gamma, dJ, J, armijo.c):
-            return gamma, np.array(trials), trial
+        J_new, decrease = first if i == 0 else ws.rollout_into(x, u, K, sigma, gamma, *trial)
+        trials.append((gamma, J + decrease))
+        if armijo_accepts(decrease, gamma, dJ, J, armijo.c):
+            return gamma, np.array(trials), J_new
         gamma *= armijo.beta
     return None, np.array(trials), None
 
 
+class _Slots:
+    """Arrays of one shape taken one at a time from preallocated blocks (each block twice the last)."""
+
+    def __init__(self, shape, first):
+        self.shape, self.size = shape, first
+        self.block, self.used = np.empty((0,) + shape), 0
+
+    def take(self):
+        if self.used == len(self.block):
+            self.block, self.used, self.size = np.empty((self.size,) + self.shape), 0, 2 * self.size
+        self.used += 1
+        return self.block[self.used - 1]
+
+
 class _History:
-    """What ``solve`` records at each iterate, and the ``NewtonResult`` made of it."""
+    """What ``solve`` records at each iterate, in preallocated slots, and the ``NewtonResult`` made of it.
 
-    def __init__(self, start):
-        self.x, self.u, self.J = start.x, start.u, start.J
-        self.costs, self.norms, self.slopes, self.gammas, self.trials = [start.J], [], [], [], []
-        self.xs, self.us, self.directions, self.alphas = [start.x], [start.u], [], []
+    The iterates ``x^k, u^k`` and the directions ``K, sigma, du`` of a solve live in blocks of slots
+    (``_Slots``); a line search rolls its trials out into the next iterate's slots, ``trial``.
+    """
 
-    def accept(self, gamma, trial):
-        self.x, self.u, self.J = trial.x, trial.u, trial.J
-        self.costs.append(trial.J)
-        self.gammas.append(gamma)
-        self.xs.append(trial.x)
-        self.us.append(trial.u)
+    def __init__(self, N, max_iter):
+        first = min(max_iter + 2, 8)
+        self._x, self._u = _Slots((N, NX), first), _Slots((N - 1,), first)
+        self._K, self._sigma, self._du = _Slots((N - 1, NX), first), _Slots((N - 1,), first), _Slots((N - 1,), first)
+        self.trial = (self._x.take(), self._u.take())
+        self.costs, self.norms, self.slopes, self.gammas, self.trials = [], [], [], [], []
+        self.xs, self.us, self.directions, self.alphas = [], [], [], []
+
+    def direction(self):
+        """Fresh ``K (N-1, 4), sigma, du`` slots for the direction at the current iterate."""
+        return self._K.take(), self._sigma.take(), self._du.take()
+
+    def accept(self, gamma, J):
+        """The trajectory in ``trial``, of cost ``J``, is the next iterate (``gamma`` None: the first)."""
+        self.x, self.u = self.trial
+        self.J = J
+        self.costs.append(J)
+        if gamma is not None:
+            self.gammas.append(gamma)
+        self.xs.append(self.x)
+        self.us.append(self.u)
+        self.trial = (self._x.take(), self._u.take())
 
     def result(self, status, message, k, ws, t_start):
         return NewtonResult(
@@ -454,20 +364,21 @@ def _iterate(ws, armijo, tol, max_iter, reg, hist, log, t_start):
     k = 0
     while True:
         x, u, J = hist.x, hist.u, hist.J
-        K, sigma, dJ, min_huu = _direction(ws, x, u, reg, hist.alphas)
+        K, sigma, du = hist.direction()
+        dJ, min_huu = _direction(ws, x, u, reg, hist.alphas, K, sigma)
         # the rollout at gamma0 also propagates the direction's linearized closed loop: du and its norm
-        first = ws.rollout(x, u, K, sigma, armijo.gamma0, direction=True)
-        norm = float(np.linalg.norm(first.du))
+        first = ws.rollout_into(x, u, K, sigma, armijo.gamma0, *hist.trial, du, kept=True)
+        norm = float(np.linalg.norm(du))
         hist.norms.append(norm)
         hist.slopes.append(dJ)
-        hist.directions.append(Direction(K=K[:, None, :], sigma=sigma, du=first.du, dJ=dJ))
+        hist.directions.append(Direction(K=K[:, None, :], sigma=sigma, du=du, dJ=dJ))
         if not (min_huu > 0 and np.isfinite(dJ) and np.isfinite(norm)):
             return "diverged", f"no finite descent direction at iteration {k} (min R + B'PB = {min_huu:.3e})", k
         if norm <= tol:
             return "converged", f"||du|| {norm:.2e} <= tol {tol:.1e} after {k} iterations", k
         if k == max_iter:
             return "max_iter", f"||du|| {norm:.2e} > tol {tol:.1e} after {k} iterations", k
-        gamma, trials, accepted = _line_search(ws, armijo, x, u, J, K, sigma, dJ, first)
+        gamma, trials, J_new = _line_search(ws, armijo, x, u, J, K, sigma, dJ, first, hist.trial)
         hist.trials.append(trials)
         if log is not None:
             step = "no step" if gamma is None else f"gamma {gamma:.4f}"
@@ -476,7 +387,7 @@ def _iterate(ws, armijo, tol, max_iter, reg, hist, log, t_start):
         if gamma is None:
             return "line_search_failed", f"Armijo found no step in {len(trials)} trials at iteration {k} " \
                                          f"(dJ = {dJ:.3e})", k
-        hist.accept(gamma, accepted)
+        hist.accept(gamma, J_new)
         k += 1
 
 
@@ -514,10 +425,11 @@ def solve(model, cost, x0, u_init, tol=TOL, max_iter=MAX_ITER, hessian=HESSIANS[
     armijo = default_armijo(hessian) if armijo is None else armijo
     t_start = time.perf_counter()
     ws.bind(cost)
-    steps = cost.N - 1
-    x = np.zeros((cost.N, NX))
+    x = ws.zeros["x"].copy()
     x[0] = x0
-    hist = _History(ws.rollout(x, u, np.zeros((steps, NX)), np.zeros(steps), 0.0))  # the rollout of u_init
+    hist = _History(cost.N, max_iter)
+    J, _ = ws.rollout_into(x, u, ws.zeros["K"], ws.zeros["sigma"], 0.0, *hist.trial)  # the rollout of u_init
+    hist.accept(None, J)
     if np.isfinite(hist.J):
         status, message, k = _iterate(ws, armijo, tol, max_iter, reg, hist, log, t_start)
     else:

@@ -1,0 +1,436 @@
+"""The sweeps of Newton's method (``newton``): one stage of each as a CasADi function, and two ways to run
+them along a trajectory.
+
+The stages (their formulas are in ``newton``'s docstring):
+
+- backward: the Jacobians, the cost gradients, one step of the affine LQR's Riccati recursion, the
+  closed-loop costate and the stage's term of the slope ``dJ`` (the exact Hessian also carries the
+  Gauss-Newton recursion, whose costate weights the second-order term);
+- update: one step of the closed-loop update on the model, with the stage's cost and its accurate
+  difference; the first rollout of a line search also propagates the direction's linearized closed loop.
+
+Two runners with one interface (``backward``, ``rollout``), which give the same numbers bit for bit
+(``tests/solvers/test_newton_kernels.py``):
+
+- ``Fused`` (the default): one C function per sweep, written around CasADi's generated code of the
+  stages and compiled once into the kernel cache (``fastcall.library``). It walks the trajectory
+  forward or backward through pointers into the caller's arrays (no reversed copies, no chunks), writes
+  every output in place, and sums the cost, its difference and the slope inside the loop, in numpy's
+  order (pairwise, so the sums equal ``ndarray.sum`` to the last bit). The backward sweep keeps the
+  Jacobians it computes, so the first rollout propagates the direction without computing them again.
+- ``Chunked`` (the reference, and the path without a compiler): ``fastcall.Sweep`` of the same stages
+  (CasADi's ``mapaccum``, compiled in chunks or in the virtual machine), with numpy around it.
+"""
+
+import ctypes
+import functools
+
+import casadi as ca
+import numpy as np
+
+from dynamics import NU, NX
+from flexlink.base import fastcall
+from flexlink.base.fastcall import CHUNKS, Sweep, mat
+from ltv_solver_LQR import riccati_stage
+
+NW = NX * NX + 1  # the weights of a stage, Q row-major and R, as one kernel input
+NAB = NX * NX + NX  # the Jacobians A (row-major) and B of a stage, as the backward sweep keeps them
+_UPPER = [(i, j) for i in range(NX) for j in range(i, NX)]  # the 10 entries of a symmetric 4 x 4 matrix
+NP = len(_UPPER)
+N1 = NP + 2 * NX  # the carry of one recursion: P (upper triangle), p and the costate
+
+
+def _symmetric(v):
+    """The symmetric ``(4, 4)`` SX matrix of its upper triangle ``v (10,)`` (row by row)."""
+    M = ca.SX(NX, NX)
+    for k, (i, j) in enumerate(_UPPER):
+        M[i, j] = v[k]
+        M[j, i] = v[k]
+    return M
+
+
+def _upper(M):
+    return ca.vertcat(*[M[i, j] for i, j in _UPPER])
+
+
+def upper_triangle(P):
+    """The upper triangle ``(10,)`` of a symmetric numpy ``(4, 4)``, as the kernels carry it."""
+    return np.array([P[i, j] for i, j in _UPPER])
+
+
+def _riccati(A, B, Wxx, Wuu, Wux, q, r, P, p, lam):
+    """One backward step of the affine LQR (``ltv_solver_LQR.riccati_stage``, no drift), and the
+    closed-loop costate.
+
+    Returns ``K, sigma, Huu, P_t, p_t``, the costate ``lambda_t = q + K' r + (A + B K)' lambda_{t+1}``
+    and this stage's term ``(r + B' lambda_{t+1}) sigma`` of the slope ``dJ`` along the closed-loop update.
+    ``P_t`` is symmetric; only its upper triangle is carried.
+    """
+    K, sigma, Huu, P_new, p_new = riccati_stage(P, p, A, B, Wxx, Wuu, Wux, q, r, ca.SX(NX, 1))
+    lam_new = q + K.T @ r + (A + B @ K).T @ lam
+    slope = (r + B.T @ lam) * sigma
+    return K, sigma, Huu, P_new, p_new, lam_new, slope
+
+
+def _backward_stage(model, exact):
+    """The symbols and expressions of backward stage ``t``: the carried ``(P, p, lambda)`` at ``t+1`` to
+    ``t`` (with the exact Hessian, the Gauss-Newton triple, whose costate weights the second-order term,
+    and the exact one); ``K (1, 4), sigma, Huu`` and the stage's term of ``dJ``; the Jacobians."""
+    x, u, xr, ur = ca.SX.sym("x", NX), ca.SX.sym("u"), ca.SX.sym("xr", NX), ca.SX.sym("ur")
+    w, alpha = ca.SX.sym("w", NW), ca.SX.sym("alpha")
+    A_flat, B = model.jac(x, u)
+    A = mat(A_flat, NX, NX)
+    Q, R = mat(w[: NX * NX], NX, NX), w[NX * NX]
+    q, r = Q @ (x - xr), R * (u - ur)
+    carry = ca.SX.sym("carry", N1 * (2 if exact else 1))
+    P, p, lam = _symmetric(carry[:NP]), carry[NP : NP + NX], carry[NP + NX : N1]
+    K, sigma, Huu, P_new, p_new, lam_new, slope = _riccati(A, B, Q, R, ca.SX.zeros(1, NX), q, r, P, p, lam)
+    carry_new = [_upper(P_new), p_new, lam_new]
+    if exact:
+        Pe, pe, lame = _symmetric(carry[N1 : N1 + NP]), carry[N1 + NP : N1 + NP + NX], carry[N1 + NP + NX :]
+        H = mat(model.hess(x, u, lam), NX + NU, NX + NU)  # lam: the Gauss-Newton closed-loop costate
+        K, sigma, Huu, Pe_new, pe_new, lame_new, slope = _riccati(
+            A, B, Q + alpha * H[:NX, :NX], R + alpha * H[NX, NX], alpha * H[NX:, :NX], q, r, Pe, pe, lame)
+        carry_new += [_upper(Pe_new), pe_new, lame_new]
+    inputs = [carry, x, u, xr, ur, w] + ([alpha] if exact else [])
+    return inputs, ca.vertcat(*carry_new), [ca.vec(K.T), sigma, Huu, slope], ca.vertcat(A_flat, B)
+
+
+def backward_kernel(model, exact):
+    """Backward stage ``(carry, x, u, xr, ur, w[, alpha]) -> (carry_t, [K (4), sigma, Huu, dJ term])``."""
+    inputs, carry_new, stage, _ = _backward_stage(model, exact)
+    return ca.Function("newton_backward" + ("_exact" if exact else ""), inputs, [carry_new, ca.vertcat(*stage)])
+
+
+def _update_stage(model, with_direction, jacobians):
+    """Forward stage of the closed-loop update ``u_t = u_t + gamma sigma_t + K_t (x_new_t - x_t)``: the
+    new state and input, the stage's cost and its accurate difference ``1/2 (a - b)' W (a + b - 2 ref)``.
+
+    Returns the symbols ``(carry [xn[, dx]], stage inputs [x, u, K, sigma, xr, ur, w, gamma[, AB]])`` and
+    the expressions ``(carry [xn+[, dx+]], outputs [un, cost, diff[, du]])``. ``with_direction`` also
+    propagates the linearized closed loop of the direction, ``du = sigma + K dx``, ``dx+ = A dx + B du``,
+    with the Jacobians at ``x_t, u_t``: the input ``AB`` when ``jacobians`` is given (kept by the backward
+    sweep), else computed here.
+    """
+    xn, x, u, xr, ur = ca.SX.sym("xn", NX), ca.SX.sym("x", NX), ca.SX.sym("u"), ca.SX.sym("xr", NX), ca.SX.sym("ur")
+    K, sigma, w, gamma = ca.SX.sym("K", NX), ca.SX.sym("sigma"), ca.SX.sym("w", NW), ca.SX.sym("gamma")
+    Q, R = mat(w[: NX * NX], NX, NX), w[NX * NX]
+    un = u + gamma * sigma + ca.dot(K, xn - x)
+    diff = 0.5 * ca.dot(xn - x, Q @ (xn + x - 2 * xr)) + 0.5 * R * (un - u) * (un + u - 2 * ur)
+    stage = 0.5 * ca.dot(xn - xr, Q @ (xn - xr)) + 0.5 * R * (un - ur) ** 2
+    carry_in, carry_out, outs, stage_in = [xn], [model.step(xn, un)], [un, stage, diff], [x, u, K, sigma, xr, ur, w, gamma]
+    if with_direction:
+        dx = ca.SX.sym("dx", NX)
+        if jacobians:
+            AB = ca.SX.sym("AB", NAB)
+            A_flat, B = AB[: NX * NX], AB[NX * NX :]
+            stage_in.append(AB)
+        else:
+            A_flat, B = model.jac(x, u)
+        du = sigma + ca.dot(K, dx)
+        carry_in.append(dx)
+        carry_out.append(mat(A_flat, NX, NX) @ dx + B * du)
+        outs.append(du)
+    return carry_in, stage_in, carry_out, outs
+
+
+def update_kernel(model, with_direction):
+    """Forward stage ``(carry, x, u, K, sigma, xr, ur, w, gamma) -> (carry+, [un, cost, diff[, du]])``, the
+    carry being ``xn`` (and ``dx`` with the direction)."""
+    carry_in, stage_in, carry_out, outs = _update_stage(model, with_direction, False)
+    fn = ca.Function("stage", carry_in + stage_in, [ca.vertcat(*carry_out), ca.vertcat(*outs)])
+    c = ca.SX.sym("carry", ca.vertcat(*carry_in).numel())
+    args = [c[:NX]] + ([c[NX:]] if with_direction else [])
+    result = fn(*args, *stage_in)
+    name = "newton_update" + ("_direction" if with_direction else "")
+    return ca.Function(name, [c] + stage_in, list(result))
+
+
+@functools.lru_cache(maxsize=32)
+def kernels(model, hessian):
+    """The stage functions of the chunked sweeps of a model (size-independent, see ``fastcall.Sweep``)."""
+    return dict(backward=backward_kernel(model, hessian == "exact"), update=update_kernel(model, False),
+                first=update_kernel(model, True))
+
+
+def rows(n):
+    """Rows of an output buffer of ``n`` stages: whole chunks of the chunked sweeps."""
+    return -(-n // CHUNKS[-1]) * CHUNKS[-1]
+
+
+class Chunked:
+    """The sweeps as ``fastcall.Sweep`` kernels, with numpy around them: the reference runner."""
+
+    def __init__(self, model, N, hessian):
+        self.N, self.exact = N, hessian == "exact"
+        k = kernels(model, hessian)
+        self.backward_sweep = Sweep(k["backward"], accumulate=True, constant=(5, 6) if self.exact else (5,))
+        self.update = Sweep(k["update"], accumulate=True, constant=(7, 8))
+        self.first = Sweep(k["first"], accumulate=True, constant=(7, 8))
+        for sweep in (self.backward_sweep, self.update, self.first):
+            sweep.prepare(N - 1)
+        n = rows(N - 1)
+        self._stages, self._carries = np.empty((n, NX + 3)), np.empty((n, 2 * NX))
+        self._out, self._out3 = np.empty((n, 4)), np.empty((n, 3))
+
+    def bind(self, cost, w):
+        steps = self.N - 1
+        for sweep, index in ((self.backward_sweep, 5), (self.update, 7), (self.first, 7)):
+            sweep.set_constant(index, w)
+        self.xr_rev = np.ascontiguousarray(cost.x_ref[steps - 1 :: -1])
+        self.ur_rev = np.ascontiguousarray(cost.u_ref[steps - 1 :: -1])
+        self.xr, self.ur = cost.x_ref[:steps], cost.u_ref[:steps]
+
+    def backward(self, carry, x, u, alpha, K, sigma, keep=False):
+        """The backward sweep from ``carry`` at the last sample: writes ``K (N-1, 4)`` and ``sigma (N-1,)``;
+        returns ``(dJ, min Huu)`` (``-inf`` when some Huu is not finite). ``keep`` is for ``Fused``."""
+        steps = self.N - 1
+        if self.exact:
+            self.backward_sweep.set_constant(6, alpha)
+        x_rev = np.ascontiguousarray(x[steps - 1 :: -1])
+        u_rev = np.ascontiguousarray(u[::-1])
+        self.backward_sweep(carry, x_rev, u_rev, self.xr_rev, self.ur_rev, carries=False, out=[self._stages])
+        stages = self._stages[steps - 1 :: -1]
+        K[:] = stages[:, :NX]
+        sigma[:] = stages[:, NX]
+        Huu = stages[:, NX + 1]
+        min_huu = float(np.min(Huu)) if np.all(np.isfinite(Huu)) else -np.inf
+        return float(stages[:, NX + 2].sum()), min_huu
+
+    def rollout(self, x, u, K, sigma, gamma, x_new, u_new, du=None, kept=False):
+        """The closed-loop update into ``x_new (N, 4)``, ``u_new (N-1,)`` (and the direction's ``du``):
+        returns the sums of the stage costs and of their differences (the terminal ones not included)."""
+        steps = self.N - 1
+        x_new[0] = x[0]
+        if du is not None:
+            self.first.set_constant(8, gamma)
+            self.first(np.concatenate([x[0], np.zeros(NX)]), x[:-1], u, K, sigma, self.xr, self.ur,
+                       out=[self._carries, self._out])
+            x_new[1:] = self._carries[:steps, :NX]
+            out = self._out[:steps]
+            du[:] = out[:, 3]
+        else:
+            self.update.set_constant(8, gamma)
+            self.update(x[0], x[:-1], u, K, sigma, self.xr, self.ur, out=[x_new[1:], self._out3])
+            out = self._out3[:steps]
+        u_new[:] = out[:, 0]
+        with np.errstate(all="ignore"):
+            return out[:, 1].sum(), out[:, 2].sum()
+
+
+# --------------------------------------------------------------------------
+# The fused runner: C loops around CasADi's generated stages.
+# --------------------------------------------------------------------------
+
+_DRIVER = r"""
+#include <string.h>
+typedef casadi_int nk_int;
+
+/* numpy's pairwise summation (the float64 add.reduce of an array), for sums equal to ndarray.sum */
+static double nk_pairwise(const double* a, nk_int n) {
+  nk_int i;
+  if (n < 8) {
+    double res = 0.;
+    for (i = 0; i < n; ++i) res += a[i];
+    return res;
+  }
+  if (n <= 128) {
+    double r[8], res;
+    int j;
+    for (j = 0; j < 8; ++j) r[j] = a[j];
+    for (i = 8; i < n - (n % 8); i += 8)
+      for (j = 0; j < 8; ++j) r[j] += a[i + j];
+    res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+    for (; i < n; ++i) res += a[i];
+    return res;
+  }
+  {
+    nk_int n2 = n / 2;
+    n2 -= n2 % 8;
+    return nk_pairwise(a, n2) + nk_pairwise(a + n2, n - n2);
+  }
+}
+
+CASADI_SYMBOL_EXPORT double nk_sum(const double* a, nk_int n) { return 0. + nk_pairwise(a, n); }
+
+CASADI_SYMBOL_EXPORT int nk_work(nk_int* sizes) {
+  /* the largest work of the stages, which the loops below hold on their stack */
+  int (*work[4])(casadi_int*, casadi_int*, casadi_int*, casadi_int*) =
+    {NK_BACKWARD_work, nk_stage_update_work, nk_stage_first_work, nk_stage_first_jac_work};
+  int k;
+  for (k = 0; k < 4; ++k) {
+    casadi_int a, r, i, w;
+    work[k](&a, &r, &i, &w);
+    if (a > sizes[0]) sizes[0] = a;
+    if (r > sizes[1]) sizes[1] = r;
+    if (i > sizes[2]) sizes[2] = i;
+    if (w > sizes[3]) sizes[3] = w;
+  }
+  return 0;
+}
+
+/* the backward sweep, stages n-1 .. 0, from carry (the last sample's, overwritten by the first stage's):
+   K (n, 4), sigma (n), the stages' dJ terms (n) and, when ab is not NULL, the Jacobians (n, 20);
+   out[0] = dJ (their sum in time order), out[1] = min Huu (-inf when one is not finite) */
+CASADI_SYMBOL_EXPORT int nk_sweep_backward(nk_int n, const double* x, const double* u, const double* xr, const double* ur,
+                                     const double* wq, const double* alpha, double* carry, double* K, double* sigma,
+                                     double* slope, double* ab, double* out) {
+  const casadi_real* arg[NK_ARG];
+  casadi_real* res[NK_RES];
+  casadi_int iw[NK_IW];
+  casadi_real w[NK_W];
+  double c[2][NK_CARRY], huu, lowest = 1.0 / 0.0;
+  int a = 0, finite = 1;
+  nk_int t;
+  memcpy(c[0], carry, sizeof(c[0]));
+  for (t = n - 1; t >= 0; --t) {
+    arg[0] = c[a]; arg[1] = x + 4 * t; arg[2] = u + t; arg[3] = xr + 4 * t; arg[4] = ur + t; arg[5] = wq;
+    arg[6] = alpha;
+    res[0] = c[1 - a]; res[1] = K + 4 * t; res[2] = sigma + t; res[3] = &huu; res[4] = slope + t;
+    res[5] = ab ? ab + 20 * t : 0;
+    if (NK_BACKWARD(arg, res, iw, w, 0)) return 1;
+    if (!(huu - huu == 0)) finite = 0;
+    else if (huu < lowest) lowest = huu;
+    a = 1 - a;
+  }
+  memcpy(carry, c[a], sizeof(c[0]));
+  out[0] = 0. + nk_pairwise(slope, n);
+  out[1] = finite ? lowest : -1.0 / 0.0;
+  return 0;
+}
+
+/* the closed-loop update: xn (n+1, 4) from x[0], un (n), the stages' costs and differences (n);
+   with du (n), the direction too, with the Jacobians ab of the backward sweep, or computed when ab is NULL;
+   out[0], out[1] = the sums of the costs and of the differences */
+CASADI_SYMBOL_EXPORT int nk_sweep_rollout(nk_int n, const double* x, const double* u, const double* K, const double* sigma,
+                                    const double* xr, const double* ur, const double* wq, double gamma,
+                                    const double* ab, double* xn, double* un, double* du, double* cost,
+                                    double* diff, double* out) {
+  const casadi_real* arg[NK_ARG];
+  casadi_real* res[NK_RES];
+  casadi_int iw[NK_IW];
+  casadi_real w[NK_W];
+  double dx[2][4] = {{0., 0., 0., 0.}, {0., 0., 0., 0.}};
+  int a = 0, k;
+  nk_int t;
+  memcpy(xn, x, 4 * sizeof(double));
+  for (t = 0; t < n; ++t) {
+    k = 0;
+    arg[k++] = xn + 4 * t;
+    if (du) arg[k++] = dx[a];
+    arg[k++] = x + 4 * t; arg[k++] = u + t; arg[k++] = K + 4 * t; arg[k++] = sigma + t; arg[k++] = xr + 4 * t;
+    arg[k++] = ur + t; arg[k++] = wq; arg[k++] = &gamma;
+    if (du && ab) arg[k++] = ab + 20 * t;
+    k = 0;
+    res[k++] = xn + 4 * (t + 1);
+    if (du) res[k++] = dx[1 - a];
+    res[k++] = un + t; res[k++] = cost + t; res[k++] = diff + t;
+    if (du) res[k++] = du + t;
+    if (!du) {
+      if (nk_stage_update(arg, res, iw, w, 0)) return 1;
+    } else if (ab) {
+      if (nk_stage_first(arg, res, iw, w, 0)) return 1;
+    } else if (nk_stage_first_jac(arg, res, iw, w, 0)) {
+      return 1;
+    }
+    a = 1 - a;
+  }
+  out[0] = 0. + nk_pairwise(cost, n);
+  out[1] = 0. + nk_pairwise(diff, n);
+  return 0;
+}
+"""
+
+
+def _fused_functions(model, exact):
+    """The stages of ``Fused``, with one output per quantity and their common subexpressions merged
+    (``casadi.cse``: the exact Hessian's second derivatives share the Jacobians' sines and cosines)."""
+    inputs, carry_new, stage, AB = _backward_stage(model, exact)
+    name = "nk_stage_backward" + ("_exact" if exact else "")
+    functions = [ca.Function(name, inputs, ca.cse([carry_new, *stage, AB]))]
+    for name, with_direction, jacobians in (("nk_stage_update", False, False), ("nk_stage_first", True, True),
+                                            ("nk_stage_first_jac", True, False)):
+        carry_in, stage_in, carry_out, outs = _update_stage(model, with_direction, jacobians)
+        functions.append(ca.Function(name, carry_in + stage_in, ca.cse(carry_out + outs)))
+    return functions
+
+
+def _check(lib, functions, sizes):
+    """Whether the work of the loaded stages fits the loops' buffers (the library's first evaluation)."""
+    need = (ctypes.c_longlong * 4)(0, 0, 0, 0)
+    lib.nk_work(need)
+    return all(n <= s for n, s in zip(need, sizes))
+
+
+@functools.lru_cache(maxsize=32)
+def _library(model, exact):
+    """The compiled fused sweeps of a model (``ctypes.CDLL``), or None without a compiler."""
+    functions = _fused_functions(model, exact)
+    sizes = (max(f.sz_arg() for f in functions) + 1, max(f.sz_res() for f in functions) + 1,
+             max(f.sz_iw() for f in functions) + 1, max(f.sz_w() for f in functions) + 1)
+    defines = dict(NK_ARG=sizes[0], NK_RES=sizes[1], NK_IW=sizes[2], NK_W=sizes[3],
+                   NK_CARRY=N1 * (2 if exact else 1))
+    code = "\n".join([fastcall.c_code("newton_fused", functions)]
+                     + [f"#define {k} {v}" for k, v in defines.items()]
+                     + [_DRIVER.replace("NK_BACKWARD", functions[0].name())])
+    lib = fastcall.library("newton_fused" + ("_exact" if exact else ""), code, lambda lib: _check(lib, functions, sizes))
+    if lib is None:
+        return None
+    P, I, D = ctypes.c_void_p, ctypes.c_longlong, ctypes.c_double
+    lib.nk_sweep_backward.argtypes = [I] + [P] * 12
+    lib.nk_sweep_rollout.argtypes = [I] + [P] * 7 + [D] + [P] * 7
+    lib.nk_sum.argtypes, lib.nk_sum.restype = [P, I], D
+    return lib
+
+
+def _address(a):
+    return a.ctypes.data
+
+
+class Fused:
+    """The sweeps as the C loops of ``_DRIVER`` (see the module docstring); ``available`` says whether the
+    library compiled. Arrays are passed by address: C-contiguous float arrays of the documented shapes."""
+
+    def __init__(self, model, N, hessian):
+        self.N, self.exact = N, hessian == "exact"
+        self.lib = _library(model, self.exact)
+        n = N - 1
+        self._slope, self._cost, self._diff = np.empty(n), np.empty(n), np.empty(n)
+        self._ab, self._out, self._alpha = np.empty((n, NAB)), np.zeros(2), np.zeros(1)
+        self._scratch = [_address(a) for a in (self._slope, self._ab, self._out, self._cost, self._diff)]
+        self._kept = None  # the addresses of the (x, u) whose Jacobians _ab holds
+
+    @property
+    def available(self):
+        return self.lib is not None
+
+    def bind(self, cost, w):
+        self._refs = [np.ascontiguousarray(cost.x_ref, dtype=float), np.ascontiguousarray(cost.u_ref, dtype=float),
+                      np.ascontiguousarray(w, dtype=float)]
+        self._ref_addresses = [_address(a) for a in self._refs]
+        self._kept = None
+
+    def backward(self, carry, x, u, alpha, K, sigma, keep=False):
+        """As ``Chunked.backward``; ``keep`` keeps the Jacobians for a rollout with ``kept=True``."""
+        slope, ab, out, _, _ = self._scratch
+        xr, ur, w = self._ref_addresses
+        self._alpha[0] = alpha
+        status = self.lib.nk_sweep_backward(self.N - 1, _address(x), _address(u), xr, ur, w, _address(self._alpha),
+                                      _address(carry), _address(K), _address(sigma), slope, ab if keep else None, out)
+        if status:
+            raise RuntimeError(f"the fused backward sweep failed with status {status}")
+        self._kept = (_address(x), _address(u)) if keep else None
+        return float(self._out[0]), float(self._out[1])
+
+    def rollout(self, x, u, K, sigma, gamma, x_new, u_new, du=None, kept=False):
+        """As ``Chunked.rollout``; ``kept`` propagates the direction with the Jacobians of the last
+        ``backward(..., keep=True)``, which must have been at this ``(x, u)``."""
+        _, ab, out, cost, diff = self._scratch
+        xr, ur, w = self._ref_addresses
+        use_ab = du is not None and kept and self._kept == (_address(x), _address(u))
+        status = self.lib.nk_sweep_rollout(self.N - 1, _address(x), _address(u), _address(K), _address(sigma), xr, ur, w,
+                                     gamma, ab if use_ab else None, _address(x_new), _address(u_new),
+                                     None if du is None else _address(du), cost, diff, out)
+        if status:
+            raise RuntimeError(f"the fused rollout failed with status {status}")
+        return self._out[0], self._out[1]

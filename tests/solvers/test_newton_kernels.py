@@ -1,0 +1,100 @@
+"""Newton's fused C sweeps against the chunked CasADi ones (``newton_kernels``), on every parameter set:
+each sweep and whole solves, to 1e-13; and their sums against numpy's."""
+
+import numpy as np
+import pytest
+
+import dynamics
+import equilibrium
+import reference_curve as rc
+from cost import TrackingCost
+from dynamics import PARAMETER_SETS
+from flexlink.solvers import newton
+from flexlink.solvers import newton_kernels as nk
+
+TOL = 1e-13  # relative to the largest entry of each array
+T = 2.0  # 400 samples
+
+
+def problem(param_set):
+    p = PARAMETER_SETS[param_set]
+    x_ref, u_ref = rc.smooth_reference(T, params=p, t_start=0.5, t_end=1.5)
+    (x_eq1, u_eq1), _ = equilibrium.equilibria(p)
+    cost = TrackingCost(x_ref, u_ref, Q=np.diag([100.0, 100.0, 1.0, 1.0]), R=[[1.0]])
+    return cost, x_eq1, np.full(cost.N - 1, u_eq1), p
+
+
+def close(a, b):
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    assert a.shape == b.shape
+    assert np.max(np.abs(a - b), initial=0.0) <= TOL * max(1.0, np.max(np.abs(b), initial=0.0))
+
+
+def runners(model, N, hessian, cost):
+    fused, chunked = nk.Fused(model, N, hessian), nk.Chunked(model, N, hessian)
+    if not fused.available:
+        pytest.skip("no C compiler: the fused sweeps fall back to the chunked ones")
+    w = np.concatenate([cost.Q.ravel(), cost.R.ravel()])
+    fused.bind(cost, w)
+    chunked.bind(cost, w)
+    return fused, chunked
+
+
+CASES = [(s, m, h) for s in PARAMETER_SETS for m in dynamics.METHODS for h in newton.HESSIANS]
+
+
+@pytest.mark.parametrize("param_set, method, hessian", CASES)
+def test_every_sweep_equals_the_chunked_one(param_set, method, hessian):
+    cost, x0, u_init, p = problem(param_set)
+    model = dynamics.model(p, method=method)
+    start = newton.solve(model, cost, x0, u_init, hessian=hessian, max_iter=1)  # an iterate away from the optimum
+    x, u = start.x, start.u
+    fused, chunked = runners(model, cost.N, hessian, cost)
+    qT = cost.QT @ (x[-1] - cost.x_ref[-1])
+    triple = [nk.upper_triangle(cost.QT), qT, qT]
+    carry = np.concatenate(triple * 2 if hessian == "exact" else triple)
+    steps = cost.N - 1
+    out = {}
+    for name, runner in (("fused", fused), ("chunked", chunked)):
+        K, sigma = np.empty((steps, 4)), np.empty(steps)
+        dJ, min_huu = runner.backward(carry.copy(), x, u, 0.5, K, sigma, keep=True)
+        sweeps = [K, sigma, dJ, min_huu]
+        for gamma, direction, kept in ((1.0, True, True), (1.0, True, False), (0.3, False, False)):
+            x_new, u_new = np.empty_like(x), np.empty(steps)
+            du = np.empty(steps) if direction else None
+            sums = runner.rollout(x, u, K, sigma, gamma, x_new, u_new, du, kept)
+            sweeps += [x_new, u_new, *sums] + ([du] if direction else [])
+        out[name] = sweeps
+    for a, b in zip(out["fused"], out["chunked"]):
+        close(a, b)
+
+
+@pytest.mark.parametrize("param_set, method, hessian", CASES)
+def test_a_fused_solve_equals_a_chunked_solve(param_set, method, hessian):
+    cost, x0, u_init, p = problem(param_set)
+    model = dynamics.model(p, method=method)
+    fused = newton.Workspace(model, cost.N, hessian)
+    chunked = newton.Workspace(model, cost.N, hessian)
+    chunked.sweeps = nk.Chunked(model, cost.N, hessian)
+    if isinstance(fused.sweeps, nk.Chunked):
+        pytest.skip("no C compiler: the fused sweeps fall back to the chunked ones")
+    a = newton.solve(model, cost, x0, u_init, hessian=hessian, tol=1e-10, workspace=fused)
+    b = newton.solve(model, cost, x0, u_init, hessian=hessian, tol=1e-10, workspace=chunked)
+    assert a.status == b.status == "converged" and a.iterations == b.iterations
+    for name in ("x", "u", "cost_history", "descent_norm_history", "dJ_history", "step_sizes", "hessian_scale"):
+        close(getattr(a, name), getattr(b, name))
+    for da, db in zip(a.directions, b.directions):
+        close(da.K, db.K)
+        close(da.du, db.du)
+
+
+def test_the_sums_are_numpys():
+    # the fused sweeps sum the stages' costs and slopes in numpy's (pairwise) order, so that a solve's
+    # numbers do not depend on the runner: bit for bit, for short and long sequences
+    fused = nk.Fused(dynamics.model(), 3, "gauss-newton")
+    if not fused.available:
+        pytest.skip("no C compiler")
+    rng = np.random.default_rng(1)
+    for n in [*range(1, 140), 255, 256, 1023, 6099, 40001]:
+        a = rng.standard_normal(n) * 10.0 ** rng.integers(-6, 6, n)
+        assert fused.lib.nk_sum(a.ctypes.data, n) == a.sum(), n
