@@ -179,7 +179,8 @@ class Workspace:
             raise InputError(f"cost has {cost.N} samples, the workspace {self.N}")
         self.cost = cost
         self.sweeps.bind(cost, np.concatenate([cost.Q.ravel(), cost.R.ravel()]))
-        self._P_end = newton_kernels.upper_triangle(cost.QT)
+        triple = [newton_kernels.upper_triangle(cost.QT), np.zeros(NX), np.zeros(NX)]
+        self._carry = np.concatenate(triple * 2 if self.hessian == "exact" else triple)
 
     def backward_into(self, x, u, alpha, K, sigma, keep=False):
         """The backward sweep at ``(x, u)`` into ``K (N-1, 4)``, ``sigma (N-1,)``: returns ``(dJ, min Huu)``.
@@ -187,8 +188,9 @@ class Workspace:
         Arrays are C-contiguous floats of these shapes (``backward_sweep`` checks them)."""
         cost = self.cost
         qT = cost.QT @ (x[-1] - cost.x_ref[-1])
-        triple = [self._P_end, qT, qT]  # P, p and the costate at the last sample
-        carry = np.concatenate(triple * 2 if self.hessian == "exact" else triple)
+        carry = self._carry  # P (its upper triangle), p and the costate at the last sample, twice for the exact
+        for start in range(0, len(carry), newton_kernels.N1):
+            carry[start + newton_kernels.NP : start + newton_kernels.N1] = np.tile(qT, 2)
         return self.sweeps.backward(carry, x, u, alpha, K, sigma, keep)
 
     def rollout_into(self, x, u, K, sigma, gamma, x_new, u_new, du=None, kept=False):

@@ -269,11 +269,11 @@ CASADI_SYMBOL_EXPORT int nk_work(nk_int* sizes) {
   return 0;
 }
 
-/* the backward sweep, stages n-1 .. 0, from carry (the last sample's, overwritten by the first stage's):
+/* the backward sweep, stages n-1 .. 0, from carry (the last sample's):
    K (n, 4), sigma (n), the stages' dJ terms (n) and, when ab is not NULL, the Jacobians (n, 20);
    out[0] = dJ (their sum in time order), out[1] = min Huu (-inf when one is not finite) */
 CASADI_SYMBOL_EXPORT int nk_sweep_backward(nk_int n, const double* x, const double* u, const double* xr, const double* ur,
-                                     const double* wq, const double* alpha, double* carry, double* K, double* sigma,
+                                     const double* wq, const double* alpha, const double* carry, double* K, double* sigma,
                                      double* slope, double* ab, double* out) {
   const casadi_real* arg[NK_ARG];
   casadi_real* res[NK_RES];
@@ -293,7 +293,6 @@ CASADI_SYMBOL_EXPORT int nk_sweep_backward(nk_int n, const double* x, const doub
     else if (huu < lowest) lowest = huu;
     a = 1 - a;
   }
-  memcpy(carry, c[a], sizeof(c[0]));
   out[0] = 0. + nk_pairwise(slope, n);
   out[1] = finite ? lowest : -1.0 / 0.0;
   return 0;
@@ -387,6 +386,22 @@ def _address(a):
     return a.ctypes.data
 
 
+class _Addresses:
+    """The data addresses of recently passed arrays (``a.ctypes.data`` costs a microsecond; an iteration
+    passes the same dozen arrays several times). Holds the last ``size`` arrays, so an id is never reused."""
+
+    def __init__(self, size=24):
+        self.size, self.known = size, {}
+
+    def __call__(self, a):
+        entry = self.known.get(id(a))
+        if entry is None or entry[0] is not a:
+            if len(self.known) >= self.size:
+                self.known.clear()
+            entry = self.known[id(a)] = (a, a.ctypes.data)
+        return entry[1]
+
+
 class Fused:
     """The sweeps as the C loops of ``_DRIVER`` (see the module docstring); ``available`` says whether the
     library compiled. Arrays are passed by address: C-contiguous float arrays of the documented shapes."""
@@ -398,7 +413,9 @@ class Fused:
         self._slope, self._cost, self._diff = np.empty(n), np.empty(n), np.empty(n)
         self._ab, self._out, self._alpha = np.empty((n, NAB)), np.zeros(2), np.zeros(1)
         self._scratch = [_address(a) for a in (self._slope, self._ab, self._out, self._cost, self._diff)]
+        self._scratch_alpha = _address(self._alpha)
         self._kept = None  # the addresses of the (x, u) whose Jacobians _ab holds
+        self._address = _Addresses()
 
     @property
     def available(self):
@@ -414,12 +431,14 @@ class Fused:
         """As ``Chunked.backward``; ``keep`` keeps the Jacobians for a rollout with ``kept=True``."""
         slope, ab, out, _, _ = self._scratch
         xr, ur, w = self._ref_addresses
+        address = self._address
         self._alpha[0] = alpha
-        status = self.lib.nk_sweep_backward(self.N - 1, _address(x), _address(u), xr, ur, w, _address(self._alpha),
-                                      _address(carry), _address(K), _address(sigma), slope, ab if keep else None, out)
+        px, pu = address(x), address(u)
+        status = self.lib.nk_sweep_backward(self.N - 1, px, pu, xr, ur, w, self._scratch_alpha, address(carry),
+                                            address(K), address(sigma), slope, ab if keep else None, out)
         if status:
             raise RuntimeError(f"the fused backward sweep failed with status {status}")
-        self._kept = (_address(x), _address(u)) if keep else None
+        self._kept = (px, pu) if keep else None
         return float(self._out[0]), float(self._out[1])
 
     def rollout(self, x, u, K, sigma, gamma, x_new, u_new, du=None, kept=False):
@@ -427,10 +446,12 @@ class Fused:
         ``backward(..., keep=True)``, which must have been at this ``(x, u)``."""
         _, ab, out, cost, diff = self._scratch
         xr, ur, w = self._ref_addresses
-        use_ab = du is not None and kept and self._kept == (_address(x), _address(u))
-        status = self.lib.nk_sweep_rollout(self.N - 1, _address(x), _address(u), _address(K), _address(sigma), xr, ur, w,
-                                     gamma, ab if use_ab else None, _address(x_new), _address(u_new),
-                                     None if du is None else _address(du), cost, diff, out)
+        address = self._address
+        px, pu = address(x), address(u)
+        use_ab = du is not None and kept and self._kept == (px, pu)
+        status = self.lib.nk_sweep_rollout(self.N - 1, px, pu, address(K), address(sigma), xr, ur, w, gamma,
+                                           ab if use_ab else None, address(x_new), address(u_new),
+                                           None if du is None else address(du), cost, diff, out)
         if status:
             raise RuntimeError(f"the fused rollout failed with status {status}")
         return self._out[0], self._out[1]
