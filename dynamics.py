@@ -26,12 +26,13 @@ step, come from CasADi's automatic differentiation of that composition.
 import dataclasses
 import functools
 import math
+import pathlib
 from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
-import sympy as sp
 
+from flexlink.base import generated
 from flexlink.base.errors import InputError
 from flexlink.base.fastcall import Buffered, Sweep, flat
 
@@ -103,24 +104,26 @@ PARAM_NAMES = tuple(f.name for f in dataclasses.fields(Params))
 class SymbolicModel(NamedTuple):
     """SymPy expressions of the model, in the symbols ``x``, ``u``, ``p``, ``dt``."""
 
-    x: sp.Matrix  # (4, 1) state symbols
-    u: sp.Symbol  # input symbol
+    x: "sp.Matrix"  # (4, 1) state symbols
+    u: "sp.Symbol"  # input symbol
     p: tuple  # parameter symbols, in the order of PARAM_NAMES
-    dt: sp.Symbol  # sampling time symbol
-    M: sp.Matrix  # (2, 2) inertia matrix
-    C: sp.Matrix  # (2, 2) Coriolis and centrifugal matrix
-    G: sp.Matrix  # (2, 1) gravity and elastic torques
-    F: sp.Matrix  # (2, 2) viscous friction
-    f: sp.Matrix  # (4, 1) continuous dynamics dx/dt
-    f_euler: sp.Matrix  # (4, 1) Forward Euler step x + dt f
-    A_euler: sp.Matrix  # (4, 4) d f_euler / dx
-    B_euler: sp.Matrix  # (4, 1) d f_euler / du
-    dG: sp.Matrix  # (2, 2) dG/dq, for the equilibrium Newton iterations
+    dt: "sp.Symbol"  # sampling time symbol
+    M: "sp.Matrix"  # (2, 2) inertia matrix
+    C: "sp.Matrix"  # (2, 2) Coriolis and centrifugal matrix
+    G: "sp.Matrix"  # (2, 1) gravity and elastic torques
+    F: "sp.Matrix"  # (2, 2) viscous friction
+    f: "sp.Matrix"  # (4, 1) continuous dynamics dx/dt
+    f_euler: "sp.Matrix"  # (4, 1) Forward Euler step x + dt f
+    A_euler: "sp.Matrix"  # (4, 4) d f_euler / dx
+    B_euler: "sp.Matrix"  # (4, 1) d f_euler / du
+    dG: "sp.Matrix"  # (2, 2) dG/dq, for the equilibrium Newton iterations
 
 
 @functools.lru_cache(maxsize=None)
 def symbolic_model():
     """Derive M, C, G, F, f, the Euler step and its Jacobians with SymPy."""
+    import sympy as sp  # here: a start with a warm cache needs no SymPy (see _lambdified)
+
     th1, th2, dth1, dth2, u = sp.symbols("th1 th2 dth1 dth2 u", real=True)
     p = sp.symbols(" ".join(PARAM_NAMES), positive=True)
     m1, m2, l1, l2, lc1, lc2, I1, I2, f1, f2, k, g = p
@@ -168,16 +171,43 @@ def symbolic_model():
     )
 
 
-def _sympy_to_casadi(exprs, params, x, u, dt=None):
-    """Evaluate SymPy expressions on CasADi symbols, with numeric parameters.
+def derivation_key():
+    """What the generated code of the derivation depends on: this file (the derivation and how it is
+    lambdified), the SymPy release and CasADi's version (for ``generated.cached``)."""
+    import importlib.util
 
-    ``exprs`` is a SymPy matrix; the result is the CasADi ``SX`` column of its
-    entries in row-major order. The parameters enter as numbers, so CasADi
-    folds them into the graph.
-    """
+    spec = importlib.util.find_spec("sympy")
+    release = pathlib.Path(spec.origin).with_name("release.py") if spec and spec.origin else None
+    sympy = release.read_text() if release and release.exists() else "no sympy"
+    return [pathlib.Path(__file__).read_text(), sympy, ca.__version__]
+
+
+_CASADI_NAMESPACE = {**vars(math), "sin": ca.sin, "cos": ca.cos}  # what lambdify binds for the modules below
+
+
+def _lambdify_casadi(name, with_dt):
+    import sympy as sp
+
     sym = symbolic_model()
-    args = [list(sym.x), sym.u, list(sym.p)] + ([sym.dt] if dt is not None else [])
-    fn = sp.lambdify(args, list(exprs), modules=[{"sin": ca.sin, "cos": ca.cos}, "math"], cse=True)
+    args = [list(sym.x), sym.u, list(sym.p)] + ([sym.dt] if with_dt else [])
+    return sp.lambdify(args, list(getattr(sym, name)), modules=[{"sin": ca.sin, "cos": ca.cos}, "math"], cse=True)
+
+
+@functools.lru_cache(maxsize=None)
+def _lambdified(name, with_dt):
+    """The lambdified expression ``name`` of ``symbolic_model``, in ``x, u, p`` (and ``dt``): generated once,
+    then from the cache of generated code (``flexlink.base.generated``), without SymPy."""
+    return generated.cached(derivation_key() + [name, str(with_dt)], lambda: _lambdify_casadi(name, with_dt),
+                            _CASADI_NAMESPACE)
+
+
+def _sympy_to_casadi(name, params, x, u, dt=None):
+    """Evaluate the SymPy expression ``name`` of ``symbolic_model`` on CasADi symbols, with numeric parameters.
+
+    The result is the CasADi ``SX`` column of its entries in row-major order. The parameters enter as
+    numbers, so CasADi folds them into the graph.
+    """
+    fn = _lambdified(name, dt is not None)
     values = [[x[i] for i in range(NX)], u, list(params.as_array())] + ([dt] if dt is not None else [])
     return ca.vertcat(*[ca.SX(e) for e in fn(*values)])
 
@@ -227,16 +257,15 @@ class Model:
 
     def __init__(self, params, dt, method):
         self.params, self.dt, self.method = params, dt, method
-        sym = symbolic_model()
         x = ca.SX.sym("x", NX)
         u = ca.SX.sym("u")
         lam = ca.SX.sym("lam", NX)
-        xdot = _sympy_to_casadi(sym.f, params, x, u)
+        xdot = _sympy_to_casadi("f", params, x, u)
         self.f_ct = ca.Function("f_ct", [x, u], [xdot], ["x", "u"], ["xdot"])
         if method == "euler":
-            x_next = _sympy_to_casadi(sym.f_euler, params, x, u, dt)
-            A_flat = _sympy_to_casadi(sym.A_euler, params, x, u, dt)
-            B = _sympy_to_casadi(sym.B_euler, params, x, u, dt)
+            x_next = _sympy_to_casadi("f_euler", params, x, u, dt)
+            A_flat = _sympy_to_casadi("A_euler", params, x, u, dt)
+            B = _sympy_to_casadi("B_euler", params, x, u, dt)
         else:
             k1 = self.f_ct(x, u)
             k2 = self.f_ct(x + dt / 2 * k1, u)
@@ -409,6 +438,8 @@ def continuous_dynamics(x, u, params=PARAMETER_SETS[1]):
 
 @functools.lru_cache(maxsize=32)
 def _numpy_matrices(params):
+    import sympy as sp
+
     sym = symbolic_model()
     values = dict(zip(sym.p, params.as_array()))
     args = list(sym.x)

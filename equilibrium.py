@@ -13,12 +13,13 @@ At rest (``qd = 0``) the equations of motion reduce to the static equations
 
 import functools
 import math
+import pathlib
 from typing import NamedTuple
 
 import numpy as np
-import sympy as sp
 
-from dynamics import PARAMETER_SETS, check_params, symbolic_model
+from dynamics import PARAMETER_SETS, check_params, derivation_key, symbolic_model
+from flexlink.base import generated
 from flexlink.base.errors import InputError, NumericalError
 
 TOL = 1e-12  # residual tolerance of the root finding [N m]
@@ -36,14 +37,21 @@ class RootResult(NamedTuple):
     history: np.ndarray  # (iterations + 1, 2) iterates of q [rad]
 
 
-@functools.lru_cache(maxsize=32)
-def _static_functions(params):
-    """Numeric ``G(q)`` and ``dG/dq`` generated from the SymPy derivation."""
+def _lambdify_static(name, params):
+    import sympy as sp
+
     sym = symbolic_model()
     values = dict(zip(sym.p, params.as_array()))
-    q = list(sym.x[:2])
-    G = sp.lambdify(q, sym.G.subs(values), "numpy")
-    dG = sp.lambdify(q, sym.dG.subs(values), "numpy")
+    return sp.lambdify(list(sym.x[:2]), getattr(sym, name).subs(values), "numpy")
+
+
+@functools.lru_cache(maxsize=32)
+def _static_functions(params):
+    """Numeric ``G(q)`` and ``dG/dq`` generated from the SymPy derivation (the parameters substituted),
+    cached as generated code (``flexlink.base.generated``): a warm start needs no SymPy."""
+    key = derivation_key() + [pathlib.Path(__file__).read_text(), repr(params.as_array().tolist())]
+    G, dG = (generated.cached(key + [name], lambda name=name: _lambdify_static(name, params), vars(np))
+             for name in ("G", "dG"))
     return (lambda qv: np.asarray(G(*qv), dtype=float).reshape(2)), (lambda qv: np.asarray(dG(*qv), dtype=float))
 
 

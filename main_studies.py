@@ -95,7 +95,7 @@ def main(argv=None):
     names = _names(args.only)
     cfg = cli.configuration(args, FLAGS)
     out = cli.outputs(args)
-    style.setup(out.show)
+    style.setup(out.show, out.plots)
     print(console.config_line(cfg, "all"))
     t0 = time.perf_counter()
     done, files = run(cfg, out, names, args.quick)

@@ -39,7 +39,7 @@ def main(argv=None):
     args = cli.build_parser(__doc__, FLAGS).parse_args(argv)
     config = cli.configuration(args, FLAGS)
     out = cli.outputs(args)
-    style.setup(out.show)
+    style.setup(out.show, out.plots)
     print(console.config_line(config, "task2"))
     trajectory, files = run(config, out)
     style.show()

@@ -70,7 +70,7 @@ def main(argv=None):
     config = cli.configuration(args, FLAGS)
     out = cli.outputs(args)
     cli.check_limits(config)
-    style.setup(out.show)
+    style.setup(out.show, out.plots)
     print(console.config_line(config, "task4"))
     result, written = run(config, out)
     style.show()

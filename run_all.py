@@ -120,7 +120,7 @@ def main(argv=None):
     config = cli.configuration(args, FLAGS, FAST if args.fast else ())
     out = cli.outputs(args)
     cli.check_limits(config)
-    style.setup(out.show)
+    style.setup(out.show, out.plots)
     print(console.config_line(config, "all"))
     _, (x_eq2, u_eq2) = equilibria(config.params)
     x_deg = ", ".join(f"{v:g}" for v in np.degrees(x_eq2[:2]).round(4))

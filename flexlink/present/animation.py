@@ -249,7 +249,7 @@ class ArmScene:
 
     def _axes(self, figsize, with_bar, lim, title):
         """The figure, the square axes of the arm (returned) and the axes of the torque bar (or None)."""
-        import matplotlib.pyplot as plt
+        plt = style.pyplot()
 
         if not with_bar:
             self.fig, ax = plt.subplots(figsize=figsize)
@@ -544,7 +544,7 @@ def animate(t, x, x_opt, params, dt, title, folder, *, dpi, size, stills=None, s
     ``Torque.from_arrays``). Every file is written atomically. Logs one line
     before rendering and shows a progress bar on a terminal.
     """
-    import matplotlib.pyplot as plt
+    plt = style.pyplot()
 
     t, x, x_opt = _check(t, x, x_opt, dt)
     N = t.shape[0]

@@ -10,11 +10,12 @@ and the final one have distinct colours, the final one bold.
 Figures are written with ``save`` (atomically, in every requested format);
 windows open only with ``show()`` after ``setup(show=True)``. The layouts
 are fixed (no ``tight_layout``, which costs a second rendering per figure).
+Matplotlib is imported by ``setup`` when figures are to be drawn (before the
+drawing workers fork, so that they inherit it) and otherwise only when a
+figure is first made (``pyplot()``): a run without figures never imports it.
 """
 
 import pathlib
-
-import matplotlib
 
 from flexlink.base.files import atomic_write
 
@@ -44,21 +45,40 @@ DPI = 110
 FONT = 9
 
 _show = [False]
+_configured = [True]  # False: setup asked for a configuration that is not applied yet
 
 
-def setup(show=False):
-    """Choose the backend: files only (Agg) unless ``show``."""
-    if not show:
-        matplotlib.use("Agg")
+def setup(show=False, plots=True):
+    """Choose the backend: files only (Agg) unless ``show``. Matplotlib is imported now when ``plots``,
+    else when the first figure is made."""
     _show[0] = show
-    matplotlib.rcParams.update({"font.size": FONT, "axes.titlesize": FONT + 1, "legend.fontsize": FONT - 1,
-                                "axes.grid": True, "grid.alpha": 0.3, "axes.formatter.useoffset": False})
+    _configured[0] = False
+    if plots:
+        _matplotlib()
 
 
-def _plt():
+def _matplotlib():
+    """Matplotlib, configured as ``setup`` asked (once; as it is without ``setup``)."""
+    import matplotlib
+
+    if not _configured[0]:
+        _configured[0] = True
+        if not _show[0]:
+            matplotlib.use("Agg")
+        matplotlib.rcParams.update({"font.size": FONT, "axes.titlesize": FONT + 1, "legend.fontsize": FONT - 1,
+                                    "axes.grid": True, "grid.alpha": 0.3, "axes.formatter.useoffset": False})
+    return matplotlib
+
+
+def pyplot():
+    """``matplotlib.pyplot``, after the configuration of ``setup``."""
+    _matplotlib()
     import matplotlib.pyplot as plt
 
     return plt
+
+
+_plt = pyplot
 
 
 def figure(rows, title, height=2.1, width=9.0, sharex=True, cols=1):
@@ -88,7 +108,7 @@ def savefig_options(fmt, dpi=DPI):
 def write_figure(fig, path, fmt, dpi=DPI):
     """Write ``fig`` to ``path`` in ``fmt``, atomically (the figure stays open). Returns the path."""
     def write(fh):
-        with matplotlib.rc_context({"svg.hashsalt": "flexlink"}):  # SVG ids from a fixed salt, not random
+        with _matplotlib().rc_context({"svg.hashsalt": "flexlink"}):  # SVG ids from a fixed salt, not random
             fig.savefig(fh, **savefig_options(fmt, dpi))
 
     return atomic_write(path, write)
