@@ -37,48 +37,63 @@ def _names(text):
     return names
 
 
-def _robustness(cfg, out, grids, figures):
-    r = studies.robustness(cfg, out.results, grids["trials"], out.jobs)
+def _compute(name, cfg, out, grids):
+    """Run the study ``name``: its ``Study`` (for the robustness study, its ``studies.Robustness``)."""
+    if name == "horizon":
+        return studies.horizon(cfg, grids["horizon"], out.results)
+    if name == "hessians":
+        return studies.hessians(cfg)
+    if name == "mpc_horizon":
+        return studies.mpc_horizon(cfg, out.results, grids["mpc_horizon"], out.jobs)
+    if name == "parameter_sets":
+        return studies.parameter_sets(cfg, out.results, grids["sets"], out.jobs)
+    return studies.robustness(cfg, out.results, grids["trials"], out.jobs)
+
+
+def _robustness_figures(r, cfg, trials, figures):
     s = cfg.tracking
     labelled = [sm._replace(name=f"{label}, {sm.name}") for label, sm in r.summaries]
-    figures(plotting.trial_error_norms(r.nominal.t, labelled, f"{grids['trials']} seeded perturbations per "
-                                       "controller", s.settle_tol, s.settle_window), "robustness")
+    figures(plotting.trial_error_norms(r.nominal.t, labelled, f"{trials} seeded perturbations per controller",
+                                       s.settle_tol, s.settle_window), "robustness")
     for scenario, label, scenario_runs in r.scenarios:
         fig = plotting.scenario_figure(r.nominal.t, [(x.name, x.style, x.closed, r.nominal.x) for x in scenario_runs],
                                        f"Scenario from x_opt(0): {label}")
         figures(fig, f"scenario_{scenario}")
-    return r.study
 
 
-def _study(name, cfg, out, grids, figures):
-    """Run the study ``name`` and draw its figures through ``figures``; returns the ``Study``."""
+def figures(name, outcome, cfg, folder, formats, dpi, trials):
+    """Draw the figures of the study ``name`` from its outcome (``_compute``) into ``folder``; returns the
+    paths (run by a ``plotting.Drawer`` while the next study computes)."""
+    writer = style.Writer(folder, formats, dpi)
     if name == "horizon":
-        study = studies.horizon(cfg, grids["horizon"])
-        figures(study_plots.horizon_study(study, T_DEFAULT, cfg.torque_bounds()[1]), name)
+        writer(study_plots.horizon_study(outcome, T_DEFAULT, cfg.torque_bounds()[1]), name)
     elif name == "hessians":
-        study = studies.hessians(cfg)
-        figures(study_plots.hessian_study(study, cfg.newton.tol), name)
+        writer(study_plots.hessian_study(outcome, cfg.newton.tol), name)
     elif name == "mpc_horizon":
-        study = studies.mpc_horizon(cfg, out.results, grids["mpc_horizon"], out.jobs)
-        figures(study_plots.mpc_horizon_study(study, cfg.tracking.settle_tol), name)
+        writer(study_plots.mpc_horizon_study(outcome, cfg.tracking.settle_tol), name)
     elif name == "parameter_sets":
-        study = studies.parameter_sets(cfg, out.results, grids["sets"])
-        figures(study_plots.parameter_set_study(study, cfg.tracking.settle_tol), name)
+        writer(study_plots.parameter_set_study(outcome, cfg.tracking.settle_tol), name)
     else:
-        study = _robustness(cfg, out, grids, figures)
-    return study
+        _robustness_figures(outcome, cfg, trials, writer)
+    return writer.paths
 
 
-def run(cfg, out, names=NAMES, quick=False, log=print):
-    """Run the studies ``names``; save, print and draw each. Returns ``([Study], files)``."""
+def run(cfg, out, names=NAMES, quick=False, log=print, drawer=None):
+    """Run the studies ``names``; save, print and draw each (through ``drawer``, see ``main_task1.run``, while
+    the next study computes). Returns ``([Study], files)``."""
+    own = drawer is None
+    drawer = plotting.Drawer.for_outputs(out) if own else drawer
     pick = 1 if quick else 0
     grids = {k: v[pick] for k, v in studies.GRIDS.items()}
     results_folder = cfg.folder(out.results, "all", "studies")
-    figures = style.Writer(cfg.folder(out.out, "all", "Studies"), out.formats, out.dpi)
+    folder = cfg.folder(out.out, "all", "Studies")
     done, files = [], []
     with console.Progress("studies", len(names)) as bar:
         for name in names:
-            study = _study(name, cfg, out, grids, figures)
+            outcome = _compute(name, cfg, out, grids)
+            study = outcome.study if isinstance(outcome, studies.Robustness) else outcome
+            if out.plots:
+                drawer.submit(figures, name, outcome, cfg, folder, out.formats, out.dpi, grids["trials"])
             bar.update()
             path = results_io.save(results_folder / f"{study.name}.npz", "study", cfg.to_dict(),
                                    dict(study.arrays, status="ok" if study.ok else "failed",
@@ -87,7 +102,7 @@ def run(cfg, out, names=NAMES, quick=False, log=print):
             done.append(study)
             log(f"\n{study.title} ({study.time_s:.1f} s)")
             log(study.table())
-    return done, files + figures.paths
+    return done, files + (drawer.wait() if own else [])
 
 
 def main(argv=None):

@@ -101,7 +101,7 @@ def tasks(config, out, args, drawer, runs):
                  f"{len(rendered.frames)} frames of {rendered.frame_ms} ms")], files
 
     def studies():
-        done, files = main_studies.run(config, out, quick=args.fast, log=lambda line: None)
+        done, files = main_studies.run(config, out, quick=args.fast, log=lambda line: None, drawer=drawer)
         runs["studies"] = done
         total = sum(s.time_s for s in done)
         return [("Studies", "ok" if all(s.ok for s in done) else "FAIL", f"{len(done)} studies, {total:.1f} s")], \

@@ -73,6 +73,7 @@ BOUND_TOL = 1e-7  # [N m] a solution outside the bounds by more than this is a f
 STATUS_OK, STATUS_SOLVER, STATUS_INVALID = 0, 1, 2
 PATH_UNCONSTRAINED, PATH_QP = 0, 1  # how a step was solved
 CONDENSE_BLOCK = 64  # windows condensed together when a bound is first active
+QP_BATCH = 64  # QPs of one step solved in one call of the solver (batches of loops)
 BYTES_PER_DOUBLE = 8
 
 
@@ -83,7 +84,7 @@ class Condensed(NamedTuple):
     F: np.ndarray  # (steps, H, 4) linear terms: g = F dx0
     lb: np.ndarray  # (steps, H) lower bounds on dU
     ub: np.ndarray  # (steps, H) upper bounds on dU
-    G: np.ndarray  # (steps, H, 4) the unconstrained minimizer dU = G dx0
+    G: np.ndarray  # (steps, H, 4) the unconstrained minimizer dU = G dx0 (None when not asked for)
 
 
 def memory_estimate(steps, horizon):
@@ -158,14 +159,15 @@ def window_gains(A_ext, B_ext, Q, R, QT, horizon, steps):
     return G
 
 
-def condense(A, B, u_nom, Q, R, QT, horizon, u_min, u_max, A_pad, B_pad, u_pad, windows=None):
+def condense(A, B, u_nom, Q, R, QT, horizon, u_min, u_max, A_pad, B_pad, u_pad, windows=None, gains=True):
     """Condensed QP data of the windows that start at ``windows`` (default all), vectorized over them.
 
     ``A (steps, 4, 4)``, ``B (steps, 4, 1)``, ``u_nom (steps,)`` along the trajectory;
     ``QT`` the terminal weight, ``(4, 4)`` for all windows or ``(steps, 4, 4)``
     per window; ``A_pad (4, 4)``, ``B_pad (4, 1)``, ``u_pad`` the final
     equilibrium that pads windows running past ``steps``. Returns ``Condensed``
-    with one row per window of ``windows``.
+    with one row per window of ``windows``; without ``gains`` its ``G`` is None (the QP needs only
+    ``Hq`` and ``F``, and solving for ``G`` costs most of the time for long horizons).
     """
     steps = A.shape[0]
     H = horizon
@@ -187,7 +189,7 @@ def condense(A, B, u_nom, Q, R, QT, horizon, u_min, u_max, A_pad, B_pad, u_pad, 
         Hq += SW @ S
         F += SW @ Phi
     Hq = (Hq + Hq.transpose(0, 2, 1)) / 2
-    G = -np.linalg.solve(Hq, F)
+    G = -np.linalg.solve(Hq, F) if gains else None
     rows = starts[:, None] + np.arange(H)[None, :]
     return Condensed(Hq=Hq, F=F, lb=u_min - u_ext[rows], ub=u_max - u_ext[rows], G=G)
 
@@ -254,11 +256,16 @@ class LTVMPC:
         opts = dict(QP_OPTIONS[solver], error_on_fail=False)
         opts.update(solver_options or {})
         self.solver_name = solver
-        self.solver = ca.conic("mpc_qp", solver, {"h": ca.Sparsity.dense(H, H), "a": ca.Sparsity(0, H)}, opts)
+        sparsity = {"h": ca.Sparsity.dense(H, H), "a": ca.Sparsity(0, H)}
+        self.solver = ca.conic("mpc_qp", solver, sparsity, opts)
         self._qp = Buffered(self.solver)
         self._h, self._g = self._qp.input("h"), self._qp.input("g")
         self._lbx, self._ubx, self._x0 = self._qp.input("lbx"), self._qp.input("ubx"), self._qp.input("x0")
         self._dU = self._qp.output("x")
+        # the same solver raising on a failure: a success needs no look at its statistics, and several QPs
+        # of one step are solved in one call (its maps, by powers of two up to QP_BATCH)
+        self._strict = ca.conic("mpc_qp_strict", solver, sparsity, dict(opts, error_on_fail=True))
+        self._batches = {}
 
     def reset(self):
         """Zero the counters (before a new closed loop)."""
@@ -278,18 +285,41 @@ class LTVMPC:
             block = np.arange(t, min(t + CONDENSE_BLOCK, A.shape[0]))
             block = block[[int(s) not in self._windows for s in block]]
             qp = condense(A, B, u_nom, Q, R, self.QT, self.horizon, self.u_min, self.u_max, self.A_pad,
-                          self.B_pad, u_pad, windows=block)
+                          self.B_pad, u_pad, windows=block, gains=False)
             for i, s in enumerate(block):
                 self._windows[int(s)] = (qp.Hq[i], qp.F[i])
         return self._windows[t]
 
+    def _checked(self, dU, lbx, ubx):
+        """The status of a solution the solver reported as solved (rows of ``dU (k, H)``)."""
+        valid = np.all(np.isfinite(dU) & (dU >= lbx - BOUND_TOL) & (dU <= ubx + BOUND_TOL), axis=-1)
+        return np.where(valid, STATUS_OK, STATUS_INVALID)
+
     def solve_qp(self, t, dx, shift=0.0, warm=None):
         """The QP of step ``t`` for the error ``dx (4,)``: ``dU (H,)`` and the status (0 = solved).
 
-        ``shift`` moves both bounds (the offset-free controller's disturbance estimate).
+        ``shift`` moves both bounds (the offset-free controller's disturbance estimate); ``warm`` is the
+        solver's initial guess (default 0).
         """
+        if warm is not None:
+            return self._reported(t, dx, shift, warm)
         Hq, F = self.window(t)
-        self._h[:] = Hq.ravel()  # symmetric: row- and column-major agree
+        qp, (h, g, lbx, ubx), x = self._batch(1)
+        h[:] = Hq.ravel()  # symmetric: row- and column-major agree
+        g[:] = F @ dx
+        lbx[:] = self.lb[t] + shift
+        ubx[:] = self.ub[t] + shift
+        try:
+            qp.evaluate()
+        except RuntimeError:  # failed: solved again by the solver that reports its status
+            return self._reported(t, dx, shift)
+        dU = x.copy()
+        return dU, int(self._checked(dU, lbx, ubx))
+
+    def _reported(self, t, dx, shift=0.0, warm=None):
+        """``solve_qp`` by the solver that does not raise, whose statistics say whether it succeeded."""
+        Hq, F = self.window(t)
+        self._h[:] = Hq.ravel()
         self._g[:] = F @ dx
         self._lbx[:] = self.lb[t] + shift
         self._ubx[:] = self.ub[t] + shift
@@ -298,9 +328,42 @@ class LTVMPC:
         dU = self._dU.copy()
         if code != 0 or not self._qp.stats()["success"]:
             return dU, STATUS_SOLVER
-        if not np.all(np.isfinite(dU)) or np.any(dU < self._lbx - BOUND_TOL) or np.any(dU > self._ubx + BOUND_TOL):
-            return dU, STATUS_INVALID
-        return dU, STATUS_OK
+        return dU, int(self._checked(dU, self._lbx, self._ubx))
+
+    def _batch(self, k):
+        """The strict solver mapped over ``k`` QPs, bound to buffers (built once per ``k``)."""
+        if k not in self._batches:
+            qp = Buffered(self._strict if k == 1 else self._strict.map(f"mpc_qp_{k}", "serial", k, [], []))
+            self._batches[k] = qp, [qp.input(name) for name in ("h", "g", "lbx", "ubx")], qp.output("x")
+        return self._batches[k]
+
+    def solve_qps(self, t, dx, shift):
+        """The QPs of step ``t`` for the errors ``dx (k, 4)`` and shifts ``shift (k,)``: ``dU (k, H)`` and
+        the statuses ``(k,)``, the same numbers as ``solve_qp`` one by one, in calls of up to ``QP_BATCH``
+        QPs (a call with a failure is solved again one by one, for its statuses)."""
+        Hq, F = self.window(t)
+        k, H = len(dx), self.horizon
+        g = np.empty((k, H))
+        for i in range(k):
+            g[i] = F @ dx[i]  # as solve_qp computes it
+        lbx, ubx = self.lb[t] + shift[:, None], self.ub[t] + shift[:, None]
+        dU, status = np.empty((k, H)), np.empty(k, dtype=int)
+        start = 0
+        while start < k:
+            size = min(QP_BATCH, 1 << ((k - start).bit_length() - 1))
+            rows = slice(start, start + size)
+            qp, (h, g_in, lb_in, ub_in), x = self._batch(size)
+            h.reshape(size, -1)[:] = Hq.ravel()
+            g_in[:], lb_in[:], ub_in[:] = g[rows].ravel(), lbx[rows].ravel(), ubx[rows].ravel()
+            try:
+                qp.evaluate()
+                dU[rows] = x.reshape(size, H)
+                status[rows] = self._checked(dU[rows], lbx[rows], ubx[rows])
+            except RuntimeError:  # a QP failed: each one alone, with its status
+                for i in range(start, start + size):
+                    dU[i], status[i] = self._reported(t, dx[i], shift[i])
+            start += size
+        return dU, status
 
     def __call__(self, t, dx, shift=None):
         """The applied torque at step ``t`` for the error ``dx`` (``(4,)`` or ``(n, 4)``), and the status.
@@ -324,10 +387,11 @@ class LTVMPC:
         n_inside = int(np.count_nonzero(inside))
         self.steps_unconstrained += n_inside
         if n_inside < n:
-            for i in np.flatnonzero(~inside):
-                sol, status[i] = self.solve_qp(t, dx[i], shift[i])
+            rows = np.flatnonzero(~inside)
+            sol, status[rows] = self.solve_qps(t, dx[rows], shift[rows])
+            for j, i in enumerate(rows):
                 if status[i] == STATUS_OK:
-                    du[i] = sol[0]
+                    du[i] = sol[j, 0]
                 else:
                     self.fallbacks += 1
                     du[i] = self.fallback_K[t] @ dx[i]

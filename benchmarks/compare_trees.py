@@ -10,9 +10,10 @@ Checks out ``REV`` (default ``HEAD``) into a temporary git worktree, runs
 own, then compares:
 
 - every result file (``results/**/*.npz``): each numeric array to 1e-12
-  (``|a - b| <= 1e-12 max(1, |a|)``), except the wall and solve times; each
-  string (status, configuration, fingerprints), except the studies' tables,
-  which hold times;
+  (``|a - b| <= 1e-12 max(1, |a|)``), except the times (wall, solve and setup
+  times, the studies' solve times and the MPC's step times); each string
+  (status, configuration, fingerprints), except the studies' tables, which
+  hold times;
 - every figure and the GIF (``images/**``): byte for byte. Figures that plot
   times (``Studies/mpc_horizon.png``) are expected to differ and are listed
   as such.
@@ -31,7 +32,8 @@ import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TOL = 1e-12
-TIMES = ("wall_time_s", "solve_time_s", "setup_time_s", "qp_time_s", "time_s", "table")
+TIMES = ("wall_time_s", "solve_time_s", "setup_time_s", "qp_time_s", "time_s", "table", "solve_s")
+TIME_SUFFIXES = ("time_s", "_step_us")  # times, which differ from run to run (the MPC-horizon study's step times)
 EXPECTED = ("Studies/mpc_horizon.png",)  # they plot times
 
 
@@ -49,7 +51,7 @@ def compare_arrays(name, a, b):
     """One line per array of ``a`` (npz) that differs from ``b``."""
     lines = []
     for key in sorted(set(a.files) | set(b.files)):
-        if key in TIMES or key.endswith("time_s"):
+        if key in TIMES or key.endswith(TIME_SUFFIXES):
             continue
         if key not in a.files or key not in b.files:
             lines.append(f"{name}: {key} only in {'the new' if key in b.files else 'the old'} file")

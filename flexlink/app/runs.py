@@ -65,14 +65,22 @@ def sensing_of(config, nominal, lin):
     return Sensing(C, s.sigmas("noise"), s.torque_noise, gains, nominal.model, s.seed)
 
 
-def build_mpc(config, nominal, lin):
+def mpc_lqr(config, lin):
+    """The TV-LQR with the MPC's weights along ``lin``, from the DARE solution at the end (``LQRSolution``):
+    the same for every horizon and terminal weight of the MPC."""
+    Q, R, _ = config.mpc.matrices()
+    P_end = dare(lin.A_end, lin.B_end, Q, R)[0]
+    return solve_lqr(lin.A, lin.B, Q, R, P_end)
+
+
+def build_mpc(config, nominal, lin, lqr=None):
     """Task 4's ``LTVMPC`` along ``nominal`` and the TV-LQR with the same weights, from the DARE solution at
     the end (its fallback and its comparison; with the default terminal weight, the MPC's first move
-    wherever no bound is active). Returns ``(mpc, K)``."""
+    wherever no bound is active). ``lqr``: that TV-LQR (``mpc_lqr``) when the caller has it already, for
+    the same weights. Returns ``(mpc, K)``."""
     s = config.mpc
     Q, R, QT = s.matrices()
-    P_end = dare(lin.A_end, lin.B_end, Q, R)[0]
-    lqr = solve_lqr(lin.A, lin.B, Q, R, P_end)
+    lqr = mpc_lqr(config, lin) if lqr is None else lqr
     u_min, u_max = config.torque_bounds()
     mpc = LTVMPC(lin.A, lin.B, nominal.u, Q, float(R[0, 0]), s.horizon, u_min, u_max, lin.A_end, lin.B_end,
                  lin.u_end, lqr.K, terminal=s.terminal, QT=QT if s.QT is not None else None, solver=s.solver,
@@ -102,10 +110,11 @@ class TrackingRun(NamedTuple):
     wall_time_s: float = 0.0
 
 
-def metrics_of(config, nominal, closed, bounds=(None, None)):
-    """The ``Metrics`` of ``closed`` with the configuration's settle tolerance and window."""
+def metrics_of(config, nominal, closed, bounds=(None, None), e=None):
+    """The ``Metrics`` of ``closed`` with the configuration's settle tolerance and window (``e``: its error
+    norms, when the caller has them)."""
     s = config.tracking
-    return metrics_mod.metrics(nominal, closed, *bounds, s.settle_tol, s.settle_window)
+    return metrics_mod.metrics(nominal, closed, *bounds, s.settle_tol, s.settle_window, e)
 
 
 def run_task3(config, nominal, lin=None):

@@ -29,7 +29,7 @@ from flexlink.app import trials as trials_mod
 from flexlink.base import executor
 from flexlink.loop.metrics import error_norms
 from flexlink.loop.nominal import linearize
-from flexlink.loop.simulate import simulate
+from flexlink.loop.simulate import closed_from, gain_loop, simulate, simulate_bank
 from flexlink.solvers.newton import HESSIANS
 from flexlink.solvers.ocp_ipopt import solve_ipopt
 from solver_MPC import TERMINALS
@@ -82,16 +82,37 @@ def _set(cfg, *settings):
     return config_mod.build([(path, value, "study") for path, value in settings], base=cfg)
 
 
-def horizon(cfg, grid=None):
-    """Task 2's optimal cost, iterations, peak torque and peak speed against the horizon ``T``."""
+class _Optimum(NamedTuple):
+    """What the horizon study reads of a Task 2 optimum (a ``NewtonResult``'s fields, or its result file's)."""
+
+    status: str
+    iterations: int
+    cost: float
+    x: np.ndarray
+    u: np.ndarray
+    solve_time_s: float
+
+
+def _optimum(cfg, results_root):
+    """Task 2's optimum for ``cfg``: from the run's result file when it fits, else solved."""
+    data = None if results_root is None else pipeline.read(cfg, "task2", results_root).data
+    if data is not None:
+        return _Optimum(str(data["status"]), int(data["iterations"]), float(data["cost_history"][-1]), data["x"],
+                        data["u"], float(data["solve_time_s"]))
+    r = optimal_trajectory.solve(cfg, "task2").result
+    return _Optimum(r.status, r.iterations, r.cost, r.x, r.u, r.solve_time_s)
+
+
+def horizon(cfg, grid=None, results_root=None):
+    """Task 2's optimal cost, iterations, peak torque and peak speed against the horizon ``T`` (the run's own
+    horizon from Task 2's result file under ``results_root``, when it fits)."""
     t0 = time.perf_counter()
     grid = GRIDS["horizon"][0] if grid is None else grid
     rows, arrays = [], {k: [] for k in ("T", "J", "J_per_s", "iterations", "peak_u", "peak_dth1", "solve_s")}
     ok = True
     for T in grid:
-        run = optimal_trajectory.solve(_set(cfg, ("task2.T", T)), "task2")
-        r = run.result
-        ok &= r.converged
+        r = _optimum(_set(cfg, ("task2.T", T)), results_root if T == cfg.task2.T else None)
+        ok &= r.status == "converged"
         values = dict(T=T, J=r.cost, J_per_s=r.cost / T, iterations=r.iterations, peak_u=float(np.abs(r.u).max()),
                       peak_dth1=float(np.abs(r.x[:, 2]).max()), solve_s=r.solve_time_s)
         for k, v in values.items():
@@ -129,28 +150,56 @@ def hessians(cfg):
                  time.perf_counter() - t0)
 
 
-def _mpc_case(cfg, nominal, lin, H, terminal):
-    c = _set(cfg, ("mpc.horizon", H), ("mpc.terminal", terminal))
-    mpc, _ = runs.build_mpc(c, nominal, lin)
-    x0 = nominal.x[0] + c.tracking.delta("task4")
-    closed = simulate(nominal, mpc, x0)
-    m = runs.metrics_of(c, nominal, closed, (mpc.u_min, mpc.u_max))
-    return (H, terminal, m.status, m.max_error, m.last_window_error, m.settling_time,
-            float(np.median(closed.step_time_s) * 1e6), mpc.steps_qp)
+def _mpc_cases(cfg, nominal, lin, lqr, cases):
+    """The table rows of the MPC-horizon cases ``[(H, terminal)]``: their closed loops stepped together."""
+    configs = [_set(cfg, ("mpc.horizon", H), ("mpc.terminal", terminal)) for H, terminal in cases]
+    mpcs = [runs.build_mpc(c, nominal, lin, lqr)[0] for c in configs]
+    x0 = np.array([nominal.x[0] + c.tracking.delta("task4") for c in configs])
+    rows = []
+    for (H, terminal), c, mpc, closed in zip(cases, configs, mpcs, simulate_bank(nominal, mpcs, x0)):
+        m = runs.metrics_of(c, nominal, closed, (mpc.u_min, mpc.u_max))
+        rows.append((H, terminal, m.status, m.max_error, m.last_window_error, m.settling_time,
+                     float(np.median(closed.step_time_s) * 1e6), mpc.steps_qp))
+    return rows
+
+
+def _task4_row(cfg, results_root, nominal):
+    """The MPC-horizon row of Task 4's own closed loop, from its result file when it fits the run (else None)."""
+    data = pipeline.read(cfg, "task4", results_root, nominal.fingerprint).data
+    if data is None:
+        return None
+    return (cfg.mpc.horizon, cfg.mpc.terminal, str(data["status"]), float(data["max_error"]),
+            float(data["last_window_error"]), float(data["settling_time_s"]),
+            float(np.median(data["qp_time_s"]) * 1e6), int(data["qp_solves"]))
+
+
+def _balanced(cases):
+    """``cases`` ordered so that contiguous halves cost about the same (the long horizons alternate)."""
+    ranked = sorted(cases, key=lambda case: -case[0])
+    return ranked[0::2] + ranked[1::2][::-1]
 
 
 def mpc_horizon(cfg, results_root, grid=None, jobs=None):
-    """Task 4's MPC against its horizon ``H`` for each terminal weight, from the report's perturbation."""
+    """Task 4's MPC against its horizon ``H`` for each terminal weight, from the report's perturbation.
+
+    Task 4's own case comes from its result file; the others are stepped together (``simulate_bank``),
+    split over ``jobs`` processes.
+    """
     t0 = time.perf_counter()
     grid = GRIDS["mpc_horizon"][0] if grid is None else grid
     nominal = pipeline.ensure_nominal(cfg, results_root)
     lin = linearize(nominal)
     cases = [(H, term) for term in TERMINALS for H in grid]
-
-    def part(chunk):
-        return [_mpc_case(cfg, nominal, lin, H, term) for H, term in chunk]
-
-    rows = [row for chunk in executor.split_map(part, cases, jobs or executor.cores()) for row in chunk]
+    known = {}
+    if (cfg.mpc.horizon, cfg.mpc.terminal) in cases:
+        row = _task4_row(cfg, results_root, nominal)
+        known = {} if row is None else {row[:2]: row}
+    todo = _balanced([case for case in cases if case not in known])
+    lqr = runs.mpc_lqr(cfg, lin)
+    parts = executor.split_map(lambda chunk: _mpc_cases(cfg, nominal, lin, lqr, chunk), todo,
+                               jobs or executor.cores()) if todo else []
+    known.update({row[:2]: row for part in parts for row in part})
+    rows = [known[case] for case in cases]
     arrays = {"H": np.array(grid)}
     for term in TERMINALS:
         sel = [r for r in rows if r[1] == term]
@@ -162,41 +211,82 @@ def mpc_horizon(cfg, results_root, grid=None, jobs=None):
                  rows, arrays, ok, time.perf_counter() - t0)
 
 
-def parameter_sets(cfg, results_root, sets=None):
-    """Tasks 2 to 4 on each parameter set from the report's perturbations: Task 2's cost, Task 3's TV-LQR,
-    the MPC with each terminal weight and the TV-LQR with the MPC's weights (no bounds)."""
-    t0 = time.perf_counter()
-    sets = GRIDS["sets"][0] if sets is None else sets
-    rows = []
-    arrays = {k: [] for k in ("set", "J", "tvlqr_last", "mpc_last", "mpc_active_s")}
-    for s in sets:
-        c = _set(cfg, ("set", s))
-        nominal = pipeline.ensure_nominal(c, results_root)
-        lin = linearize(nominal)
-        with np.load(pipeline.result_path(c, "task2", results_root)) as data:
-            J = float(data["cost_history"][-1])
-        t3 = runs.run_task3(c, nominal, lin)
-        cases = [("TV-LQR (Task 3)", t3.metrics, t3.closed, None)]
+def _saved_loops(c, results_root, nominal):
+    """Task 3's closed loop and Task 4's (with its comparison) from their result files, where they fit
+    ``c``: ``{"task3": Closed, terminal: Closed, "comparison": Closed}``, as many as there are."""
+    loops = {}
+    data = pipeline.read(c, "task3", results_root, nominal.fingerprint).data
+    if data is not None:
+        loops["task3"] = closed_from(nominal, data["x"], data["u"], data["u_cmd"], data.get("e_hat"))
+    data = pipeline.read(c, "task4", results_root, nominal.fingerprint).data
+    if data is not None:
+        loops[c.mpc.terminal] = closed_from(nominal, data["x"], data["u"], data["u_cmd"], data.get("e_hat"))
+        loops["comparison"] = closed_from(nominal, data["x_tvlqr"], data["u_tvlqr"])
+    return loops
+
+
+def _set_loops(c, results_root, nominal, lin):
+    """``{name: Closed}`` of one parameter set: Task 3's TV-LQR, the MPC with each terminal weight and the
+    TV-LQR with the MPC's weights. With the exact state, the loops of Tasks 3 and 4 come from their result
+    files (when they fit) and the other MPCs are stepped together; otherwise each is run as its task runs it."""
+    if runs.sensing_of(c, nominal, lin) is not None:
+        loops = {"task3": runs.run_task3(c, nominal, lin).closed}
         for term in TERMINALS:
             t4 = runs.run_task4(_set(c, ("mpc.terminal", term)), nominal, lin)
-            cases.append((f"MPC, terminal {term}", t4.metrics, t4.closed, t4.mpc))
-            if term == "cost-to-go":
-                default4 = t4
-                cases.append(("TV-LQR, MPC weights", t4.comparison_metrics, t4.comparison, None))
-        for name, m, closed, mpc in cases:
-            active = math.nan
-            if mpc is not None:
-                active = np.count_nonzero(closed.bound_active(mpc.u_min, mpc.u_max)) * c.dt
-            rows.append((s, J if name.startswith("TV-LQR (") else math.nan, name, m.status, m.max_error,
-                         m.last_window_error, m.settling_time, m.bound_violation, active))
-        for k, v in (("set", s), ("J", J), ("tvlqr_last", t3.metrics.last_window_error),
-                     ("mpc_last", default4.metrics.last_window_error),
-                     ("mpc_active_s", next(r[-1] for r in rows if r[0] == s and r[2] == "MPC, terminal cost-to-go"))):
-            arrays[k].append(v)
+            loops[term], loops["comparison"] = t4.closed, t4.comparison
+        return loops
+    loops = _saved_loops(c, results_root, nominal)
+    if "task3" not in loops:
+        loops["task3"] = runs.run_task3(c, nominal, lin).closed
+    lqr = runs.mpc_lqr(c, lin)
+    x0, plant = nominal.x[0] + c.tracking.delta("task4"), runs.plant_of(c, nominal.params)
+    todo = [term for term in TERMINALS if term not in loops]
+    mpcs = [runs.build_mpc(_set(c, ("mpc.terminal", term)), nominal, lin, lqr)[0] for term in todo]
+    loops.update(zip(todo, simulate_bank(nominal, mpcs, np.tile(x0, (len(todo), 1)), plant)))
+    if "comparison" not in loops:
+        loops["comparison"] = gain_loop(nominal, lqr.K, x0, plant)
+    return loops
+
+
+def _set_rows(cfg, results_root, s):
+    """The rows of set ``s`` in the parameter-set table, and its values of the figure's arrays."""
+    c = _set(cfg, ("set", s))
+    nominal = pipeline.ensure_nominal(c, results_root)
+    lin = linearize(nominal)
+    with np.load(pipeline.result_path(c, "task2", results_root)) as data:
+        J = float(data["cost_history"][-1])
+    loops = _set_loops(c, results_root, nominal, lin)
+    bounds = c.torque_bounds()
+    names = [("TV-LQR (Task 3)", "task3", False)] + [(f"MPC, terminal {term}", term, True) for term in TERMINALS]
+    names.insert(2, ("TV-LQR, MPC weights", "comparison", True))  # after the MPC of the default terminal
+    rows, metrics = [], {}
+    for name, key, bounded in names:
+        closed = loops[key]
+        m = metrics[key] = runs.metrics_of(c, nominal, closed, bounds if bounded else (None, None))
+        active = np.count_nonzero(closed.bound_active(*bounds)) * c.dt if key in TERMINALS else math.nan
+        rows.append((s, J if key == "task3" else math.nan, name, m.status, m.max_error, m.last_window_error,
+                     m.settling_time, m.bound_violation, active))
+    values = dict(set=s, J=J, tvlqr_last=metrics["task3"].last_window_error,
+                  mpc_last=metrics["cost-to-go"].last_window_error,
+                  mpc_active_s=next(r[-1] for r in rows if r[2] == "MPC, terminal cost-to-go"))
+    return rows, values
+
+
+def parameter_sets(cfg, results_root, sets=None, jobs=None):
+    """Tasks 2 to 4 on each parameter set from the report's perturbations: Task 2's cost, Task 3's TV-LQR,
+    the MPC with each terminal weight and the TV-LQR with the MPC's weights (no bounds). The run's own
+    loops come from its result files; the sets are split over ``jobs`` processes."""
+    t0 = time.perf_counter()
+    sets = GRIDS["sets"][0] if sets is None else sets
+    parts = executor.split_map(lambda chunk: [_set_rows(cfg, results_root, s) for s in chunk], list(sets),
+                               jobs or executor.cores())
+    done = [one for part in parts for one in part]
+    rows = [row for set_rows, _ in done for row in set_rows]
+    arrays = {k: np.array([values[k] for _, values in done]) for k in ("set", "J", "tvlqr_last", "mpc_last",
+                                                                       "mpc_active_s")}
     return Study("parameter_sets", "Tasks 2 to 4 on each parameter set, from the report's perturbations",
                  ("set", "J (Task 2)", "controller", "status", "max |e|", "last 5 s", "settling [s]",
-                  "violation [N m]", "bound active [s]"), rows,
-                 {k: np.array(v) for k, v in arrays.items()}, True, time.perf_counter() - t0)
+                  "violation [N m]", "bound active [s]"), rows, arrays, True, time.perf_counter() - t0)
 
 
 class Robustness(NamedTuple):

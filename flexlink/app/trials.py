@@ -165,9 +165,10 @@ def trials(config, nominal, items, log=print, jobs=None, progress=None):
             if c.mpc is not None:
                 c.mpc.reset()
             closed = c.simulate(nominal.x[0] + deltas[rows], ids=rows)
-            ms = [metrics_of(config, nominal, loop(closed, i), c.bounds) for i in range(len(rows))]
+            e = error_norms(nominal, closed)
+            ms = [metrics_of(config, nominal, loop(closed, i), c.bounds, e[i]) for i in range(len(rows))]
             counters = (c.mpc.fallbacks, c.mpc.steps_qp) if c.mpc is not None else (0, 0)
-            return _Part(ms, error_norms(nominal, closed), *counters)
+            return _Part(ms, e, *counters)
 
         parts = executor.split_map(part, np.arange(len(deltas)), jobs if len(deltas) >= 8 else 1)
         summary = _summary(c.name, parts, s.settle_window, time.perf_counter() - t0)

@@ -78,9 +78,10 @@ def _violation(closed, u_min, u_max):
     return max(0.0, float(np.max(u - u_max, initial=0.0)), float(np.max(u_min - u, initial=0.0)))
 
 
-def metrics(nominal, closed, u_min=None, u_max=None, settle_tol=SETTLE_TOL, settle_window=SETTLE_WINDOW):
-    """``Metrics`` of one closed loop against the nominal; bounds only for a controller that has them."""
-    e = error_norms(nominal, closed)
+def metrics(nominal, closed, u_min=None, u_max=None, settle_tol=SETTLE_TOL, settle_window=SETTLE_WINDOW, e=None):
+    """``Metrics`` of one closed loop against the nominal; bounds only for a controller that has them.
+    ``e``: its ``error_norms`` when the caller has them (a batch's, computed at once)."""
+    e = error_norms(nominal, closed) if e is None else e
     t = nominal.t
     diverged_at = int(closed.diverged_at)
     violation = _violation(closed, u_min, u_max)

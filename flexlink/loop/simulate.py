@@ -194,6 +194,49 @@ def simulate(nominal, controller, x0, plant=None, disturbance=None, sensing=None
     return loop(closed, 0) if single else closed
 
 
+def simulate_bank(nominal, controllers, x0, plant=None, disturbance=None):
+    """The closed loops of several controllers stepped together on one plant, with the exact state: loop
+    ``i`` runs ``controllers[i]`` from ``x0[i]`` (``x0 (n, 4)``; ``disturbance`` ``(N-1,)`` or ``(n, N-1)``).
+
+    Each controller is called as ``simulate`` calls the controller of a single loop, and the plant steps
+    every loop in one call, so loop ``i`` has the numbers of ``simulate(nominal, controllers[i], x0[i],
+    plant, disturbance)`` with a fraction of its Python work per step. Returns one ``Closed`` per loop,
+    each with the times of its own controller.
+    """
+    x0 = np.atleast_2d(np.asarray(x0, dtype=float))
+    n = x0.shape[0]
+    if len(controllers) != n:
+        raise ValueError(f"{len(controllers)} controllers for {n} loops")
+    batch = _Batch(nominal, x0, plant, disturbance, None, None)
+    times = np.zeros((n, nominal.steps))
+    clock = time.perf_counter
+    for t in range(nominal.steps):
+        dx, _ = batch.measure(t)
+        alive = batch.alive
+        ut, st = np.empty(len(alive)), np.empty(len(alive), dtype=int)
+        for j, i in enumerate(alive):
+            t0 = clock()
+            ut[j], st[j] = controllers[i](t, dx[j], None)
+            times[i, t] = clock() - t0
+        batch.u_cmd[alive, t] = ut
+        batch.status[alive, t] = st
+        if not batch.advance(t, ut):
+            break
+    closed = batch.closed()
+    return [loop(closed, i)._replace(step_time_s=times[i]) for i in range(n)]
+
+
+def closed_from(nominal, x, u, u_cmd=None, e_hat=None):
+    """The ``Closed`` of a loop from its saved states ``x (N, 4)``, torque ``u``, commanded torque ``u_cmd``
+    (default ``u``) and estimated errors ``e_hat``: where it diverged is found as the loop marked it, at the
+    first error past ``divergence_bound``; the controller's times and statuses, not saved, are zeros."""
+    e = np.abs(x - nominal.x).max(axis=1)
+    over = np.flatnonzero(~(e <= divergence_bound(e[0])))
+    steps = nominal.steps
+    return Closed(x, u, np.zeros(steps), np.zeros(steps, dtype=int), np.array(int(over[0]) if len(over) else -1),
+                  u_cmd=u if u_cmd is None else u_cmd, e_hat=e_hat)
+
+
 def loop(closed, i):
     """Loop ``i`` of a batch ``Closed`` (the controller times are shared)."""
     pick = [None if a is None else a[i] for a in (closed.u_cmd, closed.e_hat, closed.d_hat)]
