@@ -50,20 +50,34 @@ def _compute(name, cfg, out, grids):
     return studies.robustness(cfg, out.results, grids["trials"], out.jobs)
 
 
-def _robustness_figures(r, cfg, trials, figures):
-    s = cfg.tracking
-    labelled = [sm._replace(name=f"{label}, {sm.name}") for label, sm in r.summaries]
-    figures(plotting.trial_error_norms(r.nominal.t, labelled, f"{trials} seeded perturbations per controller",
-                                       s.settle_tol, s.settle_window), "robustness")
-    for scenario, label, scenario_runs in r.scenarios:
-        fig = plotting.scenario_figure(r.nominal.t, [(x.name, x.style, x.closed, r.nominal.x) for x in scenario_runs],
-                                       f"Scenario from x_opt(0): {label}")
-        figures(fig, f"scenario_{scenario}")
+# the order in which the studies are computed (others after them): the long ones first, so that their figures
+# are drawn while the short ones compute (the results, tables and files keep the order asked for)
+ORDER = ("robustness", "mpc_horizon", "parameter_sets", "hessians", "horizon")
 
 
-def figures(name, outcome, cfg, folder, formats, dpi, trials):
-    """Draw the figures of the study ``name`` from its outcome (``_compute``) into ``folder``; returns the
-    paths (run by a ``plotting.Drawer`` while the next study computes)."""
+def _robustness_figures(r, cfg, trials, figures, part):
+    """The robustness study's figure of the trials (``part`` 0) or of scenario ``part - 1``."""
+    if part == 0:
+        s = cfg.tracking
+        labelled = [sm._replace(name=f"{label}, {sm.name}") for label, sm in r.summaries]
+        figures(plotting.trial_error_norms(r.nominal.t, labelled, f"{trials} seeded perturbations per controller",
+                                           s.settle_tol, s.settle_window), "robustness")
+        return
+    scenario, label, scenario_runs = r.scenarios[part - 1]
+    fig = plotting.scenario_figure(r.nominal.t, [(x.name, x.style, x.closed, r.nominal.x) for x in scenario_runs],
+                                   f"Scenario from x_opt(0): {label}")
+    figures(fig, f"scenario_{scenario}")
+
+
+def figure_parts(name, outcome):
+    """The parts of the study ``name``'s figures that can be drawn at once (``figures``' ``part``)."""
+    return range(1 + len(outcome.scenarios)) if name == "robustness" else range(1)
+
+
+def figures(name, outcome, cfg, folder, formats, dpi, trials, part=0):
+    """Draw the figures of the study ``name`` from its outcome (``_compute``) into ``folder`` (for the
+    robustness study, one ``part`` of them); returns the paths. A ``plotting.Drawer`` runs it while the next
+    study computes."""
     writer = style.Writer(folder, formats, dpi)
     if name == "horizon":
         writer(study_plots.horizon_study(outcome, T_DEFAULT, cfg.torque_bounds()[1]), name)
@@ -74,35 +88,38 @@ def figures(name, outcome, cfg, folder, formats, dpi, trials):
     elif name == "parameter_sets":
         writer(study_plots.parameter_set_study(outcome, cfg.tracking.settle_tol), name)
     else:
-        _robustness_figures(outcome, cfg, trials, writer)
+        _robustness_figures(outcome, cfg, trials, writer, part)
     return writer.paths
 
 
 def run(cfg, out, names=NAMES, quick=False, log=print, drawer=None):
-    """Run the studies ``names``; save, print and draw each (through ``drawer``, see ``main_task1.run``, while
-    the next study computes). Returns ``([Study], files)``."""
+    """Run the studies ``names`` (in ``ORDER``); save, print and draw each (through ``drawer``, see
+    ``main_task1.run``, while the next study computes). Returns ``([Study], files)`` in the order of ``names``."""
     own = drawer is None
     drawer = plotting.Drawer.for_outputs(out) if own else drawer
     pick = 1 if quick else 0
     grids = {k: v[pick] for k, v in studies.GRIDS.items()}
     results_folder = cfg.folder(out.results, "all", "studies")
     folder = cfg.folder(out.out, "all", "Studies")
-    done, files = [], []
+    done = {}
     with console.Progress("studies", len(names)) as bar:
-        for name in names:
+        for name in sorted(names, key=lambda n: ORDER.index(n) if n in ORDER else len(ORDER)):
             outcome = _compute(name, cfg, out, grids)
             study = outcome.study if isinstance(outcome, studies.Robustness) else outcome
             if out.plots:
-                drawer.submit(figures, name, outcome, cfg, folder, out.formats, out.dpi, grids["trials"])
+                for part in figure_parts(name, outcome):
+                    drawer.submit(figures, name, outcome, cfg, folder, out.formats, out.dpi, grids["trials"], part)
             bar.update()
             path = results_io.save(results_folder / f"{study.name}.npz", "study", cfg.to_dict(),
                                    dict(study.arrays, status="ok" if study.ok else "failed",
                                         wall_time_s=study.time_s, table=study.table()))
-            files.append(path)
-            done.append(study)
-            log(f"\n{study.title} ({study.time_s:.1f} s)")
-            log(study.table())
-    return done, files + (drawer.wait() if own else [])
+            done[name] = (study, path)
+    for name in names:
+        study = done[name][0]
+        log(f"\n{study.title} ({study.time_s:.1f} s)")
+        log(study.table())
+    files = [done[name][1] for name in names]
+    return [done[name][0] for name in names], files + (drawer.wait() if own else [])
 
 
 def main(argv=None):

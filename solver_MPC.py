@@ -242,13 +242,9 @@ class LTVMPC:
         windows = np.arange(steps)[:, None] + np.arange(H)[None, :]
         self.lb, self.ub = self.u_min - u_ext[windows], self.u_max - u_ext[windows]  # (steps, H) bounds on dU
         self._windows = {}  # t -> Condensed of that window, built when a bound is first active there
-        self._G0 = np.ascontiguousarray(self.G[:, 0, :])  # the first move's gain, (steps, 4)
         self._lo = self.lb - BOUND_TOL
         self._hi = self.ub + BOUND_TOL
-        # the window's bounds as one test: [G; -G] dx <= [ub; -lb] (+ BOUND_TOL), shifted by [s; -s]
-        self._GG = np.ascontiguousarray(np.concatenate([self.G, -self.G], axis=1))  # (steps, 2H, 4)
-        self._b = np.ascontiguousarray(np.concatenate([self._hi, -self._lo], axis=1))  # (steps, 2H)
-        self._sign = np.concatenate([np.ones(self.horizon), -np.ones(self.horizon)])
+        self._single = None  # the one-loop test of the window's bounds (_one), built on its first use
         self.fallback_K = np.asarray(fallback_K, dtype=float).reshape(-1, NX)
         self.u_nom = np.concatenate([u_nom, [u_pad]])
         self.reset()
@@ -398,11 +394,26 @@ class LTVMPC:
             self.steps_qp += n - n_inside
         return np.clip(self.u_nom[t] - shift + du, self.u_min, self.u_max), status
 
+    def _single_test(self):
+        """The window's bounds as one test for one loop: ``[G; -G] dx <= [ub; -lb] (+ BOUND_TOL)``, shifted by
+        ``[s; -s]``: ``(GG (steps, 2H, 4), b (steps, 2H), sign (2H,))``, built in place (for a long horizon
+        they are tens of megabytes, which loops that run in batches never need)."""
+        if self._single is None:
+            steps, H = self.G.shape[:2]
+            GG, b = np.empty((steps, 2 * H, NX)), np.empty((steps, 2 * H))
+            GG[:, :H] = self.G
+            np.negative(self.G, out=GG[:, H:])
+            b[:, :H] = self._hi
+            np.negative(self._lo, out=b[:, H:])
+            self._single = (GG, b, np.concatenate([np.ones(H), -np.ones(H)]))
+        return self._single
+
     def _one(self, t, dx, shift):
         """``__call__`` for one loop: the unconstrained move when the window's bounds hold, else the QP."""
         s = 0.0 if shift is None else float(shift)
-        v = self._GG[t] @ dx
-        inside = (v <= self._b[t]).all() if s == 0.0 else (v - s * self._sign <= self._b[t]).all()
+        GG, b, sign = self._single if self._single is not None else self._single_test()
+        v = GG[t] @ dx
+        inside = (v <= b[t]).all() if s == 0.0 else (v - s * sign <= b[t]).all()
         if inside:
             self.steps_unconstrained += 1
             du, status = float(v[0]), STATUS_OK
