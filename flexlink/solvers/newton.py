@@ -189,8 +189,9 @@ class Workspace:
         cost = self.cost
         qT = cost.QT @ (x[-1] - cost.x_ref[-1])
         carry = self._carry  # P (its upper triangle), p and the costate at the last sample, twice for the exact
-        for start in range(0, len(carry), newton_kernels.N1):
-            carry[start + newton_kernels.NP : start + newton_kernels.N1] = np.tile(qT, 2)
+        for start in range(newton_kernels.NP, len(carry), newton_kernels.N1):
+            carry[start : start + NX] = qT
+            carry[start + NX : start + 2 * NX] = qT
         return self.sweeps.backward(carry, x, u, alpha, K, sigma, keep)
 
     def rollout_into(self, x, u, K, sigma, gamma, x_new, u_new, du=None, kept=False):
@@ -309,17 +310,28 @@ def _line_search(ws, armijo, x, u, J, K, sigma, dJ, first, trial):
 
 
 class _Slots:
-    """Arrays of one shape taken one at a time from preallocated blocks (each block twice the last)."""
+    """Arrays of several shapes, taken one at a time from blocks allocated for all of them at once (each block
+    holds twice as many as the last): a solve's iterates and directions are a few large allocations, whose
+    memory the system maps in large pages, instead of many small ones."""
 
-    def __init__(self, shape, first):
-        self.shape, self.size = shape, first
-        self.block, self.used = np.empty((0,) + shape), 0
+    def __init__(self, shapes, first):
+        self.shapes, self.count = shapes, first
+        self.free = {name: [] for name in shapes}
 
-    def take(self):
-        if self.used == len(self.block):
-            self.block, self.used, self.size = np.empty((self.size,) + self.shape), 0, 2 * self.size
-        self.used += 1
-        return self.block[self.used - 1]
+    def take(self, name):
+        if not self.free[name]:
+            self._grow()
+        return self.free[name].pop()
+
+    def _grow(self):
+        n, self.count = self.count, 2 * self.count
+        sizes = {name: int(np.prod(shape)) for name, shape in self.shapes.items()}
+        block = np.empty(n * sum(sizes.values()))
+        start = 0
+        for name, shape in self.shapes.items():
+            views = block[start : start + n * sizes[name]].reshape((n,) + shape)
+            self.free[name] = list(views[::-1]) + self.free[name]  # taken from the end: in order, the old first
+            start += n * sizes[name]
 
 
 class _History:
@@ -330,16 +342,15 @@ class _History:
     """
 
     def __init__(self, N, max_iter):
-        first = min(max_iter + 2, 8)
-        self._x, self._u = _Slots((N, NX), first), _Slots((N - 1,), first)
-        self._K, self._sigma, self._du = _Slots((N - 1, NX), first), _Slots((N - 1,), first), _Slots((N - 1,), first)
-        self.trial = (self._x.take(), self._u.take())
+        shapes = dict(x=(N, NX), u=(N - 1,), K=(N - 1, NX), sigma=(N - 1,), du=(N - 1,))
+        self._slots = _Slots(shapes, min(max_iter + 2, 16))
+        self.trial = (self._slots.take("x"), self._slots.take("u"))
         self.costs, self.norms, self.slopes, self.gammas, self.trials = [], [], [], [], []
         self.xs, self.us, self.directions, self.alphas = [], [], [], []
 
     def direction(self):
         """Fresh ``K (N-1, 4), sigma, du`` slots for the direction at the current iterate."""
-        return self._K.take(), self._sigma.take(), self._du.take()
+        return self._slots.take("K"), self._slots.take("sigma"), self._slots.take("du")
 
     def accept(self, gamma, J):
         """The trajectory in ``trial``, of cost ``J``, is the next iterate (``gamma`` None: the first)."""
@@ -350,7 +361,7 @@ class _History:
             self.gammas.append(gamma)
         self.xs.append(self.x)
         self.us.append(self.u)
-        self.trial = (self._x.take(), self._u.take())
+        self.trial = (self._slots.take("x"), self._slots.take("u"))
 
     def result(self, status, message, k, ws, t_start):
         return NewtonResult(
