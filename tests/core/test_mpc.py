@@ -265,3 +265,62 @@ def test_a_given_cost_to_go_gives_the_terminal_weights_computed_without_it(short
     computed = LTVMPC(*args, terminal=terminal)
     np.testing.assert_allclose(given.QT, computed.QT, rtol=1e-12, atol=1e-12 * np.abs(computed.QT).max())
     np.testing.assert_allclose(given.G, computed.G, rtol=1e-12, atol=1e-12 * np.abs(computed.G).max())
+
+
+def _qp_cases(mpc, t, n, seed=0):
+    """``n`` errors whose window at step ``t`` has an active bound, and shifts of the bounds."""
+    rng = np.random.default_rng(seed)
+    dx = rng.uniform(-3.0, 3.0, (8 * n, 4))
+    outside = [d for d in dx if not np.all((mpc.G[t] @ d >= mpc._lo[t]) & (mpc.G[t] @ d <= mpc._hi[t]))]
+    assert len(outside) >= n
+    return np.array(outside[:n]), rng.uniform(-0.2, 0.2, n)
+
+
+def test_qps_of_one_step_solved_together_equal_them_one_by_one():
+    A, B, u_nom, A_pad, B_pad, u_pad = random_ltv()
+    mpc = make_mpc(A, B, u_nom, A_pad, B_pad, u_pad, u_min=0.5, u_max=4.5)
+    for t, n in ((3, 1), (20, 7), (41, 70)):  # several calls of the batched solver for 7 and 70 QPs
+        dx, shift = _qp_cases(mpc, t, n, seed=t)
+        together, statuses = mpc.solve_qps(t, dx, shift)
+        for i in range(n):
+            alone, status = mpc._reported(t, dx[i], shift[i])  # the solver that reports its status
+            np.testing.assert_array_equal(together[i], alone)
+            assert statuses[i] == status == STATUS_OK
+
+
+def test_a_failed_qp_among_several_gets_its_status_and_the_others_theirs(monkeypatch):
+    A, B, u_nom, A_pad, B_pad, u_pad = random_ltv()
+    mpc = make_mpc(A, B, u_nom, A_pad, B_pad, u_pad, u_min=0.5, u_max=4.5)
+    t = 20
+    dx, shift = _qp_cases(mpc, t, 5)
+    reported = mpc._reported
+
+    def third_fails(step, d, s=0.0, warm=None):
+        dU, status = reported(step, d, s, warm)
+        return dU, STATUS_SOLVER if np.array_equal(d, dx[2]) else status
+
+    qp = mpc._batch(4)[0]
+    monkeypatch.setattr(qp, "evaluate", lambda: (_ for _ in ()).throw(RuntimeError("conic process failed")))
+    monkeypatch.setattr(mpc, "_reported", third_fails)
+    _, statuses = mpc.solve_qps(t, dx, shift)  # 4 together (made to fail: each one alone), then 1
+    assert list(statuses) == [STATUS_OK, STATUS_OK, STATUS_SOLVER, STATUS_OK, STATUS_OK]
+
+
+def test_loops_of_several_controllers_stepped_together_equal_each_alone(short_nominal):
+    nom = short_nominal
+    lin = nominal_mod.linearize(nom)
+    K = nominal_mod.tvlqr(lin, Q, [[R]], Q).K
+    mpcs = [LTVMPC(lin.A, lin.B, nom.u, Q, R, h, -1.5, 15.0, lin.A_end, lin.B_end, lin.u_end, K, terminal=term)
+            for h, term in ((5, "dare"), (25, "cost-to-go"), (10, "Q"))]
+    x0 = nom.x[0] + np.array([[0.1, 0.0, 0.0, 0.0], [0.4, 0.1, 0.3, 0.0], [0.2, -0.1, 0.0, 0.2]])
+    w = np.zeros((3, nom.steps))
+    w[0] = simulate_mod.torque_pulse(nom, 2.0, 1.0, 300.0)  # spins the first arm round: it diverges
+    together = simulate_mod.simulate_bank(nom, mpcs, x0, disturbance=w)
+    counts = [m.steps_qp for m in mpcs]
+    for mpc, x, wi, loop, count in zip(mpcs, x0, w, together, counts):
+        mpc.reset()
+        alone = simulate_mod.simulate(nom, mpc, x, disturbance=wi)
+        for name in ("x", "u", "status", "diverged_at", "u_cmd"):
+            np.testing.assert_array_equal(getattr(loop, name), getattr(alone, name), err_msg=name)
+        assert mpc.steps_qp == count and loop.step_time_s.shape == alone.step_time_s.shape
+    assert int(together[0].diverged_at) > 0 > int(together[1].diverged_at)  # one of them diverges
