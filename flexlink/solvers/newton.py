@@ -310,12 +310,17 @@ def _line_search(ws, armijo, x, u, J, K, sigma, dJ, first, trial):
 
 
 class _Slots:
-    """Arrays of several shapes, taken one at a time from blocks allocated for all of them at once (each block
-    holds twice as many as the last): a solve's iterates and directions are a few large allocations, whose
-    memory the system maps in large pages, instead of many small ones."""
+    """Arrays of several shapes, taken one at a time from blocks allocated for all of them at once: a solve's
+    iterates and directions are a few allocations instead of five per iteration. A block holds at most
+    ``count`` of each and stays below 4 MiB: numpy asks the system for huge pages from there on, whose
+    zeroing and compaction cost a solve more than they save (measured: 9 ms of system time against 2)."""
 
-    def __init__(self, shapes, first):
-        self.shapes, self.count = shapes, first
+    BLOCK_BYTES = 4 * 1024 * 1024 - 4096
+
+    def __init__(self, shapes, count):
+        self.shapes = shapes
+        self.sizes = {name: int(np.prod(shape)) for name, shape in shapes.items()}
+        self.count = max(1, min(count, self.BLOCK_BYTES // (8 * sum(self.sizes.values()))))
         self.free = {name: [] for name in shapes}
 
     def take(self, name):
@@ -324,14 +329,13 @@ class _Slots:
         return self.free[name].pop()
 
     def _grow(self):
-        n, self.count = self.count, 2 * self.count
-        sizes = {name: int(np.prod(shape)) for name, shape in self.shapes.items()}
-        block = np.empty(n * sum(sizes.values()))
+        n = self.count
+        block = np.empty(n * sum(self.sizes.values()))
         start = 0
         for name, shape in self.shapes.items():
-            views = block[start : start + n * sizes[name]].reshape((n,) + shape)
+            views = block[start : start + n * self.sizes[name]].reshape((n,) + shape)
             self.free[name] = list(views[::-1]) + self.free[name]  # taken from the end: in order, the old first
-            start += n * sizes[name]
+            start += n * self.sizes[name]
 
 
 class _History:
@@ -343,7 +347,7 @@ class _History:
 
     def __init__(self, N, max_iter):
         shapes = dict(x=(N, NX), u=(N - 1,), K=(N - 1, NX), sigma=(N - 1,), du=(N - 1,))
-        self._slots = _Slots(shapes, min(max_iter + 2, 16))
+        self._slots = _Slots(shapes, max_iter + 2)
         self.trial = (self._slots.take("x"), self._slots.take("u"))
         self.costs, self.norms, self.slopes, self.gammas, self.trials = [], [], [], [], []
         self.xs, self.us, self.directions, self.alphas = [], [], [], []
