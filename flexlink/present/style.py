@@ -10,9 +10,10 @@ and the final one have distinct colours, the final one bold.
 Figures are written with ``save`` (atomically, in every requested format);
 windows open only with ``show()`` after ``setup(show=True)``. The layouts
 are fixed (no ``tight_layout``, which costs a second rendering per figure).
-Matplotlib is imported by ``setup`` when figures are to be drawn (before the
-drawing workers fork, so that they inherit it) and otherwise only when a
-figure is first made (``pyplot()``): a run without figures never imports it.
+Matplotlib and pyplot are imported by ``setup`` when figures are to be drawn
+(before the drawing workers fork, so that they inherit them) and otherwise
+only when a figure is first made (``pyplot()``): a run without figures never
+imports them.
 """
 
 import pathlib
@@ -49,12 +50,13 @@ _configured = [True]  # False: setup asked for a configuration that is not appli
 
 
 def setup(show=False, plots=True):
-    """Choose the backend: files only (Agg) unless ``show``. Matplotlib is imported now when ``plots``,
-    else when the first figure is made."""
+    """Choose the backend: files only (Agg) unless ``show``. When ``plots``, ``pyplot`` is imported now, in
+    this process: the workers that draw are forked from it and inherit it (importing it costs each of them a
+    quarter of a second); otherwise matplotlib is imported when the first figure is made, if ever."""
     _show[0] = show
     _configured[0] = False
     if plots:
-        _matplotlib()
+        pyplot()
 
 
 def _matplotlib():
