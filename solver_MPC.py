@@ -51,6 +51,7 @@ solver runs only for those whose window has an active bound.
 """
 
 import functools
+import hashlib
 from typing import NamedTuple
 
 import casadi as ca
@@ -159,6 +160,26 @@ def window_gains(A_ext, B_ext, Q, R, QT, horizon, steps):
     return G
 
 
+_GAINS = {}  # content key -> the windows' gains G of a recent MPC: the controllers of a run share them
+GAINS_CACHE_BYTES = 64 * 2**20
+
+
+def _shared_window_gains(A_ext, B_ext, Q, R, QT, horizon, steps):
+    """``window_gains``, computed once for the same data (its content, hashed): several MPCs of a run (the
+    task's, the trials', the scenarios') differ in their bounds only. The array returned is read-only."""
+    digest = hashlib.sha256(repr((float(R), int(horizon), int(steps))).encode())
+    for a in (A_ext, B_ext, Q, QT):
+        digest.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    key = digest.hexdigest()
+    if key not in _GAINS:
+        G = window_gains(A_ext, B_ext, Q, R, QT, horizon, steps)
+        G.flags.writeable = False
+        while _GAINS and sum(g.nbytes for g in _GAINS.values()) + G.nbytes > GAINS_CACHE_BYTES:
+            _GAINS.pop(next(iter(_GAINS)))  # the oldest first
+        _GAINS[key] = G
+    return _GAINS[key]
+
+
 def condense(A, B, u_nom, Q, R, QT, horizon, u_min, u_max, A_pad, B_pad, u_pad, windows=None, gains=True):
     """Condensed QP data of the windows that start at ``windows`` (default all), vectorized over them.
 
@@ -238,7 +259,7 @@ class LTVMPC:
         H, steps = self.horizon, A.shape[0]
         self._problem = (np.asarray(A, dtype=float), np.asarray(B, dtype=float), u_nom, Q, float(R), u_pad)
         A_ext, B_ext, u_ext = _extended(*self._problem[:3], H, self.A_pad, self.B_pad, u_pad)
-        self.G = window_gains(A_ext, B_ext, Q, float(R), self.QT, H, steps)  # (steps, H, 4)
+        self.G = _shared_window_gains(A_ext, B_ext, Q, float(R), self.QT, H, steps)  # (steps, H, 4), read-only
         windows = np.arange(steps)[:, None] + np.arange(H)[None, :]
         self.lb, self.ub = self.u_min - u_ext[windows], self.u_max - u_ext[windows]  # (steps, H) bounds on dU
         self._windows = {}  # t -> Condensed of that window, built when a bound is first active there

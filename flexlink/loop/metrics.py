@@ -64,9 +64,16 @@ class Metrics(NamedTuple):
         return text
 
 
+def inf_norms(d):
+    """``max_i |d_i|`` over the last axis (the 4 states) of ``d`` (NaN where a state is NaN), by columns:
+    the same numbers as ``np.abs(d).max(axis=-1)``, several times faster for a batch of loops."""
+    d = np.abs(d)
+    return np.maximum(np.maximum(d[..., 0], d[..., 1]), np.maximum(d[..., 2], d[..., 3]))
+
+
 def error_norms(nominal, closed):
     """``|e_t|_inf`` ``(N,)`` (or ``(n, N)`` for a batch)."""
-    return np.abs(closed.x - nominal.x).max(axis=-1)
+    return inf_norms(closed.x - nominal.x)
 
 
 def _violation(closed, u_min, u_max):

@@ -16,7 +16,7 @@ import numpy as np
 
 import dynamics
 from dynamics import NX
-from flexlink.loop.metrics import divergence_bound
+from flexlink.loop.metrics import divergence_bound, inf_norms
 from flexlink.solvers.estimator import Estimator
 
 ACTIVE_TOL = 1e-9  # [N m] a commanded torque this close to a bound has the bound active
@@ -141,7 +141,7 @@ class _Batch:
         if self.filter is not None:
             self.filter.predict(t, ut)
         (xn,) = self.step(self.xt, np.atleast_1d(ut) + self.w[alive, t])
-        e = np.abs(xn - self.nominal.x[t + 1]).max(axis=1)
+        e = inf_norms(xn - self.nominal.x[t + 1])
         bad = ~(e <= self.bound[alive])  # NaN counts as bad
         if bad.any():
             self.diverged_at[alive[bad]] = t + 1
@@ -230,7 +230,7 @@ def closed_from(nominal, x, u, u_cmd=None, e_hat=None):
     """The ``Closed`` of a loop from its saved states ``x (N, 4)``, torque ``u``, commanded torque ``u_cmd``
     (default ``u``) and estimated errors ``e_hat``: where it diverged is found as the loop marked it, at the
     first error past ``divergence_bound``; the controller's times and statuses, not saved, are zeros."""
-    e = np.abs(x - nominal.x).max(axis=1)
+    e = inf_norms(x - nominal.x)
     over = np.flatnonzero(~(e <= divergence_bound(e[0])))
     steps = nominal.steps
     return Closed(x, u, np.zeros(steps), np.zeros(steps, dtype=int), np.array(int(over[0]) if len(over) else -1),
@@ -253,7 +253,7 @@ def simulate_gains(nominal, K, x0, plant=None, disturbance=None):
     x0 = np.asarray(x0, dtype=float)
     x, u = dynamics.closed_loop_rollout(x0, nominal.x, nominal.u, K, plant, nominal.dt, nominal.method,
                                         disturbance=disturbance)
-    e = np.abs(x - nominal.x).max(axis=1)
+    e = inf_norms(x - nominal.x)
     over = np.flatnonzero(~(e <= divergence_bound(e[0])))
     diverged_at = int(over[0]) if len(over) else -1
     if diverged_at >= 0:
