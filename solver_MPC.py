@@ -160,13 +160,14 @@ def window_gains(A_ext, B_ext, Q, R, QT, horizon, steps):
     return G
 
 
-_GAINS = {}  # content key -> the windows' gains G of a recent MPC: the controllers of a run share them
-GAINS_CACHE_BYTES = 64 * 2**20
+_GAINS = {}  # content key -> {"G": the windows' gains of a recent MPC, "GG": [G; -G]}: the MPCs of a run share them
+GAINS_CACHE_BYTES = 96 * 2**20
 
 
 def _shared_window_gains(A_ext, B_ext, Q, R, QT, horizon, steps):
     """``window_gains``, computed once for the same data (its content, hashed): several MPCs of a run (the
-    task's, the trials', the scenarios') differ in their bounds only. The array returned is read-only."""
+    task's, the trials', the scenarios') differ in their bounds only. Returns the cache's entry, whose
+    read-only ``G`` is shared (and ``GG``, once built)."""
     digest = hashlib.sha256(repr((float(R), int(horizon), int(steps))).encode())
     for a in (A_ext, B_ext, Q, QT):
         digest.update(np.ascontiguousarray(a, dtype=float).tobytes())
@@ -174,10 +175,27 @@ def _shared_window_gains(A_ext, B_ext, Q, R, QT, horizon, steps):
     if key not in _GAINS:
         G = window_gains(A_ext, B_ext, Q, R, QT, horizon, steps)
         G.flags.writeable = False
-        while _GAINS and sum(g.nbytes for g in _GAINS.values()) + G.nbytes > GAINS_CACHE_BYTES:
+        while _GAINS and sum(_bytes(e) for e in _GAINS.values()) + 3 * G.nbytes > GAINS_CACHE_BYTES:
             _GAINS.pop(next(iter(_GAINS)))  # the oldest first
-        _GAINS[key] = G
+        _GAINS[key] = {"G": G, "GG": None}
     return _GAINS[key]
+
+
+def _bytes(entry):
+    return sum(a.nbytes for a in entry.values() if a is not None)
+
+
+def _stacked(entry):
+    """``[G; -G]`` ``(steps, 2H, 4)`` of a cache entry, built in place on first use (read-only)."""
+    if entry["GG"] is None:
+        G = entry["G"]
+        H = G.shape[1]
+        GG = np.empty((G.shape[0], 2 * H, NX))
+        GG[:, :H] = G
+        np.negative(G, out=GG[:, H:])
+        GG.flags.writeable = False
+        entry["GG"] = GG
+    return entry["GG"]
 
 
 def condense(A, B, u_nom, Q, R, QT, horizon, u_min, u_max, A_pad, B_pad, u_pad, windows=None, gains=True):
@@ -259,7 +277,8 @@ class LTVMPC:
         H, steps = self.horizon, A.shape[0]
         self._problem = (np.asarray(A, dtype=float), np.asarray(B, dtype=float), u_nom, Q, float(R), u_pad)
         A_ext, B_ext, u_ext = _extended(*self._problem[:3], H, self.A_pad, self.B_pad, u_pad)
-        self.G = _shared_window_gains(A_ext, B_ext, Q, float(R), self.QT, H, steps)  # (steps, H, 4), read-only
+        self._gains = _shared_window_gains(A_ext, B_ext, Q, float(R), self.QT, H, steps)
+        self.G = self._gains["G"]  # (steps, H, 4), read-only
         windows = np.arange(steps)[:, None] + np.arange(H)[None, :]
         self.lb, self.ub = self.u_min - u_ext[windows], self.u_max - u_ext[windows]  # (steps, H) bounds on dU
         self._windows = {}  # t -> Condensed of that window, built when a bound is first active there
@@ -417,16 +436,14 @@ class LTVMPC:
 
     def _single_test(self):
         """The window's bounds as one test for one loop: ``[G; -G] dx <= [ub; -lb] (+ BOUND_TOL)``, shifted by
-        ``[s; -s]``: ``(GG (steps, 2H, 4), b (steps, 2H), sign (2H,))``, built in place (for a long horizon
-        they are tens of megabytes, which loops that run in batches never need)."""
+        ``[s; -s]``: ``(GG (steps, 2H, 4), b (steps, 2H), sign (2H,))``, built on first use (for a long horizon
+        they are tens of megabytes, which loops that run in batches never need; ``GG`` is shared)."""
         if self._single is None:
-            steps, H = self.G.shape[:2]
-            GG, b = np.empty((steps, 2 * H, NX)), np.empty((steps, 2 * H))
-            GG[:, :H] = self.G
-            np.negative(self.G, out=GG[:, H:])
+            H = self.horizon
+            b = np.empty((self.G.shape[0], 2 * H))
             b[:, :H] = self._hi
             np.negative(self._lo, out=b[:, H:])
-            self._single = (GG, b, np.concatenate([np.ones(H), -np.ones(H)]))
+            self._single = (_stacked(self._gains), b, np.concatenate([np.ones(H), -np.ones(H)]))
         return self._single
 
     def _one(self, t, dx, shift):

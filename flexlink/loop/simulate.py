@@ -111,6 +111,7 @@ class _Batch:
         self.diverged_at = np.full(n, -1)
         self.bound = np.array([divergence_bound(np.abs(e).max()) for e in x0 - nominal.x[0]])
         self.alive, self.xt = np.arange(n), x0.copy()
+        self.rows = slice(None)  # the alive loops as an index: every loop (a view, not a copy) until one diverges
         self.filter = self.e_hat = self.d_hat = None
         if sensing is not None:
             self.v, w_noise = _noises(sensing, np.arange(n) if ids is None else np.asarray(ids), steps)
@@ -125,24 +126,24 @@ class _Batch:
         """What the controller sees at step ``t``: the (estimated) error and the disturbance shift."""
         if self.sensing is None:
             return self.xt - self.nominal.x[t], None
-        y = self.xt @ self.sensing.C.T + self.v[self.alive, t]
+        y = self.xt @ self.sensing.C.T + self.v[self.rows, t]
         if self.filter is None:
             return y - self.nominal.x[t], None
         dx, d = self.filter.correct(t, y)
-        self.e_hat[self.alive, t] = dx
+        self.e_hat[self.rows, t] = dx
         if self.d_hat is None:
             return dx, None
-        self.d_hat[self.alive, t] = d
+        self.d_hat[self.rows, t] = d
         return dx, d
 
     def advance(self, t, ut):
         """Apply the commanded ``ut`` at step ``t``; returns whether any loop is still alive."""
-        alive = self.alive
+        alive, rows = self.alive, self.rows
         if self.filter is not None:
             self.filter.predict(t, ut)
-        (xn,) = self.step(self.xt, np.atleast_1d(ut) + self.w[alive, t])
+        (xn,) = self.step(self.xt, np.atleast_1d(ut) + self.w[rows, t])
         e = inf_norms(xn - self.nominal.x[t + 1])
-        bad = ~(e <= self.bound[alive])  # NaN counts as bad
+        bad = ~(e <= self.bound[rows])  # NaN counts as bad
         if bad.any():
             self.diverged_at[alive[bad]] = t + 1
             self.x[alive[bad], t + 1] = xn[bad]
@@ -150,8 +151,8 @@ class _Batch:
             alive, xn = alive[keep], xn[keep]
             if self.filter is not None:
                 self.filter.keep(keep)
-            self.alive = alive
-        self.x[alive, t + 1] = xn
+            self.alive = self.rows = alive
+        self.x[self.rows, t + 1] = xn
         self.xt = xn
         return len(alive) > 0
 
@@ -186,8 +187,8 @@ def simulate(nominal, controller, x0, plant=None, disturbance=None, sensing=None
         else:
             ut, st = controller(t, dx, shift)
         batch.times[t] = clock() - t0
-        batch.u_cmd[batch.alive, t] = ut
-        batch.status[batch.alive, t] = st
+        batch.u_cmd[batch.rows, t] = ut
+        batch.status[batch.rows, t] = st
         if not batch.advance(t, ut):
             break
     closed = batch.closed()
@@ -218,8 +219,8 @@ def simulate_bank(nominal, controllers, x0, plant=None, disturbance=None):
             t0 = clock()
             ut[j], st[j] = controllers[i](t, dx[j], None)
             times[i, t] = clock() - t0
-        batch.u_cmd[alive, t] = ut
-        batch.status[alive, t] = st
+        batch.u_cmd[batch.rows, t] = ut
+        batch.status[batch.rows, t] = st
         if not batch.advance(t, ut):
             break
     closed = batch.closed()
