@@ -146,17 +146,22 @@ def window_gains(A_ext, B_ext, Q, R, QT, horizon, steps):
     data[:, 2 * NX * NX + NX] = R
     K = np.empty((H, steps, NX))
     sweep = _window_sweep()
+    Pp_next, policy = np.empty_like(Pp), np.empty((steps, NX + 2))  # written in place by each sweep
     for i in reversed(range(H)):
         data[:, : NX * NX] = A_ext[i : i + steps].reshape(steps, -1)
         data[:, NX * NX : NX * NX + NX] = B_ext[i : i + steps]
-        Pp, policy = sweep(Pp, data)
+        sweep(Pp, data, out=[Pp_next, policy])
+        Pp, Pp_next = Pp_next, Pp
         K[i] = policy[:, :NX]
     G = np.empty((steps, H, NX))
     Phi = np.broadcast_to(np.eye(NX), (steps, NX, NX)).copy()  # dx_i = Phi_i dx0 in closed loop
+    BK, Acl, Phi_next = np.empty_like(Phi), np.empty_like(Phi), np.empty_like(Phi)  # the same operations, in place
     for i in range(H):
         G[:, i] = np.einsum("tj,tjk->tk", K[i], Phi)
-        Acl = A_ext[i : i + steps] + B_ext[i : i + steps][:, :, None] * K[i][:, None, :]
-        Phi = Acl @ Phi
+        np.multiply(B_ext[i : i + steps][:, :, None], K[i][:, None, :], out=BK)
+        np.add(A_ext[i : i + steps], BK, out=Acl)
+        np.matmul(Acl, Phi, out=Phi_next)
+        Phi, Phi_next = Phi_next, Phi
     return G
 
 
@@ -414,10 +419,14 @@ class LTVMPC:
             return self._one(t, dx, shift)
         dx = np.atleast_2d(dx)
         n = dx.shape[0]
-        shift = np.zeros(n) if shift is None else np.broadcast_to(np.asarray(shift, dtype=float), (n,))
         dU = dx @ self.G[t].T  # (n, H)
         lo, hi = self._lo[t], self._hi[t]
-        inside = np.all((dU >= lo + shift[:, None]) & (dU <= hi + shift[:, None]), axis=1)
+        if shift is None:  # the bounds as they are (adding a zero shift would change nothing)
+            shift = np.zeros(n)
+            inside = ((dU >= lo) & (dU <= hi)).all(axis=1)
+        else:
+            shift = np.broadcast_to(np.asarray(shift, dtype=float), (n,))
+            inside = ((dU >= lo + shift[:, None]) & (dU <= hi + shift[:, None])).all(axis=1)
         du = dU[:, 0].copy()
         status = np.zeros(n, dtype=int)
         n_inside = int(np.count_nonzero(inside))
