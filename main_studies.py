@@ -14,6 +14,7 @@ import time
 
 from flexlink import cli
 from flexlink.app import pipeline, results_io, studies
+from flexlink.base import executor
 from flexlink.base.errors import InputError, NumericalError
 from flexlink.present import console, plotting, study_plots, style
 from reference_curve import T_DEFAULT
@@ -53,6 +54,7 @@ def _compute(name, cfg, out, grids):
 # the order in which the studies are computed (others after them): the long ones first, so that their figures
 # are drawn while the short ones compute (the results, tables and files keep the order asked for)
 ORDER = ("robustness", "mpc_horizon", "parameter_sets", "hessians", "horizon")
+BACKGROUND = ("hessians", "horizon")  # one process each, and short: computed in a worker meanwhile
 
 
 def _robustness_figures(r, cfg, trials, figures, part):
@@ -102,9 +104,12 @@ def run(cfg, out, names=NAMES, quick=False, log=print, drawer=None):
     results_folder = cfg.folder(out.results, "all", "studies")
     folder = cfg.folder(out.out, "all", "Studies")
     done = {}
+    background = executor.executor(out.jobs)
+    later = {name: background.submit(_compute, name, cfg, out, grids) for name in names if name in BACKGROUND}
+    order = sorted((n for n in names if n not in later), key=lambda n: ORDER.index(n) if n in ORDER else len(ORDER))
     with console.Progress("studies", len(names)) as bar:
-        for name in sorted(names, key=lambda n: ORDER.index(n) if n in ORDER else len(ORDER)):
-            outcome = _compute(name, cfg, out, grids)
+        for name in order + list(later):
+            outcome = later[name].result() if name in later else _compute(name, cfg, out, grids)
             study = outcome.study if isinstance(outcome, studies.Robustness) else outcome
             if out.plots:
                 for part in figure_parts(name, outcome):

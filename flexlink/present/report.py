@@ -13,6 +13,7 @@ import math
 import os
 import pathlib
 import platform
+import sys
 
 import numpy as np
 
@@ -133,15 +134,20 @@ def _tracking_numbers(run):
     return text
 
 
+def _version(package):
+    """The installed version of ``package``, without importing it (a run with a warm cache imports no SymPy)."""
+    import importlib.metadata
+
+    module = sys.modules.get(package)
+    if module is not None and hasattr(module, "__version__"):
+        return module.__version__
+    return importlib.metadata.version(package)
+
+
 def versions():
     """The versions that made the run."""
-    import casadi
-    import matplotlib
-    import scipy
-    import sympy
-
-    return {"Python": platform.python_version(), "NumPy": np.__version__, "CasADi": casadi.__version__,
-            "SymPy": sympy.__version__, "SciPy": scipy.__version__, "Matplotlib": matplotlib.__version__,
+    return {"Python": platform.python_version(), "NumPy": np.__version__, "CasADi": _version("casadi"),
+            "SymPy": _version("sympy"), "SciPy": _version("scipy"), "Matplotlib": _version("matplotlib"),
             "machine": f"{platform.machine()}, {os.cpu_count()} cores"}
 
 
