@@ -16,8 +16,9 @@ baseline and for this tree in turn:
 Each is the best wall time of ``--repeat`` runs, with the processor time
 (user + system, the command's processes together) of that run, and the
 ratio baseline / this tree. The machine is shared: the load average is
-printed before and after, and the processor time is the steadier measure
-when it is high.
+printed before and after, with how much of a second core the run gets (two
+busy processes against one), and the processor time is the steadier measure
+when the cores are taken by other work.
 """
 
 import argparse
@@ -32,6 +33,29 @@ import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BASELINE = "38bfbc3"  # the code before issue 20
+
+
+def _spin(n=20_000_000):
+    total = 0
+    for i in range(n):
+        total += i
+    return total
+
+
+def capacity():
+    """How many cores this run gets: the time of two CPU-bound processes at once over that of one (1.0: two
+    free cores; 2.0: one, the other taken by other work on the machine)."""
+    t0 = time.perf_counter()
+    _spin()
+    one = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    pid = os.fork()
+    if pid == 0:
+        _spin()
+        os._exit(0)
+    _spin()
+    os.waitpid(pid, 0)
+    return (time.perf_counter() - t0) / one
 
 
 def _children_cpu():
@@ -81,7 +105,8 @@ def main():
     subprocess.run(["git", "worktree", "add", "--detach", str(base), args.baseline], cwd=ROOT, check=True,
                    capture_output=True)
     print(f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())}; baseline {args.baseline}; "
-          f"best of {args.repeat} after a warm-up run")
+          f"best of {args.repeat} after a warm-up run; two busy processes take {capacity():.2f}x the time of one "
+          "(1.0: both cores free)")
     trees = (("baseline", base), ("this tree", ROOT))
     try:
         times = {}
@@ -98,7 +123,8 @@ def main():
     finally:
         subprocess.run(["git", "worktree", "remove", "--force", str(base)], cwd=ROOT, capture_output=True)
         shutil.rmtree(tmp, ignore_errors=True)
-    print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}; two busy processes take "
+          f"{capacity():.2f}x the time of one")
 
 
 if __name__ == "__main__":
