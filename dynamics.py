@@ -27,7 +27,7 @@ import dataclasses
 import functools
 import math
 import pathlib
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -35,6 +35,9 @@ import numpy as np
 from flexlink.base import generated
 from flexlink.base.errors import InputError
 from flexlink.base.fastcall import Buffered, Sweep, flat
+
+if TYPE_CHECKING:  # only for the annotations: SymPy is imported where the model is derived
+    import sympy as sp
 
 DT = 5e-3  # default sampling time [s]
 NX = 4  # state dimension

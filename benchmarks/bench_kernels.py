@@ -99,9 +99,9 @@ def _native_library(model, exact):
         f.write(code)
     subprocess.run(["cc", "-O3", "-march=native", "-shared", "-fPIC", "-o", library, source], check=True)
     lib = ctypes.CDLL(library)
-    P, I, D = ctypes.c_void_p, ctypes.c_longlong, ctypes.c_double
-    lib.nk_sweep_backward.argtypes = [I] + [P] * 12
-    lib.nk_sweep_rollout.argtypes = [I] + [P] * 7 + [D] + [P] * 7
+    P, N, D = ctypes.c_void_p, ctypes.c_longlong, ctypes.c_double
+    lib.nk_sweep_backward.argtypes = [N] + [P] * 12
+    lib.nk_sweep_rollout.argtypes = [N] + [P] * 7 + [D] + [P] * 7
     assert nk._check(lib, functions, sizes)
     return lib
 

@@ -29,7 +29,7 @@ from flexlink.app import trials as trials_mod
 from flexlink.base import executor
 from flexlink.loop.metrics import error_norms
 from flexlink.loop.nominal import linearize
-from flexlink.loop.simulate import closed_from, gain_loop, simulate, simulate_bank
+from flexlink.loop.simulate import closed_from, gain_loop, simulate_bank
 from flexlink.solvers.newton import HESSIANS
 from flexlink.solvers.ocp_ipopt import solve_ipopt
 from solver_MPC import TERMINALS

@@ -118,7 +118,8 @@ def _update_stage(model, with_direction, jacobians):
     un = u + gamma * sigma + ca.dot(K, xn - x)
     diff = 0.5 * ca.dot(xn - x, Q @ (xn + x - 2 * xr)) + 0.5 * R * (un - u) * (un + u - 2 * ur)
     stage = 0.5 * ca.dot(xn - xr, Q @ (xn - xr)) + 0.5 * R * (un - ur) ** 2
-    carry_in, carry_out, outs, stage_in = [xn], [model.step(xn, un)], [un, stage, diff], [x, u, K, sigma, xr, ur, w, gamma]
+    carry_in, carry_out, outs = [xn], [model.step(xn, un)], [un, stage, diff]
+    stage_in = [x, u, K, sigma, xr, ur, w, gamma]
     if with_direction:
         dx = ca.SX.sym("dx", NX)
         if jacobians:
@@ -272,9 +273,10 @@ CASADI_SYMBOL_EXPORT int nk_work(nk_int* sizes) {
 /* the backward sweep, stages n-1 .. 0, from carry (the last sample's):
    K (n, 4), sigma (n), the stages' dJ terms (n) and, when ab is not NULL, the Jacobians (n, 20);
    out[0] = dJ (their sum in time order), out[1] = min Huu (-inf when one is not finite) */
-CASADI_SYMBOL_EXPORT int nk_sweep_backward(nk_int n, const double* x, const double* u, const double* xr, const double* ur,
-                                     const double* wq, const double* alpha, const double* carry, double* K, double* sigma,
-                                     double* slope, double* ab, double* out) {
+CASADI_SYMBOL_EXPORT int nk_sweep_backward(nk_int n, const double* x, const double* u, const double* xr,
+                                           const double* ur, const double* wq, const double* alpha,
+                                           const double* carry, double* K, double* sigma, double* slope, double* ab,
+                                           double* out) {
   const casadi_real* arg[NK_ARG];
   casadi_real* res[NK_RES];
   casadi_int iw[NK_IW];
@@ -301,10 +303,10 @@ CASADI_SYMBOL_EXPORT int nk_sweep_backward(nk_int n, const double* x, const doub
 /* the closed-loop update: xn (n+1, 4) from x[0], un (n), the stages' costs and differences (n);
    with du (n), the direction too, with the Jacobians ab of the backward sweep, or computed when ab is NULL;
    out[0], out[1] = the sums of the costs and of the differences */
-CASADI_SYMBOL_EXPORT int nk_sweep_rollout(nk_int n, const double* x, const double* u, const double* K, const double* sigma,
-                                    const double* xr, const double* ur, const double* wq, double gamma,
-                                    const double* ab, double* xn, double* un, double* du, double* cost,
-                                    double* diff, double* out) {
+CASADI_SYMBOL_EXPORT int nk_sweep_rollout(nk_int n, const double* x, const double* u, const double* K,
+                                          const double* sigma, const double* xr, const double* ur, const double* wq,
+                                          double gamma, const double* ab, double* xn, double* un, double* du,
+                                          double* cost, double* diff, double* out) {
   const casadi_real* arg[NK_ARG];
   casadi_real* res[NK_RES];
   casadi_int iw[NK_IW];
@@ -372,13 +374,14 @@ def _library(model, exact):
     code = "\n".join([fastcall.c_code("newton_fused", functions)]
                      + [f"#define {k} {v}" for k, v in defines.items()]
                      + [_DRIVER.replace("NK_BACKWARD", functions[0].name())])
-    lib = fastcall.library("newton_fused" + ("_exact" if exact else ""), code, lambda lib: _check(lib, functions, sizes))
+    name = "newton_fused" + ("_exact" if exact else "")
+    lib = fastcall.library(name, code, lambda lib: _check(lib, functions, sizes))
     if lib is None:
         return None
-    P, I, D = ctypes.c_void_p, ctypes.c_longlong, ctypes.c_double
-    lib.nk_sweep_backward.argtypes = [I] + [P] * 12
-    lib.nk_sweep_rollout.argtypes = [I] + [P] * 7 + [D] + [P] * 7
-    lib.nk_sum.argtypes, lib.nk_sum.restype = [P, I], D
+    P, N, D = ctypes.c_void_p, ctypes.c_longlong, ctypes.c_double
+    lib.nk_sweep_backward.argtypes = [N] + [P] * 12
+    lib.nk_sweep_rollout.argtypes = [N] + [P] * 7 + [D] + [P] * 7
+    lib.nk_sum.argtypes, lib.nk_sum.restype = [P, N], D
     return lib
 
 
