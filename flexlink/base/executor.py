@@ -143,14 +143,16 @@ def executor(jobs=None):
 def split_map(fn, items, jobs, pool=None):
     """``fn`` on ``jobs`` contiguous parts of ``items`` at once; the parts' results in order.
 
-    The first part runs in this process, the others through ``pool`` (default: a ``ForkExecutor``).
+    The first part runs in this process, the others through ``pool`` (default: a ``ForkExecutor`` of
+    ``jobs - 1`` workers, so that ``jobs = 2`` runs the second part in a worker, not after the first).
     """
     jobs = max(1, min(jobs, len(items)))
     bounds = [round(i * len(items) / jobs) for i in range(jobs + 1)]
     parts = [items[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
     if jobs == 1:
         return [fn(parts[0])]
-    pool = executor(jobs - 1) if pool is None else pool
+    if pool is None:
+        pool = ForkExecutor(jobs - 1) if CAN_FORK else SerialExecutor()
     futures = [pool.submit(fn, part) for part in parts[1:]]
     first = fn(parts[0])
     return [first] + [f.result() for f in futures]
