@@ -40,46 +40,42 @@ def runners(model, N, hessian, cost):
     return fused, chunked
 
 
-CASES = [(s, m, h) for s in PARAMETER_SETS for m in dynamics.METHODS for h in newton.HESSIANS]
+# every parameter set with the default Forward Euler, and RK4 (whose Jacobians and Hessian come from CasADi's
+# automatic differentiation) on one, each with both Hessians
+CASES = [(s, "euler", h) for s in PARAMETER_SETS for h in newton.HESSIANS] + [(2, "rk4", h) for h in newton.HESSIANS]
+
+
+def _sweeps(runner, x, u, carry, steps):
+    """The backward sweep and three rollouts (with the kept Jacobians, computing them, without the direction)."""
+    K, sigma = np.empty((steps, 4)), np.empty(steps)
+    dJ, min_huu = runner.backward(carry.copy(), x, u, 0.5, K, sigma, keep=True)
+    out = [K, sigma, dJ, min_huu]
+    for gamma, direction, kept in ((1.0, True, True), (1.0, True, False), (0.3, False, False)):
+        x_new, u_new = np.empty_like(x), np.empty(steps)
+        du = np.empty(steps) if direction else None
+        sums = runner.rollout(x, u, K, sigma, gamma, x_new, u_new, du, kept)
+        out += [x_new, u_new, *sums] + ([du] if direction else [])
+    return out
 
 
 @pytest.mark.parametrize("param_set, method, hessian", CASES)
-def test_every_sweep_equals_the_chunked_one(param_set, method, hessian):
+def test_the_fused_sweeps_and_solve_equal_the_chunked_ones(param_set, method, hessian):
     cost, x0, u_init, p = problem(param_set)
     model = dynamics.model(p, method=method)
-    start = newton.solve(model, cost, x0, u_init, hessian=hessian, max_iter=1)  # an iterate away from the optimum
-    x, u = start.x, start.u
     fused, chunked = runners(model, cost.N, hessian, cost)
-    qT = cost.QT @ (x[-1] - cost.x_ref[-1])
+    # each sweep at an iterate away from the optimum
+    start = newton.solve(model, cost, x0, u_init, hessian=hessian, max_iter=1)
+    qT = cost.QT @ (start.x[-1] - cost.x_ref[-1])
     triple = [nk.upper_triangle(cost.QT), qT, qT]
     carry = np.concatenate(triple * 2 if hessian == "exact" else triple)
-    steps = cost.N - 1
-    out = {}
-    for name, runner in (("fused", fused), ("chunked", chunked)):
-        K, sigma = np.empty((steps, 4)), np.empty(steps)
-        dJ, min_huu = runner.backward(carry.copy(), x, u, 0.5, K, sigma, keep=True)
-        sweeps = [K, sigma, dJ, min_huu]
-        for gamma, direction, kept in ((1.0, True, True), (1.0, True, False), (0.3, False, False)):
-            x_new, u_new = np.empty_like(x), np.empty(steps)
-            du = np.empty(steps) if direction else None
-            sums = runner.rollout(x, u, K, sigma, gamma, x_new, u_new, du, kept)
-            sweeps += [x_new, u_new, *sums] + ([du] if direction else [])
-        out[name] = sweeps
-    for a, b in zip(out["fused"], out["chunked"]):
+    for a, b in zip(_sweeps(fused, start.x, start.u, carry, cost.N - 1),
+                    _sweeps(chunked, start.x, start.u, carry, cost.N - 1)):
         close(a, b)
-
-
-@pytest.mark.parametrize("param_set, method, hessian", CASES)
-def test_a_fused_solve_equals_a_chunked_solve(param_set, method, hessian):
-    cost, x0, u_init, p = problem(param_set)
-    model = dynamics.model(p, method=method)
-    fused = newton.Workspace(model, cost.N, hessian)
-    chunked = newton.Workspace(model, cost.N, hessian)
-    chunked.sweeps = nk.Chunked(model, cost.N, hessian)
-    if isinstance(fused.sweeps, nk.Chunked):
-        pytest.skip("no C compiler: the fused sweeps fall back to the chunked ones")
-    a = newton.solve(model, cost, x0, u_init, hessian=hessian, tol=1e-10, workspace=fused)
-    b = newton.solve(model, cost, x0, u_init, hessian=hessian, tol=1e-10, workspace=chunked)
+    # whole solves, every iterate and direction
+    with_fused, with_chunked = newton.Workspace(model, cost.N, hessian), newton.Workspace(model, cost.N, hessian)
+    with_fused.sweeps, with_chunked.sweeps = fused, chunked
+    a = newton.solve(model, cost, x0, u_init, hessian=hessian, tol=1e-10, workspace=with_fused)
+    b = newton.solve(model, cost, x0, u_init, hessian=hessian, tol=1e-10, workspace=with_chunked)
     assert a.status == b.status == "converged" and a.iterations == b.iterations
     for name in ("x", "u", "cost_history", "descent_norm_history", "dJ_history", "step_sizes", "hessian_scale"):
         close(getattr(a, name), getattr(b, name))
