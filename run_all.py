@@ -17,6 +17,7 @@ to 5 on 10 s, a small GIF and the studies' reduced grids.
 
 import sys
 import time
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -30,7 +31,7 @@ from equilibrium import equilibria
 from flexlink import cli
 from flexlink.app import pipeline
 from flexlink.base.errors import InputError, NumericalError, OutputError
-from flexlink.base.executor import WorkerError
+from flexlink.base.executor import WorkerError, executor
 from flexlink.present import console, plotting, report, style
 
 FLAGS = cli.COMMON
@@ -69,10 +70,23 @@ def _tracking_text(run):
     return text
 
 
-def tasks(config, out, args, drawer, runs):
-    """``[(label, callable -> ([(row label, status, text)], files))]`` in the order they run; each callable
-    also puts its task's result into ``runs``. The figures of Tasks 1 to 4 are drawn by ``drawer`` while the
-    next task computes."""
+class Later(NamedTuple):
+    """A task running in a worker (``future`` of ``(seconds, result)``) and how its result makes its rows."""
+
+    future: object
+    rows: Callable  # result -> ([(row label, status, text)], files)
+
+
+def _timed(fn, *args):
+    t0 = time.perf_counter()
+    result = fn(*args)
+    return time.perf_counter() - t0, result
+
+
+def tasks(config, out, args, drawer, runs, background):
+    """``[(label, callable -> ([(row label, status, text)], files) or Later)]`` in the order they run; each
+    callable also puts its task's result into ``runs``. The figures of Tasks 1 to 4 are drawn by ``drawer``
+    while the next task computes, Task 5's GIF by ``background`` (an executor) while the studies do."""
     def task1():
         (main, compare), files = main_task1.run(config, out, drawer=drawer)
         runs["task1"] = (main, compare)
@@ -94,11 +108,13 @@ def tasks(config, out, args, drawer, runs):
         runs["task4"] = r
         return [(f"Task 4, MPC ({r.mpc.terminal})", _status(r.metrics), _tracking_text(r))], files
 
-    def task5():
-        rendered, files = main_task5.run(config, out)
-        runs["task5"] = rendered
-        return [("Task 5, animation", "ok", f"GIF {rendered.gif.stat().st_size / 1e6:.2f} MB, "
-                 f"{len(rendered.frames)} frames of {rendered.frame_ms} ms")], files
+    def task5():  # the longest single job: rendered in a worker while the studies compute
+        def rows(result):
+            rendered, files = result
+            runs["task5"] = rendered
+            return [("Task 5, animation", "ok", f"GIF {rendered.gif.stat().st_size / 1e6:.2f} MB, "
+                     f"{len(rendered.frames)} frames of {rendered.frame_ms} ms")], files
+        return Later(background.submit(_timed, main_task5.run, config, out), rows)
 
     def studies():
         done, files = main_studies.run(config, out, quick=args.fast, log=lambda line: None, drawer=drawer)
@@ -129,17 +145,7 @@ def main(argv=None):
     t_all = time.perf_counter()
     drawer = plotting.Drawer.for_outputs(out)
     runs = {}
-    for label, job in tasks(config, out, args, drawer, runs):
-        print(f"\n=== {label}", flush=True)
-        t0 = time.perf_counter()
-        try:
-            results, files = job()
-            written += files
-        except (NumericalError, InputError, OutputError) as err:
-            results = [(label, "FAIL", f"{type(err).__name__}: {err}")]
-            print(f"{label} failed: {err}")
-        seconds = time.perf_counter() - t0
-        rows += [(name, status, text, seconds if i == 0 else np.nan) for i, (name, status, text) in enumerate(results)]
+    rows += run_tasks(tasks(config, out, args, drawer, runs, executor(1 if out.jobs == 1 else 2)), written)
     try:
         written += drawer.wait()
     except (WorkerError, OutputError) as err:  # a figure failed (a bug's traceback is above); the results stand
@@ -153,6 +159,43 @@ def main(argv=None):
     print(f"total {total:.1f} s")
     console.files_written(map(pipeline.relative, written))
     return 0 if all(row[1] in ("ok", "not settled") for row in rows) else 1
+
+
+def _failed(label, err):
+    print(f"{label} failed: {err}")
+    return [(label, "FAIL", f"{type(err).__name__}: {err}")], []
+
+
+def _resolve(label, later):
+    """``(rows, files, seconds)`` of a task that ran in a worker (a FAIL row when it failed, even by a bug:
+    the worker printed its traceback)."""
+    try:
+        seconds, result = later.future.result()
+        results, files = later.rows(result)
+    except (NumericalError, InputError, OutputError, WorkerError) as err:
+        (results, files), seconds = _failed(label, err), np.nan
+    return results, files, seconds
+
+
+def run_tasks(items, written):
+    """Run ``tasks``' items in order (a ``Later`` one finishes while the next ones run); returns the summary
+    rows in the items' order and adds the files written to ``written``."""
+    done = []  # (label, Later or None, (rows, files, seconds) or None)
+    for label, job in items:
+        print(f"\n=== {label}", flush=True)
+        t0 = time.perf_counter()
+        try:
+            value = job()
+        except (NumericalError, InputError, OutputError) as err:
+            value = _failed(label, err)
+        later = value if isinstance(value, Later) else None
+        done.append((label, later, None if later else (*value, time.perf_counter() - t0)))
+    rows = []
+    for label, later, outcome in done:
+        results, files, seconds = _resolve(label, later) if later else outcome
+        written += files
+        rows += [(name, status, text, seconds if i == 0 else np.nan) for i, (name, status, text) in enumerate(results)]
+    return rows
 
 
 def summary_table(rows):
