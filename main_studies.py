@@ -18,6 +18,7 @@ import time
 
 from flexlink import cli
 from flexlink.app import pipeline, results_io, studies
+from flexlink.base import executor
 from flexlink.base.errors import InputError, NumericalError
 from flexlink.present import console, plotting, study_plots, style
 from reference_curve import T_DEFAULT
@@ -48,64 +49,106 @@ def _names(text):
     return names
 
 
-def _robustness(cfg, out, grids, figures):
-    r = studies.robustness(cfg, out.results, grids["trials"], out.jobs)
-    s = cfg.tracking
-    labelled = [sm._replace(name=f"{label}, {sm.name}") for label, sm in r.summaries]
-    figures(plotting.trial_error_norms(r.nominal.t, labelled, f"{grids['trials']} seeded perturbations per "
-                                       "controller", s.settle_tol, s.settle_window), "robustness")
-    for scenario, label, scenario_runs in r.scenarios:
-        bounds = next((x.bounds for x in scenario_runs if x.bounds[0] is not None), (None, None))
-        fig = plotting.scenario_figure(r.nominal.t, [(x.name, x.style, x.closed, r.nominal.x) for x in scenario_runs],
-                                       f"Scenario from x_opt(0): {label}", bounds)
-        figures(fig, f"scenario_{scenario}")
-    return r.study
-
-
-def _study(name, cfg, out, grids, figures):
-    """Run the study ``name`` and draw its figures through ``figures``; returns the ``Study``."""
+def _compute(name, cfg, out, grids):
+    """Run the study ``name``: its ``Study`` (for the robustness study, its ``studies.Robustness``)."""
     if name == "horizon":
-        study = studies.horizon(cfg, grids["horizon"])
-        figures(study_plots.horizon_study(study, T_DEFAULT, cfg.torque_bounds()[1]), name)
+        return studies.horizon(cfg, grids["horizon"], out.results)
+    if name == "hessians":
+        return studies.hessians(cfg)
+    if name == "mpc_horizon":
+        return studies.mpc_horizon(cfg, out.results, grids["mpc_horizon"], out.jobs)
+    if name == "parameter_sets":
+        return studies.parameter_sets(cfg, out.results, grids["sets"], out.jobs)
+    if name == "attraction":
+        return studies.attraction(cfg, out.results, *grids["attraction"], jobs=out.jobs)
+    return studies.robustness(cfg, out.results, grids["trials"], out.jobs)
+
+
+# the order in which the studies are computed (others after them): the long ones first, so that their figures
+# are drawn while the short ones compute (the results, tables and files keep the order asked for)
+ORDER = ("attraction", "robustness", "mpc_horizon", "parameter_sets", "hessians", "horizon")
+BACKGROUND = ("hessians", "horizon")  # one process each, and short: computed in a worker meanwhile
+
+
+def _robustness_figures(r, cfg, trials, figures, part):
+    """The robustness study's figure of the trials (``part`` 0) or of scenario ``part - 1``."""
+    if part == 0:
+        s = cfg.tracking
+        labelled = [sm._replace(name=f"{label}, {sm.name}") for label, sm in r.summaries]
+        figures(plotting.trial_error_norms(r.nominal.t, labelled, f"{trials} seeded perturbations per controller",
+                                           s.settle_tol, s.settle_window), "robustness")
+        return
+    scenario, label, scenario_runs = r.scenarios[part - 1]
+    bounds = next((x.bounds for x in scenario_runs if x.bounds[0] is not None), (None, None))
+    fig = plotting.scenario_figure(r.nominal.t, [(x.name, x.style, x.closed, r.nominal.x) for x in scenario_runs],
+                                   f"Scenario from x_opt(0): {label}", bounds)
+    figures(fig, f"scenario_{scenario}")
+
+
+def figure_parts(name, outcome):
+    """The parts of the study ``name``'s figures that can be drawn at once (``figures``' ``part``)."""
+    return range(1 + len(outcome.scenarios)) if name == "robustness" else range(1)
+
+
+def figures(name, outcome, cfg, folder, formats, dpi, trials, part=0):
+    """Draw the figures of the study ``name`` from its outcome (``_compute``) into ``folder`` (for the
+    robustness study, one ``part`` of them); returns the paths. A ``plotting.Drawer`` runs it while the next
+    study computes."""
+    writer = style.Writer(folder, formats, dpi)
+    tol = cfg.tracking.settle_tol
+    if name == "horizon":
+        writer(study_plots.horizon_study(outcome, T_DEFAULT, cfg.torque_bounds()[1]), name)
     elif name == "hessians":
-        study = studies.hessians(cfg)
-        figures(study_plots.hessian_study(study, cfg.newton.tol), name)
+        writer(study_plots.hessian_study(outcome, cfg.newton.tol), name)
     elif name == "mpc_horizon":
-        study = studies.mpc_horizon(cfg, out.results, grids["mpc_horizon"], out.jobs)
-        figures(study_plots.mpc_horizon_study(study, cfg.tracking.settle_tol), name)
+        writer(study_plots.mpc_horizon_study(outcome, tol), name)
     elif name == "parameter_sets":
-        study = studies.parameter_sets(cfg, out.results, grids["sets"])
-        figures(study_plots.parameter_set_study(study, cfg.tracking.settle_tol), name)
+        writer(study_plots.parameter_set_study(outcome, tol), name)
     elif name == "attraction":
-        study = studies.attraction(cfg, out.results, *grids["attraction"], jobs=out.jobs)
-        figures(study_plots.attraction_study(study, cfg.tracking.settle_tol), name)
+        writer(study_plots.attraction_study(outcome, tol), name)
     else:
-        study = _robustness(cfg, out, grids, figures)
-    return study
+        _robustness_figures(outcome, cfg, trials, writer, part)
+    return writer.paths
 
 
-def run(cfg, out, names=NAMES, quick=False, log=print, full=False):
-    """Run the studies ``names``; save, print and draw each (``full``: the attraction study's long grid).
-    Returns ``([Study], files)``."""
-    pick = 1 if quick else 0
-    grids = {k: v[pick] for k, v in studies.GRIDS.items()}
+def _grids(quick, full):
+    grids = {k: v[1 if quick else 0] for k, v in studies.GRIDS.items()}
     if full:
         grids["attraction"] = (grids["attraction"][0], studies.ATTRACTION_FULL)
+    return grids
+
+
+def run(cfg, out, names=NAMES, quick=False, log=print, drawer=None, full=False):
+    """Run the studies ``names`` (in ``ORDER``; ``full``: the attraction study's long grid); save, print and
+    draw each (through ``drawer``, see ``main_task1.run``, while the next study computes). Returns
+    ``([Study], files)`` in the order of ``names``."""
+    own = drawer is None
+    drawer = plotting.Drawer.for_outputs(out) if own else drawer
+    grids = _grids(quick, full)
     results_folder = cfg.folder(out.results, "all", "studies")
-    figures = style.Writer(cfg.folder(out.out, "all", "Studies"), out.formats, out.dpi)
-    done, files = [], []
+    folder = cfg.folder(out.out, "all", "Studies")
+    done = {}
+    background = executor.executor(out.jobs)
+    later = {name: background.submit(_compute, name, cfg, out, grids) for name in names if name in BACKGROUND}
+    order = sorted((n for n in names if n not in later), key=lambda n: ORDER.index(n) if n in ORDER else len(ORDER))
     with console.Progress("studies", len(names)) as bar:
-        for name in names:
-            study = _study(name, cfg, out, grids, figures)
+        for name in order + list(later):
+            outcome = later[name].result() if name in later else _compute(name, cfg, out, grids)
+            study = outcome.study if isinstance(outcome, studies.Robustness) else outcome
+            if out.plots:
+                for part in figure_parts(name, outcome):
+                    drawer.submit(figures, name, outcome, cfg, folder, out.formats, out.dpi, grids["trials"], part)
             bar.update()
             path = results_io.save(results_folder / f"{study.name}.npz", "study", cfg.to_dict(),
                                    dict(study.arrays, status="ok" if study.ok else "failed",
                                         wall_time_s=study.time_s, table=study.table()))
-            files.append(path)
-            done.append(study)
-            log(f"\n{study.title} ({study.time_s:.1f} s)")
-            log(study.table())
-    return done, files + figures.paths
+            done[name] = (study, path)
+    for name in names:
+        study = done[name][0]
+        log(f"\n{study.title} ({study.time_s:.1f} s)")
+        log(study.table())
+    files = [done[name][1] for name in names]
+    return [done[name][0] for name in names], files + (drawer.wait() if own else [])
 
 
 def main(argv=None):
@@ -114,7 +157,7 @@ def main(argv=None):
     cfg = cli.configuration(args, FLAGS)
     out = cli.outputs(args)
     cli.check_limits(cfg, ("task3", "task4"), trials(args.quick))
-    style.setup(out.show)
+    style.setup(out.show, out.plots)
     print(console.config_line(cfg, "all"))
     t0 = time.perf_counter()
     done, files = run(cfg, out, names, args.quick, full=args.full)

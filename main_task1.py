@@ -44,7 +44,7 @@ def main(argv=None):
     config = cli.configuration(args, FLAGS)
     out = cli.outputs(args)
     cli.check_limits(config, ("task1", "task1_compare"))
-    style.setup(out.show)
+    style.setup(out.show, out.plots)
     print(console.config_line(config, "task1"))
     runs, files = run(config, out)
     style.show()

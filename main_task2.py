@@ -40,7 +40,7 @@ def main(argv=None):
     config = cli.configuration(args, FLAGS)
     out = cli.outputs(args)
     cli.check_limits(config, ("task2",))
-    style.setup(out.show)
+    style.setup(out.show, out.plots)
     print(console.config_line(config, "task2"))
     trajectory, files = run(config, out)
     style.show()

@@ -20,7 +20,7 @@ import math
 import pathlib
 import sys
 import time
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -34,7 +34,7 @@ from equilibrium import equilibria
 from flexlink import cli
 from flexlink.app import pipeline
 from flexlink.base.errors import InputError, NumericalError, OutputError
-from flexlink.base.executor import WorkerError
+from flexlink.base.executor import WorkerError, executor
 from flexlink.base.files import write_text
 from flexlink.present import console, plotting, report, style
 
@@ -89,10 +89,23 @@ def _tracking_row(name, run):
     return Row(name, _status(m), text, timing=timing)
 
 
-def tasks(config, out, args, drawer, runs):
-    """``[(label, callable -> ([Row], files))]`` in the order they run; each callable
-    also puts its task's result into ``runs``. The figures of Tasks 1 to 4 are drawn by ``drawer`` while the
-    next task computes."""
+class Later(NamedTuple):
+    """A task running in a worker (``future`` of ``(seconds, result)``) and how its result makes its rows."""
+
+    future: object
+    rows: Callable  # result -> ([Row], files)
+
+
+def _timed(fn, *args):
+    t0 = time.perf_counter()
+    result = fn(*args)
+    return time.perf_counter() - t0, result
+
+
+def tasks(config, out, args, drawer, runs, background):
+    """``[(label, callable -> ([Row], files) or Later)]`` in the order they run; each callable also puts its
+    task's result into ``runs``. The figures of Tasks 1 to 4 are drawn by ``drawer`` while the next task
+    computes, Task 5's GIF by ``background`` (an executor) while the studies do."""
     def task1():
         (main, compare), files = main_task1.run(config, out, drawer=drawer)
         runs["task1"] = (main, compare)
@@ -116,15 +129,17 @@ def tasks(config, out, args, drawer, runs):
         runs["task4"] = r
         return [_tracking_row(f"Task 4, {config.mpc.label}", r)], files
 
-    def task5():
-        rendered, files = main_task5.run(config, out)
-        runs["task5"] = rendered
-        return [Row("Task 5, animation", "ok", f"GIF {len(rendered.frames)} frames of {rendered.frame_ms} ms",
-                    timing=f"{rendered.gif.stat().st_size / 1e6:.2f} MB, rendered in {rendered.render_time_s:.1f} s")], \
-            files
+    def task5():  # the longest single job: rendered in a worker while the studies compute
+        def rows(result):
+            rendered, files = result
+            runs["task5"] = rendered
+            return [Row("Task 5, animation", "ok", f"GIF {len(rendered.frames)} frames of {rendered.frame_ms} ms",
+                        timing=f"{rendered.gif.stat().st_size / 1e6:.2f} MB, "
+                               f"rendered in {rendered.render_time_s:.1f} s")], files
+        return Later(background.submit(_timed, main_task5.run, config, out), rows)
 
     def studies():
-        done, files = main_studies.run(config, out, quick=args.fast, log=lambda line: None)
+        done, files = main_studies.run(config, out, quick=args.fast, log=lambda line: None, drawer=drawer)
         runs["studies"] = done
         names = ", ".join(s.name for s in done)
         return [Row("Studies", "ok" if all(s.ok for s in done) else "FAIL", f"{len(done)} studies: {names}")], files
@@ -137,19 +152,40 @@ def tasks(config, out, args, drawer, runs):
     return items
 
 
-def _run_tasks(config, out, args, drawer, runs):
-    """Every task in order; returns the summary ``[Row]`` and the files written."""
-    rows, written = [], []
-    for label, job in tasks(config, out, args, drawer, runs):
+def _failed(label, err):
+    print(f"{label} failed: {err}")
+    return [Row(label, "FAIL", f"{type(err).__name__}: {err}")], []
+
+
+def _resolve(label, later):
+    """``(rows, files, seconds)`` of a task that ran in a worker (a FAIL row when it failed, even by a bug:
+    the worker printed its traceback)."""
+    try:
+        seconds, result = later.future.result()
+        results, files = later.rows(result)
+    except (NumericalError, InputError, OutputError, WorkerError) as err:
+        (results, files), seconds = _failed(label, err), math.nan
+    return results, files, seconds
+
+
+def _run_tasks(items, drawer):
+    """Run ``tasks``' items in order (a ``Later`` one finishes while the next ones run), then wait for the
+    figures; returns the summary ``[Row]`` in the items' order and the files written."""
+    done = []  # (label, Later or None, (rows, files, seconds) or None)
+    for label, job in items:
         print(f"\n=== {label}", flush=True)
         t0 = time.perf_counter()
         try:
-            results, files = job()
-            written += files
+            value = job()
         except (NumericalError, InputError, OutputError) as err:
-            results = [Row(label, "FAIL", f"{type(err).__name__}: {err}")]
-            print(f"{label} failed: {err}")
-        rows += [r._replace(seconds=time.perf_counter() - t0) if i == 0 else r for i, r in enumerate(results)]
+            value = _failed(label, err)
+        later = value if isinstance(value, Later) else None
+        done.append((label, later, None if later else (*value, time.perf_counter() - t0)))
+    rows, written = [], []
+    for label, later, outcome in done:
+        results, files, seconds = _resolve(label, later) if later else outcome
+        written += files
+        rows += [r._replace(seconds=seconds) if i == 0 else r for i, r in enumerate(results)]
     try:
         written += drawer.wait()
     except (WorkerError, OutputError) as err:  # a figure failed (a bug's traceback is above); the results stand
@@ -172,13 +208,15 @@ def main(argv=None):
     out = cli.outputs(args)
     run = ("task1", "task1_compare", "task2", "task3", "task4") + (() if args.no_gif else ("task5",))
     cli.check_limits(config, run, 0 if args.no_studies else main_studies.trials(args.fast))
-    style.setup(out.show)
+    style.setup(out.show, out.plots)
     print(console.config_line(config, "all"))
     _, (x_eq2, u_eq2) = equilibria(config.params)
     x_deg = ", ".join(f"{v:g}" for v in np.degrees(x_eq2[:2]).round(4))
     t_all = time.perf_counter()
     runs = {}
-    rows, written = _run_tasks(config, out, args, plotting.Drawer.for_outputs(out), runs)
+    drawer = plotting.Drawer.for_outputs(out)
+    background = executor(1 if out.jobs == 1 else 2)
+    rows, written = _run_tasks(tasks(config, out, args, drawer, runs, background), drawer)
     rows.insert(0, Row("Task 0, equilibria", "ok", f"u_eq2 = {u_eq2:.6g} N m at th = [{x_deg}] deg"))
     total = time.perf_counter() - t_all
     written.append(write_timings(rows, runs, config.folder(out.results, "all"), total))

@@ -51,6 +51,7 @@ solver runs only for those whose window has an active bound.
 """
 
 import functools
+import hashlib
 from typing import NamedTuple
 
 import casadi as ca
@@ -75,6 +76,7 @@ PATH_UNCONSTRAINED, PATH_QP = 0, 1  # how a step was solved
 CONDENSE_BLOCK = 64  # windows condensed together when a bound is first active (fewer for long horizons)
 CONDENSE_BYTES = 2**28  # the largest condensed block kept [bytes]: its Hessians are H x H each
 CONDENSE_FLOPS = 2e8  # the most work of one block: condensing a window takes about 4 H^3 operations
+QP_BATCH = 64  # QPs of one step solved in one call of the solver (batches of loops)
 BYTES_PER_DOUBLE = 8
 
 
@@ -104,7 +106,8 @@ def memory_estimate(steps, horizon):
     H = horizon
     per_window = 26 * H + 4 * NX * NX
     block = condense_block(H) * (5 * H * H + 24 * NX * H)
-    return BYTES_PER_DOUBLE * (steps * per_window + block + 12 * H * H + 64 * NX * H)
+    # (the gains of earlier MPCs of the run, kept for the next ones: at most GAINS_CACHE_BYTES)
+    return BYTES_PER_DOUBLE * (steps * per_window + block + 12 * H * H + 64 * NX * H) + GAINS_CACHE_BYTES
 
 
 def terminal_weights(A, B, Q, R, horizon, terminal, A_pad, B_pad, QT=None, P=None):
@@ -157,18 +160,61 @@ def window_gains(A_ext, B_ext, Q, R, QT, horizon, steps):
     data[:, 2 * NX * NX + NX] = R
     K = np.empty((H, steps, NX))
     sweep = _window_sweep()
+    Pp_next, policy = np.empty_like(Pp), np.empty((steps, NX + 2))  # written in place by each sweep
     for i in reversed(range(H)):
         data[:, : NX * NX] = A_ext[i : i + steps].reshape(steps, -1)
         data[:, NX * NX : NX * NX + NX] = B_ext[i : i + steps]
-        Pp, policy = sweep(Pp, data)
+        sweep(Pp, data, out=[Pp_next, policy])
+        Pp, Pp_next = Pp_next, Pp
         K[i] = policy[:, :NX]
     G = np.empty((steps, H, NX))
     Phi = np.broadcast_to(np.eye(NX), (steps, NX, NX)).copy()  # dx_i = Phi_i dx0 in closed loop
+    BK, Acl, Phi_next = np.empty_like(Phi), np.empty_like(Phi), np.empty_like(Phi)  # the same operations, in place
     for i in range(H):
         G[:, i] = np.einsum("tj,tjk->tk", K[i], Phi)
-        Acl = A_ext[i : i + steps] + B_ext[i : i + steps][:, :, None] * K[i][:, None, :]
-        Phi = Acl @ Phi
+        np.multiply(B_ext[i : i + steps][:, :, None], K[i][:, None, :], out=BK)
+        np.add(A_ext[i : i + steps], BK, out=Acl)
+        np.matmul(Acl, Phi, out=Phi_next)
+        Phi, Phi_next = Phi_next, Phi
     return G
+
+
+_GAINS = {}  # content key -> {"G": the windows' gains of a recent MPC, "GG": [G; -G]}: the MPCs of a run share them
+GAINS_CACHE_BYTES = 96 * 2**20
+
+
+def _shared_window_gains(A_ext, B_ext, Q, R, QT, horizon, steps):
+    """``window_gains``, computed once for the same data (its content, hashed): several MPCs of a run (the
+    task's, the trials', the scenarios') differ in their bounds only. Returns the cache's entry, whose
+    read-only ``G`` is shared (and ``GG``, once built)."""
+    digest = hashlib.sha256(repr((float(R), int(horizon), int(steps))).encode())
+    for a in (A_ext, B_ext, Q, QT):
+        digest.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    key = digest.hexdigest()
+    if key not in _GAINS:
+        G = window_gains(A_ext, B_ext, Q, R, QT, horizon, steps)
+        G.flags.writeable = False
+        while _GAINS and sum(_bytes(e) for e in _GAINS.values()) + 3 * G.nbytes > GAINS_CACHE_BYTES:
+            _GAINS.pop(next(iter(_GAINS)))  # the oldest first
+        _GAINS[key] = {"G": G, "GG": None}
+    return _GAINS[key]
+
+
+def _bytes(entry):
+    return sum(a.nbytes for a in entry.values() if a is not None)
+
+
+def _stacked(entry):
+    """``[G; -G]`` ``(steps, 2H, 4)`` of a cache entry, built in place on first use (read-only)."""
+    if entry["GG"] is None:
+        G = entry["G"]
+        H = G.shape[1]
+        GG = np.empty((G.shape[0], 2 * H, NX))
+        GG[:, :H] = G
+        np.negative(G, out=GG[:, H:])
+        GG.flags.writeable = False
+        entry["GG"] = GG
+    return entry["GG"]
 
 
 def condense(A, B, u_nom, Q, R, QT, horizon, u_min, u_max, A_pad, B_pad, u_pad, windows=None, gains=False):
@@ -250,17 +296,14 @@ class LTVMPC:
         H, steps = self.horizon, A.shape[0]
         self._problem = (np.asarray(A, dtype=float), np.asarray(B, dtype=float), u_nom, Q, float(R), u_pad)
         A_ext, B_ext, u_ext = _extended(*self._problem[:3], H, self.A_pad, self.B_pad, u_pad)
-        self.G = window_gains(A_ext, B_ext, Q, float(R), self.QT, H, steps)  # (steps, H, 4)
+        self._gains = _shared_window_gains(A_ext, B_ext, Q, float(R), self.QT, H, steps)
+        self.G = self._gains["G"]  # (steps, H, 4), read-only
         windows = np.arange(steps)[:, None] + np.arange(H)[None, :]
         self.lb, self.ub = self.u_min - u_ext[windows], self.u_max - u_ext[windows]  # (steps, H) bounds on dU
         self._windows = {}  # t -> (Hq, F) of that window, built when a bound is first active there
-        self._G0 = np.ascontiguousarray(self.G[:, 0, :])  # the first move's gain, (steps, 4)
         self._lo = self.lb - BOUND_TOL
         self._hi = self.ub + BOUND_TOL
-        # the window's bounds as one test: [G; -G] dx <= [ub; -lb] (+ BOUND_TOL), shifted by [s; -s]
-        self._GG = np.ascontiguousarray(np.concatenate([self.G, -self.G], axis=1))  # (steps, 2H, 4)
-        self._b = np.ascontiguousarray(np.concatenate([self._hi, -self._lo], axis=1))  # (steps, 2H)
-        self._sign = np.concatenate([np.ones(self.horizon), -np.ones(self.horizon)])
+        self._single = None  # the one-loop test of the window's bounds (_one), built on its first use
         self.fallback_K = np.asarray(fallback_K, dtype=float).reshape(-1, NX)
         self.u_nom = np.concatenate([u_nom, [u_pad]])
         self.reset()
@@ -268,11 +311,16 @@ class LTVMPC:
         opts = dict(QP_OPTIONS[solver], error_on_fail=False)
         opts.update(solver_options or {})
         self.solver_name = solver
-        self.solver = ca.conic("mpc_qp", solver, {"h": ca.Sparsity.dense(H, H), "a": ca.Sparsity(0, H)}, opts)
+        sparsity = {"h": ca.Sparsity.dense(H, H), "a": ca.Sparsity(0, H)}
+        self.solver = ca.conic("mpc_qp", solver, sparsity, opts)
         self._qp = Buffered(self.solver)
         self._h, self._g = self._qp.input("h"), self._qp.input("g")
         self._lbx, self._ubx, self._x0 = self._qp.input("lbx"), self._qp.input("ubx"), self._qp.input("x0")
         self._dU = self._qp.output("x")
+        # the same solver raising on a failure: a success needs no look at its statistics, and several QPs
+        # of one step are solved in one call (its maps, by powers of two up to QP_BATCH)
+        self._strict = ca.conic("mpc_qp_strict", solver, sparsity, dict(opts, error_on_fail=True))
+        self._batches = {}
 
     def reset(self):
         """Zero the counters (before a new closed loop)."""
@@ -296,13 +344,36 @@ class LTVMPC:
             self._windows = {int(s): (qp.Hq[i], qp.F[i]) for i, s in enumerate(block)}
         return self._windows[t]
 
+    def _checked(self, dU, lbx, ubx):
+        """The status of a solution the solver reported as solved (rows of ``dU (k, H)``)."""
+        valid = np.all(np.isfinite(dU) & (dU >= lbx - BOUND_TOL) & (dU <= ubx + BOUND_TOL), axis=-1)
+        return np.where(valid, STATUS_OK, STATUS_INVALID)
+
     def solve_qp(self, t, dx, shift=0.0, warm=None):
         """The QP of step ``t`` for the error ``dx (4,)``: ``dU (H,)`` and the status (0 = solved).
 
-        ``shift`` moves both bounds (the offset-free controller's disturbance estimate).
+        ``shift`` moves both bounds (the offset-free controller's disturbance estimate); ``warm`` is the
+        solver's initial guess (default 0).
         """
+        if warm is not None:
+            return self._reported(t, dx, shift, warm)
         Hq, F = self.window(t)
-        self._h[:] = Hq.ravel()  # symmetric: row- and column-major agree
+        qp, (h, g, lbx, ubx), x = self._batch(1)
+        h[:] = Hq.ravel()  # symmetric: row- and column-major agree
+        g[:] = F @ dx
+        lbx[:] = self.lb[t] + shift
+        ubx[:] = self.ub[t] + shift
+        try:
+            qp.evaluate()
+        except RuntimeError:  # failed: solved again by the solver that reports its status
+            return self._reported(t, dx, shift)
+        dU = x.copy()
+        return dU, int(self._checked(dU, lbx, ubx))
+
+    def _reported(self, t, dx, shift=0.0, warm=None):
+        """``solve_qp`` by the solver that does not raise, whose statistics say whether it succeeded."""
+        Hq, F = self.window(t)
+        self._h[:] = Hq.ravel()
         self._g[:] = F @ dx
         self._lbx[:] = self.lb[t] + shift
         self._ubx[:] = self.ub[t] + shift
@@ -311,9 +382,42 @@ class LTVMPC:
         dU = self._dU.copy()
         if code != 0 or not self._qp.stats()["success"]:
             return dU, STATUS_SOLVER
-        if not np.all(np.isfinite(dU)) or np.any(dU < self._lbx - BOUND_TOL) or np.any(dU > self._ubx + BOUND_TOL):
-            return dU, STATUS_INVALID
-        return dU, STATUS_OK
+        return dU, int(self._checked(dU, self._lbx, self._ubx))
+
+    def _batch(self, k):
+        """The strict solver mapped over ``k`` QPs, bound to buffers (built once per ``k``)."""
+        if k not in self._batches:
+            qp = Buffered(self._strict if k == 1 else self._strict.map(f"mpc_qp_{k}", "serial", k, [], []))
+            self._batches[k] = qp, [qp.input(name) for name in ("h", "g", "lbx", "ubx")], qp.output("x")
+        return self._batches[k]
+
+    def solve_qps(self, t, dx, shift):
+        """The QPs of step ``t`` for the errors ``dx (k, 4)`` and shifts ``shift (k,)``: ``dU (k, H)`` and
+        the statuses ``(k,)``, the same numbers as ``solve_qp`` one by one, in calls of up to ``QP_BATCH``
+        QPs (a call with a failure is solved again one by one, for its statuses)."""
+        Hq, F = self.window(t)
+        k, H = len(dx), self.horizon
+        g = np.empty((k, H))
+        for i in range(k):
+            g[i] = F @ dx[i]  # as solve_qp computes it
+        lbx, ubx = self.lb[t] + shift[:, None], self.ub[t] + shift[:, None]
+        dU, status = np.empty((k, H)), np.empty(k, dtype=int)
+        start = 0
+        while start < k:
+            size = min(QP_BATCH, 1 << ((k - start).bit_length() - 1))
+            rows = slice(start, start + size)
+            qp, (h, g_in, lb_in, ub_in), x = self._batch(size)
+            h.reshape(size, -1)[:] = Hq.ravel()
+            g_in[:], lb_in[:], ub_in[:] = g[rows].ravel(), lbx[rows].ravel(), ubx[rows].ravel()
+            try:
+                qp.evaluate()
+                dU[rows] = x.reshape(size, H)
+                status[rows] = self._checked(dU[rows], lbx[rows], ubx[rows])
+            except RuntimeError:  # a QP failed: each one alone, with its status
+                for i in range(start, start + size):
+                    dU[i], status[i] = self._reported(t, dx[i], shift[i])
+            start += size
+        return dU, status
 
     def __call__(self, t, dx, shift=None):
         """The applied torque at step ``t`` for the error ``dx`` (``(4,)`` or ``(n, 4)``), and the status.
@@ -328,30 +432,48 @@ class LTVMPC:
             return self._one(t, dx, shift)
         dx = np.atleast_2d(dx)
         n = dx.shape[0]
-        shift = np.zeros(n) if shift is None else np.broadcast_to(np.asarray(shift, dtype=float), (n,))
         dU = dx @ self.G[t].T  # (n, H)
         lo, hi = self._lo[t], self._hi[t]
-        inside = np.all((dU >= lo + shift[:, None]) & (dU <= hi + shift[:, None]), axis=1)
+        if shift is None:  # the bounds as they are (adding a zero shift would change nothing)
+            shift = np.zeros(n)
+            inside = ((dU >= lo) & (dU <= hi)).all(axis=1)
+        else:
+            shift = np.broadcast_to(np.asarray(shift, dtype=float), (n,))
+            inside = ((dU >= lo + shift[:, None]) & (dU <= hi + shift[:, None])).all(axis=1)
         du = dU[:, 0].copy()
         status = np.zeros(n, dtype=int)
         n_inside = int(np.count_nonzero(inside))
         self.steps_unconstrained += n_inside
         if n_inside < n:
-            for i in np.flatnonzero(~inside):
-                sol, status[i] = self.solve_qp(t, dx[i], shift[i])
+            rows = np.flatnonzero(~inside)
+            sol, status[rows] = self.solve_qps(t, dx[rows], shift[rows])
+            for j, i in enumerate(rows):
                 if status[i] == STATUS_OK:
-                    du[i] = sol[0]
+                    du[i] = sol[j, 0]
                 else:
                     self.fallbacks += 1
                     du[i] = self.fallback_K[t] @ dx[i]
             self.steps_qp += n - n_inside
         return np.clip(self.u_nom[t] - shift + du, self.u_min, self.u_max), status
 
+    def _single_test(self):
+        """The window's bounds as one test for one loop: ``[G; -G] dx <= [ub; -lb] (+ BOUND_TOL)``, shifted by
+        ``[s; -s]``: ``(GG (steps, 2H, 4), b (steps, 2H), sign (2H,))``, built on first use (for a long horizon
+        they are tens of megabytes, which loops that run in batches never need; ``GG`` is shared)."""
+        if self._single is None:
+            H = self.horizon
+            b = np.empty((self.G.shape[0], 2 * H))
+            b[:, :H] = self._hi
+            np.negative(self._lo, out=b[:, H:])
+            self._single = (_stacked(self._gains), b, np.concatenate([np.ones(H), -np.ones(H)]))
+        return self._single
+
     def _one(self, t, dx, shift):
         """``__call__`` for one loop: the unconstrained move when the window's bounds hold, else the QP."""
         s = 0.0 if shift is None else float(shift)
-        v = self._GG[t] @ dx
-        inside = (v <= self._b[t]).all() if s == 0.0 else (v - s * self._sign <= self._b[t]).all()
+        GG, b, sign = self._single if self._single is not None else self._single_test()
+        v = GG[t] @ dx
+        inside = (v <= b[t]).all() if s == 0.0 else (v - s * sign <= b[t]).all()
         if inside:
             self.steps_unconstrained += 1
             du, status = float(v[0]), STATUS_OK

@@ -279,7 +279,8 @@ def build_parser(doc, flags, *, outputs=True, plots=True):
                                help=text)
     if outputs:
         out = parser.add_argument_group("outputs (not part of the configuration)")
-        out.add_argument("--out", default="images", metavar="FOLDER", help="root folder of the figures (default images)")
+        out.add_argument("--out", default="images", metavar="FOLDER",
+                         help="root folder of the figures (default images)")
         out.add_argument("--results", default="results", metavar="FOLDER",
                          help="root folder of the result files (default results)")
         if plots:

@@ -66,15 +66,23 @@ def sensing_of(config, nominal, lin):
     return Sensing(C, s.sigmas("noise"), s.torque_noise, gains, nominal.model, s.seed)
 
 
-def build_mpc(config, nominal, lin):
+def mpc_lqr(config, lin):
+    """The TV-LQR with the MPC's weights along ``lin``, from the DARE solution at the end (``LQRSolution``):
+    the same for every horizon and terminal weight of the MPC."""
+    Q, R, _ = config.mpc.matrices()
+    P_end = dare(lin.A_end, lin.B_end, Q, R)[0]
+    return solve_lqr(lin.A, lin.B, Q, R, P_end)
+
+
+def build_mpc(config, nominal, lin, lqr=None):
     """Task 4's MPC along ``nominal`` (``mpc.kind``: the ``LTVMPC`` or the ``NonlinearMPC`` of the same window
     problem) and the TV-LQR with the same weights, from the DARE solution at the end (the LTV MPC's fallback
     and the comparison; with the default terminal weight, the LTV MPC's first move wherever no bound is
-    active). Returns ``(mpc, K)``."""
+    active). ``lqr``: that TV-LQR (``mpc_lqr``) when the caller has it already. Returns ``(mpc, K)``."""
     s = config.mpc
     Q, R, QT = s.matrices()
-    P_end, K_end = dare(lin.A_end, lin.B_end, Q, R)
-    lqr = solve_lqr(lin.A, lin.B, Q, R, P_end)
+    lqr = mpc_lqr(config, lin) if lqr is None else lqr
+    K_end = dare(lin.A_end, lin.B_end, Q, R)[1] if s.kind == "nonlinear" else None
     u_min, u_max = config.torque_bounds()
     QT = QT if s.QT is not None else None
     if s.kind == "nonlinear":
@@ -110,10 +118,11 @@ class TrackingRun(NamedTuple):
     wall_time_s: float = 0.0
 
 
-def metrics_of(config, nominal, closed, bounds=(None, None)):
-    """The ``Metrics`` of ``closed`` with the configuration's settle tolerance and window."""
+def metrics_of(config, nominal, closed, bounds=(None, None), e=None):
+    """The ``Metrics`` of ``closed`` with the configuration's settle tolerance and window (``e``: its error
+    norms, when the caller has them)."""
     s = config.tracking
-    return metrics_mod.metrics(nominal, closed, *bounds, s.settle_tol, s.settle_window)
+    return metrics_mod.metrics(nominal, closed, *bounds, s.settle_tol, s.settle_window, e)
 
 
 def run_task3(config, nominal, lin=None):

@@ -189,14 +189,15 @@ def trials(config, nominal, items, log=print, jobs=None, progress=None):
             if c.mpc is not None:
                 c.mpc.reset()
             closed = c.simulate(nominal.x[0] + deltas[rows], ids=rows)
-            ms = [metrics_of(config, nominal, loop(closed, i), c.bounds) for i in range(len(rows))]
+            e = error_norms(nominal, closed)
+            ms = [metrics_of(config, nominal, loop(closed, i), c.bounds, e[i]) for i in range(len(rows))]
             counters = (c.mpc.fallbacks, c.mpc.steps_qp) if c.mpc is not None else (0, 0)
             floor = None
             if noisy:  # the same loops from the nominal itself, under the same noise (the same seeds)
                 still = c.simulate(np.repeat(nominal.x[:1], len(rows), axis=0), ids=rows)
                 floor = np.array([metrics_of(config, nominal, loop(still, i), c.bounds).rms_last_window
                                   for i in range(len(rows))])
-            return _Part(ms, error_norms(nominal, closed), *counters, floor)
+            return _Part(ms, e, *counters, floor)
 
         parts = executor.split_map(part, np.arange(len(deltas)), jobs if len(deltas) >= 8 else 1)
         summary = _summary(c.name, parts, s.settle_window, time.perf_counter() - t0)

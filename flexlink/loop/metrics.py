@@ -83,9 +83,16 @@ class Metrics(NamedTuple):
         return text
 
 
+def inf_norms(d):
+    """``max_i |d_i|`` over the last axis (the 4 states) of ``d`` (NaN where a state is NaN), by columns:
+    the same numbers as ``np.abs(d).max(axis=-1)``, several times faster for a batch of loops."""
+    d = np.abs(d)
+    return np.maximum(np.maximum(d[..., 0], d[..., 1]), np.maximum(d[..., 2], d[..., 3]))
+
+
 def error_norms(nominal, closed):
     """``|e_t|_inf`` ``(N,)`` (or ``(n, N)`` for a batch)."""
-    return np.abs(closed.x - nominal.x).max(axis=-1)
+    return inf_norms(closed.x - nominal.x)
 
 
 def _violation(closed, u_min, u_max):
@@ -97,9 +104,10 @@ def _violation(closed, u_min, u_max):
     return max(0.0, float(np.max(u - u_max, initial=0.0)), float(np.max(u_min - u, initial=0.0)))
 
 
-def metrics(nominal, closed, u_min=None, u_max=None, settle_tol=SETTLE_TOL, settle_window=SETTLE_WINDOW):
-    """``Metrics`` of one closed loop against the nominal; bounds only for a controller that has them."""
-    e = error_norms(nominal, closed)
+def metrics(nominal, closed, u_min=None, u_max=None, settle_tol=SETTLE_TOL, settle_window=SETTLE_WINDOW, e=None):
+    """``Metrics`` of one closed loop against the nominal; bounds only for a controller that has them.
+    ``e``: its ``error_norms`` when the caller has them (a batch's, computed at once)."""
+    e = error_norms(nominal, closed) if e is None else e
     t = nominal.t
     diverged_at = int(closed.diverged_at)
     violation = _violation(closed, u_min, u_max)

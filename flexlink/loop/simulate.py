@@ -18,7 +18,7 @@ import numpy as np
 
 import dynamics
 from dynamics import NX
-from flexlink.loop.metrics import divergence_bound
+from flexlink.loop.metrics import divergence_bound, inf_norms
 from flexlink.solvers.estimator import Estimator
 
 ACTIVE_TOL = 1e-9  # [N m] a commanded torque this close to a bound has the bound active
@@ -113,6 +113,7 @@ class _Batch:
         self.diverged_at = np.full(n, -1)
         self.bound = np.array([divergence_bound(np.abs(e).max()) for e in x0 - nominal.x[0]])
         self.alive, self.xt = np.arange(n), x0.copy()
+        self.rows = slice(None)  # the alive loops as an index: every loop (a view, not a copy) until one diverges
         self.filter = self.e_hat = self.d_hat = None
         if sensing is not None:
             self.v, w_noise = _noises(sensing, np.arange(n) if ids is None else np.asarray(ids), steps)
@@ -127,24 +128,24 @@ class _Batch:
         """What the controller sees at step ``t``: the (estimated) error and the disturbance shift."""
         if self.sensing is None:
             return self.xt - self.nominal.x[t], None
-        y = self.xt @ self.sensing.C.T + self.v[self.alive, t]
+        y = self.xt @ self.sensing.C.T + self.v[self.rows, t]
         if self.filter is None:
             return y - self.nominal.x[t], None
         dx, d = self.filter.correct(t, y)
-        self.e_hat[self.alive, t] = dx
+        self.e_hat[self.rows, t] = dx
         if self.d_hat is None:
             return dx, None
-        self.d_hat[self.alive, t] = d
+        self.d_hat[self.rows, t] = d
         return dx, d
 
     def advance(self, t, ut):
         """Apply the commanded ``ut`` at step ``t``; returns whether any loop is still alive."""
-        alive = self.alive
+        alive, rows = self.alive, self.rows
         if self.filter is not None:
             self.filter.predict(t, ut)
-        (xn,) = self.step(self.xt, np.atleast_1d(ut) + self.w[alive, t])
-        e = np.abs(xn - self.nominal.x[t + 1]).max(axis=1)
-        bad = ~(e <= self.bound[alive])  # NaN counts as bad
+        (xn,) = self.step(self.xt, np.atleast_1d(ut) + self.w[rows, t])
+        e = inf_norms(xn - self.nominal.x[t + 1])
+        bad = ~(e <= self.bound[rows])  # NaN counts as bad
         if bad.any():
             self.diverged_at[alive[bad]] = t + 1
             self.x[alive[bad], t + 1] = xn[bad]
@@ -154,8 +155,8 @@ class _Batch:
                 self.filter.keep(keep)
             if self.keep is not None:
                 self.keep(keep)
-            self.alive = alive
-        self.x[alive, t + 1] = xn
+            self.alive = self.rows = alive
+        self.x[self.rows, t + 1] = xn
         self.xt = xn
         return len(alive) > 0
 
@@ -190,12 +191,55 @@ def simulate(nominal, controller, x0, plant=None, disturbance=None, sensing=None
         else:
             ut, st = controller(t, dx, shift)
         batch.times[t] = clock() - t0
-        batch.u_cmd[batch.alive, t] = ut
-        batch.status[batch.alive, t] = st
+        batch.u_cmd[batch.rows, t] = ut
+        batch.status[batch.rows, t] = st
         if not batch.advance(t, ut):
             break
     closed = batch.closed()
     return loop(closed, 0) if single else closed
+
+
+def simulate_bank(nominal, controllers, x0, plant=None, disturbance=None):
+    """The closed loops of several controllers stepped together on one plant, with the exact state: loop
+    ``i`` runs ``controllers[i]`` from ``x0[i]`` (``x0 (n, 4)``; ``disturbance`` ``(N-1,)`` or ``(n, N-1)``).
+
+    Each controller is called as ``simulate`` calls the controller of a single loop, and the plant steps
+    every loop in one call, so loop ``i`` has the numbers of ``simulate(nominal, controllers[i], x0[i],
+    plant, disturbance)`` with a fraction of its Python work per step. Returns one ``Closed`` per loop,
+    each with the times of its own controller.
+    """
+    x0 = np.atleast_2d(np.asarray(x0, dtype=float))
+    n = x0.shape[0]
+    if len(controllers) != n:
+        raise ValueError(f"{len(controllers)} controllers for {n} loops")
+    batch = _Batch(nominal, x0, plant, disturbance, None, None)
+    times = np.zeros((n, nominal.steps))
+    clock = time.perf_counter
+    for t in range(nominal.steps):
+        dx, _ = batch.measure(t)
+        alive = batch.alive
+        ut, st = np.empty(len(alive)), np.empty(len(alive), dtype=int)
+        for j, i in enumerate(alive):
+            t0 = clock()
+            ut[j], st[j] = controllers[i](t, dx[j], None)
+            times[i, t] = clock() - t0
+        batch.u_cmd[batch.rows, t] = ut
+        batch.status[batch.rows, t] = st
+        if not batch.advance(t, ut):
+            break
+    closed = batch.closed()
+    return [loop(closed, i)._replace(step_time_s=times[i]) for i in range(n)]
+
+
+def closed_from(nominal, x, u, u_cmd=None, e_hat=None):
+    """The ``Closed`` of a loop from its saved states ``x (N, 4)``, torque ``u``, commanded torque ``u_cmd``
+    (default ``u``) and estimated errors ``e_hat``: where it diverged is found as the loop marked it, at the
+    first error past ``divergence_bound``; the controller's times and statuses, not saved, are zeros."""
+    e = inf_norms(x - nominal.x)
+    over = np.flatnonzero(~(e <= divergence_bound(e[0])))
+    steps = nominal.steps
+    return Closed(x, u, np.zeros(steps), np.zeros(steps, dtype=int), np.array(int(over[0]) if len(over) else -1),
+                  u_cmd=u if u_cmd is None else u_cmd, e_hat=e_hat)
 
 
 def loop(closed, i):
@@ -214,7 +258,7 @@ def simulate_gains(nominal, K, x0, plant=None, disturbance=None):
     x0 = np.asarray(x0, dtype=float)
     x, u = dynamics.closed_loop_rollout(x0, nominal.x, nominal.u, K, plant, nominal.dt, nominal.method,
                                         disturbance=disturbance)
-    e = np.abs(x - nominal.x).max(axis=1)
+    e = inf_norms(x - nominal.x)
     over = np.flatnonzero(~(e <= divergence_bound(e[0])))
     diverged_at = int(over[0]) if len(over) else -1
     if diverged_at >= 0:

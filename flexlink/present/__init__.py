@@ -17,7 +17,8 @@ def _matplotlib_config_folder():
     probe = folder if folder.exists() else next((p for p in folder.parents if p.exists()), None)
     if probe is not None and os.access(probe, os.W_OK | os.X_OK):
         return
-    fallback = pathlib.Path(tempfile.gettempdir()) / f"flexlink-matplotlib-{os.getuid() if hasattr(os, 'getuid') else 0}"
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    fallback = pathlib.Path(tempfile.gettempdir()) / f"flexlink-matplotlib-{uid}"
     try:
         fallback.mkdir(mode=0o700, exist_ok=True)
     except OSError:

@@ -124,8 +124,8 @@ def observability_rank(A, B, C, disturbance=True):
     Az = _augmented(A[None], B[None], disturbance)[0]
     nz = Az.shape[0]
     Cz = np.hstack([C, np.zeros((C.shape[0], nz - NX))])
-    O = np.vstack([Cz @ np.linalg.matrix_power(Az, k) for k in range(nz)])
-    return int(np.linalg.matrix_rank(O, tol=1e-10 * np.abs(O).max()))
+    obs = np.vstack([Cz @ np.linalg.matrix_power(Az, k) for k in range(nz)])
+    return int(np.linalg.matrix_rank(obs, tol=1e-10 * np.abs(obs).max()))
 
 
 class Estimator:

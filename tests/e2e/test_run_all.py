@@ -28,7 +28,8 @@ def test_fast_pipeline_runs_every_task_and_summarizes(tmp_path, capsys):
     assert all(re.search(r"  (ok|not settled) ", line) for line in rows.values()), rows
     assert "u_eq2 = 14.715 N m at th = [90, -90] deg" in rows["Task 0, equilibria"]
     table = text[text.index("case  "):text.index("\ntotal ")]
-    assert all(len(line) <= 100 for line in table.splitlines()), [line for line in table.splitlines() if len(line) > 100]
+    wide = [line for line in table.splitlines() if len(line) > 100]
+    assert not wide, wide
     assert re.search(r" \d+ QP$", rows["Task 4, LTV MPC"])
     assert "fallbacks" not in rows["Task 4, LTV MPC"]
     assert re.search(r"GIF \d+ frames of \d+ ms$", rows["Task 5, animation"])

@@ -99,7 +99,7 @@ def test_divergence_is_detected_past_the_bound_and_stops_the_loop(short_nominal)
     closed = simulate_mod.simulate_gains(nom, K, nom.x[0] + np.array([1e6, 0.0, 0.0, 0.0]))
     m = metrics_mod.metrics(nom, closed)
     assert m.status == "diverged" and "DIVERGED" in m.line() and "inf" not in m.line()
-    spin = simulate_mod.simulate(nom, lambda t, dx, shift: (200.0, 0), nom.x[0] + np.array([3.0, 0, 0, 0]))  # spins the arm
+    spin = simulate_mod.simulate(nom, lambda t, dx, shift: (200.0, 0), nom.x[0] + np.array([3.0, 0, 0, 0]))  # spins
     e = metrics_mod.error_norms(nom, spin)
     k = int(spin.diverged_at)
     bound = metrics_mod.divergence_bound(3.0)
@@ -157,7 +157,8 @@ def test_pulse_scenario_starts_from_the_nominal_and_recovers(short_nominal):
     cfg = config.build([("task2.T", 10.0, "t"), ("tracking.pulse", True, "t")])
     items = trials_mod.controllers(cfg, "task3", nom, nominal_mod.linearize(nom))
     pulse = trials_mod.pulse_scenario(cfg, nom, items, log=lambda line: None)
-    (_, _, closed, m), = pulse.runs
+    (run,) = pulse.runs
+    closed, m = run.closed, run.metrics
     assert np.all(closed.x[0] == nom.x[0])  # no initial perturbation
     start = cfg.task2.transition[0]
     assert metrics_mod.error_norms(nom, closed)[nom.t <= start].max() < 1e-12  # nothing happens before the pulse
