@@ -49,8 +49,9 @@ def _names(text):
     return names
 
 
-def _compute(name, cfg, out, grids):
-    """Run the study ``name``: its ``Study`` (for the robustness study, its ``studies.Robustness``)."""
+def _compute(name, cfg, out, grids, note=None):
+    """Run the study ``name``: its ``Study`` (for the robustness study, its ``studies.Robustness``); the long
+    studies say through ``note`` when each part is done."""
     if name == "horizon":
         return studies.horizon(cfg, grids["horizon"], out.results)
     if name == "hessians":
@@ -60,8 +61,8 @@ def _compute(name, cfg, out, grids):
     if name == "parameter_sets":
         return studies.parameter_sets(cfg, out.results, grids["sets"], out.jobs)
     if name == "attraction":
-        return studies.attraction(cfg, out.results, *grids["attraction"], jobs=out.jobs)
-    return studies.robustness(cfg, out.results, grids["trials"], out.jobs)
+        return studies.attraction(cfg, out.results, *grids["attraction"], jobs=out.jobs, note=note)
+    return studies.robustness(cfg, out.results, grids["trials"], out.jobs, note=note)
 
 
 # the order in which the studies are computed (others after them): the long ones first, so that their figures
@@ -131,14 +132,15 @@ def run(cfg, out, names=NAMES, quick=False, log=print, drawer=None, full=False):
     background = executor.executor(out.jobs)
     later = {name: background.submit(_compute, name, cfg, out, grids) for name in names if name in BACKGROUND}
     order = sorted((n for n in names if n not in later), key=lambda n: ORDER.index(n) if n in ORDER else len(ORDER))
-    with console.Progress("studies", len(names)) as bar:
+    with console.Progress("studies", len(names), milestones=True) as bar:
         for name in order + list(later):
-            outcome = later[name].result() if name in later else _compute(name, cfg, out, grids)
+            part = lambda text, name=name: bar.note(f"  {name}: {text}")  # noqa: E731
+            outcome = later[name].result() if name in later else _compute(name, cfg, out, grids, part)
             study = outcome.study if isinstance(outcome, studies.Robustness) else outcome
             if out.plots:
                 for part in figure_parts(name, outcome):
                     drawer.submit(figures, name, outcome, cfg, folder, out.formats, out.dpi, grids["trials"], part)
-            bar.update()
+            bar.update(note=f"{name} done ({study.time_s:.1f} s)")
             path = results_io.save(results_folder / f"{study.name}.npz", "study", cfg.to_dict(),
                                    dict(study.arrays, status="ok" if study.ok else "failed",
                                         wall_time_s=study.time_s, table=study.table()))

@@ -61,20 +61,28 @@ class Study(NamedTuple):
     arrays: dict  # what the figure draws (and the result file stores)
     ok: bool  # every case converged (or settled, or did not diverge)
     time_s: float
+    timed: tuple = ()  # the columns that hold times: printed, but left out of REPORT.md (they vary by run)
 
-    def table(self):
-        """The table as fixed-width text."""
-        cells = [[_cell(v) for v in row] for row in self.rows]
-        widths = [max(len(c), *(len(r[i]) for r in cells)) for i, c in enumerate(self.columns)]
-        lines = ["  ".join(c.ljust(w) for c, w in zip(self.columns, widths))]
+    def _kept(self, times):
+        keep = [i for i, c in enumerate(self.columns) if times or c not in self.timed]
+        return [self.columns[i] for i in keep], [[row[i] for i in keep] for row in self.rows]
+
+    def table(self, times=True):
+        """The table as fixed-width text (``times``: with the columns of times)."""
+        columns, rows = self._kept(times)
+        cells = [[_cell(v) for v in row] for row in rows]
+        widths = [max(len(c), *(len(r[i]) for r in cells)) for i, c in enumerate(columns)]
+        lines = ["  ".join(c.ljust(w) for c, w in zip(columns, widths))]
         lines += ["  ".join(v.ljust(w) for v, w in zip(r, widths)) for r in cells]
         return "\n".join(lines)
 
-    def markdown(self):
-        """The table as Markdown (a cell's own ``|``, as in ``max |e|``, escaped so that it stays one cell)."""
+    def markdown(self, times=False):
+        """The table as Markdown, without the columns of times unless ``times`` (a cell's own ``|``, as in
+        ``max |e|``, escaped so that it stays one cell)."""
+        columns, rows = self._kept(times)
         esc = lambda text: str(text).replace("|", "\\|")  # noqa: E731
-        lines = ["| " + " | ".join(esc(c) for c in self.columns) + " |", "|" + "---|" * len(self.columns)]
-        lines += ["| " + " | ".join(esc(_cell(v)) for v in row) + " |" for row in self.rows]
+        lines = ["| " + " | ".join(esc(c) for c in columns) + " |", "|" + "---|" * len(columns)]
+        lines += ["| " + " | ".join(esc(_cell(v)) for v in row) + " |" for row in rows]
         return "\n".join(lines)
 
 
@@ -129,7 +137,8 @@ def horizon(cfg, grid=None, results_root=None):
                      r.solve_time_s))
     return Study("horizon", "Task 2 against the horizon T (the transition at the report's fractions of T)",
                  ("T [s]", "status", "iter", "J", "J / T [1/s]", "peak |u| [N m]", "peak |dth1| [rad/s]",
-                  "solve [s]"), rows, {k: np.array(v) for k, v in arrays.items()}, ok, time.perf_counter() - t0)
+                  "solve [s]"), rows, {k: np.array(v) for k, v in arrays.items()}, ok, time.perf_counter() - t0,
+                 timed=("solve [s]",))
 
 
 def hessians(cfg):
@@ -155,7 +164,7 @@ def hessians(cfg):
     ok = all(r.converged for r in runs.values()) and ip.success and abs(ip.cost - J_star) <= 1e-9 * J_star
     return Study("hessians", "Task 2: Gauss-Newton against the exact Hessian against IPOPT (tol 1e-10)",
                  ("solver", "status", "iter", "iter to 1e-6", "J", "final ||du||", "time [s]"), rows, arrays, ok,
-                 time.perf_counter() - t0)
+                 time.perf_counter() - t0, timed=("time [s]",))
 
 
 def _mpc_cases(cfg, nominal, lin, lqr, cases):
@@ -211,12 +220,13 @@ def mpc_horizon(cfg, results_root, grid=None, jobs=None):
     arrays = {"H": np.array(grid)}
     for term in TERMINALS:
         sel = [r for r in rows if r[1] == term]
-        for k, i in (("max_error", 3), ("last_window_error", 4), ("settling_s", 5), ("median_step_us", 6)):
+        for k, i in (("max_error", 3), ("last_window_error", 4), ("settling_s", 5), ("median_step_us", 6),
+                     ("qp_steps", 7)):
             arrays[f"{term}_{k}"] = np.array([r[i] for r in sel], dtype=float)
     ok = True  # a case that diverges is a finding of the study, not a failure of it
     return Study("mpc_horizon", "Task 4: the MPC against its horizon H, for each terminal weight",
                  ("H", "terminal", "status", "max |e|", "last 5 s", "settling [s]", "median step [us]", "QP steps"),
-                 rows, arrays, ok, time.perf_counter() - t0)
+                 rows, arrays, ok, time.perf_counter() - t0, timed=("median step [us]",))
 
 
 def _saved_loops(c, results_root, nominal):
@@ -275,8 +285,9 @@ def _set_rows(cfg, results_root, s):
         rows.append((s, J if key == "task3" else math.nan, name, m.status, m.max_error, m.last_window_error,
                      m.settling_time, m.bound_violation, active))
     values = dict(set=s, J=J, tvlqr_last=metrics["task3"].last_window_error,
-                  mpc_last=metrics["cost-to-go"].last_window_error,
-                  mpc_active_s=next(r[-1] for r in rows if r[2] == "MPC, terminal cost-to-go"))
+                  mpc_last=metrics[c.mpc.terminal].last_window_error,
+                  tvlqr_mpc_weights_last=metrics["comparison"].last_window_error,
+                  mpc_active_s=next(r[-1] for r in rows if r[2] == f"MPC, terminal {c.mpc.terminal}"))
     return rows, values
 
 
@@ -290,8 +301,8 @@ def parameter_sets(cfg, results_root, sets=None, jobs=None):
                                jobs or executor.cores())
     done = [one for part in parts for one in part]
     rows = [row for set_rows, _ in done for row in set_rows]
-    arrays = {k: np.array([values[k] for _, values in done]) for k in ("set", "J", "tvlqr_last", "mpc_last",
-                                                                       "mpc_active_s")}
+    keys = ("set", "J", "tvlqr_last", "mpc_last", "tvlqr_mpc_weights_last", "mpc_active_s")
+    arrays = {k: np.array([values[k] for _, values in done]) for k in keys}
     return Study("parameter_sets", "Tasks 2 to 4 on each parameter set, from the report's perturbations",
                  ("set", "J (Task 2)", "controller", "status", "max |e|", "last 5 s", "settling [s]",
                   "violation [N m]", "bound active [s]"), rows, arrays, True, time.perf_counter() - t0)
@@ -311,19 +322,22 @@ SCENARIOS = (("pulse", [("tracking.pulse", True)]),
              ("noise", [("tracking.measure", "positions"), ("tracking.noise", (1e-3,))]))
 
 
-def _trial_summaries(base, nominal, lin, jobs):
+def _trial_summaries(base, nominal, lin, jobs, note):
     """``[(case label, TrialSummary)]``: Task 3's TV-LQR, the MPC with each terminal weight, and both
-    controllers of Task 4 under the real conditions."""
+    controllers of Task 4 under the real conditions (``note`` gets a line as each group is done)."""
     quiet = lambda line: None  # noqa: E731
     out = [("exact state", s) for s in trials_mod.trials(base, nominal, trials_mod.controllers(
         base, "task3", nominal, lin), quiet, jobs)]
-    for term in TERMINALS:
+    note(f"trials of the TV-LQR done (1 of {2 + len(TERMINALS)} groups)")
+    for k, term in enumerate(TERMINALS):
         c = _set(base, ("mpc.terminal", term))
         items = trials_mod.controllers(c, "task4", nominal, lin)[1:]  # the MPC only
         out += [("exact state", s) for s in trials_mod.trials(c, nominal, items, quiet, jobs)]
+        note(f"trials of the MPC, terminal {term} done ({k + 2} of {2 + len(TERMINALS)} groups)")
     real = _set(base, *REAL_CONDITIONS)
     out += [("real conditions", s) for s in trials_mod.trials(real, nominal, trials_mod.controllers(
         real, "task4", nominal, lin), quiet, jobs)]
+    note(f"trials under real conditions done ({2 + len(TERMINALS)} of {2 + len(TERMINALS)} groups)")
     return out
 
 
@@ -341,17 +355,20 @@ def _scenario(cfg, name, settings, nominal, lin):
     return name, runs.conditions(c), scenario_runs
 
 
-def robustness(cfg, results_root, trials=None, jobs=None):
-    """Seeded trials of every controller, the scenarios, and trials under real conditions."""
+def robustness(cfg, results_root, trials=None, jobs=None, note=None):
+    """Seeded trials of every controller, the scenarios, and trials under real conditions (``note``, if given,
+    gets a line as each group of trials is done)."""
     t0 = time.perf_counter()
     trials = GRIDS["trials"][0] if trials is None else trials
     base = _set(cfg, ("tracking.trials", trials))
     nominal = pipeline.ensure_nominal(base, results_root)
     lin = linearize(nominal)
-    summaries = _trial_summaries(base, nominal, lin, jobs)
+    summaries = _trial_summaries(base, nominal, lin, jobs, note or (lambda line: None))
     rows, arrays = [], {"t": nominal.t}
     for i, (label, summary) in enumerate(summaries):
-        rows.append((label, summary.name, f"{100 * summary.success_rate:.1f} %", summary.lost, summary.diverged,
+        noise_aware = "-" if math.isnan(summary.noise_success_rate) else f"{100 * summary.noise_success_rate:.1f} %"
+        rows.append((label, summary.name, f"{100 * summary.success_rate:.1f} %", noise_aware, summary.lost,
+                     summary.diverged,
                      summary.worst_error, summary.worst_last_window_error, summary.rms_last_window,
                      summary.max_bound_violation, summary.estimator_rms))
         arrays[f"{i}_error_norms"] = summary.error_norms
@@ -359,12 +376,13 @@ def robustness(cfg, results_root, trials=None, jobs=None):
     for name, _, scenario_runs in scenarios:
         for r in scenario_runs:
             m = r.metrics
-            rows.append((f"scenario: {name}", r.name, m.status, "-", "-", m.max_error, m.last_window_error,
+            rows.append((f"scenario: {name}", r.name, m.status, "-", "-", "-", m.max_error, m.last_window_error,
                          m.rms_last_window, m.bound_violation, m.estimator_rms))
             arrays[f"scenario_{name}_{r.name}_error"] = error_norms(nominal, r.closed)
     ok = True  # diverged trials are counted in the table: a finding, not a failure of the study
     study = Study("robustness", f"{trials} seeded perturbations from U[0, 0.5]^4 per controller, and scenarios",
-                  ("case", "controller", "success", "lost", "diverged", "worst max |e|", "worst last 5 s",
+                  ("case", "controller", "success", "noise-aware success", "lost", "diverged", "worst max |e|",
+                   "worst last 5 s",
                    "worst RMS last 5 s", "violation [N m]", "estimator RMS"), rows, arrays, ok,
                   time.perf_counter() - t0)
     return Robustness(study, summaries, scenarios, nominal)
@@ -445,9 +463,28 @@ def _counts(status):
     return "/".join(str(int(np.count_nonzero(status == s))) for s in STATUSES)
 
 
-def attraction(cfg, results_root, scales=None, directions=None, jobs=None):
+ATTRACTION_EXAMPLE = 4.0  # the scale of the loops the figure draws: where the linear trackers are lost
+
+
+def _attraction_example(nominal, controllers, delta, scale):
+    """The figure's loops from ``scale`` times the report's ``delta``: the error norm and the torque of each
+    controller but the converged SQP."""
+    arrays = {"t": nominal.t, "example_scale": np.array(scale)}
+    for key, (_, c) in controllers.items():
+        if key == "sqp":
+            continue
+        if c.mpc is not None:
+            c.mpc.reset()
+        closed = c.simulate(nominal.x[0] + scale * delta)
+        arrays[f"example_{key}_error"] = error_norms(nominal, closed)
+        arrays[f"example_{key}_u"] = np.asarray(closed.u, dtype=float)
+    return arrays
+
+
+def attraction(cfg, results_root, scales=None, directions=None, jobs=None, note=None):
     """The region of attraction: every controller of ``_attraction_controllers`` from the scaled and the
-    random perturbations of ``attraction_cases`` (the converged SQP on the scaled ones only)."""
+    random perturbations of ``attraction_cases`` (the converged SQP on the scaled ones only); ``note``, if
+    given, gets a line as each controller is done."""
     t0 = time.perf_counter()
     scales = GRIDS["attraction"][0][0] if scales is None else tuple(scales)
     directions = GRIDS["attraction"][0][1] if directions is None else directions
@@ -455,16 +492,22 @@ def attraction(cfg, results_root, scales=None, directions=None, jobs=None):
     lin = linearize(nominal)
     scaled, random = attraction_cases(cfg, scales, directions)
     every = np.concatenate([scaled, random])
+    controllers = _attraction_controllers(cfg, nominal, lin)
+    delta = scaled[0] / scales[0]
+    arrays = _attraction_example(nominal, controllers, delta, ATTRACTION_EXAMPLE if ATTRACTION_EXAMPLE in scales
+                                 else max(scales))
     found = {}
-    for key, (label, controller) in _attraction_controllers(cfg, nominal, lin).items():
+    for k, (key, (label, controller)) in enumerate(controllers.items()):
         found[key] = (label, outcomes(cfg, nominal, controller, scaled if key == "sqp" else every, jobs))
+        if note is not None:
+            note(f"{label} done, {len(found[key][1].status)} loops ({k + 1} of {len(controllers)} controllers)")
     n = len(scaled)
     rows = [(f"delta x {s:g}", float(np.linalg.norm(d)), *(o.status[i] for _, o in found.values()))
             for i, (s, d) in enumerate(zip(scales, scaled))]
-    delta = scaled[0] / scales[0]
-    arrays = {"scales": np.array(scales), "radii": np.array(ATTRACTION_RADII), "statuses": np.array(STATUSES),
-              "delta_norm": np.array(float(np.linalg.norm(delta))), "delta_max": np.array(float(np.abs(delta).max())),
-              "directions": np.array(directions)}
+    arrays.update({"scales": np.array(scales), "radii": np.array(ATTRACTION_RADII), "statuses": np.array(STATUSES),
+                   "delta_norm": np.array(float(np.linalg.norm(delta))),
+                   "delta_max": np.array(float(np.abs(delta).max())), "directions": np.array(directions),
+                   "bounds": np.array(cfg.torque_bounds(), dtype=float)})
     for k, r in enumerate(ATTRACTION_RADII):
         part = slice(n + k * directions, n + (k + 1) * directions)
         rows.append((f"{directions} directions at r = {r:g}", float(r * np.linalg.norm(delta)),

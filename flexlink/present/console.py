@@ -2,7 +2,8 @@
 
 ``Progress`` redraws one line in place (carriage return) while a loop runs and
 is silent when the stream is not a terminal, so that logs and pipes only get
-the lines that matter. ``WIDTH`` is the width that every printed line keeps to.
+the lines that matter; a long loop (``milestones``) prints there one plain
+line per tenth of its steps instead, and its notes. ``WIDTH`` is the width that every printed line keeps to.
 """
 
 import sys
@@ -27,15 +28,20 @@ class Progress:
         (``isatty()``), or ``force`` is true.
     min_interval : float
         Seconds between redraws, so that a fast loop does not spend its time printing.
+    milestones : bool
+        Off a terminal, print one line each time another tenth of the steps is done (and the notes), so that
+        a long loop is not silent in a pipe or a log.
     """
 
-    def __init__(self, label, total, stream=None, force=False, min_interval=0.1):
+    def __init__(self, label, total, stream=None, force=False, min_interval=0.1, milestones=False):
         self.label, self.total = label, max(int(total), 1)
         self.stream = sys.stderr if stream is None else stream
+        self.tty = force or bool(getattr(self.stream, "isatty", lambda: False)())
         # nothing to count (total 0) draws nothing
-        self.enabled = total > 0 and (force or bool(getattr(self.stream, "isatty", lambda: False)()))
+        self.enabled = total > 0 and (self.tty or milestones)
         self.min_interval = min_interval
         self.count = 0
+        self._tenth = 0  # the tenths of the steps already printed (off a terminal)
         self._last = -1.0
         self._start = time.perf_counter()
 
@@ -47,13 +53,36 @@ class Progress:
         self.close()
         return False
 
-    def update(self, n=1):
-        """Count ``n`` more steps and redraw when due."""
+    def update(self, n=1, note=""):
+        """Count ``n`` more steps and redraw when due (off a terminal: a line per tenth, with ``note``)."""
         self.count = min(self.count + n, self.total)
+        if self.enabled and not self.tty:
+            tenth = 10 * self.count // self.total
+            if tenth > self._tenth:
+                self._tenth = tenth
+                elapsed = time.perf_counter() - self._start
+                text = f"{self.label}: {self.count}/{self.total} ({100 * self.count / self.total:.0f} %) " \
+                       f"after {elapsed:.1f} s" + (f": {note}" if note else "")
+                self._line(text)
+            return
         self._draw(force=self.count == self.total)
 
-    def _draw(self, force=False):
+    def note(self, text):
+        """A line of its own: above the bar on a terminal, as it is off one."""
         if not self.enabled:
+            return
+        if self.tty:
+            self.stream.write("\r" + " " * (WIDTH + 1) + "\r")
+        self._line(text)
+        if self.tty:
+            self._draw(force=True)
+
+    def _line(self, text):
+        self.stream.write(text[:WIDTH] + "\n")
+        self.stream.flush()
+
+    def _draw(self, force=False):
+        if not (self.enabled and self.tty):
             return
         now = time.perf_counter()
         if not force and now - self._last < self.min_interval:
@@ -69,11 +98,11 @@ class Progress:
 
     def close(self):
         """Finish the line (only when something was drawn)."""
-        if self.enabled:
+        if self.enabled and self.tty:
             self._draw(force=True)
             self.stream.write("\n")
             self.stream.flush()
-            self.enabled = False
+        self.enabled = False
 
 
 def files_written(paths, log=print):

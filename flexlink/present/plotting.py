@@ -1,6 +1,8 @@
 """The figures of Tasks 1 to 4 (``present.style`` gives their look), and the ``Drawer`` that draws them in
 worker processes while the next task computes."""
 
+import math
+
 import numpy as np
 
 from flexlink.app.runs import conditions
@@ -437,7 +439,8 @@ def trial_error_norms(t, summaries, title, settle_tol, settle_window):
                    **STYLE["bound"])
         ax.axvspan(t[-1] - settle_window, t[-1], **BAND)
         ax.set_ylim(lo, hi)
-        ax.set_title(f"{s.name}: {len(s.error_norms)} trials, success {100 * s.success_rate:.0f} %, "
+        aware = "" if math.isnan(s.noise_success_rate) else f" (noise-aware {100 * s.noise_success_rate:.0f} %)"
+        ax.set_title(f"{s.name}: {len(s.error_norms)} trials, success {100 * s.success_rate:.0f} %{aware}, "
                      f"worst last-window error {s.worst_last_window_error:.2e}", fontsize=FONT)
         ax.set_ylabel(ENORM_UNITS)
         ax.grid(True, which="both", alpha=0.3)
@@ -473,7 +476,9 @@ def scenario_figure(t, runs, title, bounds=(None, None)):
         for b, name in zip(bounds, ("u_min", "u_max")):
             axes[1].axhline(b, label=f"{name} = {b:g} N m", **STYLE["bound"])
         legend(axes[1], fontsize=FONT - 2, ncol=2)
-    axes[0].set_ylim(bottom=_floor(errors))
+    finite = np.concatenate([e[np.isfinite(e)] for e in errors])
+    top = 3 * finite.max() if finite.size else 1.0
+    axes[0].set_ylim(_floor(errors), top)  # both ends: the autoscale's margin on a log axis spans the floor's decades
     axes[0].set_ylabel(ENORM_UNITS)
     axes[0].grid(True, which="both", alpha=0.3)
     axes[1].set_ylabel(TORQUE_LABEL)

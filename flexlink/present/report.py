@@ -19,7 +19,9 @@ import numpy as np
 from dynamics import PARAM_NAMES
 from equilibrium import equilibria
 from flexlink.app import config as config_mod
+from flexlink.app.trials import NOISE_FACTOR
 from flexlink.base.files import write_text
+from flexlink.present import study_captions
 from flexlink.present.console import config_line
 
 TASK1_FIGURES = [  # (report figure for T = 10 s, for T = 30.5 s, file, what it shows, what to look for)
@@ -252,8 +254,13 @@ def _definitions(cfg):
             f"became non-finite or the error passed `max(π, 10 |e_0|)`.\n"
             f"- **Settling time (2 %)**: the time from which the error stays below 2 % of its largest value.\n"
             f"- **Bound violation**: by how much the commanded torque leaves `[u_min, u_max]` [N m].\n"
+            f"- **Lost**: the largest error over the last {s.settle_window:g} s and the final error are at least "
+            f"half the initial error: the loop never came back to the trajectory.\n"
             f"- **Success** of a trial: it settled (largest error over the last {s.settle_window:g} s below "
-            f"{s.settle_tol:g}).\n"]
+            f"{s.settle_tol:g}).\n"
+            f"- **Noise-aware success** (with noise only, where no trial can settle below {s.settle_tol:g}): the "
+            f"RMS error over the last {s.settle_window:g} s is at most {NOISE_FACTOR:g} times that of the same "
+            f"controller started on the optimum (δ = 0) under the same noise and seeds.\n"]
 
 
 def _compared(cfg, runs):
@@ -354,18 +361,19 @@ def _task5(cfg, here, rendered):
 
 def _studies(cfg, here, study_results, study_out):
     out = [STUDIES, "`python main_studies.py` (run by `run_all.py` unless `--no-studies`); each study's "
-           "table, and its figure.\n"]
+           "table (its times are in `results/timings.json` and the console, not here: they change from run to "
+           "run), and its figures.\n"]
     folder = cfg.folder(study_out, "all", "Studies")
+    number = 0
     for study in study_results:
-        out += [f"### {study.title}\n", study.markdown() + "\n",
-                f"![{_alt(study.title)}]({_link(here, folder / (study.name + '.png'))})\n"]
+        out += [f"### {study.title}\n", study.markdown() + "\n"]
         if study.name == "attraction":
             out.append("A loop is `lost` when its largest error over the last 5 s and its final error are at least "
-                       "half its initial error (docs/model.md, \"Statuses of a closed loop\"); the cells of the "
-                       "random directions count settled/not settled/lost/diverged.\n")
-        if study.name == "robustness":
-            for scenario in ("pulse", "mass_mismatch", "noise"):
-                out.append(f"![Scenario: {scenario}]({_link(here, folder / ('scenario_' + scenario + '.png'))})\n")
+                       "half its initial error (Definitions); the cells of the random directions count "
+                       "settled/not settled/lost/diverged.\n")
+        for name, what, look in study_captions.captions(study, cfg):
+            number += 1
+            out.append(_figure(here, folder, name, f"7.{number}", what, look))
     return out
 
 

@@ -62,71 +62,106 @@ def hessian_study(study, tol):
 
 
 def mpc_horizon_study(study, settle_tol):
-    """The MPC's largest error, last-window error and step time against its horizon, per terminal weight."""
+    """The MPC's largest error, last-window error and QP count against its horizon, per terminal weight
+    (a diverged case is marked at its horizon, not drawn)."""
     a = study.arrays
     fig, axes = figure(3, study.title, height=2.2)
-    for term, style in TERMINAL_STYLE.items():
+    horizons = a["H"]
+    for k, (term, style) in enumerate(TERMINAL_STYLE.items()):
         diverged = ~np.isfinite(a[f"{term}_last_window_error"])
         keep = lambda v: np.where(diverged, np.nan, v)  # noqa: E731
-        axes[0].semilogx(a["H"], keep(a[f"{term}_max_error"]), label=f"terminal {term}", **style)
-        axes[1].loglog(a["H"], keep(a[f"{term}_last_window_error"]), **style)
-        axes[2].loglog(a["H"], keep(a[f"{term}_median_step_us"]), **style)
-        for H in a["H"][diverged]:
-            axes[0].annotate(f"{term}: diverged", (H, 0.5), xycoords=("data", "axes fraction"), color=style["color"],
-                             ha="center", fontsize=FONT - 1)
+        axes[0].semilogx(horizons, keep(a[f"{term}_max_error"]), label=f"terminal {term}", **style)
+        axes[1].loglog(horizons, keep(a[f"{term}_last_window_error"]), **style)
+        axes[2].semilogx(horizons, keep(a[f"{term}_qp_steps"]), **style)
+        for H in horizons[diverged]:
+            axes[0].annotate(f"{term}: diverged", (H, 0.85 - 0.14 * k), xycoords=("data", "axes fraction"),
+                             color=style["color"], ha="left", fontsize=FONT - 1,
+                             xytext=(4, 0), textcoords="offset points")
+            for ax in axes:
+                ax.axvline(H, color=style["color"], linewidth=0.8, alpha=0.4)
     axes[1].axhline(settle_tol, label=f"settled below {settle_tol:g}", **STYLE["bound"])
-    axes[0].set_ylabel("max |e|")
+    axes[0].set_ylabel("max |e| [rad, rad/s]")
     axes[1].set_ylabel("max |e|, last 5 s")
-    axes[2].set_ylabel("median step [µs]")
+    axes[2].set_ylabel("steps that need the QP")
     axes[-1].set_xlabel("horizon H [steps] (25 = 0.125 s)")
     for ax in axes:
         ax.grid(True, which="both", alpha=0.3)
+        ax.set_xticks(horizons, [f"{h:g}" for h in horizons])
+        ax.minorticks_off()
+        ax.set_xticks([], minor=True)
     legend(axes[0])
     legend(axes[1])
     return fig
 
 
 def parameter_set_study(study, settle_tol):
-    """The last-window error of the TV-LQR and the MPC on each parameter set, and the MPC's bound activity."""
+    """Per parameter set: the last-window error of the MPC against the TV-LQR with the same weights from the
+    same perturbation (Task 4's), Task 3's TV-LQR beside them; and the time the MPC spends on a bound."""
     a = study.arrays
-    fig, axes = figure(1, study.title, height=3.2, cols=2, sharex=False)
+    fig, axes = figure(1, study.title, height=3.4, cols=2, sharex=False)
     x = np.arange(len(a["set"]))
-    axes[0].bar(x - 0.2, a["tvlqr_last"], 0.4, label="TV-LQR (Task 3)", color=STYLE["tvlqr"]["color"])
-    axes[0].bar(x + 0.2, a["mpc_last"], 0.4, label="MPC (Task 4)", color=STYLE["mpc"]["color"])
+    bars = (("tvlqr_mpc_weights_last", "TV-LQR, the MPC's weights and δ", STYLE["tvlqr"]["color"], None),
+            ("mpc_last", "MPC (Task 4)", STYLE["mpc"]["color"], None),
+            ("tvlqr_last", "TV-LQR of Task 3 (its weights and δ)", STYLE["tvlqr"]["color"], "//"))
+    for k, (key, label, color, hatch) in enumerate(bars):
+        fill = dict(color="white", edgecolor=color, hatch=hatch) if hatch else dict(color=color)
+        axes[0].bar(x + 0.27 * (k - 1), a[key], 0.27, label=label, **fill)
     axes[0].set_yscale("log")
     axes[0].axhline(settle_tol, label=f"settled below {settle_tol:g}", **STYLE["bound"])
-    axes[0].set_ylabel("max |e| over the last 5 s")
+    axes[0].set_ylabel("max |e| over the last 5 s [rad, rad/s]")
     axes[1].bar(x, a["mpc_active_s"], 0.5, color=STYLE["bound"]["color"])
-    axes[1].set_ylabel("time with a bound active [s]")
+    axes[1].set_ylabel("MPC: time with a bound active [s]")
     for ax in axes:
         ax.set_xticks(x, [f"Set {s}" for s in a["set"]])
-    legend(axes[0])
+    fig.subplots_adjust(bottom=0.27)  # room for the legend below the bars, where it covers none of them
+    axes[0].legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2, fontsize=FONT - 2, framealpha=0.9)
     return fig
 
 
+EXAMPLE_SECONDS = 15.0  # the span of the example loops drawn: the recovery, not the 30 s of the whole loop
 ATTRACTION_STYLE = {"tvlqr": ("tvlqr", "o"), "ltv": ("mpc", "s"), "rti": ("nmpc", "^"), "sqp": ("sqp", "v")}
 
 
 def attraction_study(study, settle_tol):
     """Along the report's delta: each controller's largest error over the last 5 s against the scale, with the
-    thresholds of settled and lost; along the random directions: the fraction that settled against the radius."""
+    thresholds of settled and lost; along the random directions: the fraction that settled against the radius;
+    below, the error and the torque of each loop from the example scale."""
     a = study.arrays
-    fig, axes = figure(1, study.title.split(":")[0], height=3.4, cols=2, sharex=False)
+    fig, axes = figure(2, study.title.split(":")[0], height=3.0, cols=2, sharex=False, titled=True)
     scales, n = a["scales"], len(a["scales"])
+    example = float(a["example_scale"])
     for (key, (style, marker)), label in zip(ATTRACTION_STYLE.items(), a["labels"]):
         last = a[f"{key}_last_window_error"][:n]
         axes[0].semilogy(scales, np.where(np.isfinite(last), last, np.nan), marker=marker, label=label,
                          **STYLE[style])
         if f"{key}_success" in a:
             axes[1].plot(a["radii"], 100 * a[f"{key}_success"], marker=marker, label=label, **STYLE[style])
+        if f"example_{key}_error" in a:
+            axes[2].semilogy(a["t"], np.maximum(a[f"example_{key}_error"], 1e-12), label=label, **STYLE[style])
+            axes[3].plot(a["t"][:-1], a[f"example_{key}_u"], label=label, **STYLE[style])
     axes[0].axhline(settle_tol, label=f"settled below {settle_tol:g}", **STYLE["bound"])
     axes[0].plot(scales, 0.5 * scales * a["delta_max"], label="lost above half |δ₀|∞", **STYLE["reference"])
+    axes[0].axvline(example, color=PALETTE["black"], linewidth=0.8, alpha=0.4)
     axes[0].set_xlabel("δ = s × the report's Task 4 δ: s [-]")
     axes[0].set_ylabel("max |e| over the last 5 s")
     axes[1].set_xlabel(f"radius r: |δ|₂ = r × {float(a['delta_norm']):.3g} [-]")
     axes[1].set_ylabel(f"settled [%] of {int(a['directions'])} directions")
     axes[1].set_ylim(-5, 105)
+    axes[2].axhline(settle_tol, **STYLE["bound"])
+    axes[2].set_ylabel("max |e(t)| [rad, rad/s]")
+    axes[2].set_title(f"from {example:g} × the report's δ: the error", fontsize=FONT)
+    for bound in a["bounds"]:
+        axes[3].axhline(bound, **STYLE["bound"])
+    axes[3].set_ylabel("applied torque u [N m]")
+    axes[3].set_title(f"the torque; dotted: the MPCs' bounds [{a['bounds'][0]:g}, {a['bounds'][1]:g}] N m",
+                      fontsize=FONT)
+    shown = a["t"] <= EXAMPLE_SECONDS
+    low = min(a[f"example_{key}_error"][shown].min() for key in ATTRACTION_STYLE if f"example_{key}_error" in a)
+    axes[2].set_ylim(bottom=max(0.3 * low, 1e-12))
+    for ax in axes[2:]:
+        ax.set_xlabel("t [s]")
+        ax.set_xlim(0, EXAMPLE_SECONDS)
     for ax in axes:
-        ax.grid(True, which="both", alpha=0.3)
+        ax.grid(True, which="major", alpha=0.3)
         legend(ax, fontsize=FONT - 2)
     return fig

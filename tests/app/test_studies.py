@@ -63,3 +63,11 @@ def test_the_horizon_study_takes_task2s_optimum_from_its_file(roots, monkeypatch
     study = studies.horizon(cfg, grid=(5.0, cfg.task2.T), results_root=with_tasks)
     assert solved == [5.0]  # the run's own horizon was read
     assert study.rows[1][1] == "converged" and study.arrays["T"].tolist() == [5.0, cfg.task2.T]
+
+
+def test_the_reports_tables_leave_out_the_columns_of_times():
+    study = studies.Study("s", "a study", ("case", "J", "time [s]"), [("a", 1.5, 0.25), ("b|c", 2.0, 0.5)], {},
+                          True, 1.0, timed=("time [s]",))
+    assert study.markdown().splitlines() == ["| case | J |", "|---|---|", "| a | 1.5 |", "| b\\|c | 2 |"]
+    assert "time [s]" in study.table() and "0.25" in study.table()  # the console keeps them
+    assert "time [s]" not in study.table(times=False) and "0.25" in study.markdown(times=True)

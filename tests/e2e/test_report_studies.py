@@ -32,8 +32,11 @@ def test_committed_report_links_every_default_figure_and_every_link_resolves():
                for p in (ROOT / "images" / folder).glob("*.png")}
     assert figures and figures <= set(targets), sorted(figures - set(targets))
     assert "images/Task5/task5_animation.gif" in targets
-    for number in ("2.1", "2.18", "3.1", "3.9", "4.1", "4.5", "5.1", "5.4", "6.1", "6.3"):
+    for number in ("2.1", "2.18", "3.1", "3.9", "4.1", "4.5", "5.1", "5.4", "6.1", "6.3", "7.1", "7.9"):
         assert f"**Figure {number}**" in report, number
+    captions = re.findall(r"!\[[^\]]*\]\(([^)]+)\)\n\n\*\*(Figure [\d.]+|Extra figure)\*\*", report)
+    assert len(captions) == report.count("**Figure ") + report.count("**Extra figure**")  # each under its image
+    assert all((ROOT / path).is_file() for path, _ in captions)
     assert "<" not in re.sub(r"```.*?```", "", report, flags=re.S)  # no HTML a repository page strips
     for name in ("Python", "NumPy", "CasADi", "SymPy"):
         assert f"- {name}: " in report
@@ -92,6 +95,30 @@ def test_progress_is_silent_off_a_terminal_and_draws_on_one():
     text = loud.getvalue()
     assert "\r" in text and "3/3 100 %" in text and text.endswith("\n")
     assert all(len(part) <= 101 for part in text.split("\r"))
+
+
+def test_a_long_loop_prints_a_line_per_tenth_and_its_notes_off_a_terminal():
+    piped = io.StringIO()
+    with console.Progress("studies", 20, stream=piped, milestones=True) as bar:
+        bar.note("  robustness: half of it")
+        for k in range(20):
+            bar.update(note=f"case {k}")
+    lines = piped.getvalue().splitlines()
+    assert lines[0] == "  robustness: half of it" and len(lines) == 11 and "\r" not in piped.getvalue()
+    assert [line.split(" after ")[0] for line in lines[1:]] == [f"studies: {2 * k}/20 ({10 * k} %)"
+                                                                for k in range(1, 11)]
+    assert lines[-1].endswith(": case 19")
+
+
+def test_studies_without_plots_write_no_image_and_say_what_they_finished(tmp_path, capsys):
+    out, res = tmp_path / "img", tmp_path / "res"
+    assert main_studies.main(["--quick", "--T", "10", "--only", "horizon,robustness", "--no-plots",
+                              "--out", str(out), "--results", str(res)]) == 0
+    assert not out.exists() or not [p for p in out.rglob("*") if p.is_file()]
+    err = capsys.readouterr().err.splitlines()
+    assert any(line.startswith("  robustness: trials of the TV-LQR done") for line in err), err
+    assert any(re.match(r"studies: 1/2 \(50 %\) after [\d.]+ s: \w+ done", line) for line in err), err
+    assert any(re.match(r"studies: 2/2 \(100 %\) after [\d.]+ s: \w+ done", line) for line in err), err
 
 
 def test_a_script_piped_to_a_file_prints_no_progress(tmp_path):

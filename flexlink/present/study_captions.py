@@ -1,0 +1,154 @@
+"""The captions of the studies' figures in REPORT.md: what each shows and what to look for, with the numbers
+read from the study's own table and arrays (so that a caption says only what its figure shows)."""
+
+import math
+
+import numpy as np
+
+
+def _column(study, name):
+    i = study.columns.index(name)
+    return [row[i] for row in study.rows]
+
+
+def _list(values):
+    values = [f"{v:g}" for v in values]
+    return ", ".join(values) if values else "none"
+
+
+def horizon(study, cfg):
+    a = study.arrays
+    T, J, per_s, peak = a["T"], a["J"], a["J_per_s"], a["peak_u"]
+    u_max = cfg.torque_bounds()[1]
+    over = T[peak > u_max]
+    best = int(np.argmin(J))
+    look = (f"J / T falls as the horizon grows ({per_s[0]:.4g} at T = {T[0]:g} s, {per_s[-1]:.4g} at "
+            f"T = {T[-1]:g} s), while J itself is least at T = {T[best]:g} s (J = {J[best]:.5g}): a longer horizon "
+            f"adds seconds at the equilibria; the peak torque passes Task 4's u_max = {u_max:g} N m at "
+            f"T = {_list(over)} s")
+    return [("horizon", "Task 2's optimum against the horizon T: J, J / T, the peak torque and the peak "
+             "|dθ₁/dt|; the dashed line is the report's T", look)]
+
+
+def hessians(study, cfg):
+    solvers, iters, to_tol = _column(study, "solver"), _column(study, "iter"), _column(study, "iter to 1e-6")
+    by = dict(zip(solvers, zip(iters, to_tol)))
+    gn, ex = by["Newton, gauss-newton"], by["Newton, exact"]
+    ip = by["IPOPT (exact Hessian)"][0]
+    look = (f"the exact Hessian reaches ‖Δu‖ <= 1e-6 in {ex[1]} iterations, Gauss-Newton in {gn[1]} (quadratic "
+            f"against linear convergence: the straight line on the log axis); IPOPT ends at the same J* after {ip} "
+            "iterations, through iterates that are not trajectories of the model (its dynamics defect, right)")
+    return [("hessians", "Newton's method with the Gauss-Newton and the exact Hessian against IPOPT on Task 2 "
+             "(to the study's tol 1e-10): ‖Δu‖, |J - J*| and IPOPT's dynamics defect per iteration", look)]
+
+
+def mpc_horizon(study, cfg):
+    H, terms, statuses = _column(study, "H"), _column(study, "terminal"), _column(study, "status")
+    parts = []
+    for term in dict.fromkeys(terms):
+        cases = [(h, s) for h, t, s in zip(H, terms, statuses) if t == term]
+        settled = [h for h, s in cases if s == "settled"]
+        diverged = [h for h, s in cases if s == "diverged"]
+        text = f"terminal {term}: settled at H = {_list(settled)}"
+        if diverged:
+            text += f", diverged at H = {_list(diverged)}"
+        parts.append(text)
+    look = ("; ".join(parts) + ". The cost-to-go terminal weight (the TV-LQR's Riccati matrix) makes the loop the "
+            "same at every horizon; the others need a long one. The QP runs only on the steps where the window "
+            "leaves the bounds")
+    return [("mpc_horizon", "Task 4's MPC from the report's δ against its horizon H, per terminal weight: the "
+             "largest error, the largest over the last 5 s, and the number of steps (of "
+             f"{int(round(cfg.task2.T / cfg.dt)) - 1}) that needed the QP", look)]
+
+
+def parameter_sets(study, cfg):
+    a = study.arrays
+    pairs = [f"Set {s}: {m:.3g} against {t:.3g}" for s, m, t in zip(a["set"], a["mpc_last"],
+                                                                     a["tvlqr_mpc_weights_last"])]
+    look = ("the MPC and the TV-LQR with the same weights from the same δ end at almost the same error ("
+            + "; ".join(pairs) + "), because the bounds are active only for "
+            + ", ".join(f"{v:.3g} s" for v in a["mpc_active_s"])
+            + " at the start; Task 3's TV-LQR (hatched) has its own δ and weights")
+    return [("parameter_sets", "Tasks 2 to 4 on each parameter set from the report's perturbations: the largest "
+             "error over the last 5 s of the MPC (terminal " + cfg.mpc.terminal + "), of the TV-LQR with the "
+             "MPC's weights and δ, and of Task 3's TV-LQR; right, how long the MPC has a bound active", look)]
+
+
+def robustness(study, cfg):
+    case, name, success, aware = (_column(study, c) for c in ("case", "controller", "success",
+                                                                "noise-aware success"))
+    exact = [f"{n} {s}" for c, n, s in zip(case, name, success) if c == "exact state"]
+    real = [f"{n} {s} (noise-aware {w})" for c, n, s, w in zip(case, name, success, aware) if c == "real conditions"]
+    look = ("the share of trials that settle: " + ", ".join(exact) + "; under real conditions (noise, a Kalman "
+            "filter, a heavier plant) no trial can settle below the tolerance, so the noise-aware criterion "
+            "(Definitions) counts them: " + ", ".join(real))
+    out = [("robustness", "the error norm of every seeded trial, one panel per controller (the first rows with "
+            "the exact state, the last under real conditions), against the tolerance and the last 5 s (shaded)",
+            look)]
+    return out + _scenarios(study, cfg)
+
+
+def _scenario_rows(study, scenario):
+    rows = [r for r in study.rows if r[0] == f"scenario: {scenario}"]
+    cols = study.columns
+    return [dict(zip(cols, r)) for r in rows]
+
+
+def _scenarios(study, cfg):
+    out = []
+    text = {"pulse": ("a torque pulse of {amp:g} N m for {dur:g} s on the plant at the start of the transition, "
+                      "from x_opt(0): the error, and the torque against the bounds",
+                      "{pulse_look}"),
+            "mass_mismatch": ("a plant 10 % heavier than the model, with the MPC's u_max raised to 17 N m (the "
+                              "dotted bounds), from x_opt(0)",
+                              "a steady offset: a proportional controller cannot hold a heavier arm without one "
+                              "(the offset-free option removes it); the MPC's torque stays within the drawn "
+                              "bounds"),
+            "noise": ("the angles measured with noise of standard deviation 1e-3 rad and a Kalman filter "
+                      "estimating the state, from x_opt(0)",
+                      "the error stays at the noise's level instead of falling to zero")}
+    for scenario, (what, look) in text.items():
+        rows = _scenario_rows(study, scenario)
+        if not rows:
+            continue
+        numbers = "; ".join(f"{r['controller']}: {r['success']}, largest error over the last 5 s "
+                            f"{r['worst last 5 s']:.3g}, violation {_violation(r['violation [N m]'])}" for r in rows)
+        what = what.format(amp=cfg.tracking.pulse_amplitude, dur=cfg.tracking.pulse_duration)
+        settled = all(r["success"] == "settled" for r in rows)
+        look = look.format(pulse_look="every controller rejects it and settles again" if settled else
+                           "not every controller settles again after it")
+        out.append((f"scenario_{scenario}", "Scenario: " + what, f"{look}. {numbers}"))
+    return out
+
+
+def _violation(v):
+    return "-" if isinstance(v, str) or (isinstance(v, float) and math.isnan(v)) else f"{v:.3g} N m"
+
+
+def attraction(study, cfg):
+    a = study.arrays
+    n = len(a["scales"])
+    labels = list(a["labels"])
+    keys = [k for k in ("tvlqr", "ltv", "rti", "sqp") if f"{k}_status" in a]
+    largest = []
+    for key, label in zip(keys, labels):
+        settled = a["scales"][a[f"{key}_status"][:n] == "settled"]
+        largest.append(f"{label} up to {settled.max():g}x" if settled.size else f"{label} at no scale")
+    example = float(a["example_scale"])
+    at = int(np.argmin(np.abs(a["scales"] - example)))
+    ends = ", ".join(f"{label} {a[f'{key}_status'][at]}" for key, label in zip(keys, labels) if key != "sqp")
+    look = ("along the report's δ, the largest scale from which each settles: " + ", ".join(largest)
+            + f"; below, the loops from {example:g}x: " + ends + " (a lost loop ends far from the trajectory, at "
+            "another equilibrium or still moving)")
+    return [("attraction", "The region of attraction: the largest error over the last 5 s against the scale of "
+             "the report's Task 4 δ, the share of random directions that settle against the radius, and the loops "
+             f"from {example:g} × δ", look)]
+
+
+CAPTIONS = {"horizon": horizon, "hessians": hessians, "mpc_horizon": mpc_horizon, "parameter_sets": parameter_sets,
+            "robustness": robustness, "attraction": attraction}
+
+
+def captions(study, cfg):
+    """``[(figure name, what, look for)]`` of ``study``'s figures."""
+    return CAPTIONS[study.name](study, cfg)
