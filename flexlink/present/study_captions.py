@@ -35,7 +35,7 @@ def hessians(study, cfg):
     by = dict(zip(solvers, zip(iters, to_tol)))
     gn, ex = by["Newton, gauss-newton"], by["Newton, exact"]
     ip = by["IPOPT (exact Hessian)"][0]
-    look = (f"the exact Hessian reaches ‖Δu‖ <= 1e-6 in {ex[1]} iterations, Gauss-Newton in {gn[1]} (quadratic "
+    look = (f"the exact Hessian reaches ‖Δu‖ ≤ 1e-6 in {ex[1]} iterations, Gauss-Newton in {gn[1]} (quadratic "
             f"against linear convergence: the straight line on the log axis); IPOPT ends at the same J* after {ip} "
             "iterations, through iterates that are not trajectories of the model (its dynamics defect, right)")
     return [("hessians", "Newton's method with the Gauss-Newton and the exact Hessian against IPOPT on Task 2 "

@@ -55,7 +55,12 @@ def test_studies_on_reduced_grids_write_their_figures_and_result_files(tmp_path,
         data, reason = results_io.read(folder / f"{name}.npz", "study", cfg.to_dict())
         assert reason is None, reason
         assert str(data["status"]) == "ok" and "\n" in str(data["table"])
-    text = capsys.readouterr().out
+    captured = capsys.readouterr()
+    text, err = captured.out, captured.err.splitlines()  # stderr is no terminal here: the lines of a pipe
+    for name in ("robustness: trials of the TV-LQR done", "attraction: NMPC SQP 20 done, 2 loops"):
+        assert any(line.startswith("  " + name) for line in err), err
+    for k, pct in ((1, 17), (3, 50), (6, 100)):
+        assert any(re.match(rf"studies: {k}/6 \({pct} %\) after [\d.]+ s: \w+ done", line) for line in err), err
     hessians = np.load(folder / "hessians.npz")
     assert hessians["exact_norm"][-1] < 1e-10 and len(hessians["exact_norm"]) < len(hessians["gauss-newton_norm"])
     assert "IPOPT (exact Hessian)  Solve_Succeeded" in text
@@ -110,15 +115,12 @@ def test_a_long_loop_prints_a_line_per_tenth_and_its_notes_off_a_terminal():
     assert lines[-1].endswith(": case 19")
 
 
-def test_studies_without_plots_write_no_image_and_say_what_they_finished(tmp_path, capsys):
+def test_studies_without_plots_write_no_image(tmp_path):
     out, res = tmp_path / "img", tmp_path / "res"
-    assert main_studies.main(["--quick", "--T", "10", "--only", "horizon,robustness", "--no-plots",
+    assert main_studies.main(["--quick", "--T", "10", "--only", "horizon", "--no-plots",
                               "--out", str(out), "--results", str(res)]) == 0
     assert not out.exists() or not [p for p in out.rglob("*") if p.is_file()]
-    err = capsys.readouterr().err.splitlines()
-    assert any(line.startswith("  robustness: trials of the TV-LQR done") for line in err), err
-    assert any(re.match(r"studies: 1/2 \(50 %\) after [\d.]+ s: \w+ done", line) for line in err), err
-    assert any(re.match(r"studies: 2/2 \(100 %\) after [\d.]+ s: \w+ done", line) for line in err), err
+    assert list(res.rglob("horizon.npz"))
 
 
 def test_a_script_piped_to_a_file_prints_no_progress(tmp_path):
