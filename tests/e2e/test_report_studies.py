@@ -42,28 +42,50 @@ def test_committed_report_links_every_default_figure_and_every_link_resolves():
         assert f"- {name}: " in report
 
 
-def test_studies_on_reduced_grids_write_their_figures_and_result_files(tmp_path, capsys):
+PARTS = {  # the six studies in two runs, so that two workers share them
+    "trajectory": (("horizon", "hessians", "mpc_horizon", "parameter_sets"), ("horizon", "hessians", "mpc_horizon",
+                                                                           "parameter_sets")),
+    "loops": (("robustness", "attraction"), ("robustness", "scenario_pulse", "scenario_mass_mismatch",
+                                             "scenario_noise", "attraction")),
+}
+
+
+def quick_studies(tmp_path, part):
+    """``main_studies --quick --T 10`` on one of ``PARTS``: the folder of its result files and its printed
+    ``(stdout, stderr lines)``, after checking that each of its figures and result files is there."""
+    names, figures = PARTS[part]
     out, res = tmp_path / "img", tmp_path / "res"
-    assert main_studies.main(["--quick", "--T", "10", "--out", str(out), "--results", str(res)]) == 0
+    assert main_studies.main(["--quick", "--T", "10", "--only", ",".join(names), "--out", str(out),
+                              "--results", str(res)]) == 0
     cfg = config.build([("task2.T", 10.0, "test")])
-    figures = cfg.folder(out, "all", "Studies")
-    for name in ("horizon", "hessians", "mpc_horizon", "parameter_sets", "robustness", "scenario_pulse",
-                 "scenario_mass_mismatch", "scenario_noise", "attraction"):
-        assert (figures / f"{name}.png").stat().st_size > 10_000, name
+    for name in figures:
+        assert (cfg.folder(out, "all", "Studies") / f"{name}.png").stat().st_size > 10_000, name
     folder = cfg.folder(res, "all", "studies")
-    for name in main_studies.NAMES:
+    for name in names:
         data, reason = results_io.read(folder / f"{name}.npz", "study", cfg.to_dict())
         assert reason is None, reason
         assert str(data["status"]) == "ok" and "\n" in str(data["table"])
+    return folder, names
+
+
+def test_the_trajectory_studies_on_reduced_grids_write_their_figures_and_result_files(tmp_path, capsys):
+    folder, names = quick_studies(tmp_path, "trajectory")
     captured = capsys.readouterr()
-    text, err = captured.out, captured.err.splitlines()  # stderr is no terminal here: the lines of a pipe
-    for name in ("robustness: trials of the TV-LQR done", "attraction: NMPC SQP 20 done, 2 loops"):
-        assert any(line.startswith("  " + name) for line in err), err
-    for k, pct in ((1, 17), (3, 50), (6, 100)):
-        assert any(re.match(rf"studies: {k}/6 \({pct} %\) after [\d.]+ s: \w+ done", line) for line in err), err
+    err = captured.err.splitlines()  # stderr is no terminal here: the lines of a pipe
+    for k, pct in ((1, 25), (2, 50), (4, 100)):
+        assert any(re.match(rf"studies: {k}/4 \({pct} %\) after [\d.]+ s: \w+ done", line) for line in err), err
     hessians = np.load(folder / "hessians.npz")
     assert hessians["exact_norm"][-1] < 1e-10 and len(hessians["exact_norm"]) < len(hessians["gauss-newton_norm"])
-    assert "IPOPT (exact Hessian)  Solve_Succeeded" in text
+    assert "IPOPT (exact Hessian)  Solve_Succeeded" in captured.out
+
+
+def test_the_closed_loop_studies_on_reduced_grids_write_their_figures_and_result_files(tmp_path, capsys):
+    folder, _ = quick_studies(tmp_path, "loops")
+    err = capsys.readouterr().err.splitlines()
+    for name in ("robustness: trials of the TV-LQR done", "attraction: NMPC SQP 20 done, 2 loops"):
+        assert any(line.startswith("  " + name) for line in err), err
+    for k, pct in ((1, 50), (2, 100)):
+        assert any(re.match(rf"studies: {k}/2 \({pct} %\) after [\d.]+ s: \w+ done", line) for line in err), err
     attraction = np.load(folder / "attraction.npz")
     assert list(attraction["labels"]) == ["TV-LQR", "LTV MPC", "NMPC RTI", "NMPC SQP 20"]
     assert attraction["sqp_status"].shape == (2,) and attraction["rti_status"].shape == (2 + 5,)

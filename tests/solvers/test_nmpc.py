@@ -151,6 +151,7 @@ def test_a_failed_qp_applies_the_clipped_unconstrained_move_and_counts_a_fallbac
     np.testing.assert_allclose(win.u_bar + move.du, np.clip(win.u_bar + free, -1.5, 15.0), rtol=0, atol=1e-9)
 
 
+@pytest.mark.vm_slow
 def test_converged_sqp_gives_ipopts_first_move_on_the_window(full_nominal):
     nom = full_nominal
     mpc, cfg = nonlinear(nom, 20)
@@ -167,6 +168,7 @@ def test_converged_sqp_gives_ipopts_first_move_on_the_window(full_nominal):
         assert closed.u[t] == pytest.approx(sol.u[0], abs=1e-7), f"step {t}"
 
 
+@pytest.mark.vm_slow
 def test_near_the_nominal_the_nmpc_approaches_the_ltv_mpc(full_nominal):
     nom = full_nominal
     rti, _ = nonlinear(nom)
@@ -179,6 +181,7 @@ def test_near_the_nominal_the_nmpc_approaches_the_ltv_mpc(full_nominal):
     assert gaps[1] < 1e-4 and gaps[1] < 0.02 * gaps[0], gaps  # second order in delta, at least
 
 
+@pytest.mark.vm_slow
 def test_a_batch_equals_its_loops_one_by_one_and_drops_a_diverged_one(full_nominal):
     nom = full_nominal.head(1200)
     mpc, _ = nonlinear(nom)
@@ -194,6 +197,7 @@ def test_a_batch_equals_its_loops_one_by_one_and_drops_a_diverged_one(full_nomin
     np.testing.assert_allclose(batch.u[1], simulate(nom, sqp, nom.x[0] + deltas[1]).u, rtol=0, atol=1e-12)
 
 
+@pytest.mark.vm_slow
 def test_from_four_times_the_reports_delta_the_nmpc_settles_where_the_linear_trackers_are_lost(full_nominal):
     nom = full_nominal
     mpc, cfg = nonlinear(nom)
