@@ -74,6 +74,10 @@ def full_redraw(scene, k):
     return np.asarray(scene.fig.canvas.buffer_rgba())[..., :3].astype(int)
 
 
+# the tests of the default GIF share it: one worker renders it once
+pytestmark = pytest.mark.xdist_group("default-gif")
+
+
 @pytest.fixture(scope="module")
 def default_gif(tmp_path_factory):
     """The default animation of the synthetic trajectory, with three stills in three formats."""
