@@ -106,7 +106,7 @@ def figures(name, outcome, cfg, folder, formats, dpi, trials, part=0):
     elif name == "parameter_sets":
         writer(study_plots.parameter_set_study(outcome, tol), name)
     elif name == "attraction":
-        writer(study_plots.attraction_study(outcome, tol), name)
+        writer(study_plots.attraction_study(outcome, tol, cfg.tracking.settle_window), name)
     else:
         _robustness_figures(outcome, cfg, trials, writer, part)
     return writer.paths

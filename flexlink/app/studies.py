@@ -379,6 +379,10 @@ def robustness(cfg, results_root, trials=None, jobs=None, note=None):
             rows.append((f"scenario: {name}", r.name, m.status, "-", "-", "-", m.max_error, m.last_window_error,
                          m.rms_last_window, m.bound_violation, m.estimator_rms))
             arrays[f"scenario_{name}_{r.name}_error"] = error_norms(nominal, r.closed)
+            u = np.asarray(r.closed.u, dtype=float)
+            arrays[f"scenario_{name}_{r.name}_u_range"] = np.array([np.nanmin(u), np.nanmax(u)])
+            if r.bounds[0] is not None:
+                arrays[f"scenario_{name}_bounds"] = np.array(r.bounds, dtype=float)
     ok = True  # diverged trials are counted in the table: a finding, not a failure of the study
     study = Study("robustness", f"{trials} seeded perturbations from U[0, 0.5]^4 per controller, and scenarios",
                   ("case", "controller", "success", "noise-aware success", "lost", "diverged", "worst max |e|",

@@ -152,8 +152,9 @@ def armijo(gammas, J_grid, J0, dJ, c, trials, accepted, title):
     fig, (ax,) = figure(1, title, height=3.6, width=7.5)
     D = J_grid - J0
     bottom, top = _armijo_limits(D, dJ, c)
-    with np.errstate(invalid="ignore"):
-        shown = np.where(D <= top, D, np.nan)
+    # a finite cost above the axis is drawn leaving it through the top edge (held just above it, so that the
+    # renderer never sees a huge value); a non-finite one is not drawn
+    shown = np.where(np.isfinite(D), np.minimum(D, top + (top - bottom)), np.nan)
     ax.plot(gammas, shown, color=PALETTE["green"], linewidth=1.8, label="J(γ) − J(0) (closed-loop rollouts)")
     ax.plot(gammas, c * gammas * dJ, "--", color=PALETTE["purple"], label=f"Armijo line c γ dJ, c = {c:g}")
     ax.plot(gammas, gammas * dJ, ":", color=PALETTE["black"], label="tangent γ dJ")
@@ -305,7 +306,7 @@ def zoom_window(intervals, t_end):
     return 0.0, min(max(1.0, last + 0.3), 3.0, t_end)
 
 
-def inset(ax, window, draw, where=(0.6, 0.1, 0.38, 0.5)):
+def inset(ax, window, draw, where=(0.6, 0.24, 0.36, 0.42)):
     """A zoomed copy of ``ax`` on the time ``window`` in its corner: ``draw(axes)`` draws the curves again;
     the value axis fits what is inside the window. Returns the inset axes."""
     zoom = ax.inset_axes(where)
@@ -383,9 +384,9 @@ def _correction_figure(t, du, u_opt, bounds, intervals, tag):
     ax.set_ylim(-1.3 * span, 1.3 * span)
     ax.set_ylabel("Δu [N m]")
     ax.set_xlabel(TIME_LABEL)
-    legend(ax, loc="upper left")
-    if bounds is not None:
-        zoom = inset(ax, zoom_window(intervals, t[-1]), draw, where=(0.25, 0.52, 0.24, 0.44))
+    legend(ax, loc="lower left")
+    if bounds is not None:  # lower right, where the band has no edge after the transition
+        zoom = inset(ax, zoom_window(intervals, t[-1]), draw, where=(0.6, 0.14, 0.36, 0.3))
         zoom.set_ylim(min(-0.3 * span, float(np.nanmin(du[t[:-1] <= 3.0])) * 1.3), 1.3 * span)
     return fig
 
@@ -466,15 +467,23 @@ def scenario_figure(t, runs, title, bounds=(None, None)):
     ``runs`` is ``[(label, style, Closed, x_opt)]``.
     """
     fig, axes = figure(2, title, height=2.5)
-    errors = []
+    errors, drawn = [], []
     for label, style, closed, x_opt in runs:
         e = np.abs(closed.x - x_opt).max(axis=1)
         errors.append(e)
-        axes[0].semilogy(t, np.maximum(e, 1e-300), label=label, **STYLE[style])
-        axes[1].plot(t[:-1], closed.u, label=label, **STYLE[style])
+        same = next((name for name, u in drawn if u.shape == closed.u.shape
+                     and np.allclose(u, closed.u, rtol=0, atol=1e-9)), None)
+        look = dict(STYLE[style], linestyle=(0, (4, 3))) if same else STYLE[style]  # dashed over its twin
+        drawn.append((label, closed.u))
+        shown = f"{label} (the same loop as {same})" if same else label
+        axes[0].semilogy(t, np.maximum(e, 1e-300), label=shown, **look)
+        axes[1].plot(t[:-1], closed.u, label=shown, **look)
     if bounds[0] is not None:
         for b, name in zip(bounds, ("u_min", "u_max")):
             axes[1].axhline(b, label=f"{name} = {b:g} N m", **STYLE["bound"])
+        u_all = np.concatenate([np.asarray(c.u, dtype=float) for _, _, c, _ in runs] + [np.asarray(bounds, float)])
+        lo, hi = np.nanmin(u_all), np.nanmax(u_all)
+        axes[1].set_ylim(lo - 0.08 * (hi - lo), hi + 0.08 * (hi - lo))  # both bounds in view, off the frame
         legend(axes[1], fontsize=FONT - 2, ncol=2)
     finite = np.concatenate([e[np.isfinite(e)] for e in errors])
     top = 3 * finite.max() if finite.size else 1.0

@@ -117,8 +117,27 @@ def _scenarios(study, cfg):
         settled = all(r["success"] == "settled" for r in rows)
         look = look.format(pulse_look="every controller rejects it and settles again" if settled else
                            "not every controller settles again after it")
-        out.append((f"scenario_{scenario}", "Scenario: " + what, f"{look}. {numbers}"))
+        out.append((f"scenario_{scenario}", "Scenario: " + what, f"{look}. {numbers}{_unbounded(study, scenario)}"))
     return out
+
+
+def _unbounded(study, scenario):
+    """A sentence on the controllers without bounds whose torque leaves the MPC's bounds in ``scenario``."""
+    a = study.arrays
+    if f"scenario_{scenario}_bounds" not in a:
+        return ""
+    lo, hi = a[f"scenario_{scenario}_bounds"]
+    out = []
+    for r in _scenario_rows(study, scenario):
+        key = f"scenario_{scenario}_{r['controller']}_u_range"
+        if key not in a or not _violation(r["violation [N m]"]) == "-":
+            continue
+        u_lo, u_hi = a[key]
+        if u_lo < lo - 1e-9:
+            out.append(f"{r['controller']} (no bounds) reaches {u_lo:.3g} N m, below u_min = {lo:g}")
+        elif u_hi > hi + 1e-9:
+            out.append(f"{r['controller']} (no bounds) reaches {u_hi:.3g} N m, above u_max = {hi:g}")
+    return "; the " + "; the ".join(out) if out else ""
 
 
 def _violation(v):

@@ -3,7 +3,7 @@ parameter sets, the region of attraction."""
 
 import numpy as np
 
-from flexlink.present.style import FONT, PALETTE, STYLE, figure, legend
+from flexlink.present.style import BAND, FONT, PALETTE, STYLE, figure, legend
 
 TERMINAL_STYLE = {"cost-to-go": dict(color=PALETTE["blue"], marker="o"), "Q": dict(color=PALETTE["vermillion"],
                   marker="s"), "dare": dict(color=PALETTE["green"], marker="^")}
@@ -83,6 +83,8 @@ def mpc_horizon_study(study, settle_tol):
     axes[0].set_ylabel("max |e| [rad, rad/s]")
     axes[1].set_ylabel("max |e|, last 5 s")
     axes[2].set_ylabel("steps that need the QP")
+    axes[2].set_yscale("symlog", linthresh=10)  # tens and thousands both readable, zero included
+    axes[2].set_ylim(bottom=0)
     axes[-1].set_xlabel("horizon H [steps] (25 = 0.125 s)")
     for ax in axes:
         ax.grid(True, which="both", alpha=0.3)
@@ -118,14 +120,14 @@ def parameter_set_study(study, settle_tol):
     return fig
 
 
-EXAMPLE_SECONDS = 15.0  # the span of the example loops drawn: the recovery, not the 30 s of the whole loop
 ATTRACTION_STYLE = {"tvlqr": ("tvlqr", "o"), "ltv": ("mpc", "s"), "rti": ("nmpc", "^"), "sqp": ("sqp", "v")}
 
 
-def attraction_study(study, settle_tol):
-    """Along the report's delta: each controller's largest error over the last 5 s against the scale, with the
-    thresholds of settled and lost; along the random directions: the fraction that settled against the radius;
-    below, the error and the torque of each loop from the example scale."""
+def attraction_study(study, settle_tol, settle_window):
+    """Along the report's delta: each controller's largest error over the last ``settle_window`` seconds
+    against the scale, with the thresholds of settled and lost; along the random directions: the fraction that
+    settled against the radius; below, the error and the torque of each loop from the example scale over the
+    whole horizon, the last window shaded."""
     a = study.arrays
     fig, axes = figure(2, study.title.split(":")[0], height=3.0, cols=2, sharex=False, titled=True)
     scales, n = a["scales"], len(a["scales"])
@@ -143,7 +145,7 @@ def attraction_study(study, settle_tol):
     axes[0].plot(scales, 0.5 * scales * a["delta_max"], label="lost above half |δ₀|∞", **STYLE["reference"])
     axes[0].axvline(example, color=PALETTE["black"], linewidth=0.8, alpha=0.4)
     axes[0].set_xlabel("δ = s × the report's Task 4 δ: s [-]")
-    axes[0].set_ylabel("max |e| over the last 5 s")
+    axes[0].set_ylabel(f"max |e| over the last {settle_window:g} s")
     axes[1].set_xlabel(f"radius r: |δ|₂ = r × {float(a['delta_norm']):.3g} [-]")
     axes[1].set_ylabel(f"settled [%] of {int(a['directions'])} directions")
     axes[1].set_ylim(-5, 105)
@@ -155,12 +157,13 @@ def attraction_study(study, settle_tol):
     axes[3].set_ylabel("applied torque u [N m]")
     axes[3].set_title(f"the torque; dotted: the MPCs' bounds [{a['bounds'][0]:g}, {a['bounds'][1]:g}] N m",
                       fontsize=FONT)
-    shown = a["t"] <= EXAMPLE_SECONDS
-    low = min(a[f"example_{key}_error"][shown].min() for key in ATTRACTION_STYLE if f"example_{key}_error" in a)
+    low = min(a[f"example_{key}_error"].min() for key in ATTRACTION_STYLE if f"example_{key}_error" in a)
     axes[2].set_ylim(bottom=max(0.3 * low, 1e-12))
+    t_end = float(a["t"][-1])
     for ax in axes[2:]:
+        ax.axvspan(t_end - settle_window, t_end, label=f"the last {settle_window:g} s", **BAND)
         ax.set_xlabel("t [s]")
-        ax.set_xlim(0, EXAMPLE_SECONDS)
+        ax.set_xlim(0, t_end)
     for ax in axes:
         ax.grid(True, which="major", alpha=0.3)
         legend(ax, fontsize=FONT - 2)
