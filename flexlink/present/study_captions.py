@@ -117,8 +117,20 @@ def _scenarios(study, cfg):
         settled = all(r["success"] == "settled" for r in rows)
         look = look.format(pulse_look="every controller rejects it and settles again" if settled else
                            "not every controller settles again after it")
-        out.append((f"scenario_{scenario}", "Scenario: " + what, f"{look}. {numbers}{_unbounded(study, scenario)}"))
+        out.append((f"scenario_{scenario}", "Scenario: " + what,
+                    f"{look}. {numbers}{_unbounded(study, scenario)}{_twins(study, scenario, rows)}"))
     return out
+
+
+def _twins(study, scenario, rows):
+    """A sentence when the controllers of ``scenario`` gave the same loop (the figure draws the later dashed)."""
+    errors = [study.arrays.get(f"scenario_{scenario}_{r['controller']}_error") for r in rows]
+    if len(rows) < 2 or any(e is None for e in errors):
+        return ""
+    if not all(e.shape == errors[0].shape and np.allclose(e, errors[0], rtol=0, atol=1e-9) for e in errors[1:]):
+        return ""
+    return (". The controllers give the same loop (the MPC's bounds are never active): the "
+            f"{rows[-1]['controller']} is drawn dashed over the {rows[0]['controller']}")
 
 
 def _unbounded(study, scenario):
