@@ -126,8 +126,8 @@ def _figure(report_dir, folder, name, number, what, look, numbers=""):
     label = f"Figure {number}" if number != "-" else "Extra figure"
     path = pathlib.Path(folder) / f"{name}.png"
     caption = f"**{label}**: {what}. Look for: {look}."
-    if numbers:
-        caption += f" {numbers}."
+    if numbers:  # a sentence of its own
+        caption += f" {numbers[0].upper()}{numbers[1:]}."
     return f"![{_alt(label + ': ' + what)}]({_link(report_dir, path)})\n\n{caption}\n"
 
 
