@@ -24,7 +24,7 @@ import sys
 import numpy as np
 
 from flexlink import cli
-from flexlink.app import pipeline, runs, trials
+from flexlink.app import limits, pipeline, runs, trials
 from flexlink.loop.nominal import bounds_warning, linearize
 from flexlink.present import console, plotting, style
 
@@ -61,9 +61,9 @@ def run(config, out, log=print, drawer=None):
     nominal = pipeline.ensure_nominal(config, out.results, log, upstream)
     lin = linearize(nominal)
     u_min, u_max = config.torque_bounds()
-    warning = bounds_warning(nominal, u_min, u_max, lin.u_end)
-    if warning:
-        log(warning)
+    for warning in (bounds_warning(nominal, u_min, u_max, lin.u_end), limits.mpc_time_warning(config)):
+        if warning:
+            log(warning)
     result, path = pipeline.compute_tracking(config, "task4", out.results, nominal, lin)
     _report(result, config, log)
     with console.Progress(f"{config.tracking.trials} trials", 2 if config.tracking.trials else 0) as bar:

@@ -33,6 +33,10 @@ TRACKING_FIXED = 400  # linearization, TV-LQR, closed loops, filter, result arra
 PER_TRIAL = 24  # a trial's states, torques, noises, estimates and error norms
 GIF_BYTES_PER_PIXEL = 120  # the palette's 16 sample frames, their mosaic, the canvas
 FIXED = 2**23  # the compiled kernels' buffers (chunks of 1024 stages) and the like, whatever the horizon
+# time, as an estimate: a step of the MPC whose window needs the QP (condensing, then the dense QP) costs about
+# QP_STEP_S at H = QP_STEP_H and grows as H^3 (measured here: 30 us at H = 25, 0.20 s at H = 500)
+QP_STEP_S, QP_STEP_H = 3e-5, 25
+SLOW_RUN_S = 60.0  # a Task 4 that may take longer than this is said so before it starts
 
 
 def available_memory():
@@ -188,6 +192,44 @@ def check(config, tasks, available=None, trials=0):
 def check_mpc_size(config, available=None):
     """The check of ``check`` for Task 4 alone (field ``mpc.horizon`` when the horizon is the excess)."""
     check(config, ("task4",), available)
+
+
+def _duration(seconds):
+    return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.0f} min"
+
+
+def qp_step_seconds(horizon):
+    """The estimated time of one MPC step that needs its window's QP at ``horizon`` steps [s]."""
+    return QP_STEP_S * (horizon / QP_STEP_H) ** 3
+
+
+def worst_mpc_seconds(config, horizon=None):
+    """The estimated longest time of Task 4's MPC (``horizon``: the configuration's): every step needing the
+    QP, as a step with a bound active does [s]."""
+    steps = round(config.task2.T / config.dt) - 1
+    return steps * qp_step_seconds(config.mpc.horizon if horizon is None else horizon)
+
+
+def mpc_time_warning(config):
+    """A warning line when Task 4's MPC may take longer than ``SLOW_RUN_S`` (``worst_mpc_seconds``), else
+    ``None``: the memory check lets a long horizon through that takes minutes."""
+    worst, H = worst_mpc_seconds(config), config.mpc.horizon
+    if worst <= SLOW_RUN_S:
+        return None
+    return (f"warning: with H = {H} a step with a bound active takes about {qp_step_seconds(H):.2g} s: "
+            f"Task 4 may take up to {_duration(worst)}")  # within 100 columns
+
+
+def check_mpc_time(config, max_seconds, what):
+    """Raise ``InputError`` (field ``mpc.horizon``) when Task 4's MPC may take longer than ``max_seconds``
+    (``worst_mpc_seconds``); ``what`` names the front end that sets the bound (the explorer bounds each request)."""
+    H = config.mpc.horizon
+    if worst_mpc_seconds(config) <= max_seconds:
+        return
+    fits = _largest(lambda h: worst_mpc_seconds(config, h) <= max_seconds)
+    raise InputError(f"{what} solves MPC windows of at most H = {fits} steps at T = {config.task2.T:g} s "
+                     f"(a step with a bound active costs about H^3: up to {_duration(worst_mpc_seconds(config))} "
+                     f"at H = {H}), got {H}", field="mpc.horizon")
 
 
 def check_steps(config, max_steps, what):

@@ -22,6 +22,7 @@ from solver_MPC import QP_SOLVERS, TERMINALS
 
 MAX_TEXT = 200  # characters in one field
 MAX_STEPS = 200_000  # steps of Task 2 one request may ask for (1000 s at dt = 5 ms); the scripts have no bound
+MAX_MPC_SECONDS = 30.0  # the longest an MPC of one request may take (estimated: H = 136 at the default T)
 
 
 class Tracker(NamedTuple):
@@ -180,11 +181,13 @@ def _tracker(name):
 def configure(raw, available=None):
     """``(Config, Tracker)`` of the page's fields, through every check the scripts make before computing
     (``config.build``; the MPC's memory check for an MPC, as ``main_task4`` makes it) and the explorer's
-    bound on the steps of one request. Raises ``InputError``; ``cli.message`` words it."""
+    bounds on the steps and on the MPC's time of one request. Raises ``InputError``; ``cli.message`` words it."""
     settings, tracker = read(raw)
     cfg = config.build(settings)
     limits.check_steps(cfg, MAX_STEPS, what="the explorer")
     limits.check(cfg, ("task2", tracker.task), available)  # what the scripts check before computing
+    if tracker.task == "task4":  # and a bound of the explorer's own, after the scripts' checks
+        limits.check_mpc_time(cfg, MAX_MPC_SECONDS, what="the explorer")
     return cfg, tracker
 
 

@@ -98,3 +98,18 @@ def test_the_gif_frame_count_and_pixels_are_bounded():
     assert raised.value.field == "animation.skip"
     with pytest.raises(InputError, match="the largest dpi for this size is 400"):
         config.build([("animation.size", (5.0, 5.0), "t"), ("animation.dpi", 401, "t")])
+
+
+def test_a_long_mpc_horizon_is_said_to_take_minutes_before_it_starts():
+    assert limits.mpc_time_warning(config.DEFAULT) is None  # 6099 steps at H = 25: well under a second
+    assert limits.mpc_time_warning(config.build([("mpc.horizon", 100, "t")])) is None  # the studies' longest
+    slow = config.build([("mpc.horizon", 500, "t"), ("task2.T", 5.0, "t")])
+    # measured here: 885 of those 999 steps needed the QP, at a median of 0.20 s each (185 s in all)
+    assert 0.15 < limits.qp_step_seconds(500) < 0.35
+    assert limits.worst_mpc_seconds(slow) == pytest.approx(999 * limits.qp_step_seconds(500))
+    assert limits.mpc_time_warning(slow) == ("warning: with H = 500 a step with a bound active takes about 0.24 s: "
+                                             "Task 4 may take up to 4 min")
+    limits.check_mpc_time(slow, 300.0, "a front end")
+    with pytest.raises(InputError) as raised:
+        limits.check_mpc_time(slow, 60.0, "a front end")
+    assert raised.value.field == "mpc.horizon" and "at most H = 315 steps at T = 5 s" in str(raised.value)

@@ -8,7 +8,7 @@ import pytest
 import main_task3
 import main_task4
 from conftest import T_SHORT, cli_error, short_config
-from flexlink.app import config, pipeline, results_io
+from flexlink.app import config, limits, pipeline, results_io
 from flexlink.base.errors import NumericalError
 
 N = round(T_SHORT / 0.005)
@@ -49,7 +49,8 @@ def test_smoke_main_task3(results, tmp_path, capsys):
         [line for line in out.splitlines() if len(line) > 100 and not line.startswith("  /")]
 
 
-def test_smoke_main_task4(results, tmp_path, capsys):
+def test_smoke_main_task4(results, tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(limits, "SLOW_RUN_S", 0.0)  # so that the warning of a long horizon shows here
     assert run(main_task4.main, results, tmp_path, "--trials", "2", "--perturbation", "0.1,0.2,0.1,0.2") == 0
     cfg = short_config(("tracking.trials", 2), ("tracking.perturbation", (0.1, 0.2, 0.1, 0.2)))
     folder = cfg.folder(tmp_path / "img", "task4", "Task4")
@@ -67,6 +68,7 @@ def test_smoke_main_task4(results, tmp_path, capsys):
     assert data["u"].min() >= -1.5 and data["u"].max() <= 15.0
     out = capsys.readouterr().out
     assert "MPC steps:" in out and "MPC (cost-to-go): success" in out and "TV-LQR, MPC weights: success" in out
+    assert "warning: with H = 25 a step with a bound active takes about 3e-05 s: Task 4 may take up to 0 s" in out
     assert all(len(line) <= 100 for line in out.splitlines() if not line.startswith("  /")), \
         [line for line in out.splitlines() if len(line) > 100 and not line.startswith("  /")]
 

@@ -69,6 +69,17 @@ def test_the_horizon_memory_check_is_the_command_lines(monkeypatch, tmp_path, ca
     fields.configure({"mpc.horizon": "100000", "tracker": "tvlqr"})  # Task 3 has no MPC, as main_task3
 
 
+def test_an_mpc_that_could_take_minutes_is_refused_by_the_explorer_alone():
+    largest = limits._largest(lambda h: limits.worst_mpc_seconds(config.DEFAULT, h) <= fields.MAX_MPC_SECONDS)
+    assert 25 < largest < 1000  # the default and the studies' horizons pass, a 5 s window does not
+    fields.configure({"mpc.horizon": str(largest)})
+    field, message = explorer_message({"mpc.horizon": str(largest + 1)})
+    assert field == "mpc.horizon" and message.startswith("--horizon: ")
+    assert f"at most H = {largest} steps at T = 30.5 s" in message and message.endswith(f"got {largest + 1}")
+    fields.configure({"mpc.horizon": str(largest + 1), "tracker": "tvlqr"})  # Task 3 has no MPC
+    fields.configure({"mpc.horizon": str(largest + 50), "task2.T": "5"})  # fewer steps, a longer window
+
+
 def test_a_key_of_the_toml_files_only_is_worded_as_a_toml_file_words_it(tmp_path, capsys):
     path = tmp_path / "run.toml"
     path.write_text("[tracking]\nsettle_window = -1\n")
