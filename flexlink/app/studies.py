@@ -409,12 +409,14 @@ class Outcomes(NamedTuple):
     max_error: np.ndarray  # (n,)
     violation: np.ndarray  # (n,) [N m], nan for a controller without bounds
     time_s: float
+    kept: tuple = None  # (error norms (N,), applied torque (N-1,)) of the case ``keep``, when asked for
 
 
-def outcomes(config, nominal, controller, deltas, jobs=None):
+def outcomes(config, nominal, controller, deltas, jobs=None, keep=None):
     """The ``Outcomes`` of a ``trials.Controller`` from ``x_opt_0 + deltas (n, 4)``: the loops advance
     together, split over ``jobs`` processes (default: the cores) as the trials are, every ``jobs``-th case to
-    each, so that the costly ones (far out, bounds active) spread over the workers."""
+    each, so that the costly ones (far out, bounds active) spread over the workers. ``keep``: the index of a
+    case whose error norms and torque come back too (``Outcomes.kept``)."""
     t0 = time.perf_counter()
     jobs = min(jobs or executor.cores(), len(deltas))
     order = np.concatenate([np.arange(len(deltas))[k::jobs] for k in range(jobs)])
@@ -425,16 +427,20 @@ def outcomes(config, nominal, controller, deltas, jobs=None):
         if controller.mpc is not None:
             controller.mpc.reset()
         closed = controller.simulate(nominal.x[0] + deltas[rows], ids=rows)
-        ms = [runs.metrics_of(config, nominal, loop(closed, i), controller.bounds) for i in range(len(rows))]
-        return [_Loop(m.status, m.last_window_error, m.max_error, m.bound_violation) for m in ms]
+        loops = [loop(closed, i) for i in range(len(rows))]
+        ms = [runs.metrics_of(config, nominal, one, controller.bounds) for one in loops]
+        kept = [(error_norms(nominal, one), np.asarray(one.u, dtype=float)) for r, one in zip(rows, loops) if r == keep]
+        return [_Loop(m.status, m.last_window_error, m.max_error, m.bound_violation) for m in ms], kept
 
-    rows = [r for chunk in executor.split_map(part, order, jobs) for r in chunk]
+    chunks = executor.split_map(part, order, jobs)
+    rows = [r for chunk, _ in chunks for r in chunk]
+    kept = next((k[0] for _, k in chunks if k), None)
     back = np.empty(len(order), dtype=int)
     back[order] = np.arange(len(order))
     rows = [rows[i] for i in back]
     return Outcomes(np.array([r.status for r in rows]), np.array([r.last_window_error for r in rows]),
                     np.array([r.max_error for r in rows]), np.array([r.violation for r in rows]),
-                    time.perf_counter() - t0)
+                    time.perf_counter() - t0, kept)
 
 
 def attraction_cases(cfg, scales, directions):
@@ -470,21 +476,6 @@ def _counts(status):
 ATTRACTION_EXAMPLE = 4.0  # the scale of the loops the figure draws: where the linear trackers are lost
 
 
-def _attraction_example(nominal, controllers, delta, scale):
-    """The figure's loops from ``scale`` times the report's ``delta``: the error norm and the torque of each
-    controller but the converged SQP."""
-    arrays = {"t": nominal.t, "example_scale": np.array(scale)}
-    for key, (_, c) in controllers.items():
-        if key == "sqp":
-            continue
-        if c.mpc is not None:
-            c.mpc.reset()
-        closed = c.simulate(nominal.x[0] + scale * delta)
-        arrays[f"example_{key}_error"] = error_norms(nominal, closed)
-        arrays[f"example_{key}_u"] = np.asarray(closed.u, dtype=float)
-    return arrays
-
-
 def attraction(cfg, results_root, scales=None, directions=None, jobs=None, note=None):
     """The region of attraction: every controller of ``_attraction_controllers`` from the scaled and the
     random perturbations of ``attraction_cases`` (the converged SQP on the scaled ones only); ``note``, if
@@ -498,11 +489,14 @@ def attraction(cfg, results_root, scales=None, directions=None, jobs=None, note=
     every = np.concatenate([scaled, random])
     controllers = _attraction_controllers(cfg, nominal, lin)
     delta = scaled[0] / scales[0]
-    arrays = _attraction_example(nominal, controllers, delta, ATTRACTION_EXAMPLE if ATTRACTION_EXAMPLE in scales
-                                 else max(scales))
+    example = scales.index(ATTRACTION_EXAMPLE) if ATTRACTION_EXAMPLE in scales else int(np.argmax(scales))
+    arrays = {"t": nominal.t, "example_scale": np.array(scales[example])}
     found = {}
     for k, (key, (label, controller)) in enumerate(controllers.items()):
-        found[key] = (label, outcomes(cfg, nominal, controller, scaled if key == "sqp" else every, jobs))
+        found[key] = (label, outcomes(cfg, nominal, controller, scaled if key == "sqp" else every, jobs,
+                                      keep=None if key == "sqp" else example))  # the figure's loops
+        if key != "sqp":
+            arrays[f"example_{key}_error"], arrays[f"example_{key}_u"] = found[key][1].kept
         if note is not None:
             note(f"{label} done, {len(found[key][1].status)} loops ({k + 1} of {len(controllers)} controllers)")
     n = len(scaled)
