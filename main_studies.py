@@ -80,10 +80,8 @@ def _robustness_figures(r, cfg, trials, figures, part):
                                            s.settle_tol, s.settle_window), "robustness")
         return
     scenario, label, scenario_runs = r.scenarios[part - 1]
-    bounds = next((x.bounds for x in scenario_runs if x.bounds[0] is not None), (None, None))
-    fig = plotting.scenario_figure(r.nominal.t, [(x.name, x.style, x.closed, r.nominal.x) for x in scenario_runs],
-                                   f"Scenario from x_opt(0): {label}", bounds)
-    figures(fig, f"scenario_{scenario}")
+    figures(plotting.scenario_runs_figure(r.nominal, scenario_runs, f"Scenario from x_opt(0): {label}"),
+            f"scenario_{scenario}")
 
 
 def figure_parts(name, outcome):

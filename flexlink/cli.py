@@ -66,35 +66,27 @@ def number(flag, kind=float):
     return parse
 
 
-def numbers(flag, count):
-    """A parser of ``count`` finite numbers separated by commas for ``flag``: a tuple."""
+def numbers(flag, count=None):
+    """A parser of ``count`` (default: one or more) finite numbers separated by commas for ``flag``: a tuple."""
 
     def parse(text):
         try:
             values = tuple(float(p) for p in text.split(","))
         except ValueError:
             values = ()
-        if len(values) != count or not all(math.isfinite(v) for v in values):
-            names = ",".join("abcdefgh"[:count])
-            raise argparse.ArgumentTypeError(f"{flag} must be {count} finite numbers {names}, got {text!r}")
-        return values
+        if values and (count is None or len(values) == count) and all(math.isfinite(v) for v in values):
+            return values
+        if count is None:
+            raise argparse.ArgumentTypeError(f"{flag} must be one or more finite numbers a[,b,...], got {text!r}")
+        names = ",".join("abcdefgh"[:count])
+        raise argparse.ArgumentTypeError(f"{flag} must be {count} finite numbers {names}, got {text!r}")
 
     return parse
 
 
 def sigmas(flag):
-    """A parser of one or more finite numbers separated by commas for ``flag``: a tuple."""
-
-    def parse(text):
-        try:
-            values = tuple(float(p) for p in text.split(","))
-        except ValueError:
-            values = ()
-        if not values or not all(math.isfinite(v) for v in values):
-            raise argparse.ArgumentTypeError(f"{flag} must be one or more finite numbers a[,b,...], got {text!r}")
-        return values
-
-    return parse
+    """A parser of one or more finite numbers separated by commas for ``flag`` (a noise's sigmas): a tuple."""
+    return numbers(flag)
 
 
 def perturbation(text):

@@ -189,11 +189,6 @@ def check(config, tasks, available=None, trials=0):
             _check_gif(config, budget)
 
 
-def check_mpc_size(config, available=None):
-    """The check of ``check`` for Task 4 alone (field ``mpc.horizon`` when the horizon is the excess)."""
-    check(config, ("task4",), available)
-
-
 def _duration(seconds):
     return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.0f} min"
 
@@ -206,7 +201,7 @@ def qp_step_seconds(horizon):
 def worst_mpc_seconds(config, horizon=None):
     """The estimated longest time of Task 4's MPC (``horizon``: the configuration's): every step needing the
     QP, as a step with a bound active does [s]."""
-    steps = round(config.task2.T / config.dt) - 1
+    steps = samples(config, "task2") - 1
     return steps * qp_step_seconds(config.mpc.horizon if horizon is None else horizon)
 
 
@@ -235,7 +230,7 @@ def check_mpc_time(config, max_seconds, what):
 def check_steps(config, max_steps, what):
     """Raise ``InputError`` (field ``task2.T``) when Task 2's horizon holds more than ``max_steps`` steps of
     ``dt``; ``what`` names the front end that sets the bound (the explorer bounds each request)."""
-    steps = round(config.task2.T / config.dt) - 1
+    steps = samples(config, "task2") - 1
     if steps > max_steps:
         raise InputError(f"{what} solves at most {max_steps} steps, got T / dt = {config.task2.T:g} s / "
                          f"{config.dt:g} s = {steps} steps; shorten T or lengthen dt", field="task2.T")

@@ -519,12 +519,17 @@ def tracking_task_figures(run, config, out, scenario_runs, summaries, part):
     return writer.paths
 
 
+def scenario_runs_figure(nominal, scenario_runs, title):
+    """``scenario_figure`` of ``trials.ScenarioRun``s on ``nominal``, with the bounds of the one that has them."""
+    runs = [(r.name, r.style, r.closed, nominal.x) for r in scenario_runs]
+    bounds = next((r.bounds for r in scenario_runs if r.bounds[0] is not None), (None, None))
+    return scenario_figure(nominal.t, runs, title, bounds)
+
+
 def study_figures(nominal, scenario_runs, summaries, config, writer, task_name):
     """The scenario figures (one per scenario) and the robustness figure of a task's studies."""
     for scenario in scenario_runs:
-        runs = [(r.name, r.style, r.closed, nominal.x) for r in scenario.runs]
-        bounds = next((r.bounds for r in scenario.runs if r.bounds[0] is not None), (None, None))
-        writer(scenario_figure(nominal.t, runs, f"{task_name}: {scenario.label}, from x_opt(0)", bounds),
+        writer(scenario_runs_figure(nominal, scenario.runs, f"{task_name}: {scenario.label}, from x_opt(0)"),
                scenario.name)
     if summaries:
         s = config.tracking

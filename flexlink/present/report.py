@@ -294,6 +294,16 @@ def _compared(cfg, runs):
             "against the link kinematics and the energy balance in the tests.\n"]
 
 
+def _trajectory_figure(here, folder, run, name, number, what, look, transition=None):
+    """The captioned figure ``name`` of a Task 1 or 2 run, as a list (empty for a line search that did not
+    happen); ``look`` ``None``: the line search's own words."""
+    numbers = _trajectory_figure_numbers(run, name, transition)
+    if numbers is None:
+        return []
+    seen = look or _armijo_look(run, int(name[len("armijo_iter"):]))
+    return [_figure(here, folder, name, number, f"{run.title}, {what}", seen, numbers)]
+
+
 def _task1(cfg, out_root, here, runs):
     main, compare = runs
     out = ["## Task 1: a step reference (report, chapter 2)\n",
@@ -304,10 +314,7 @@ def _task1(cfg, out_root, here, runs):
     folders = (cfg.folder(out_root, "task1_compare", "Task1_10s"), cfg.folder(out_root, "task1", "Task1"))
     for n10, n30, name, what, look in TASK1_FIGURES:
         for number, run, folder in ((n10, compare, folders[0]), (n30, main, folders[1])):
-            numbers = _trajectory_figure_numbers(run, name)
-            if numbers is not None:
-                seen = look or _armijo_look(run, int(name[len("armijo_iter"):]))
-                out.append(_figure(here, folder, name, number, f"{run.title}, {what}", seen, numbers))
+            out += _trajectory_figure(here, folder, run, name, number, what, look)
     return out
 
 
@@ -326,10 +333,7 @@ def _task2(cfg, out_root, here, run, step=None):
                            f"{v_step[1]:.2f} against {v_smooth[1]:.2f} rad/s, peak |τ| "
                            f"{np.abs(step.result.u).max():.2f} against {np.abs(run.result.u).max():.2f} N m"))
     for number, name, what, look in TASK2_FIGURES:
-        numbers = _trajectory_figure_numbers(run, name, w)
-        if numbers is not None:
-            seen = look or _armijo_look(run, int(name[len("armijo_iter"):]))
-            out.append(_figure(here, folder, name, number, f"{run.title}, {what}", seen, numbers))
+        out += _trajectory_figure(here, folder, run, name, number, what, look, w)
     return out
 
 

@@ -5,6 +5,8 @@ import math
 
 import numpy as np
 
+from flexlink.app import limits
+
 
 def _column(study, name):
     i = study.columns.index(name)
@@ -58,7 +60,7 @@ def mpc_horizon(study, cfg):
             "leaves the bounds")
     return [("mpc_horizon", "Task 4's MPC from the report's δ against its horizon H, per terminal weight: the "
              "largest error, the largest over the last 5 s, and the number of steps (of "
-             f"{int(round(cfg.task2.T / cfg.dt)) - 1}) that needed the QP", look)]
+             f"{limits.samples(cfg, 'task2') - 1}) that needed the QP", look)]
 
 
 def parameter_sets(study, cfg):
