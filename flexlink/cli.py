@@ -130,7 +130,7 @@ class Flag(NamedTuple):
 
 
 def default_text(path):
-    value = config._lookup(config.DEFAULT.to_dict(), path if path != "param_set" else "set")
+    value = config.lookup(config.DEFAULT.to_dict(), path if path != "param_set" else "set")
     if value is None:
         return None
     if isinstance(value, list):

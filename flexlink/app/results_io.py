@@ -212,7 +212,7 @@ def _check(path, kind, config_slice, source_fingerprint, params, method, statuse
         stored = json.loads(values["config"])
     except json.JSONDecodeError:
         raise _Unusable("has an unreadable configuration") from None
-    difference = config_mod.first_difference(stored, config_mod._plain(config_slice))
+    difference = config_mod.first_difference(stored, config_mod.plain(config_slice))
     if difference is not None:
         raise _Unusable(f"was made with {difference}")
     if values["source_fingerprint"] != source_fingerprint:

@@ -211,7 +211,7 @@ def values(cfg, tracker):
                "tracking.friction_mismatch": 0.0}
     out = {}
     for key in FIELDS:
-        value = config._lookup(full, key)
+        value = config.lookup(full, key)
         value = derived.get(key) if value is None else value
         out[key] = "" if value is None else _text(value)
     return out

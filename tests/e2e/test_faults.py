@@ -39,7 +39,7 @@ def kind(flag):
         return "choice"
     if name.split(".")[0] in ("numbers", "sigmas", "perturbation"):
         return "vector"
-    default = config._lookup(config.DEFAULT.to_dict(), flag.path if flag.path != "set" else "set")
+    default = config.lookup(config.DEFAULT.to_dict(), flag.path if flag.path != "set" else "set")
     return "integer" if isinstance(default, int) and not isinstance(default, bool) or flag.name in (
         "--set", "--seed", "--trials", "--horizon", "--skip", "--gif-dpi", "--max-iter") else "number"
 

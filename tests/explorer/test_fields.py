@@ -106,7 +106,7 @@ def test_other_bad_requests_are_refused_with_one_line(raw, words):
 def test_every_field_is_a_configuration_key_that_takes_its_own_default_text():
     defaults = fields.values(config.DEFAULT, fields.TRACKERS[0])
     full = config.DEFAULT.to_dict()  # the keys whose default is None show a derived value, which is not None
-    raw = {key: text for key, text in defaults.items() if key == "tracker" or config._lookup(full, key) is not None}
+    raw = {key: text for key, text in defaults.items() if key == "tracker" or config.lookup(full, key) is not None}
     cfg, tracker = fields.configure(raw)
     for task in ("task2", "task3", "task4"):
         assert cfg.fingerprint(task) == config.DEFAULT.fingerprint(task), task
