@@ -14,7 +14,7 @@ import sys
 
 from flexlink import cli
 from flexlink.app import pipeline
-from flexlink.present import animation, console, style
+from flexlink.present import animation, console, gif, style
 
 FLAGS = cli.COMMON + cli.NOMINAL + cli.ANIMATION
 CONTROLLERS = {"task3": "TV-LQR", "task4": "MPC"}
@@ -45,7 +45,7 @@ def run(config, out, log=print):
         config.folder(out.out, "task5", "Task5"), stills=stills, skip=s.skip, fps=s.fps,
         dpi=s.dpi, size=tuple(s.size), torque=torque, formats=out.formats, still_dpi=out.dpi,
         actual_label=f"actual ({controller})", log=log)
-    played = animation.read_playback(rendered.gif)
+    played = gif.read_playback(rendered.gif)
     T = len(t) * dt
     size_mb = rendered.gif.stat().st_size / 1e6
     log(f"GIF: {len(played.durations_ms)} frames of {rendered.frame_ms} ms, {size_mb:.2f} MB, "

@@ -32,7 +32,7 @@ from PIL import Image, ImageSequence
 
 from dynamics import PARAMETER_SETS
 from flexlink.app import config
-from flexlink.present import animation
+from flexlink.present import animation, gif
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 GIF_DPI, GIF_SIZE = config.DEFAULT.animation.dpi, config.DEFAULT.animation.size
@@ -105,18 +105,18 @@ def old_animate(t, x, x_opt, params, dt, folder, dpi=GIF_DPI):
 
     t_call = time.perf_counter()
     N = len(t)
-    skip = animation.default_skip(N, dt)
-    delay_cs = animation.frame_delay_cs(1 / (skip * dt))
+    skip = gif.default_skip(N, dt)
+    delay_cs = gif.frame_delay_cs(1 / (skip * dt))
     scene = animation.ArmScene(t, x, x_opt, params, TITLE, GIF_SIZE, LABEL)
-    frames = animation.frame_indices(N, skip)
+    frames = gif.frame_indices(N, skip)
     anim = FuncAnimation(scene.fig, scene.draw, frames=frames, init_func=lambda: scene.draw(0), blit=True,
                          interval=10 * delay_cs)
-    gif = pathlib.Path(folder) / "old.gif"
+    old = pathlib.Path(folder) / "old.gif"
     t_start = time.perf_counter()
-    anim.save(gif, writer=PillowWriter(fps=writer_fps(delay_cs)), dpi=dpi)
+    anim.save(old, writer=PillowWriter(fps=writer_fps(delay_cs)), dpi=dpi)
     render = time.perf_counter() - t_start
     plt.close(scene.fig)
-    return gif, render, time.perf_counter() - t_call
+    return old, render, time.perf_counter() - t_call
 
 
 def read_frames(path):
@@ -177,7 +177,7 @@ def main():
         new_err = stats([new_frames[i] for i in sample], truth)
         old_err = stats([old_frames[i] for i in sample], truth)
         new_size, old_size = new_gif.stat().st_size, old_gif.stat().st_size
-        new_play, old_play = animation.read_playback(new_gif), animation.read_playback(old_gif)
+        new_play, old_play = gif.read_playback(new_gif), gif.read_playback(old_gif)
 
     N = len(t)
     print(f"Task 5 GIF: {source}, N = {N} samples, dt = {dt:g} s, {len(r.frames)} frames of {r.frame_ms} ms "

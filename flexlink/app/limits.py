@@ -24,7 +24,7 @@ GIF_MAX_DELAY_S = 655.35  # and at most 65535 cs
 GIF_MIN_FPS = 1 / GIF_MAX_DELAY_S
 GIF_MAX_PIXELS = 4e6  # pixels of a GIF frame (2000 x 2000): the renderer keeps 16 frames to choose the palette
 GIF_MAX_FRAMES = 20000  # about two minutes of rendering
-GIF_DEFAULT_FRAMES = 350  # at most, with the default skip (animation.MAX_FRAMES)
+GIF_DEFAULT_FRAMES = 350  # at most, with the default skip (gif.MAX_FRAMES)
 FRACTION = 0.5  # of the available memory that a run may take
 BYTES = 8  # of a double
 # doubles per sample (and per iteration, per trial) of each part of a run, measured with margin

@@ -18,28 +18,11 @@ each frame costs one partial draw. Every static artist lies below every
 moving one (checked when the renderer is built), which makes a blitted frame
 the same picture as a full redraw of the scene.
 
-Palette (``global_palette``): GIF frames hold at most 256 colours. One
-palette serves all frames: a stack of up to ``PALETTE_SAMPLES`` frames spread
-over the animation is quantized once (maximum coverage, no dithering) to at
-most 254 colours, near-white entries are snapped to pure white so that the
-background stays exactly (255, 255, 255), and every frame is mapped onto it
-(``to_palette``) without dithering; against a full redraw the default
-GIF's frames differ by 0.3 on average and at most ~15 (of 255). One index
-stays free: Pillow's ``optimize`` uses it as the transparent colour of the
-pixels that did not change since the previous frame, which keeps the file
-small. The sample
-frames are kept and reused, so no frame is drawn twice. Pillow writes the GIF
-directly (one global colour table, the changed rectangle of every frame).
+The GIF's palette, timing and file: ``gif``.
 
-GIF timing: a frame delay is a whole number of centiseconds (``frame_delay_cs``);
-the GIF stores ``10 * delay_cs`` ms per frame exactly (Pillow divides the ms by
-10). By default a frame is ``skip dt`` long and ``default_skip`` picks ``skip``
-so that this is a whole number of centiseconds: the GIF plays in real time.
-Pillow merges two identical consecutive frames into one with the summed
-delay; the time label (two decimals) makes frames at least 0.01 s apart
-differ.
-
-Bad arguments raise ``errors.InputError`` (a ``ValueError``) naming the argument.
+The arguments are trusted: the settings were validated where they entered (``AnimationSettings``: the
+frame rate, skip, size and dpi, each GIF frame at least 0.01 s), the closed loop is a result file that
+``results_io.read`` proved to fit, and the stills' times are the script's own.
 
 Files: the GIF and the stills (``savefig`` in any of ``STILL_FORMATS``) are
 written atomically (``base.files.atomic_write``). ``animate`` logs one line
@@ -54,19 +37,20 @@ from typing import NamedTuple
 import numpy as np
 
 import dynamics
-from flexlink.app.limits import GIF_MAX_DELAY_S, GIF_MAX_FPS, GIF_MIN_FPS
-from flexlink.base.errors import InputError
-from flexlink.base.files import atomic_write
 from flexlink.present import console, style
+from flexlink.present.gif import (
+    default_skip,
+    frame_delay_cs,
+    frame_indices,
+    global_palette,
+    sample_positions,
+    to_palette,
+    write_gif,
+)
 
-MAX_FRAMES = 350  # keeps the GIF small and the rendering short
-MIN_DELAY_CS = 2  # browsers play shorter GIF delays (0 or 1 cs) as 10 cs
 GIF_NAME = "task5_animation.gif"
 FONTSIZE = 10  # [pt] of the legend and the time label: 11 px at 80 dpi
 SCENE_IN = 5.0  # [in] the smaller side of the figure the scene is laid out on; --size scales it
-PALETTE_SAMPLES = 16  # frames stacked to choose the GIF's palette
-PALETTE_COLORS = 254  # quantized colours; with white at most 255, leaving one index for transparency
-WHITE_SNAP = 252  # palette entries with every channel >= this become pure white
 STILL_FORMATS = style.FIGURE_FORMATS
 
 
@@ -79,52 +63,6 @@ class Rendered(NamedTuple):
     frame_ms: int  # delay of every GIF frame [ms], a multiple of 10
     render_time_s: float  # drawing the frames, choosing the palette and encoding the GIF
     still_files: dict  # name -> tuple of paths, one per format (in the order of the formats)
-
-
-class Playback(NamedTuple):
-    """The timing stored in a GIF file."""
-
-    durations_ms: list  # one per frame
-    total_s: float
-
-
-def frame_indices(N, skip):
-    """The samples shown: ``0, skip, 2 skip, ...`` and ``N - 1`` as the last. ``(n_frames,)`` ints."""
-    k = np.arange(0, N, skip)
-    return k if k[-1] == N - 1 else np.append(k, N - 1)
-
-
-def default_skip(N, dt, max_frames=MAX_FRAMES):
-    """The smallest ``K`` whose frame time ``K dt`` is a whole number (at least ``MIN_DELAY_CS``) of
-    centiseconds with at most ``max_frames`` frames, so that the GIF can play in real time.
-
-    When ``dt`` admits no such ``K``, the smallest one whose frame time rounds to centiseconds within 1 %.
-    """
-    for rel_tol in (1e-9, 0.01):
-        for K in range(1, N + 1):
-            centis = 100 * K * dt
-            if (centis >= MIN_DELAY_CS * (1 - 1e-9) and abs(centis - round(centis)) <= rel_tol * centis
-                    and len(frame_indices(N, K)) <= max_frames):
-                return K
-    return N  # a horizon too short for a real-time GIF: the first and the last sample
-
-
-def frame_delay_cs(fps):
-    """The GIF frame delay [cs] nearest to ``1 / fps``; ``fps`` in ``[GIF_MIN_FPS, GIF_MAX_FPS]``."""
-    if not (isinstance(fps, (int, float, np.floating, np.integer)) and math.isfinite(fps)
-            and GIF_MIN_FPS <= fps <= GIF_MAX_FPS):
-        raise InputError(f"fps must be a number in [{GIF_MIN_FPS:.3g}, {GIF_MAX_FPS}] (GIF delays are whole "
-                         f"1/100 s, at most {GIF_MAX_DELAY_S:g} s), got {fps!r}")
-    return max(1, round(100 / fps))
-
-
-def read_playback(path):
-    """Frame durations stored in the GIF at ``path``, as Pillow reads them back."""
-    from PIL import Image, ImageSequence
-
-    with Image.open(path) as im:
-        durations = [frame.info["duration"] for frame in ImageSequence.Iterator(im)]
-    return Playback(durations, sum(durations) / 1000)
 
 
 def _rgba(color, alpha=1.0, shade=1.0):
@@ -150,37 +88,19 @@ class Torque(NamedTuple):
         """``torque = (u, u_opt, u_min, u_max)``: ``u``, ``u_opt`` of shape ``(N - 1,)`` (the input held
         over ``[t_k, t_k+1)``; the last sample repeats the last input) or ``(N,)``; the bounds floats,
         ``None`` or ``+-inf`` for none, or arrays like ``u``."""
-        try:
-            u, u_opt, u_min, u_max = torque
-        except (TypeError, ValueError):
-            raise InputError("torque must be a tuple (u, u_opt, u_min, u_max)") from None
+        u, u_opt, u_min, u_max = torque
 
-        def samples(a, name):
+        def samples(a):
             a = np.asarray(a, dtype=float)
-            if a.shape == (N - 1,):
-                a = np.append(a, a[-1])
-            if a.shape != (N,):
-                raise InputError(f"torque {name} must have shape ({N - 1},) or ({N},), got {a.shape}")
-            return a
+            return np.append(a, a[-1]) if a.shape == (N - 1,) else a
 
-        def bound(b, name):
-            if b is None:
+        def bound(b):
+            if b is None or (np.ndim(b) == 0 and math.isinf(b)):
                 return None
-            if np.ndim(b) == 0:
-                b = float(b)
-                if math.isnan(b):
-                    raise InputError(f"torque {name} must be a number, None or an array, got {b!r}")
-                return None if math.isinf(b) else b
-            b = samples(b, name)
-            if not np.all(np.isfinite(b)):
-                raise InputError(f"torque {name} must be finite where it is an array")
-            return float(b[0]) if np.all(b == b[0]) else b
+            b = float(b) if np.ndim(b) == 0 else samples(b)
+            return b if np.ndim(b) == 0 or not np.all(b == b[0]) else float(b[0])
 
-        u, u_opt = samples(u, "u"), samples(u_opt, "u_opt")
-        for name, a in (("u", u), ("u_opt", u_opt)):
-            if not np.all(np.isfinite(a)):
-                raise InputError(f"torque {name} must be finite")
-        return cls(u, u_opt, bound(u_min, "u_min"), bound(u_max, "u_max"))
+        return cls(samples(u), samples(u_opt), bound(u_min), bound(u_max))
 
     def span(self):
         """``(low, high)`` of every value shown, and 0."""
@@ -430,113 +350,6 @@ class FrameRenderer:
         return rgba.convert("RGB")  # a copy: the canvas buffer is drawn over by the next frame
 
 
-def global_palette(images, colors=PALETTE_COLORS):
-    """One palette image (mode ``"P"``) for all GIF frames, chosen from the RGB ``images``.
-
-    The images are stacked and quantized to at most ``colors`` colours
-    (maximum coverage, no dithering); entries with every channel at least
-    ``WHITE_SNAP`` become pure white, so that the white background is mapped
-    exactly onto (255, 255, 255) (Pillow looks colours up at 6 bits per
-    channel: with (253, 253, 253) in the palette, white would map onto it);
-    duplicates are dropped, and white is always present.
-    """
-    from PIL import Image
-
-    mosaic = Image.fromarray(np.concatenate([np.asarray(im.convert("RGB")) for im in images]))
-    quantized = mosaic.quantize(colors=colors, method=Image.Quantize.MAXCOVERAGE, dither=Image.Dither.NONE)
-    used = np.unique(np.asarray(quantized))
-    entries = np.asarray(quantized.getpalette("RGB"), dtype=np.uint8).reshape(-1, 3)[used]
-    entries[np.all(entries >= WHITE_SNAP, axis=1)] = 255
-    unique = list(dict.fromkeys(map(tuple, entries.tolist())))
-    if (255, 255, 255) not in unique:
-        unique.append((255, 255, 255))
-    palette = Image.new("P", (1, 1))
-    palette.putpalette([c for rgb in unique for c in rgb], "RGB")
-    return palette
-
-
-def to_palette(image, palette):
-    """The RGB ``image`` mapped onto ``palette`` (nearest colours, no dithering): a ``"P"`` image."""
-    from PIL import Image
-
-    return image.quantize(palette=palette, dither=Image.Dither.NONE)
-
-
-def write_gif(path, frames, durations_ms, palette):
-    """Write the ``"P"`` ``frames`` (an iterable, consumed once) sharing ``palette`` to ``path`` atomically.
-
-    ``durations_ms`` holds one delay per frame, multiples of 10 ms. The GIF
-    has one global colour table and no local ones; Pillow writes the changed
-    rectangle of every frame, with the unchanged pixels in it transparent
-    (``optimize``; for the default GIF 0.39 MB instead of 1.04 MB, for 0.04 s
-    more).
-    """
-    frames = iter(frames)
-    first = next(frames)
-    table = palette.getpalette("RGB")
-
-    def write(fh):
-        first.save(fh, format="GIF", save_all=True, append_images=frames, duration=list(durations_ms), loop=0,
-                   optimize=True, palette=bytes(table), interlace=False)
-
-    return atomic_write(path, write)
-
-
-def _check(t, x, x_opt, dt):
-    t, x, x_opt = (np.asarray(a, dtype=float) for a in (t, x, x_opt))
-    N = t.shape[0] if t.ndim == 1 else -1
-    if N < 2:
-        raise InputError(f"t must have shape (N,) with N >= 2, got {t.shape}")
-    for name, a in (("x", x), ("x_opt", x_opt)):
-        if a.shape != (N, 4):
-            raise InputError(f"{name} must have shape ({N}, 4) like t, got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise InputError(f"{name} must be finite")
-    if not (math.isfinite(dt) and dt > 0):
-        raise InputError(f"dt must be a positive number of seconds, got {dt!r}")
-    return t, x, x_opt
-
-
-def _check_formats(formats):
-    formats = (formats,) if isinstance(formats, str) else tuple(formats)
-    bad = [f for f in formats if f not in STILL_FORMATS]
-    if not formats or bad:
-        raise InputError(f"formats must be one or more of {', '.join(STILL_FORMATS)}, got {formats!r}")
-    return tuple(dict.fromkeys(formats))
-
-
-def _check_size(size):
-    try:
-        w, h = (float(v) for v in size)
-    except (TypeError, ValueError):
-        raise InputError(f"size must be (width, height) in inches, got {size!r}") from None
-    if not (math.isfinite(w) and math.isfinite(h) and w > 0 and h > 0):
-        raise InputError(f"size must be positive finite inches, got {size!r}")
-    return w, h
-
-
-def _check_dpi(dpi, name):
-    if isinstance(dpi, bool) or not isinstance(dpi, (int, float, np.integer, np.floating)) or not (
-            math.isfinite(dpi) and dpi > 0):
-        raise InputError(f"{name} must be a positive number, got {dpi!r}")
-    return dpi
-
-
-def _sample_positions(n, count=PALETTE_SAMPLES):
-    """Up to ``count`` frame positions spread evenly over ``n`` frames, the first and the last among them."""
-    return sorted(set(np.linspace(0, n - 1, min(count, n)).round().astype(int).tolist()))
-
-
-def check_skip(skip, dt, fps=None):
-    """Raise ``InputError`` when ``skip`` is no integer >= 1, or its frames would be shorter than a GIF
-    can show (0.01 s) while the frame rate is real time (``fps`` None)."""
-    if isinstance(skip, bool) or not isinstance(skip, (int, np.integer)) or skip < 1:
-        raise InputError(f"skip must be an integer >= 1, got {skip!r}")
-    if fps is None and 100 * skip * dt < 1 - 1e-9:
-        raise InputError(f"skip = {skip} gives frames of {skip * dt:g} s, shorter than the 0.01 s a GIF can show; "
-                         f"choose skip >= {math.ceil(0.01 / dt - 1e-9)} or an fps")
-
-
 def animate(t, x, x_opt, params, dt, title, folder, *, dpi, size, stills=None, skip=None, fps=None,
             torque=None, formats=("png",), still_dpi=None, actual_label="actual", log=print):
     """Write ``folder/task5_animation.gif`` and the ``stills``.
@@ -550,27 +363,18 @@ def animate(t, x, x_opt, params, dt, title, folder, *, dpi, size, stills=None, s
     stores the nearest whole centisecond. ``size`` is the figure size [in],
     ``dpi`` the GIF's resolution: the GIF has ``size * dpi`` pixels.
     ``torque = (u, u_opt, u_min, u_max)`` adds the torque bar (see
-    ``Torque.from_arrays``). Every file is written atomically. Logs one line
+    ``Torque.from_arrays``); the stills' times lie in ``[t[0], t[-1]]``. Every file is written atomically. Logs one line
     before rendering and shows a progress bar on a terminal.
     """
     plt = style.pyplot()
 
-    t, x, x_opt = _check(t, x, x_opt, dt)
-    N = t.shape[0]
+    N = len(t)
     skip = default_skip(N, dt) if skip is None else skip
-    check_skip(skip, dt, fps)
     delay_cs = frame_delay_cs(1 / (skip * dt) if fps is None else fps)
-    size = _check_size(size)
-    dpi = _check_dpi(dpi, "dpi")
-    still_dpi = _check_dpi(style.DPI if still_dpi is None else still_dpi, "still_dpi")
-    formats = _check_formats(formats)
-    if torque is not None:
+    still_dpi = style.DPI if still_dpi is None else still_dpi
+    if torque is not None and not isinstance(torque, Torque):
         torque = Torque.from_arrays(torque, N)
-    still_samples = {}
-    for name, time_s in (stills or {}).items():
-        if not t[0] <= time_s <= t[-1]:
-            raise InputError(f"still {name!r} at t = {time_s!r} s is outside [{t[0]:g}, {t[-1]:g}] s")
-        still_samples[name] = int(np.argmin(np.abs(t - time_s)))
+    still_samples = {name: int(np.argmin(np.abs(t - time_s))) for name, time_s in (stills or {}).items()}
 
     folder = pathlib.Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -591,7 +395,7 @@ def animate(t, x, x_opt, params, dt, title, folder, *, dpi, size, stills=None, s
         gif = folder / GIF_NAME
         with console.Progress("GIF frames", len(frames)) as bar:
             renderer = FrameRenderer(scene, dpi * scale)
-            positions = _sample_positions(len(frames))
+            positions = sample_positions(len(frames))
             samples = {}
             for i in positions:
                 samples[i] = renderer.frame(frames[i])

@@ -17,7 +17,8 @@ import main_task5
 from conftest import cli_error, short_config
 from dynamics import PARAMETER_SETS
 from flexlink.app import config, pipeline
-from flexlink.present import animation
+from flexlink.app import limits as gif_limits
+from flexlink.present import animation, gif
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 T, DT = 3.05, 0.005
@@ -90,7 +91,7 @@ def test_smoke_main_task5_replays_task4_with_a_torque_bar(tmp_path, capsys):
 @pytest.mark.parametrize("N_, skip, expected", [(10, 3, [0, 3, 6, 9]), (10, 4, [0, 4, 8, 9]), (5, 10, [0, 4]),
                                                 (2, 1, [0, 1])])
 def test_frame_indices_take_every_skip_th_sample_and_the_last(N_, skip, expected):
-    assert animation.frame_indices(N_, skip).tolist() == expected
+    assert gif.frame_indices(N_, skip).tolist() == expected
 
 
 @pytest.mark.parametrize(
@@ -105,27 +106,33 @@ def test_frame_indices_take_every_skip_th_sample_and_the_last(N_, skip, expected
     ],
 )
 def test_default_skip_is_the_smallest_real_time_whole_centisecond_frame(N_, dt, expected):
-    assert animation.default_skip(N_, dt) == expected
+    assert gif.default_skip(N_, dt) == expected
 
 
 def test_default_skip_without_whole_centiseconds_rounds_within_one_percent():
     dt = math.sqrt(2) * 1e-3  # no multiple is a whole number of centiseconds
-    K = animation.default_skip(6100, dt)
+    K = gif.default_skip(6100, dt)
     c = 100 * K * dt
-    assert abs(c - round(c)) <= 0.01 * c and len(animation.frame_indices(6100, K)) <= 350
+    assert abs(c - round(c)) <= 0.01 * c and len(gif.frame_indices(6100, K)) <= 350
     c_prev = 100 * (K - 1) * dt
-    assert abs(c_prev - round(c_prev)) > 0.01 * c_prev or len(animation.frame_indices(6100, K - 1)) > 350
+    assert abs(c_prev - round(c_prev)) > 0.01 * c_prev or len(gif.frame_indices(6100, K - 1)) > 350
 
 
 @pytest.mark.parametrize("fps, cs", [(10, 10), (1 / 0.09, 9), (15, 7), (100, 1), (0.5, 200)])
 def test_frame_delay_is_the_nearest_centisecond(fps, cs):
-    assert animation.frame_delay_cs(fps) == cs
+    assert gif.frame_delay_cs(fps) == cs
 
 
 @pytest.mark.parametrize("fps", [0, -1, 101, float("nan"), "10"])
-def test_frame_delay_rejects_a_bad_fps(fps):
-    with pytest.raises(ValueError, match=r"fps must be a number in \[0.00153, 100\]"):
-        animation.frame_delay_cs(fps)
+def test_the_configuration_refuses_a_bad_fps_before_the_gif_trusts_it(fps):
+    # the GIF's code trusts its settings: the range is AnimationSettings', where the value enters
+    with pytest.raises(ValueError, match=r"animation.fps must be (a number|finite|>= 0.00152|<= 100)"):
+        config.build([("animation.fps", fps, "t")])
+
+
+@pytest.mark.parametrize("fps", [gif_limits.GIF_MIN_FPS, gif_limits.GIF_MAX_FPS])
+def test_the_ends_of_the_fps_range_give_a_delay_a_gif_can_store(fps):
+    assert 1 <= gif.frame_delay_cs(fps) <= 100 * gif_limits.GIF_MAX_DELAY_S
 
 
 @pytest.mark.parametrize("cs", [1, 2, 3, 7, 9, 10, 33])
@@ -145,7 +152,7 @@ def test_pillow_writer_stores_the_intended_delay(cs, tmp_path):
             writer.grab_frame()
     plt.close(fig)
     assert gif_timing(tmp_path / "a.gif")[1] == [10 * cs] * 3
-    played = animation.read_playback(tmp_path / "a.gif")
+    played = gif.read_playback(tmp_path / "a.gif")
     assert played.durations_ms == [10 * cs] * 3 and played.total_s == pytest.approx(0.03 * cs)
 
 

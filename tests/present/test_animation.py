@@ -14,8 +14,7 @@ from PIL import Image, ImageSequence
 
 from dynamics import PARAMETER_SETS
 from flexlink.app import config
-from flexlink.base import errors
-from flexlink.present import animation, style
+from flexlink.present import animation, gif, style
 
 PARAMS = PARAMETER_SETS[1]
 GIF_DPI, GIF_SIZE = config.DEFAULT.animation.dpi, config.DEFAULT.animation.size  # the configuration's defaults
@@ -108,7 +107,7 @@ def test_gif_frames_match_a_full_redraw_up_to_the_palette(default_gif, scene):
         # measured: mean 0.28, max 14 (the error of the 255-colour palette)
         assert diff.mean() < 1.0 and diff.max() <= 40, (i, diff.mean(), diff.max())
         # exactly the full redraw mapped onto the GIF's palette: blitting and the GIF writer add nothing
-        mapped = np.asarray(animation.to_palette(Image.fromarray(full.astype(np.uint8)), palette).convert("RGB"))
+        mapped = np.asarray(gif.to_palette(Image.fromarray(full.astype(np.uint8)), palette).convert("RGB"))
         np.testing.assert_array_equal(frames[i], mapped, err_msg=f"frame {i}")
     # the arm moves: every sampled frame differs from the next one in many pixels
     for a, b in zip(PIXEL_SAMPLES[:-1], PIXEL_SAMPLES[1:]):
@@ -117,7 +116,7 @@ def test_gif_frames_match_a_full_redraw_up_to_the_palette(default_gif, scene):
 
 def test_blitted_frames_equal_a_full_redraw_exactly(scene):
     renderer = animation.FrameRenderer(scene, GIF_DPI)
-    frames = animation.frame_indices(N, animation.default_skip(N, DT))
+    frames = gif.frame_indices(N, gif.default_skip(N, DT))
     blitted = {k: np.asarray(renderer.frame(k), dtype=int) for k in frames[list(PIXEL_SAMPLES)]}
     for k, image in blitted.items():
         full = full_redraw(scene, k)  # measured: identical pixels
@@ -168,7 +167,7 @@ def test_white_background_stays_exactly_white(default_gif, scene):
 
 def test_global_palette_keeps_white_and_leaves_one_index_free():
     images = [Image.new("RGB", (8, 8), (253, 254, 255)), Image.new("RGB", (8, 8), (200, 10, 10))]
-    colors = animation.global_palette(images).getpalette("RGB")
+    colors = gif.global_palette(images).getpalette("RGB")
     entries = {tuple(colors[i:i + 3]) for i in range(0, len(colors), 3)}
     assert (255, 255, 255) in entries and (253, 254, 255) not in entries  # near-white snapped to white
     assert len(colors) // 3 <= 255
@@ -176,8 +175,8 @@ def test_global_palette_keeps_white_and_leaves_one_index_free():
 
 def test_default_timing_plays_in_real_time_in_whole_centiseconds(default_gif):
     r, _, _ = default_gif
-    played = animation.read_playback(r.gif)
-    assert r.skip == animation.default_skip(N, DT) == 4 and r.frame_ms == 20
+    played = gif.read_playback(r.gif)
+    assert r.skip == gif.default_skip(N, DT) == 4 and r.frame_ms == 20
     assert played.durations_ms == [20] * len(r.frames)
     assert all(d % 10 == 0 for d in played.durations_ms)
     assert played.total_s == pytest.approx(N * DT, rel=0.01)  # 2.02 s for 2.005 s
@@ -187,8 +186,8 @@ def test_default_timing_plays_in_real_time_in_whole_centiseconds(default_gif):
 def test_explicit_fps_gives_the_nearest_whole_centisecond(fps, ms, tmp_path):
     # 1 / (6 dt) is the rate that PillowWriter's int(1000 / fps) stored as 20 ms
     r, _ = render(tmp_path, skip=40, fps=fps)
-    played = animation.read_playback(r.gif)
-    assert r.frame_ms == ms and played.durations_ms == [ms] * len(animation.frame_indices(N, 40)) == [ms] * 11
+    played = gif.read_playback(r.gif)
+    assert r.frame_ms == ms and played.durations_ms == [ms] * len(gif.frame_indices(N, 40)) == [ms] * 11
 
 
 @pytest.mark.parametrize("size, dpi, pixels", [((5, 5), 80, (400, 400)), ((3, 2), 50, (150, 100)),
@@ -235,7 +234,7 @@ def test_torque_bar_appears_and_follows_the_torque(scene):
         plt.close(with_bar.fig)
 
 
-def test_torque_through_animate_and_its_checks(tmp_path):
+def test_torque_through_animate(tmp_path):
     t, _, _ = trajectory()
     u, u_opt, u_min, u_max = torque_of(t)
     r, _ = render(tmp_path / "bar", skip=40, torque=(np.append(u, u[-1]), u_opt, u_min, math.inf))  # (N,) too
@@ -247,11 +246,6 @@ def test_torque_through_animate_and_its_checks(tmp_path):
     moving, _ = render(tmp_path / "moving", skip=40, torque=varying)
     frames = gif_frames(moving.gif)
     assert len(frames) == 11 and not np.array_equal(frames[0], frames[-1])
-    for torque, message in [((u[:-3], u_opt, u_min, u_max), r"torque u must have shape \(400,\) or \(401,\)"),
-                            ((u, u_opt, math.nan, u_max), "torque u_min must be a number"),
-                            ((u, u_opt), r"torque must be a tuple \(u, u_opt, u_min, u_max\)")]:
-        with pytest.raises(ValueError, match=message):
-            render(tmp_path / "bad", torque=torque)
 
 
 def test_stills_in_every_format_with_their_headers(default_gif):
@@ -267,15 +261,10 @@ def test_stills_in_every_format_with_their_headers(default_gif):
         assert im.size == (5 * style.DPI,) * 2  # 5 x 5 in at style.DPI, the default still_dpi
 
 
-def test_still_dpi_and_bad_formats(tmp_path):
+def test_still_dpi_sets_the_stills_pixels(tmp_path):
     r, _ = render(tmp_path, skip=100, stills={"a": 0.0}, still_dpi=40)
     with Image.open(r.still_files["a"][0]) as im:
         assert im.size == (200, 200)
-    for formats in [("jpg",), (), "gif"]:
-        with pytest.raises(ValueError, match="formats must be one or more of png, pdf, svg"):
-            render(tmp_path, skip=100, stills={"a": 0.0}, formats=formats)
-    with pytest.raises(errors.InputError, match="size must be"):  # a ValueError too
-        render(tmp_path, size=(5, 0))
 
 
 def test_stills_are_the_same_bytes_on_every_run(tmp_path):
