@@ -12,13 +12,16 @@ to its arrays a file stores its provenance:
   ``fingerprint``;
 - ``source_fingerprint``: for a result computed from another one (Tasks 3 to
   5 use Task 2's optimum), the ``content_fingerprint`` of that one, else "";
-- ``status``: the solver's or the closed loop's status.
+- ``status``: the solver's or the closed loop's status;
+- ``code``: a hash of the source of every module its computation imports, and the versions of numpy,
+  casadi and sympy (``code_version``): a file made by other code is recomputed, and the line says which
+  module changed.
 
 ``read`` returns the arrays only when the file is readable, of the right
 format version and kind, has every key with the right type and shape, holds
 only finite numbers, has an accepted status, was made with exactly the
-configuration slice the run needs (parameter values included) from the same
-source, and its ``x`` is a trajectory of the model under its ``u``: each step
+configuration slice the run needs (parameter values included) by the same code
+from the same source, and its ``x`` is a trajectory of the model under its ``u``: each step
 ``x[k+1] = f(x[k], u[k])`` holds to ``ROLLOUT_TOL``. Otherwise it returns one
 line that names the file and the first reason, so that the caller can say it
 and recompute. Nothing is reused silently.
@@ -35,10 +38,11 @@ from typing import NamedTuple
 import numpy as np
 
 import dynamics
+from flexlink.app import code_version
 from flexlink.app import config as config_mod
 from flexlink.base.files import atomic_write, reason
 
-FORMAT_VERSION = 2  # of the result files; raised whenever their content changes
+FORMAT_VERSION = 3  # of the result files; raised whenever their content changes (3: the record of the code)
 MISSING = "is missing"
 ROLLOUT_TOL = 1e-9  # largest one-step defect |x[k+1] - f(x[k], u[k])|, relative to max(1, |x|)
 
@@ -54,7 +58,7 @@ class Kind(NamedTuple):
 _COMMON_ARRAYS = {"t": ("N",), "x": ("N", 4), "u": ("N-1",), "params": (12,)}
 _COMMON_SCALARS = {"dt": "float", "param_set": "int", "wall_time_s": "float", "format_version": "int",
                    "kind": "str", "config": "str", "fingerprint": "str", "source_fingerprint": "str",
-                   "status": "str"}
+                   "status": "str", "code": "str"}
 _TRACKING_ARRAYS = {**_COMMON_ARRAYS, "x_opt": ("N", 4), "u_opt": ("N-1",), "delta": (4,), "u_cmd": ("N-1",)}
 _TRACKING_SCALARS = {**_COMMON_SCALARS, "max_error": "float", "final_error": "float",
                      "last_window_error": "float"}
@@ -112,7 +116,7 @@ def save(path, kind, config_slice, arrays, source_fingerprint=""):
     data = dict(arrays)
     data.update(format_version=FORMAT_VERSION, kind=kind,
                 config=config_mod.canonical_json(config_slice), fingerprint=config_mod.fingerprint(config_slice),
-                source_fingerprint=source_fingerprint)
+                source_fingerprint=source_fingerprint, code=code_version.record_json(kind))
     missing = [k for k in list(spec.arrays) + list(spec.scalars) if k not in data]
     if missing:
         raise KeyError(f"result of kind {kind} lacks {', '.join(missing)}")  # a bug in the caller
@@ -215,6 +219,9 @@ def _check(path, kind, config_slice, source_fingerprint, params, method, statuse
     difference = config_mod.first_difference(stored, config_mod.plain(config_slice))
     if difference is not None:
         raise _Unusable(f"was made with {difference}")
+    code = code_version.changed(values["code"], kind)
+    if code is not None:
+        raise _Unusable(code)
     if values["source_fingerprint"] != source_fingerprint:
         raise _Unusable("was computed from another source result than the current one")
     if "x" not in spec.arrays:
