@@ -3,9 +3,10 @@
 A result file stores ``code``, the JSON of ``record(kind)``: a hash of the source of each project module that
 the kind's computation imports, directly or through others (``ROOTS``, followed through every ``import`` of
 the project's own modules, function-local ones included), and the versions of the packages that compute
-(``PACKAGES``); what a kind's roots import only for another kind is left out (``NOT_RUN``). A reader recomputes a file whose record differs and says why (``changed``): "the code of
-solver_MPC changed", "casadi 3.8.2, not 3.7.0". The presentation layer, the command line and the explorer
-sit above ``app`` and are never imported by a computation, so a change there recomputes nothing.
+(``PACKAGES``); what a kind's roots import only for another kind is left out (``NOT_RUN``). A reader
+recomputes a file whose record differs and says why (``changed``): "the code of solver_MPC changed", "casadi
+3.8.2, not 3.7.0". The presentation layer, the command line and the explorer sit above ``app`` and are never
+imported by a computation, so a change there recomputes nothing.
 """
 
 import ast

@@ -30,7 +30,8 @@ def test_a_controllers_code_changed_recomputes_task4_and_says_why_and_reuses_tas
     first = []
     pipeline.ensure_tracking(cfg, "task3", results, log=first.append)
     pipeline.ensure_tracking(cfg, "task4", results, log=first.append)
-    assert [line.split(" (")[0] for line in first] == ["computing Task 3's closed loop", "computing Task 4's closed loop"], first
+    assert [line.split(" (")[0] for line in first] == ["computing Task 3's closed loop",
+                                                       "computing Task 4's closed loop"], first
     again = []
     pipeline.ensure_tracking(cfg, "task4", results, log=again.append)
     assert again == []  # the same code: read back
@@ -38,7 +39,8 @@ def test_a_controllers_code_changed_recomputes_task4_and_says_why_and_reuses_tas
     lines = []
     pipeline.ensure_tracking(cfg, "task4", results, log=lines.append)
     pipeline.ensure_tracking(cfg, "task3", results, log=lines.append)
-    assert len(lines) == 1 and lines[0].startswith("recomputing Task 4's closed loop: "), lines  # Task 2 and Task 3 reused
+    # Task 2 and Task 3 reused, Task 4 recomputed
+    assert len(lines) == 1 and lines[0].startswith("recomputing Task 4's closed loop: "), lines
     assert lines[0].endswith("the code of solver_MPC changed since it was computed"), lines
 
 

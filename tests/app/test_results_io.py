@@ -7,7 +7,6 @@ import zipfile
 import numpy as np
 import pytest
 
-import main_task3
 from flexlink.app import config, pipeline, results_io
 from flexlink.base.files import atomic_write
 
@@ -126,13 +125,14 @@ def _pickled(blob):
 
 
 @pytest.mark.parametrize("kind", sorted(DAMAGE))
-def test_damaged_or_foreign_nominal_is_named_in_one_line_and_recomputed(kind, good, tmp_path, capsys):
+def test_damaged_or_foreign_nominal_is_named_in_one_line_and_recomputed(kind, good, tmp_path):
     root = tmp_path / "results"
     path = pipeline.result_path(CFG, "task2", root)
     path.parent.mkdir(parents=True)
     path.write_bytes(DAMAGE[kind](good))
-    assert main_task3.main(["--T", str(T), "--results", str(root), "--no-plots"]) == 0
-    lines = [line for line in capsys.readouterr().out.splitlines() if "recomputing" in line]
+    log = []
+    pipeline.ensure_tracking(CFG, "task3", root, log=log.append)  # what main_task3.py runs
+    lines = [line for line in log if "recomputing" in line]
     assert len(lines) == 1, lines
     assert lines[0].startswith(f"recomputing Task 2's optimum: {path}: "), lines[0]
     assert results_io.read(path, "trajectory", CFG.slice("task2")).reason is None  # a valid file afterwards
@@ -169,8 +169,7 @@ def test_an_edited_parameter_set_is_not_reused(good, tmp_path, monkeypatch):
 
 def test_a_tracking_result_from_another_nominal_is_not_reused(tmp_path, capsys):
     root = tmp_path / "r"
-    args = ["--T", str(T), "--results", str(root), "--no-plots"]
-    assert main_task3.main(args) == 0
+    pipeline.ensure_tracking(CFG, "task3", root)
     nominal_path = pipeline.result_path(CFG, "task2", root)
     data = arrays(nominal_path.read_bytes())
     capsys.readouterr()
