@@ -28,13 +28,13 @@ def layer(module):
     return None
 
 
-def project_files():
-    files = [p for p in ROOT.glob("*.py")] + sorted((ROOT / "flexlink").rglob("*.py"))
-    return [p for p in files if p.name != "__init__.py" or p.parent != ROOT]
+def project_files(root=ROOT):
+    files = [p for p in root.glob("*.py")] + sorted((root / "flexlink").rglob("*.py"))
+    return [p for p in files if p.name != "__init__.py" or p.parent != root]
 
 
-def module_name(path):
-    rel = path.relative_to(ROOT).with_suffix("")
+def module_name(path, root=ROOT):
+    rel = path.relative_to(root).with_suffix("")
     parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
     return ".".join(parts)
 
@@ -52,22 +52,40 @@ def imports(path):
                     node.lineno
 
 
-def test_every_import_goes_down_the_layers():
+def violations(root=ROOT):
+    """``path:line (layer) imports name (layer)`` for every import of the tree at ``root`` that goes up."""
     broken = []
-    for path in project_files():
-        own = layer(module_name(path))
+    for path in project_files(root):
+        own = layer(module_name(path, root))
         for name, line in imports(path):
             other = layer(name)
             if other is None or other == "flexlink" or own is None:
                 continue
             if LEVELS[other] > LEVELS[own] or (own != "script" and other == "script"):
-                broken.append(f"{path.relative_to(ROOT)}:{line} ({own}) imports {name} ({other})")
-    assert broken == []
+                broken.append(f"{path.relative_to(root)}:{line} ({own}) imports {name} ({other})")
+    return broken
+
+
+def test_every_import_goes_down_the_layers():
+    assert violations() == []
 
 
 def test_the_rule_itself_catches_an_upward_import(tmp_path):
-    assert LEVELS[layer("flexlink.app.config")] > LEVELS[layer("dynamics")]  # core may not import app
-    assert layer("flexlink.present.style") == "flexlink.present" and layer("numpy") is None
+    files = {
+        "dynamics.py": "import numpy as np\nfrom flexlink.base import errors\nfrom flexlink.app import config\n",
+        "flexlink/solvers/fast.py": "import dynamics\n\n\ndef f():\n    import flexlink.present.style\n",
+        "flexlink/loop/ok.py": "from flexlink.solvers import fast\nfrom flexlink.loop import other\n",
+        "flexlink/app/calls_a_script.py": "import main_task2\n",
+        "main_task2.py": "from flexlink import cli\nimport run_all\n",
+    }
+    for name, text in files.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text(text)
+    assert sorted(violations(tmp_path)) == [
+        "dynamics.py:3 (core) imports flexlink.app.config (flexlink.app)",
+        "flexlink/app/calls_a_script.py:1 (flexlink.app) imports main_task2 (script)",
+        "flexlink/solvers/fast.py:5 (flexlink.solvers) imports flexlink.present.style (flexlink.present)",
+    ]
 
 
 def code_lines(node, source_lines):
