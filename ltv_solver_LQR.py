@@ -225,6 +225,16 @@ def dare(A, B, Q, R, tol=1e-13, max_iter=100):
     n, m = B.shape
     if A.shape != (n, n) or Q.shape != (n, n) or R.shape != (m, m):
         raise InputError(f"dare: shapes A {A.shape}, B {B.shape}, Q {Q.shape}, R {R.shape} do not fit")
+    try:
+        with np.errstate(over="raise", invalid="raise"):
+            return _doubling(A, B, Q, R, tol, max_iter)
+    except (np.linalg.LinAlgError, FloatingPointError) as err:
+        raise NumericalError("singular", f"dare: the Riccati equation of these weights cannot be solved in double "
+                                         f"precision ({err}); Q and R are too far apart") from None
+
+
+def _doubling(A, B, Q, R, tol, max_iter):
+    n = B.shape[0]
     Ak, Gk, Hk = A.copy(), B @ np.linalg.solve(R, B.T), Q.copy()
     eye = np.eye(n)
     for _ in range(max_iter):

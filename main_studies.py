@@ -46,6 +46,9 @@ def _names(text):
     bad = [n for n in names if n not in NAMES]
     if bad or not names:
         raise InputError(f"--only must name studies of {', '.join(NAMES)}, got {text!r}")
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise InputError(f"--only names {', '.join(twice)} more than once, got {text!r}")
     return names
 
 
@@ -154,6 +157,9 @@ def run(cfg, out, names=NAMES, quick=False, log=print, drawer=None, full=False):
 def main(argv=None):
     args = parse(argv)
     names = _names(args.only)
+    if args.quick and args.full:
+        raise InputError("--quick and --full exclude each other: --quick runs reduced grids, --full the attraction "
+                         "study's largest")
     cfg = cli.configuration(args, FLAGS)
     out = cli.outputs(args)
     cli.check_limits(cfg, ("task3", "task4"), trials(args.quick))

@@ -32,14 +32,17 @@ from flexlink.base.files import make_folder, reason
 from flexlink.present.style import DPI
 from flexlink.present.style import FIGURE_FORMATS as FORMATS
 
+_NUMBER = r"(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?|inf|nan"
+
 
 class ArgumentParser(argparse.ArgumentParser):
-    """``argparse`` with one-line errors (status 2), and negative numbers in every notation (``-1e-6``)
-    taken as values, to be refused by range where a field must be positive."""
+    """``argparse`` with one-line errors (status 2), and negative numbers in every notation (``-1e-6``), alone
+    or first in a list (``--perturbation -0.1,0.2,0,0``, ``--window -1,5``), taken as values, to be refused by
+    range where a field must be positive."""
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
-        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|nan)$", re.I)
+        self._negative_number_matcher = re.compile(rf"^-({_NUMBER})(\s*,\s*[-+]?({_NUMBER}))*$", re.I)
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message}\n")
@@ -370,7 +373,10 @@ def flag_of(field, flags=None):
 def check_limits(cfg, tasks, trials=0):
     """The size checks of ``app.limits`` for the ``tasks`` a script runs (and a study's ``trials``), before
     any computing."""
-    limits.check(cfg, tasks, trials=trials)
+    try:
+        limits.check(cfg, tasks, trials=trials)
+    except InputError as err:  # named by the flag or the file and key its value came from
+        raise cfg.named(err) from None
 
 
 def message(err):
@@ -404,8 +410,11 @@ def run(main, argv=None):
     interruption (Ctrl-C, SIGTERM) -> 130. Anything else is a bug and keeps its traceback.
     """
     previous = signal.signal(signal.SIGTERM, _terminate) if _main_thread() else None
+    stdout, sys.stdout = sys.stdout, _Guarded(sys.stdout)
     try:
-        return main(argv)
+        status = main(argv)
+        sys.stdout.flush()
+        return status
     except InputError as err:
         print(f"{program()}: error: {message(err)}", file=sys.stderr)
         return 2
@@ -413,14 +422,54 @@ def run(main, argv=None):
         print(f"{program()}: failed: {err}", file=sys.stderr)
         return 1
     except OutputError as err:
+        if isinstance(err, _StdoutError):  # nothing more may go there, not even at the exit's flush
+            _silence(stdout)
         print(f"{program()}: failed: cannot write {err}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the files being written were removed on the way out
         print(f"{program()}: interrupted", file=sys.stderr)
         return 130
     finally:
+        sys.stdout = stdout
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+class _StdoutError(OutputError):
+    """The standard output refused a write (a full disk, a closed pipe)."""
+
+
+class _Guarded:
+    """The standard output, whose write errors are ``_StdoutError`` (one line and exit 1, not a traceback)."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text):
+        try:
+            return self._stream.write(text)
+        except OSError as err:
+            raise _StdoutError("the standard output", reason(err)) from None
+
+    def flush(self):
+        try:
+            self._stream.flush()
+        except OSError as err:
+            raise _StdoutError("the standard output", reason(err)) from None
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+def _silence(stream):
+    """Point ``stream``'s file descriptor at ``/dev/null`` (its buffer would fail again at the exit)."""
+    try:
+        fd = stream.fileno()
+    except (OSError, ValueError, AttributeError):
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, fd)
+    os.close(devnull)
 
 
 def _main_thread():

@@ -90,6 +90,9 @@ class Config:
     tracking: TrackingSettings = dataclasses.field(default_factory=TrackingSettings)
     mpc: MPCSettings = dataclasses.field(default_factory=MPCSettings)
     animation: AnimationSettings = dataclasses.field(default_factory=AnimationSettings)
+    # where each setting that is not a default came from ({dotted.path: "--horizon" or "FILE: [mpc] horizon"}),
+    # so that a check across fields names it (``named``); not part of any slice or comparison
+    sources: dict = dataclasses.field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self):
         _set_number(self.param_set)
@@ -148,6 +151,16 @@ class Config:
             raise InputError(f"skip = {a.skip} gives frames of {a.skip * self.dt:g} s, longer than the "
                              f"{GIF_MAX_DELAY_S:g} s a GIF frame can last; the largest skip is "
                              f"{int(GIF_MAX_DELAY_S / self.dt)}", field="animation.skip")
+
+    def named(self, err):
+        """``err`` (an ``InputError`` of a check) starting with where its field's value came from: the flag or
+        the file and key (``sources``); unchanged when it names its source already or the field is a default."""
+        fields = (err.field,) if isinstance(err.field, str) else (err.field or ())
+        for field in fields:
+            if err.source is None and field in self.sources:
+                source = self.sources[field]
+                return InputError(f"{source}: {err}", field=err.field, source=source)
+        return err
 
     def torque_bounds(self):
         """Task 4's torque bounds ``(u_min, u_max)`` [N m]: the configured ones, or the report's Set 1
@@ -289,7 +302,13 @@ def build(settings=(), toml=None, base=None):
     """
     config = DEFAULT if base is None else base
     layered = (read_toml(toml) if toml is not None else []) + list(settings)
+    sources = dict(config.sources)
     # a set given anywhere resets the parameter values: apply sets first, then everything else in order
     for path, value, source in sorted(layered, key=lambda item: item[0] != "set"):
         config = apply(config, path, value, source)
-    return config.check()
+        sources[path] = source
+    config = dataclasses.replace(config, sources=sources)
+    try:
+        return config.check()
+    except InputError as err:
+        raise config.named(err) from None

@@ -81,5 +81,6 @@ def result_arrays(run, config):
 def summary_line(run):
     """``Task 2, T = 30.5 s: converged, 13 iterations, ||du|| = ..., J = ..., 0.04 s`` (the solve's time)."""
     r = run.result
-    return (f"{run.title}: {r.status}, {r.iterations} iterations, ||du|| = {r.descent_norm_history[-1]:.1e}, "
+    norm = f"{r.descent_norm_history[-1]:.1e}" if len(r.descent_norm_history) else "none (no direction computed)"
+    return (f"{run.title}: {r.status}, {r.iterations} iterations, ||du|| = {norm}, "
             f"J = {r.cost:.10g}, {r.solve_time_s:.3f} s")

@@ -29,11 +29,13 @@ NUMBER_TYPES = (int, float, np.integer, np.floating)
 
 @dataclasses.dataclass(frozen=True)
 class Real:
-    """A finite number, optionally ``>= low`` (``> low`` with ``low_open``) and ``<= high``."""
+    """A finite number, optionally ``>= low`` (``> low`` with ``low_open``) and ``<= high`` (``why``: the
+    reason for ``high``, said with a refusal)."""
 
     low: float = None
     low_open: bool = False
     high: float = None
+    why: str = ""
 
     def __call__(self, name, value):
         if isinstance(value, bool) or not isinstance(value, NUMBER_TYPES):
@@ -44,7 +46,8 @@ class Real:
         if self.low is not None and (value <= self.low if self.low_open else value < self.low):
             raise InputError(f"{name} must be {'>' if self.low_open else '>='} {self.low:g}, got {value!r}")
         if self.high is not None and value > self.high:
-            raise InputError(f"{name} must be <= {self.high:g}, got {value!r}")
+            why = f" ({self.why})" if self.why else ""
+            raise InputError(f"{name} must be <= {self.high:g}{why}, got {value!r}")
         return value
 
 
@@ -89,16 +92,18 @@ class Flag:
 
 @dataclasses.dataclass(frozen=True)
 class Vector:
-    """``size`` numbers, each a ``Real(low, low_open)``; stored as a tuple of floats."""
+    """``size`` numbers, each a ``Real(low, low_open, high)``; stored as a tuple of floats."""
 
     size: int
     low: float = None
     low_open: bool = False
+    high: float = None
+    why: str = ""
 
     def __call__(self, name, value):
         if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != self.size:
             raise InputError(f"{name} must be {self.size} numbers, got {value!r}")
-        element = Real(self.low, self.low_open)
+        element = Real(self.low, self.low_open, self.high, self.why)
         return tuple(element(f"{name}[{i}]", v) for i, v in enumerate(value))
 
 
@@ -130,13 +135,16 @@ class Sigmas:
     """One non-negative number or a list of them (noise levels, one per measured state or one for all); the
     count is checked against the measurement by the class (``TrackingSettings.validate``)."""
 
+    high: float = None
+    why: str = ""
+
     def __call__(self, name, value):
         if value is None:
             return None
         value = (value,) if isinstance(value, NUMBER_TYPES) else value
         if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
             raise InputError(f"{name} must be one number or a list of numbers, got {value!r}")
-        return Vector(len(value), low=0.0)(name, value)
+        return Vector(len(value), low=0.0, high=self.high, why=self.why)(name, value)
 
 
 def setting(default, check, unit="", doc=""):

@@ -28,8 +28,16 @@ REPORT_PERTURBATIONS = {  # the report's initial perturbations of Tasks 3 and 4 
     "task4": (0.286, 0.452, 0.402, 0.247),
 }
 
-WEIGHT = Vector(4, low=0.0)
+# Ranges that keep every solve in double precision: a weight above WEIGHT_MAX (or a weight ratio near 1e16) makes
+# the Riccati equations singular, and a noise's sigma above SIGMA_MAX overflows its variance in the Kalman filter
+WEIGHT_MAX = 1e12
+SIGMA_MAX = 1e6  # [rad, rad/s, N m]
+_SINGULAR = "a larger weight makes the Riccati equations singular in double precision"
+_OVERFLOW = "a larger sigma overflows its variance"
+WEIGHT = Vector(4, low=0.0, high=WEIGHT_MAX, why=_SINGULAR)
+TORQUE_WEIGHT = Real(0.0, low_open=True, high=WEIGHT_MAX, why=_SINGULAR)
 POSITIVE = Real(0.0, low_open=True)
+SIGMA = Real(0.0, low_open=True, high=SIGMA_MAX, why=_OVERFLOW)
 FRACTION = Optional(Real(-1.0, low_open=True))
 
 
@@ -57,7 +65,7 @@ class Case(_Weights, Settings):
     reference: str = setting("smooth", Choice(REFERENCES), "", "the reference: a step or the smooth trapezoid")
     T: float = setting(T_DEFAULT, POSITIVE, "s", "the horizon")
     Q: tuple = setting(Q_TASK2, WEIGHT, "", "the diagonal of the state weight")
-    R: float = setting(R_TASK2, POSITIVE, "", "the torque weight")
+    R: float = setting(R_TASK2, TORQUE_WEIGHT, "", "the torque weight")
     QT: tuple = setting(None, Optional(WEIGHT), "", "the diagonal of the terminal weight (default: Q)")
     window: tuple = setting(None, Optional(Vector(2, low=0.0)), "s",
                             "the smooth reference's transition [t_start, t_end] (default: the report's, scaled to T)")
@@ -80,7 +88,7 @@ class TrackingSettings(_Weights, Settings):
     """Tasks 3 and 4: the TV-LQR's weights (Task 2's by default), the perturbation, the scenarios."""
 
     Q: tuple = setting(Q_TASK2, WEIGHT, "", "the diagonal of the TV-LQR's state weight")
-    R: float = setting(R_TASK2, POSITIVE, "", "the TV-LQR's torque weight")
+    R: float = setting(R_TASK2, TORQUE_WEIGHT, "", "the TV-LQR's torque weight")
     QT: tuple = setting(None, Optional(WEIGHT), "", "the TV-LQR's terminal weight (default: Q)")
     perturbation: object = setting("report", Either(("report", "random"), Vector(4)), "rad, rad, rad/s, rad/s",
                                    "the initial perturbation: the report's vector of the task, seeded random, "
@@ -99,16 +107,17 @@ class TrackingSettings(_Weights, Settings):
     friction_mismatch: float = setting(None, FRACTION, "", "the plant's frictions f1, f2 larger by this fraction")
     measure: str = setting("full", Choice(MEASUREMENTS), "",
                            "what the controller sees: the whole state, or the positions th1, th2")
-    noise: tuple = setting(None, Sigmas(), "rad, rad/s",
+    noise: tuple = setting(None, Sigmas(SIGMA_MAX, _OVERFLOW), "rad, rad/s",
                            "the measurement noise's sigma: one number, or one per measured state")
-    torque_noise: float = setting(0.0, Real(0.0), "N m", "the sigma of a noise on the applied torque")
+    torque_noise: float = setting(0.0, Real(0.0, high=SIGMA_MAX, why=_OVERFLOW), "N m",
+                                  "the sigma of a noise on the applied torque")
     estimator: str = setting("auto", Choice(ESTIMATORS), "",
                              "the Kalman filter: on, off, or auto (on with measure = positions or offset_free)")
     offset_free: bool = setting(False, Flag(), "", "estimate a constant input disturbance and cancel it")
-    kf_noise: tuple = setting(None, Sigmas(), "rad, rad/s",
+    kf_noise: tuple = setting(None, Sigmas(SIGMA_MAX, _OVERFLOW), "rad, rad/s",
                               "the filter's measurement sigma(s) (default: noise, at least a floor)")
-    kf_process: float = setting(1e-4, POSITIVE, "rad/s", "the filter's process-noise sigma on each velocity a step")
-    kf_disturbance: float = setting(1e-3, POSITIVE, "N m", "the filter's random-walk sigma of the disturbance a step")
+    kf_process: float = setting(1e-4, SIGMA, "rad/s", "the filter's process-noise sigma on each velocity a step")
+    kf_disturbance: float = setting(1e-3, SIGMA, "N m", "the filter's random-walk sigma of the disturbance a step")
 
     def validate(self):
         measured = 4 if self.measure == "full" else 2
@@ -149,7 +158,7 @@ class MPCSettings(_Weights, Settings):
     """Task 4's MPC: the LTV MPC (``kind = "ltv"``) or the non-linear MPC by real-time iteration."""
 
     Q: tuple = setting((200.0, 200.0, 1.0, 1.0), WEIGHT, "", "the diagonal of the MPC's state weight")
-    R: float = setting(0.1, POSITIVE, "", "the MPC's torque weight")
+    R: float = setting(0.1, TORQUE_WEIGHT, "", "the MPC's torque weight")
     QT: tuple = setting(None, Optional(WEIGHT), "", "only with terminal = Q: the terminal weight (default: Q)")
     horizon: int = setting(25, Integer(1), "steps", "the window's length (0.125 s at dt = 5 ms)")
     terminal: str = setting("cost-to-go", Choice(TERMINALS), "",

@@ -16,8 +16,10 @@ only when a figure is first made (``pyplot()``): a run without figures never
 imports them.
 """
 
+import os
 import pathlib
 
+from flexlink.base.errors import InputError
 from flexlink.base.files import atomic_write
 
 FIGURE_FORMATS = ("png", "pdf", "svg")  # of the figures and the animation's stills
@@ -63,8 +65,16 @@ def setup(show=False, plots=True):
 
 
 def _matplotlib():
-    """Matplotlib, configured as ``setup`` asked (once; as it is without ``setup``)."""
-    import matplotlib
+    """Matplotlib, configured as ``setup`` asked (once; as it is without ``setup``). Figures for files are
+    drawn with Agg whatever ``MPLBACKEND`` says; for windows (``--show``) a backend that matplotlib does not
+    know is refused, naming the variable."""
+    if not _show[0]:
+        os.environ.pop("MPLBACKEND", None)  # Agg follows; a bad value would fail matplotlib's import
+    try:
+        import matplotlib
+    except ValueError as err:  # matplotlib's import validates MPLBACKEND
+        raise InputError(f"MPLBACKEND={os.environ.get('MPLBACKEND')!r}: {str(err).split(': ', 1)[-1]}",
+                         source="MPLBACKEND") from None
 
     if not _configured[0]:
         _configured[0] = True

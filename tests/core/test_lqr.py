@@ -174,3 +174,10 @@ def test_dare_matches_scipy_on_random_stabilizable_pairs(seed):
     P, _ = dare(A, B, Q, R)
     P_ref = scipy.linalg.solve_discrete_are(A, B, Q, R)
     np.testing.assert_allclose(P, P_ref, rtol=1e-7, atol=1e-9 * np.abs(P_ref).max())
+
+
+def test_the_dare_of_weights_too_far_apart_is_a_numerical_error_with_its_status():
+    A, B = dynamics.jacobians(np.array([np.pi / 2, -np.pi / 2, 0, 0]), 14.715)  # at x_eq2, unstable
+    with pytest.raises(NumericalError, match="dare: the Riccati equation of these weights") as err:
+        dare(A, B, np.eye(4), [[1e-100]])
+    assert err.value.status == "singular"

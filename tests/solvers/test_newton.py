@@ -248,3 +248,12 @@ def test_newton_converges_on_long_horizons_to_the_ipopt_optimum(T, hessian):
     ip = solve_ipopt(cost, x_eq1, np.tile(x_eq1, (cost.N, 1)), u_init)
     assert ip.success, ip.status
     assert res.cost == pytest.approx(ip.cost, rel=1e-9)
+
+
+def test_a_cost_that_overflows_is_said_as_such_not_as_a_rollout_that_is_not_finite():
+    model = dynamics.model(dynamics.PARAMETER_SETS[1])
+    N = 50
+    x_ref, u_ref = np.zeros((N, 4)), np.full(N, 1.0)  # u_init = 0 is 1 N m off the reference
+    c = TrackingCost(x_ref, u_ref, np.eye(4), np.array([[1e308]]), np.eye(4))
+    result = newton.solve(model, c, np.zeros(4), np.zeros(N - 1))
+    assert result.status == "diverged" and result.message.startswith("the cost of u_init's rollout overflows")
