@@ -6,7 +6,9 @@ the one before (Tasks 3 and 4 track Task 2's optimum, Task 5 replays Task 3).
 Every task runs that can: a task that fails gets a FAIL row, and the exit
 status is 1 when any did. The studies of main_studies.py follow (skip them
 with --no-studies), then REPORT.md, which embeds every figure with its
-caption, beside the figures' folder (REPORT-<hash>.md for other settings).
+caption (REPORT-<hash>.md for other settings): beside the default images/ folder, inside another --out,
+or at --report PATH. A file there that this script did not write (its first line says so) is refused
+before anything is computed.
 
     python run_all.py [--set 1] [--params k=0.6] [--config FILE.toml] [--dt 0.005] [--fast] [--no-gif]
                       [--no-studies] [--mpc ltv|nonlinear] [--sqp-iterations N]
@@ -49,6 +51,9 @@ def parse(argv):
     parser.add_argument("--no-gif", action="store_true", help="skip Task 5")
     parser.add_argument("--no-studies", action="store_true", help="skip the studies of main_studies.py")
     parser.add_argument("--no-report", action="store_true", help="write no REPORT.md")
+    parser.add_argument("--report", metavar="PATH", default=None,
+                        help="where the report goes (default: REPORT.md beside the default images/ folder, or "
+                             "inside another --out); a file that run_all.py did not write is never overwritten")
     return parser.parse_args(argv)
 
 
@@ -208,6 +213,10 @@ def main(argv=None):
     out = cli.outputs(args)
     run = ("task1", "task1_compare", "task2", "task3", "task4") + (() if args.no_gif else ("task5",))
     cli.check_limits(config, run, 0 if args.no_studies else main_studies.trials(args.fast))
+    report_file = None
+    if not args.no_report and out.plots:  # checked before anything is computed
+        report_file = report.check_report_path(report.report_path(config, out.out, args.report),
+                                               "--report" if args.report is not None else "--out")
     style.setup(out.show, out.plots)
     print(console.config_line(config, "all"))
     _, (x_eq2, u_eq2) = equilibria(config.params)
@@ -220,15 +229,15 @@ def main(argv=None):
     rows.insert(0, Row("Task 0, equilibria", "ok", f"u_eq2 = {u_eq2:.6g} N m at th = [{x_deg}] deg"))
     total = time.perf_counter() - t_all
     written.append(write_timings(rows, runs, config.folder(out.results, "all"), total))
-    if not args.no_report and out.plots:
+    if report_file is not None:
         written.append(report.write(config, out.out, runs, summary_table(rows, times=False),
-                                    runs.get("studies", ()), out.out, keep_studies=args.no_studies))
+                                    runs.get("studies", ()), out.out, keep_studies=args.no_studies, path=report_file))
     print()
     print(summary_table(rows))
     print(f"total {total:.1f} s (each task's time includes the figures it queued; timings.json has them all)")
     console.files_written(map(pipeline.relative, written))
-    if not args.no_report and out.plots:
-        print(f"start with {pipeline.relative(report.report_path(config, out.out))}: every figure with its caption")
+    if report_file is not None:
+        print(f"start with {pipeline.relative(report_file)}: every figure with its caption")
     return 0 if all(row.status in ("ok", "not settled") for row in rows) else 1
 
 

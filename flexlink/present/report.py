@@ -13,6 +13,7 @@ import os
 import pathlib
 import platform
 import sys
+import tempfile
 
 import numpy as np
 
@@ -20,7 +21,8 @@ from dynamics import PARAM_NAMES
 from equilibrium import equilibria
 from flexlink.app import config as config_mod
 from flexlink.app.trials import NOISE_FACTOR
-from flexlink.base.files import write_text
+from flexlink.base.errors import InputError
+from flexlink.base.files import reason, write_text
 from flexlink.present import study_captions
 from flexlink.present.console import config_line
 
@@ -189,15 +191,46 @@ def versions():
             "machine": f"{platform.machine()}, {os.cpu_count()} cores"}
 
 
-def report_path(cfg, out_root):
-    """``REPORT.md`` beside the figures' root for the default configuration, else ``REPORT-<hash>.md``."""
-    parent = pathlib.Path(out_root).resolve().parent
+MARKER = "# Flexible link: the results of `python run_all.py`"  # the first line of every report written here
+DEFAULT_OUT = pathlib.Path("images")  # the figures' root of a default run: its report sits beside it
+
+
+def report_path(cfg, out_root, report=None):
+    """Where the report goes: ``report`` when given; else, for the default figures' root ``images``, beside it
+    (the repository's ``REPORT.md``), and for any other root inside it, beside the figures it links (never
+    in a folder the user did not name). Named ``REPORT.md`` for the default configuration, else
+    ``REPORT-<hash>.md``."""
+    if report is not None:
+        return pathlib.Path(report)
     default = cfg.tag("all") == "" and cfg.tag("task5") == ""
-    return parent / ("REPORT.md" if default else f"REPORT-{config_mod.fingerprint(cfg.to_dict())[:8]}.md")
+    name = "REPORT.md" if default else f"REPORT-{config_mod.fingerprint(cfg.to_dict())[:8]}.md"
+    out_root = pathlib.Path(out_root)
+    return (out_root.parent if out_root == DEFAULT_OUT else out_root) / name
+
+
+def check_report_path(path, flag):
+    """Refuse, before anything is computed, a report ``path`` that cannot be written or that holds a file this
+    code did not write (its first line is not ``MARKER``): ``InputError`` naming ``flag``."""
+    path = pathlib.Path(path)
+    try:
+        if path.is_dir():
+            raise InputError(f"{flag}: {path} is a folder, not a file")
+        if path.exists():
+            with open(path, encoding="utf-8", errors="replace") as fh:
+                first = fh.readline().rstrip("\n")
+            if first != MARKER:
+                raise InputError(f"{flag}: {path} exists and was not written by run_all.py (its first line is not "
+                                 f"{MARKER!r}); it is not overwritten: choose another path or remove it")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path.parent, prefix=".write-check."):
+            pass
+    except OSError as err:
+        raise InputError(f"{flag}: cannot write {path} ({reason(err)})") from None
+    return path
 
 
 def _header(cfg, summary_table):
-    return ["# Flexible link: the results of `python run_all.py`\n",
+    return [MARKER + "\n",
             "Written by `run_all.py`; the same code and configuration write the same file (the run's times are "
             "in `results/timings.json`)"
             f". Configuration {cfg.fingerprint('all')[:8]}: {config_line(cfg, 'all').split(': ', 1)[1]}. The model, "
@@ -400,12 +433,13 @@ def _kept_studies(path):
     return [STUDIES + (section if end < 0 else section[: end + 1]).rstrip("\n") + "\n"]
 
 
-def write(cfg, out_root, runs, summary_table, study_results=(), study_out=None, keep_studies=False):
+def write(cfg, out_root, runs, summary_table, study_results=(), study_out=None, keep_studies=False, path=None):
     """Write the report; ``runs`` maps ``task1``, ``task2``, ``task3``, ``task4``, ``task5`` to what
     ``run_all`` got (``[TrajectoryRun, TrajectoryRun]``, ``TrajectoryRun``, ``TrackingRun``, ``TrackingRun``,
     ``animation.Rendered``); missing tasks are left out. With ``keep_studies`` and no ``study_results``, the
-    Studies section of the report already there is kept as it is. Returns the path."""
-    path = report_path(cfg, out_root)
+    Studies section of the report already there is kept as it is. ``path``: where (default ``report_path``).
+    Returns the path."""
+    path = report_path(cfg, out_root) if path is None else pathlib.Path(path)
     here = path.parent
     out = _header(cfg, summary_table) + _task0(cfg) + _definitions(cfg) + _compared(cfg, runs)
     if "task1" in runs:

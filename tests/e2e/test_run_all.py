@@ -34,8 +34,9 @@ def test_fast_pipeline_runs_every_task_and_summarizes(tmp_path, capsys):
     assert "fallbacks" not in rows["Task 4, LTV MPC"]
     assert re.search(r"GIF \d+ frames of \d+ ms$", rows["Task 5, animation"])
     assert re.search(r"start with \S*REPORT-\w+\.md: every figure with its caption$", text.strip())  # where to begin
-    written = list(tmp_path.glob("REPORT-*.md"))  # REPORT-<hash>.md for the --fast configuration
+    written = list(out.glob("REPORT-*.md"))  # REPORT-<hash>.md for the --fast configuration, beside its figures
     assert len(written) == 1 and "wall [s]" not in written[0].read_text()  # no times in the report
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["img", "res"]  # nothing outside the folders named
     assert len(list(res.rglob("timings.json"))) == 1
     assert re.search(r"total [0-9.]+ s", text)
     # each task reused the one before: Tasks 3 and 4 track Task 2's optimum, Task 5 replays Task 3
@@ -73,3 +74,34 @@ def test_a_cross_field_mistake_exits_2_before_any_task(tmp_path, capsys):
     assert captured.err.strip().endswith("u_min must be below u_max, got 20 >= 15 (the default u_max of these "
                                          "parameters)")
     assert not (tmp_path / "res").exists() or not list((tmp_path / "res").rglob("*.npz"))
+
+
+def test_the_report_is_never_written_over_a_file_it_did_not_write_nor_outside_the_named_folders(tmp_path, capsys,
+                                                                                                 no_solver):
+    from conftest import cli_error
+
+    out = tmp_path / "figs"
+    out.mkdir()
+    foreign = out / f"REPORT-{config.fingerprint(FAST.to_dict())[:8]}.md"
+    foreign.write_text("# my notes\n")
+    args = ["--fast", "--no-studies", "--no-gif", "--out", str(out), "--results", str(tmp_path / "res")]
+    status, lines = cli_error(run_all.main, args, capsys)
+    assert status == 2 and len(lines) == 1 and f"--out: {foreign} exists and was not written by run_all.py" in lines[0]
+    assert foreign.read_text() == "# my notes\n" and not any((tmp_path / "res").iterdir())  # before computing
+    mine = tmp_path / "notes.md"
+    mine.write_text("# mine\n")
+    status, lines = cli_error(run_all.main, args + ["--report", str(mine)], capsys)
+    assert status == 2 and ": error: --report: " in lines[0] and mine.read_text() == "# mine\n"
+    status, lines = cli_error(run_all.main, args + ["--report", str(tmp_path)], capsys)
+    assert status == 2 and f"--report: {tmp_path} is a folder, not a file" in lines[0]
+    status, lines = cli_error(run_all.main, args + ["--report", "/proc/flexlink-report.md"], capsys)
+    assert status == 2 and ": error: --report: cannot write" in lines[0], lines
+
+
+def test_a_report_of_the_default_images_folder_sits_beside_it():
+    from flexlink.present import report
+
+    assert report.report_path(config.DEFAULT, "images") == report.DEFAULT_OUT.parent / "REPORT.md"
+    assert report.report_path(config.DEFAULT, "out/figs").as_posix() == "out/figs/REPORT.md"
+    assert report.report_path(config.DEFAULT, ".").as_posix() == "REPORT.md"  # never the parent of --out
+    assert report.report_path(FAST, "x", report="y/r.md").as_posix() == "y/r.md"
