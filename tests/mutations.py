@@ -53,6 +53,11 @@ MUTATIONS = [  # (name, file, source, mutated source, tests)
      "last = float(e[window].max())", "last = float(e[window].mean())", "tests/loop"),
     ("divergence at 100 times the initial error", "flexlink/loop/metrics.py", "DIVERGENCE_FACTOR = 10.0",
      "DIVERGENCE_FACTOR = 100.0", "tests/loop"),
+    ("mpc.kind dropped from Task 4's fingerprint", "flexlink/app/config.py",
+     'return {**upstream, "mpc": full["mpc"]}',
+     'return {**upstream, "mpc": {k: v for k, v in full["mpc"].items() if k != "kind"}}', "tests/app"),
+    ("a result file's code record not checked", "flexlink/app/results_io.py",
+     'code = code_version.changed(values["code"], kind)', "code = None", "tests/app"),
 ]
 
 
