@@ -59,6 +59,9 @@ __all__ = [
 
 TASKS = ("task1", "task1_compare", "task2", "task3", "task4", "task5")
 U_BOUNDS_SET1 = (-1.5, 15.0)  # the report's torque bounds for Set 1 [N m]; scaled with u_eq2 for other sets
+MAX_SAMPLES = 1e15  # T / dt beyond this is no horizon (limits.check refuses far fewer, by memory)
+PARAM_MAX = 1e6  # the largest value of a parameter (kg, m, kg m^2, N m s/rad, N m/rad, m/s^2)
+_PARAM = Real(high=PARAM_MAX, why="a larger one overflows the model's terms")
 _DT = Real(0.0, low_open=True)
 _METHOD = Choice(METHODS)
 
@@ -107,9 +110,13 @@ class Config:
         """The checks across fields, once every layer is applied (``build`` calls it); returns ``self``."""
         for name in ("task1", "task1_compare", "task2"):
             T = self.case(name).T
-            if round(T / self.dt) < 2:
+            samples = T / self.dt
+            if not samples < MAX_SAMPLES:  # (an overflow too) the memory check names the largest T that fits
+                raise InputError(f"T / dt = {T:g} s / {self.dt:g} s is more than {MAX_SAMPLES:.0e} samples",
+                                 field=(f"{name}.T", "dt"))
+            if round(samples) < 2:
                 raise InputError(f"T must hold at least two samples of dt = {self.dt:g} s, got T = {T:g}",
-                                 field=f"{name}.T")
+                                 field=(f"{name}.T", "dt"))
         self._check_windows()
         self._check_animation()
         u_min, u_max = self.torque_bounds()
@@ -275,6 +282,8 @@ def _apply(config, path, value):
     if parts[0] == "params" and len(parts) == 2:
         if parts[1] not in PARAM_NAMES:
             raise InputError(f"unknown parameter {parts[1]!r}; the fields are {', '.join(PARAM_NAMES)}")
+        if not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value):
+            _PARAM(f"Params.{parts[1]}", value)  # Params checks the sign and the type
         try:
             params = dataclasses.replace(config.params, **{parts[1]: value})
         except ValueError as err:  # Params validates its fields
