@@ -90,3 +90,13 @@ def test_pyproject_installs_the_course_files_and_the_runtime_requirements():
     assert {name: requirements.get(name) for name in runtime} == runtime
     assert {"numpy", "sympy", "casadi", "matplotlib", "pillow"} <= set(runtime)
     assert project["tool"]["setuptools"]["package-data"]["flexlink.explorer"] == ["static/*"]
+
+
+def test_the_readme_is_short_and_its_links_and_those_of_the_docs_exist():
+    readme = (ROOT / "README.md").read_text()
+    assert len(readme.splitlines()) <= 200
+    for page in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        for target in re.findall(r"\]\(([^)#\s]+)", page.read_text()):
+            if not target.startswith(("http://", "https://")):
+                assert (page.parent / target).exists(), f"{page.relative_to(ROOT)} links a missing {target}"
+    assert not re.search(r"slower day|later run|earlier run", readme)  # no dated figures in the README
