@@ -9,15 +9,15 @@ The stages (their formulas are in ``newton``'s docstring):
 - update: one step of the closed-loop update on the model, with the stage's cost and its accurate
   difference; the first rollout of a line search also propagates the direction's linearized closed loop.
 
-Two runners with one interface (``backward``, ``rollout``), which give the same numbers bit for bit
-(``tests/solvers/test_newton_kernels.py``):
+Two runners with one interface (``backward``, ``rollout``), which agree to 1e-12 relative
+(``tests/solvers/test_newton_kernels.py``; both sum the stages' terms with numpy):
 
 - ``Fused`` (the default): one C function per sweep, written around CasADi's generated code of the
   stages and compiled once into the kernel cache (``fastcall.library``). It walks the trajectory
-  forward or backward through pointers into the caller's arrays (no reversed copies, no chunks), writes
-  every output in place, and sums the cost, its difference and the slope inside the loop, in numpy's
-  order (pairwise, so the sums equal ``ndarray.sum`` to the last bit). The backward sweep keeps the
-  Jacobians it computes, so the first rollout propagates the direction without computing them again.
+  forward or backward through pointers into the caller's arrays (no reversed copies, no chunks) and
+  writes every output in place. The backward sweep keeps the Jacobians it computes, so the first
+  rollout propagates the direction without computing them again. It halves a Task 2 solve against
+  ``Chunked`` (``python -m benchmarks.bench_layers``), which alone would miss the 15 ms target.
 - ``Chunked`` (the reference, and the path without a compiler): ``fastcall.Sweep`` of the same stages
   (CasADi's ``mapaccum``, compiled in chunks or in the virtual machine), with numpy around it.
 """
@@ -227,33 +227,6 @@ _DRIVER = r"""
 #include <string.h>
 typedef casadi_int nk_int;
 
-/* numpy's pairwise summation (the float64 add.reduce of an array), for sums equal to ndarray.sum */
-static double nk_pairwise(const double* a, nk_int n) {
-  nk_int i;
-  if (n < 8) {
-    double res = 0.;
-    for (i = 0; i < n; ++i) res += a[i];
-    return res;
-  }
-  if (n <= 128) {
-    double r[8], res;
-    int j;
-    for (j = 0; j < 8; ++j) r[j] = a[j];
-    for (i = 8; i < n - (n % 8); i += 8)
-      for (j = 0; j < 8; ++j) r[j] += a[i + j];
-    res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
-    for (; i < n; ++i) res += a[i];
-    return res;
-  }
-  {
-    nk_int n2 = n / 2;
-    n2 -= n2 % 8;
-    return nk_pairwise(a, n2) + nk_pairwise(a + n2, n - n2);
-  }
-}
-
-CASADI_SYMBOL_EXPORT double nk_sum(const double* a, nk_int n) { return 0. + nk_pairwise(a, n); }
-
 CASADI_SYMBOL_EXPORT int nk_work(nk_int* sizes) {
   /* the largest work of the stages, which the loops below hold on their stack */
   int (*work[4])(casadi_int*, casadi_int*, casadi_int*, casadi_int*) =
@@ -272,7 +245,7 @@ CASADI_SYMBOL_EXPORT int nk_work(nk_int* sizes) {
 
 /* the backward sweep, stages n-1 .. 0, from carry (the last sample's):
    K (n, 4), sigma (n), the stages' dJ terms (n) and, when ab is not NULL, the Jacobians (n, 20);
-   out[0] = dJ (their sum in time order), out[1] = min Huu (-inf when one is not finite) */
+   out[0] = min Huu (-inf when one is not finite) */
 CASADI_SYMBOL_EXPORT int nk_sweep_backward(nk_int n, const double* x, const double* u, const double* xr,
                                            const double* ur, const double* wq, const double* alpha,
                                            const double* carry, double* K, double* sigma, double* slope, double* ab,
@@ -295,18 +268,16 @@ CASADI_SYMBOL_EXPORT int nk_sweep_backward(nk_int n, const double* x, const doub
     else if (huu < lowest) lowest = huu;
     a = 1 - a;
   }
-  out[0] = 0. + nk_pairwise(slope, n);
-  out[1] = finite ? lowest : -1.0 / 0.0;
+  out[0] = finite ? lowest : -1.0 / 0.0;
   return 0;
 }
 
 /* the closed-loop update: xn (n+1, 4) from x[0], un (n), the stages' costs and differences (n);
-   with du (n), the direction too, with the Jacobians ab of the backward sweep, or computed when ab is NULL;
-   out[0], out[1] = the sums of the costs and of the differences */
+   with du (n), the direction too, with the Jacobians ab of the backward sweep, or computed when ab is NULL */
 CASADI_SYMBOL_EXPORT int nk_sweep_rollout(nk_int n, const double* x, const double* u, const double* K,
                                           const double* sigma, const double* xr, const double* ur, const double* wq,
                                           double gamma, const double* ab, double* xn, double* un, double* du,
-                                          double* cost, double* diff, double* out) {
+                                          double* cost, double* diff) {
   const casadi_real* arg[NK_ARG];
   casadi_real* res[NK_RES];
   casadi_int iw[NK_IW];
@@ -336,8 +307,6 @@ CASADI_SYMBOL_EXPORT int nk_sweep_rollout(nk_int n, const double* x, const doubl
     }
     a = 1 - a;
   }
-  out[0] = 0. + nk_pairwise(cost, n);
-  out[1] = 0. + nk_pairwise(diff, n);
   return 0;
 }
 """
@@ -380,8 +349,7 @@ def _library(model, exact):
         return None
     P, N, D = ctypes.c_void_p, ctypes.c_longlong, ctypes.c_double
     lib.nk_sweep_backward.argtypes = [N] + [P] * 12
-    lib.nk_sweep_rollout.argtypes = [N] + [P] * 7 + [D] + [P] * 7
-    lib.nk_sum.argtypes, lib.nk_sum.restype = [P, N], D
+    lib.nk_sweep_rollout.argtypes = [N] + [P] * 7 + [D] + [P] * 6
     return lib
 
 
@@ -414,7 +382,7 @@ class Fused:
         self.lib = _library(model, self.exact)
         n = N - 1
         self._slope, self._cost, self._diff = np.empty(n), np.empty(n), np.empty(n)
-        self._ab, self._out, self._alpha = np.empty((n, NAB)), np.zeros(2), np.zeros(1)
+        self._ab, self._out, self._alpha = np.empty((n, NAB)), np.zeros(1), np.zeros(1)
         self._scratch = [_address(a) for a in (self._slope, self._ab, self._out, self._cost, self._diff)]
         self._scratch_alpha = _address(self._alpha)
         self._kept = None  # the addresses of the (x, u) whose Jacobians _ab holds
@@ -442,19 +410,21 @@ class Fused:
         if status:
             raise RuntimeError(f"the fused backward sweep failed with status {status}")
         self._kept = (px, pu) if keep else None
-        return float(self._out[0]), float(self._out[1])
+        with np.errstate(all="ignore"):
+            return float(self._slope.sum()), float(self._out[0])
 
     def rollout(self, x, u, K, sigma, gamma, x_new, u_new, du=None, kept=False):
         """As ``Chunked.rollout``; ``kept`` propagates the direction with the Jacobians of the last
         ``backward(..., keep=True)``, which must have been at this ``(x, u)``."""
-        _, ab, out, cost, diff = self._scratch
+        _, ab, _, cost, diff = self._scratch
         xr, ur, w = self._ref_addresses
         address = self._address
         px, pu = address(x), address(u)
         use_ab = du is not None and kept and self._kept == (px, pu)
         status = self.lib.nk_sweep_rollout(self.N - 1, px, pu, address(K), address(sigma), xr, ur, w, gamma,
                                            ab if use_ab else None, address(x_new), address(u_new),
-                                           None if du is None else address(du), cost, diff, out)
+                                           None if du is None else address(du), cost, diff)
         if status:
             raise RuntimeError(f"the fused rollout failed with status {status}")
-        return self._out[0], self._out[1]
+        with np.errstate(all="ignore"):
+            return self._cost.sum(), self._diff.sum()

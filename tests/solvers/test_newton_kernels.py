@@ -1,5 +1,5 @@
 """Newton's fused C sweeps against the chunked CasADi ones (``newton_kernels``), on every parameter set:
-each sweep and whole solves, to 1e-13; and their sums against numpy's."""
+each sweep and whole solves, to 1e-13; and the sums of both against the cost of their trajectories."""
 
 import numpy as np
 import pytest
@@ -84,13 +84,20 @@ def test_the_fused_sweeps_and_solve_equal_the_chunked_ones(param_set, method, he
         close(da.du, db.du)
 
 
-def test_the_sums_are_numpys():
-    # the fused sweeps sum the stages' costs and slopes in numpy's (pairwise) order, so that a solve's
-    # numbers do not depend on the runner: bit for bit, for short and long sequences
-    fused = nk.Fused(dynamics.model(), 3, "gauss-newton")
-    if not fused.available:
+@pytest.mark.parametrize("runner", [nk.Fused, nk.Chunked])
+def test_the_sums_equal_the_costs_of_the_trajectories(runner):
+    # the rollout's sums of the stage costs and of their differences, against the cost computed by numpy from
+    # the trajectory the rollout returns (cost.TrackingCost, the terminal terms added by the workspace)
+    cost, x0, u_init, p = problem(1)
+    model = dynamics.model(p)
+    ws = newton.Workspace(model, cost.N)
+    ws.sweeps = runner(model, cost.N, "gauss-newton")
+    if isinstance(ws.sweeps, nk.Fused) and not ws.sweeps.available:
         pytest.skip("no C compiler")
-    rng = np.random.default_rng(1)
-    for n in [*range(1, 140), 255, 256, 1023, 6099, 40001]:
-        a = rng.standard_normal(n) * 10.0 ** rng.integers(-6, 6, n)
-        assert fused.lib.nk_sum(a.ctypes.data, n) == a.sum(), n
+    start = newton.solve(model, cost, x0, u_init, max_iter=1)
+    ws.bind(cost)
+    K, sigma, _, _ = ws.backward_sweep(start.x, start.u)
+    for gamma, direction in ((1.0, True), (0.3, False)):
+        new = ws.rollout(start.x, start.u, K, sigma, gamma, direction)
+        assert new.J == pytest.approx(cost.total(new.x, new.u), rel=1e-12)
+        assert new.decrease == pytest.approx(cost.difference(new.x, new.u, start.x, start.u), rel=1e-12)
