@@ -11,7 +11,7 @@ CORE = ("dynamics", "equilibrium", "reference_curve", "cost", "ltv_solver_LQR", 
 SCRIPTS = ("main_task1", "main_task2", "main_task3", "main_task4", "main_task5", "main_studies", "run_all",
            "explore")
 LEVELS = {"flexlink.base": 0, "core": 1, "flexlink.solvers": 2, "flexlink.loop": 3, "flexlink.app": 4,
-          "flexlink.present": 5, "flexlink.cli": 6, "flexlink.explorer": 7, "script": 8}
+          "flexlink.present": 5, "flexlink.cli": 6, "flexlink.cache": 6, "flexlink.explorer": 7, "script": 8}
 MAX_LINES = 60  # of code in one function, without its docstring, comments and blank lines
 
 

@@ -15,32 +15,9 @@ folder and loads it back as a CasADi ``external``. A sweep then runs about ten
 times faster than in CasADi's virtual machine. Whenever compiling is off or
 impossible, the virtual machine is used and the results are the same.
 
-The cache of compiled kernels:
-
-* Location: ``$FLEXLINK_CACHE`` if set, else ``$XDG_CACHE_HOME/flexlink``,
-  else ``~/.cache/flexlink``. ``FLEXLINK_JIT=0`` switches compiling off (read
-  at each call, so that a test can run the same sweeps both ways); ``CC``
-  chooses the compiler (default ``cc``, then ``gcc``).
-* One file ``<function>_<key>.so`` per kernel, where the key hashes the
-  generated C code, the compiler (resolved path and first line of
-  ``--version``), ``CFLAGS`` and ``casadi.__version__``: a new kernel,
-  compiler or CasADi gives a new file, never a stale one. A ``Sweep`` uses
-  kernels of a few fixed lengths (``CHUNKS``) for sequences of any length, so
-  a function is compiled once, not once per horizon. Old files are never
-  deleted; removing the folder is always safe.
-* Concurrency: several processes may compile the same kernel at once. Each
-  writes its C source and library under unique temporary names (``.tmp-*``)
-  and renames the finished library into place atomically, so a library under
-  its final name is always complete. Temporaries are removed on failure (and
-  those of killed processes after an hour).
-* Corruption: each library ends with the SHA-256 of its contents, checked
-  before loading because loading a truncated library can crash the process.
-  A library that fails this check, fails to load or fails a first evaluation
-  is rebuilt once; if that fails too the kernel runs in the virtual machine.
-* Messages: the first compile of a process prints one line to stderr (cache
-  hits print nothing); a failure (no compiler, compiler error, unwritable
-  folder) prints one warning line per process and falls back to the virtual
-  machine.
+The compiled libraries live in the compile cache (``compile_cache``: its location, its key, its size
+limit, its safety with concurrent processes and corrupt files). ``FLEXLINK_JIT=0`` switches compiling
+off (read at each call, so that a test can run the same sweeps both ways).
 
 Layout: CasADi stores matrices column-major. A mapped input of CasADi shape
 ``(k, n)`` is therefore the numpy array ``(n, k)`` in C order, which is the
@@ -49,33 +26,17 @@ matrix arguments as flat vectors in row-major order (see ``mat``), so a numpy
 ``(n, 4, 4)`` stack of matrices is passed as it is.
 """
 
-import contextlib
 import ctypes
 import functools
-import hashlib
 import os
-import pathlib
-import shlex
-import shutil
-import subprocess
-import sys
-import tempfile
-import time
 
 import casadi as ca
 import numpy as np
 
-JIT_ENV = "FLEXLINK_JIT"  # set to 0 to evaluate every kernel in CasADi's virtual machine
-CACHE_ENV = "FLEXLINK_CACHE"  # folder of compiled kernels (default: ~/.cache/flexlink)
-CFLAGS = ("-O3", "-shared", "-fPIC")
-COMPILE_TIMEOUT = 600  # s; a hung compiler must not hang the program
-_TMP = ".tmp-"  # prefix of the temporaries in the cache folder
-_STALE_AFTER = 3600  # s; a live temporary is younger than COMPILE_TIMEOUT
-_SEAL = b"\nflexlink-fastcall-sha256\n"  # followed by the SHA-256 of everything before it
-_DIGEST = hashlib.sha256().digest_size
+from flexlink.base import compile_cache
+from flexlink.base.compile_cache import CACHE_ENV, cache_folder  # noqa: F401 - the cache's folder, as before
 
-_printed = set()  # kinds of message ("warning", "compiling") already printed by this process
-_versions = {}  # compiler path -> first line of its --version, asked once per process
+JIT_ENV = "FLEXLINK_JIT"  # set to 0 to evaluate every kernel in CasADi's virtual machine
 
 
 def mat(v, rows, cols):
@@ -156,111 +117,6 @@ class Buffered:
         return [out.copy() for out in self.outputs]
 
 
-class _Fallback(Exception):
-    """Why a kernel runs in the virtual machine (one line, printed once per process)."""
-
-
-def _reset_for_tests():
-    """Forget what this process has printed and asked, as if it had just started."""
-    _printed.clear()
-    _versions.clear()
-
-
-def _print_once(kind, line):
-    if kind not in _printed:
-        _printed.add(kind)
-        print(f"fastcall: {line}", file=sys.stderr)
-
-
-def _summary(text, limit=160):
-    """The most telling line of a (compiler's) message, shortened: warnings stay one line."""
-    lines = [line.strip() for line in text.splitlines() if line.strip()]
-    line = next((line for line in lines if "error" in line.lower()), lines[0] if lines else "")
-    return line if len(line) <= limit else line[: limit - 3] + "..."
-
-
-def cache_folder():
-    """The folder of compiled kernels (see the module docstring); not created here."""
-    if os.environ.get(CACHE_ENV):
-        return pathlib.Path(os.environ[CACHE_ENV]).expanduser()
-    xdg = os.environ.get("XDG_CACHE_HOME", "")
-    # The XDG specification says to ignore relative paths.
-    base = pathlib.Path(xdg) if os.path.isabs(xdg) else pathlib.Path.home() / ".cache"
-    return base / "flexlink"
-
-
-def _existing_cache_folder():
-    try:
-        folder = cache_folder()
-    except RuntimeError as err:  # no home directory to put ~/.cache in
-        raise _Fallback(f"no cache folder ({err}); set {CACHE_ENV}") from None
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise _Fallback(f"cannot create the cache folder {folder} ({err.strerror or err})") from None
-    return folder
-
-
-def _compiler():
-    """The compiler command as a list, its program resolved to a path."""
-    chosen = os.environ.get("CC", "")
-    try:
-        words = shlex.split(chosen) or ["cc"]
-    except ValueError:
-        raise _Fallback(f"cannot parse CC={chosen!r}") from None
-    path = shutil.which(words[0])
-    if path is None and not chosen:
-        path = shutil.which("gcc")
-    if path is None:
-        raise _Fallback(f"no C compiler found ({words[0]})")
-    return [path, *words[1:]]
-
-
-def _version_line(path):
-    """The first line of ``path --version``, "" when it has none (``/bin/false``)."""
-    if path not in _versions:
-        try:
-            done = subprocess.run([path, "--version"], capture_output=True, text=True,
-                                  errors="replace", timeout=30)
-            lines = done.stdout.splitlines() if done.returncode == 0 else []
-        except (OSError, subprocess.SubprocessError):
-            lines = []
-        _versions[path] = lines[0].strip() if lines else ""
-    return _versions[path]
-
-
-def _cache_key(code, compiler):
-    # realpath: switching /usr/bin/cc to another compiler must change the key.
-    identity = [os.path.realpath(compiler[0]), *compiler[1:], _version_line(compiler[0])]
-    parts = [code, *identity, *CFLAGS, ca.__version__]
-    return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:20]
-
-
-def _c_source(fn):
-    try:
-        gen = ca.CodeGenerator(fn.name(), {"with_header": False})
-        gen.add(fn)
-        return gen.dump()
-    except RuntimeError as err:
-        raise _Fallback(f"CasADi cannot generate C code for {fn.name()} ({_summary(str(err))})") from None
-
-
-def _seal(path):
-    with open(path, "r+b") as f:
-        digest = hashlib.sha256(f.read()).digest()
-        f.write(_SEAL + digest)
-
-
-def _is_sealed(path):
-    """Whether ``path`` is a complete library as written by ``_build`` (False if absent)."""
-    try:
-        data = pathlib.Path(path).read_bytes()
-    except OSError:
-        return False
-    split = len(data) - len(_SEAL) - _DIGEST
-    return split >= 0 and data[split:] == _SEAL + hashlib.sha256(data[:split]).digest()
-
-
 def _evaluates(ext, fn):
     """Whether the loaded ``ext`` has the signature of ``fn`` and runs (on zeros)."""
     if (ext.n_in(), ext.n_out()) != (fn.n_in(), fn.n_out()):
@@ -279,7 +135,7 @@ def _evaluates(ext, fn):
 def _load(fn, library):
     """The external of ``fn`` in ``library``, or None if it is absent or broken."""
     # Checked first: a truncated library can kill the process (SIGBUS) in dlopen.
-    if not _is_sealed(library):
+    if not compile_cache.is_sealed(library):
         return None
     try:
         ext = ca.external(fn.name(), str(library))
@@ -288,84 +144,16 @@ def _load(fn, library):
     return ext if _evaluates(ext, fn) else None
 
 
-def _remove(path):
-    # Cleaning up must never turn a fallback into a traceback.
-    with contextlib.suppress(OSError):
-        path.unlink()
-
-
-def _remove_stale_temporaries(folder):
-    """Remove the temporaries of processes killed while compiling."""
-    cutoff = time.time() - _STALE_AFTER
-    for tmp in folder.glob(f"{_TMP}*"):
-        with contextlib.suppress(OSError):  # removed meanwhile by another process
-            if tmp.stat().st_mtime < cutoff:
-                _remove(tmp)
-
-
-def _run_compiler(compiler, source, output, name):
-    command = [*compiler, *CFLAGS, "-o", str(output), str(source)]
+def _c_source(fn):
     try:
-        done = subprocess.run(command, capture_output=True, text=True, errors="replace",
-                              timeout=COMPILE_TIMEOUT)
-    except subprocess.TimeoutExpired:
-        raise _Fallback(f"compiling {name} took more than {COMPILE_TIMEOUT} s") from None
-    except OSError as err:
-        raise _Fallback(f"cannot run {compiler[0]} ({err.strerror or err})") from None
-    if done.returncode != 0:
-        detail = _summary(done.stderr) or f"exit status {done.returncode}"
-        raise _Fallback(f"compiling {name} with {compiler[0]} failed ({detail})")
-    if not output.is_file() or output.stat().st_size == 0:
-        raise _Fallback(f"compiling {name} with {compiler[0]} wrote no library")
-
-
-def _build(compiler, code, library, name):
-    """Compile ``code`` into ``library``, which only ever holds a complete library."""
-    folder = library.parent
-    _remove_stale_temporaries(folder)
-    try:
-        fd, source = tempfile.mkstemp(prefix=f"{_TMP}{library.stem}-", suffix=".c", dir=folder)
-    except OSError as err:
-        raise _Fallback(f"cannot write into the cache folder {folder} ({err.strerror or err})") from None
-    source = pathlib.Path(source)
-    # Named after the unique source, so concurrent builds never share an output.
-    output = source.with_suffix(".so")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(code)
-        _run_compiler(compiler, source, output, name)
-        _seal(output)
-        os.replace(output, library)
-    except OSError as err:
-        raise _Fallback(f"cannot write {library.name} into {folder} ({err.strerror or err})") from None
-    finally:
-        # The output first: while the source exists, no other build can take its name.
-        _remove(output)
-        _remove(source)
-
-
-def _cached(name, code, load):
-    """``load(path)`` of the library of ``code`` in the cache, built first when it is absent or broken."""
-    compiler = _compiler()
-    folder = _existing_cache_folder()
-    library = folder / f"{name}_{_cache_key(code, compiler)}.so"
-    loaded = load(library)
-    if loaded is not None:
-        return loaded
-    # Absent, or broken: rebuilt once, which also replaces a corrupt file.
-    _build(compiler, code, library, name)
-    loaded = load(library)
-    if loaded is None:
-        _remove(library)
-        raise _Fallback(f"the compiled {name} in {folder} does not load or run")
-    # After the build, not before: a failed compile prints only its warning.
-    _print_once("compiling", f"compiling kernels to C into {folder} "
-                f"(once per kernel; {JIT_ENV}=0 turns this off)")
-    return loaded
+        return c_code(fn.name(), [fn])
+    except RuntimeError as err:
+        raise compile_cache.Fallback(f"CasADi cannot generate C code for {fn.name()} "
+                                     f"({compile_cache.short_line(str(err))})") from None
 
 
 def _compiled(fn):
-    return _cached(fn.name(), _c_source(fn), lambda library: _load(fn, library))
+    return compile_cache.cached(fn.name(), _c_source(fn), lambda library: _load(fn, library))
 
 
 def jit_enabled():
@@ -379,14 +167,14 @@ def compiled(fn):
     Falls back to ``fn`` itself, with one warning line per process, when
     ``FLEXLINK_JIT=0`` (no warning then), when no C compiler is found, when
     compiling fails or when the cache folder cannot be written. The cache is
-    described in the module docstring.
+    ``compile_cache``'s.
     """
     if not jit_enabled():
         return fn
     try:
         return _compiled(fn)
-    except _Fallback as reason:
-        _print_once("warning", f"{reason}; using CasADi's virtual machine")
+    except compile_cache.Fallback as reason:
+        compile_cache.print_once("warning", f"{reason}; using CasADi's virtual machine")
         return fn
 
 
@@ -400,7 +188,7 @@ def c_code(name, functions):
 
 def _load_library(library, check):
     """``ctypes.CDLL`` of ``library`` when it is sealed, loads and passes ``check(lib)``; else None."""
-    if not _is_sealed(library):
+    if not compile_cache.is_sealed(library):
         return None
     try:
         lib = ctypes.CDLL(str(library))
@@ -421,9 +209,9 @@ def library(name, code, check=lambda lib: True):
     if not jit_enabled():
         return None
     try:
-        return _cached(name, code, lambda path: _load_library(path, check))
-    except _Fallback as reason:
-        _print_once("warning", f"{reason}; using CasADi's virtual machine")
+        return compile_cache.cached(name, code, lambda path: _load_library(path, check))
+    except compile_cache.Fallback as reason:
+        compile_cache.print_once("warning", f"{reason}; using CasADi's virtual machine")
         return None
 
 

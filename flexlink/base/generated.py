@@ -8,11 +8,12 @@ SymPy. The result is the same function: the same source compiled by the same Pyt
 bound to the same objects (checked before a source is stored: each global name the code uses must be
 ``namespace``'s object, and the recompiled code must equal the generated one).
 
-The cache: ``lambdified-<key>.json`` in ``fastcall.cache_folder()``, written atomically
-(``files.atomic_write``). ``key`` lists everything the source depends on (the derivation's own source,
-the SymPy release, the inputs); its SHA-256 names the file, so a change gives a new file, never a stale
-one. A file that does not read or compile is made again; a folder that cannot be written only costs the
-time of ``make()`` in every process.
+The cache: ``lambdified-<key>.json`` in the compile cache (``compile_cache``: its size limit counts
+them, and its trim removes the least recently used), written atomically (``files.atomic_write``).
+``key`` lists everything the source depends on (the derivation's own source, the SymPy release, the
+inputs); its SHA-256 names the file, so a change gives a new file, never a stale one. A file that does
+not read or compile is made again; a folder that cannot be written only costs the time of ``make()`` in
+every process.
 """
 
 import hashlib
@@ -20,7 +21,7 @@ import json
 import sys
 import types
 
-from flexlink.base import fastcall
+from flexlink.base import compile_cache
 from flexlink.base.errors import OutputError
 from flexlink.base.files import atomic_write
 
@@ -60,7 +61,7 @@ def _same_function(fn, source, namespace):
 def path(key):
     """The cache file of ``key`` (a list of strings)."""
     digest = hashlib.sha256("\0".join([*key, sys.version]).encode()).hexdigest()[:20]
-    return fastcall.cache_folder() / f"lambdified-{digest}.json"
+    return compile_cache.cache_folder() / f"lambdified-{digest}.json"
 
 
 def _load(file, namespace):
@@ -81,6 +82,7 @@ def cached(key, make, namespace):
         file = path(key)
     except RuntimeError:  # no home folder for the default cache
         return make()
+    compile_cache.touch(file)  # a use, before the read: a concurrent trim spares what was just used
     fn = _load(file, namespace) if file.exists() else None
     if fn is not None:
         return fn
@@ -96,5 +98,6 @@ def cached(key, make, namespace):
         try:
             atomic_write(file, lambda fh: fh.write(text.encode()))
         except OutputError:
-            pass  # no cache: the next process generates it again
+            return fn  # no cache: the next process generates it again
+        compile_cache.added(file)
     return fn

@@ -14,7 +14,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from flexlink.base import fastcall
+from flexlink.base import compile_cache, fastcall
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 N = 600  # samples of the test sweeps
@@ -80,9 +80,9 @@ def cache(tmp_path, monkeypatch):
     monkeypatch.setenv("FLEXLINK_CACHE", str(folder))
     for name in ("FLEXLINK_JIT", "CC"):
         monkeypatch.delenv(name, raising=False)
-    fastcall._reset_for_tests()
+    compile_cache.reset_for_tests()
     yield folder
-    fastcall._reset_for_tests()
+    compile_cache.reset_for_tests()
 
 
 def shell_script(path, text):
@@ -146,10 +146,14 @@ def test_second_process_hits_the_cache(cache):
     files = listing(cache)
     assert len(files) == 1 and next(iter(files)).endswith(".so")
 
+    (name, (size, built)), = files.items()
+    os.utime(cache / name, ns=(built - 10**9, built - 10**9))  # as if built a second earlier
     kernels, stderr = run_script(N)
     assert kernels == [["External", vm_result(N)]]
     assert stderr == []
-    assert listing(cache) == files
+    (again, (size_again, used)), = listing(cache).items()
+    # the same file, not rebuilt; its time is its last use, now (what the size limit removes by)
+    assert (again, size_again) == (name, size) and used > built - 10**9
 
 
 @needs_cc
@@ -191,7 +195,7 @@ def test_corrupt_library_is_rebuilt_once(cache, logged_cc, damage):
     assert len(stderr) <= 1
     assert logged_cc.compiles() == 2
     assert [p.name for p in cache.iterdir()] == [library.name]
-    assert fastcall._is_sealed(library)
+    assert compile_cache.is_sealed(library)
 
 
 @needs_cc
@@ -200,7 +204,7 @@ def test_failed_rebuild_falls_back_with_one_line(cache, logged_cc, capsys):
     [library] = cache.glob("*.so")
     library.write_bytes(b"not a library")
     logged_cc.fail.touch()
-    fastcall._reset_for_tests()
+    compile_cache.reset_for_tests()
     capsys.readouterr()
 
     sweep = fastcall.compiled(kernel().mapaccum(N))
@@ -214,7 +218,7 @@ def test_failed_rebuild_falls_back_with_one_line(cache, logged_cc, capsys):
 @needs_cc
 def test_library_that_does_not_evaluate_is_rebuilt(cache, logged_cc, monkeypatch):
     fastcall.compiled(kernel().map(N))
-    fastcall._reset_for_tests()
+    compile_cache.reset_for_tests()
     works, verdicts = fastcall._evaluates, []
 
     def fails_first(ext, fn):
@@ -253,14 +257,14 @@ def test_compiling_removes_temporaries_of_killed_processes(cache):
 
 def test_key_covers_compiler_version_flags_and_casadi(cache, monkeypatch):
     compiler = ["/usr/bin/cc"]
-    fastcall._versions["/usr/bin/cc"] = "cc 1.0"  # asked once per process: this answer sticks
-    keys = {fastcall._cache_key("code", compiler), fastcall._cache_key("other code", compiler)}
-    fastcall._versions["/usr/bin/cc"] = "cc 2.0"
-    keys.add(fastcall._cache_key("code", compiler))
-    monkeypatch.setattr(fastcall, "CFLAGS", ("-O2", "-shared", "-fPIC"))
-    keys.add(fastcall._cache_key("code", compiler))
+    compile_cache._versions["/usr/bin/cc"] = "cc 1.0"  # asked once per process: this answer sticks
+    keys = {compile_cache.cache_key("code", compiler), compile_cache.cache_key("other code", compiler)}
+    compile_cache._versions["/usr/bin/cc"] = "cc 2.0"
+    keys.add(compile_cache.cache_key("code", compiler))
+    monkeypatch.setattr(compile_cache, "CFLAGS", ("-O2", "-shared", "-fPIC"))
+    keys.add(compile_cache.cache_key("code", compiler))
     monkeypatch.setattr(ca, "__version__", "0.0.0")
-    keys.add(fastcall._cache_key("code", compiler))
+    keys.add(compile_cache.cache_key("code", compiler))
     assert len(keys) == 5
 
 

@@ -3,6 +3,7 @@ new key, a damaged file made again, nothing stored that would not compile to the
 
 import json
 import math
+import os
 import pathlib
 import subprocess
 import sys
@@ -39,6 +40,15 @@ def test_the_stored_source_gives_the_same_function(cache):
     assert again is not fn
     for x, y in np.random.default_rng(0).uniform(-3, 3, (50, 2)):
         assert again(x, y) == fn(x, y)  # the same operations: the same numbers, to the last bit
+
+
+def test_a_use_is_recorded_for_the_size_limit(cache):
+    # the compile cache removes the least recently used entries first: a hit sets the file's time to now
+    generated.cached(["a key"], lambdified, vars(math))
+    (file,) = cache.glob("lambdified-*.json")
+    os.utime(file, (1e9, 1e9))  # used in 2001
+    generated.cached(["a key"], never, vars(math))
+    assert file.stat().st_mtime > 1.5e9
 
 
 def test_another_key_makes_another_file(cache):
