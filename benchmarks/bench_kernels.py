@@ -49,21 +49,20 @@ def _iterate(hessian):
 
 
 def _carry(cost, x, exact):
-    qT = cost.QT @ (x[-1] - cost.x_ref[-1])
-    triple = [nk.upper_triangle(cost.QT), qT, qT]
-    return np.concatenate(triple * 2 if exact else triple)
+    return nk.end_carry(cost.QT, cost.QT @ (x[-1] - cost.x_ref[-1]), exact)
 
 
 def _unrolled(fn, k):
-    """``k`` stages of the accumulating stage function ``fn`` inlined into one SX function."""
+    """``k`` stages of the accumulating stage function ``fn`` inlined into one SX function (its outputs stacked)."""
     carry = ca.SX.sym("c", fn.sparsity_in(0))
     stage_in = [[ca.SX.sym(f"i{i}_{j}", fn.sparsity_in(i)) for i in range(1, fn.n_in())] for j in range(k)]
     outs, c = [], carry
     for j in range(k):
-        c, y = fn(c, *stage_in[j])
-        outs.append((c, y))
+        c, *ys = fn(c, *stage_in[j])
+        outs.append(ys)
     ins = [carry] + [ca.vertcat(*[stage_in[j][i] for j in range(k)]) for i in range(fn.n_in() - 1)]
-    return ca.Function(f"{fn.name()}_x{k}", ins, [c, ca.vertcat(*[y for _, y in outs])])
+    stacked = [ca.vertcat(*[ys[i] for ys in outs]) for i in range(fn.n_out() - 1)]
+    return ca.Function(f"{fn.name()}_x{k}", ins, [c, *stacked], fn.name_in(), fn.name_out())
 
 
 def _chunked(fn, length, opts=None, unroll=None):
@@ -91,7 +90,7 @@ def _native_library(model, exact):
     sizes = (64, 64, 64, 1024)
     code = "\n".join([fastcall.c_code("newton_fused", functions)]
                      + [f"#define {k} {v}" for k, v in dict(NK_ARG=64, NK_RES=64, NK_IW=64, NK_W=1024,
-                                                             NK_CARRY=nk.N1 * (2 if exact else 1)).items()]
+                                                             NK_CARRY=nk.size(nk.EXACT if exact else nk.RECURSION)).items()]
                      + [nk._DRIVER.replace("NK_BACKWARD", functions[0].name())])
     folder = tempfile.mkdtemp(prefix="bench-kernels-")
     source, library = os.path.join(folder, "native.c"), os.path.join(folder, "native.so")
@@ -100,8 +99,8 @@ def _native_library(model, exact):
     subprocess.run(["cc", "-O3", "-march=native", "-shared", "-fPIC", "-o", library, source], check=True)
     lib = ctypes.CDLL(library)
     P, N, D = ctypes.c_void_p, ctypes.c_longlong, ctypes.c_double
-    lib.nk_sweep_backward.argtypes = [N] + [P] * 12
-    lib.nk_sweep_rollout.argtypes = [N] + [P] * 7 + [D] + [P] * 7
+    lib.nk_sweep_backward.argtypes = [N] + [P] * 14
+    lib.nk_sweep_rollout.argtypes = [N] + [P] * 8 + [D] + [P] * 7
     assert nk._check(lib, functions, sizes)
     return lib
 
@@ -110,12 +109,11 @@ def _variants(model, cost, x, u, exact):
     """``{name: (run, (K, sigma))}``: each variant's backward sweep at ``(x, u)``."""
     hessian = "exact" if exact else "gauss-newton"
     n = cost.N - 1
-    w = np.concatenate([cost.Q.ravel(), cost.R.ravel()])
     carry = _carry(cost, x, exact)
     out = {}
     for name, native in (("fused", False), ("fused -march=native", True)):
         runner = nk.Fused(model, cost.N, hessian)
-        runner.bind(cost, w)
+        runner.bind(cost)
         if native:
             runner.lib = _native_library(model, exact)
         K, sigma = np.empty((n, 4)), np.empty(n)
@@ -126,19 +124,20 @@ def _variants(model, cost, x, u, exact):
     specs += [(f"mapaccum 1024, base {b}", 1024, {"base": b}, None) for b in (2, 100)]
     specs += [("unrolled 16", 1024, None, 16)]
     for name, L, opts, unroll in specs:
-        out[name] = _chunked_run(_chunked(stage, L, opts, unroll), L, carry, rows, w, exact, n)
+        out[name] = _chunked_run(_chunked(stage, L, opts, unroll), L, carry, rows, cost, exact, n)
     return out
 
 
-def _chunked_run(kernel, L, carry, stage, w, exact, n):
+def _chunked_run(kernel, L, carry, stage, cost, exact, n):
     """The backward sweep through ``kernel`` (``L`` stages a call; the stage inputs copied in, as a sweep of
     the fallback does for the rows it cannot bind in place)."""
     buf = fastcall.Buffered(kernel)
     widths = [4, 1, 4, 1]
-    stages_out = np.empty((-(-n // L) * L, 7))
-    buf.inputs[5].reshape(L, -1)[:] = w
+    K_out, sigma_out = np.empty((-(-n // L) * L, 4)), np.empty(-(-n // L) * L)
+    buf.inputs[5].reshape(L, -1)[:] = cost.Q.ravel()
+    buf.inputs[6].reshape(L, -1)[:] = cost.R.ravel()
     if exact:
-        buf.inputs[6][:] = 1.0
+        buf.inputs[7][:] = 1.0
     out = (np.empty((n, 4)), np.empty(n))
 
     def run():
@@ -150,10 +149,10 @@ def _chunked_run(kernel, L, carry, stage, w, exact, n):
                 view[:m] = a[start : start + m].reshape(m, k)
                 view[m:] = 0.0
             buf.evaluate()
-            stages_out[start : start + m] = buf.outputs[1].reshape(L, -1)[:m]
+            K_out[start : start + m] = buf.output("K").reshape(L, -1)[:m]
+            sigma_out[start : start + m] = buf.output("sigma")[:m]
             buf.inputs[0][:] = buf.outputs[0].reshape(-1, len(carry))[-1]
-        ordered = stages_out[:n][::-1]
-        out[0][:], out[1][:] = ordered[:, :4], ordered[:, 4]
+        out[0][:], out[1][:] = K_out[:n][::-1], sigma_out[:n][::-1]
     return run, out
 
 

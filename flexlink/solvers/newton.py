@@ -178,9 +178,8 @@ class Workspace:
         if cost.N != self.N:
             raise InputError(f"cost has {cost.N} samples, the workspace {self.N}")
         self.cost = cost
-        self.sweeps.bind(cost, np.concatenate([cost.Q.ravel(), cost.R.ravel()]))
-        triple = [newton_kernels.upper_triangle(cost.QT), np.zeros(NX), np.zeros(NX)]
-        self._carry = np.concatenate(triple * 2 if self.hessian == "exact" else triple)
+        self.sweeps.bind(cost)
+        self._carry = newton_kernels.end_carry(cost.QT, np.zeros(NX), self.hessian == "exact")
 
     def backward_into(self, x, u, alpha, K, sigma, keep=False):
         """The backward sweep at ``(x, u)`` into ``K (N-1, 4)``, ``sigma (N-1,)``: returns ``(dJ, min Huu)``.
@@ -188,10 +187,7 @@ class Workspace:
         Arrays are C-contiguous floats of these shapes (``backward_sweep`` checks them)."""
         cost = self.cost
         qT = cost.QT @ (x[-1] - cost.x_ref[-1])
-        carry = self._carry  # P (its upper triangle), p and the costate at the last sample, twice for the exact
-        for start in range(newton_kernels.NP, len(carry), newton_kernels.N1):
-            carry[start : start + NX] = qT
-            carry[start + NX : start + 2 * NX] = qT
+        carry = newton_kernels.end_carry(cost.QT, qT, self.hessian == "exact", out=self._carry)
         return self.sweeps.backward(carry, x, u, alpha, K, sigma, keep)
 
     def rollout_into(self, x, u, K, sigma, gamma, x_new, u_new, du=None, kept=False):

@@ -33,11 +33,27 @@ from flexlink.base import fastcall
 from flexlink.base.fastcall import CHUNKS, Sweep, mat
 from ltv_solver_LQR import riccati_stage
 
-NW = NX * NX + 1  # the weights of a stage, Q row-major and R, as one kernel input
-NAB = NX * NX + NX  # the Jacobians A (row-major) and B of a stage, as the backward sweep keeps them
 _UPPER = [(i, j) for i in range(NX) for j in range(i, NX)]  # the 10 entries of a symmetric 4 x 4 matrix
 NP = len(_UPPER)
-N1 = NP + 2 * NX  # the carry of one recursion: P (upper triangle), p and the costate
+# What a sweep carries from stage to stage (CasADi's mapaccum takes it as one vector): its fields in order.
+RECURSION = (("P", NP), ("p", NX), ("lam", NX))  # one Riccati recursion: P (upper triangle), p, the costate
+EXACT = RECURSION + tuple((f"{name}_exact", n) for name, n in RECURSION)  # the Gauss-Newton one, the exact one
+DIRECTION = (("xn", NX), ("dx", NX))  # the first rollout: the new state and the direction's state
+
+
+def split(v, layout):
+    """The named fields ``{name: piece}`` of the carry ``v`` (a CasADi column, or numpy rows of carries, whose
+    pieces are then views) in ``layout`` (``RECURSION``, ``EXACT``, ``DIRECTION``)."""
+    ends = np.cumsum([0] + [n for _, n in layout]).tolist()
+    if isinstance(v, np.ndarray):  # a vector, or rows of them
+        pieces = [v[..., a:b] for a, b in zip(ends, ends[1:])]
+    else:
+        pieces = ca.vertsplit(v, ends)
+    return dict(zip((name for name, _ in layout), pieces))
+
+
+def size(layout):
+    return sum(n for _, n in layout)
 
 
 def _symmetric(v):
@@ -58,6 +74,19 @@ def upper_triangle(P):
     return np.array([P[i, j] for i, j in _UPPER])
 
 
+def end_carry(QT, qT, exact, out=None):
+    """The backward sweep's carry at the last sample: ``P = QT``, ``p = lambda = qT`` (for both recursions with
+    the exact Hessian), written into ``out`` when given."""
+    layout = EXACT if exact else RECURSION
+    out = np.empty(size(layout)) if out is None else out
+    fields = split(out, layout)
+    for suffix in ("", "_exact") if exact else ("",):
+        fields["P" + suffix][:] = upper_triangle(QT)
+        fields["p" + suffix][:] = qT
+        fields["lam" + suffix][:] = qT
+    return out
+
+
 def _riccati(A, B, Wxx, Wuu, Wux, q, r, P, p, lam):
     """One backward step of the affine LQR (``ltv_solver_LQR.riccati_stage``, no drift), and the
     closed-loop costate.
@@ -75,57 +104,64 @@ def _riccati(A, B, Wxx, Wuu, Wux, q, r, P, p, lam):
 def _backward_stage(model, exact):
     """The symbols and expressions of backward stage ``t``: the carried ``(P, p, lambda)`` at ``t+1`` to
     ``t`` (with the exact Hessian, the Gauss-Newton triple, whose costate weights the second-order term,
-    and the exact one); ``K (1, 4), sigma, Huu`` and the stage's term of ``dJ``; the Jacobians."""
+    and the exact one: ``EXACT``); ``K (1, 4), sigma, Huu`` and the stage's term of ``dJ``; the Jacobians.
+    Returns ``(inputs, carry_t, [K, sigma, Huu, slope], [A (row-major), B])``; the weights ``Q`` (row-major)
+    and ``R`` are inputs."""
     x, u, xr, ur = ca.SX.sym("x", NX), ca.SX.sym("u"), ca.SX.sym("xr", NX), ca.SX.sym("ur")
-    w, alpha = ca.SX.sym("w", NW), ca.SX.sym("alpha")
+    Q_flat, R, alpha = ca.SX.sym("Q", NX * NX), ca.SX.sym("R"), ca.SX.sym("alpha")
     A_flat, B = model.jac(x, u)
-    A = mat(A_flat, NX, NX)
-    Q, R = mat(w[: NX * NX], NX, NX), w[NX * NX]
+    A, Q = mat(A_flat, NX, NX), mat(Q_flat, NX, NX)
     q, r = Q @ (x - xr), R * (u - ur)
-    carry = ca.SX.sym("carry", N1 * (2 if exact else 1))
-    P, p, lam = _symmetric(carry[:NP]), carry[NP : NP + NX], carry[NP + NX : N1]
-    K, sigma, Huu, P_new, p_new, lam_new, slope = _riccati(A, B, Q, R, ca.SX.zeros(1, NX), q, r, P, p, lam)
+    carry = ca.SX.sym("carry", size(EXACT if exact else RECURSION))
+    c = split(carry, EXACT if exact else RECURSION)
+    K, sigma, Huu, P_new, p_new, lam_new, slope = _riccati(A, B, Q, R, ca.SX.zeros(1, NX), q, r,
+                                                           _symmetric(c["P"]), c["p"], c["lam"])
     carry_new = [_upper(P_new), p_new, lam_new]
     if exact:
-        Pe, pe, lame = _symmetric(carry[N1 : N1 + NP]), carry[N1 + NP : N1 + NP + NX], carry[N1 + NP + NX :]
-        H = mat(model.hess(x, u, lam), NX + NU, NX + NU)  # lam: the Gauss-Newton closed-loop costate
+        H = mat(model.hess(x, u, c["lam"]), NX + NU, NX + NU)  # the Gauss-Newton closed-loop costate
         K, sigma, Huu, Pe_new, pe_new, lame_new, slope = _riccati(
-            A, B, Q + alpha * H[:NX, :NX], R + alpha * H[NX, NX], alpha * H[NX:, :NX], q, r, Pe, pe, lame)
+            A, B, Q + alpha * H[:NX, :NX], R + alpha * H[NX, NX], alpha * H[NX:, :NX], q, r,
+            _symmetric(c["P_exact"]), c["p_exact"], c["lam_exact"])
         carry_new += [_upper(Pe_new), pe_new, lame_new]
-    inputs = [carry, x, u, xr, ur, w] + ([alpha] if exact else [])
-    return inputs, ca.vertcat(*carry_new), [ca.vec(K.T), sigma, Huu, slope], ca.vertcat(A_flat, B)
+    inputs = [carry, x, u, xr, ur, Q_flat, R] + ([alpha] if exact else [])
+    return inputs, ca.vertcat(*carry_new), [ca.vec(K.T), sigma, Huu, slope], [A_flat, B]
+
+
+BACKWARD_IN = ("carry", "x", "u", "xr", "ur", "Q", "R", "alpha")
+BACKWARD_OUT = ("carry_next", "K", "sigma", "Huu", "slope")
 
 
 def backward_kernel(model, exact):
-    """Backward stage ``(carry, x, u, xr, ur, w[, alpha]) -> (carry_t, [K (4), sigma, Huu, dJ term])``."""
+    """Backward stage ``(carry, x, u, xr, ur, Q, R[, alpha]) -> (carry_t, K (4), sigma, Huu, dJ term)``."""
     inputs, carry_new, stage, _ = _backward_stage(model, exact)
-    return ca.Function("newton_backward" + ("_exact" if exact else ""), inputs, [carry_new, ca.vertcat(*stage)])
+    return ca.Function("newton_backward" + ("_exact" if exact else ""), inputs, [carry_new, *stage],
+                       BACKWARD_IN[: len(inputs)], BACKWARD_OUT)
 
 
 def _update_stage(model, with_direction, jacobians):
     """Forward stage of the closed-loop update ``u_t = u_t + gamma sigma_t + K_t (x_new_t - x_t)``: the
     new state and input, the stage's cost and its accurate difference ``1/2 (a - b)' W (a + b - 2 ref)``.
 
-    Returns the symbols ``(carry [xn[, dx]], stage inputs [x, u, K, sigma, xr, ur, w, gamma[, AB]])`` and
-    the expressions ``(carry [xn+[, dx+]], outputs [un, cost, diff[, du]])``. ``with_direction`` also
+    Returns the symbols ``(carry [xn[, dx]], stage inputs [x, u, K, sigma, xr, ur, Q, R, gamma[, A, B]])``
+    and the expressions ``(carry [xn+[, dx+]], outputs [un, cost, diff[, du]])``. ``with_direction`` also
     propagates the linearized closed loop of the direction, ``du = sigma + K dx``, ``dx+ = A dx + B du``,
-    with the Jacobians at ``x_t, u_t``: the input ``AB`` when ``jacobians`` is given (kept by the backward
-    sweep), else computed here.
+    with the Jacobians at ``x_t, u_t``: the inputs ``A`` (row-major) and ``B`` when ``jacobians`` is given
+    (kept by the backward sweep), else computed here.
     """
     xn, x, u, xr, ur = ca.SX.sym("xn", NX), ca.SX.sym("x", NX), ca.SX.sym("u"), ca.SX.sym("xr", NX), ca.SX.sym("ur")
-    K, sigma, w, gamma = ca.SX.sym("K", NX), ca.SX.sym("sigma"), ca.SX.sym("w", NW), ca.SX.sym("gamma")
-    Q, R = mat(w[: NX * NX], NX, NX), w[NX * NX]
+    K, sigma, Q_flat, R = ca.SX.sym("K", NX), ca.SX.sym("sigma"), ca.SX.sym("Q", NX * NX), ca.SX.sym("R")
+    gamma = ca.SX.sym("gamma")
+    Q = mat(Q_flat, NX, NX)
     un = u + gamma * sigma + ca.dot(K, xn - x)
     diff = 0.5 * ca.dot(xn - x, Q @ (xn + x - 2 * xr)) + 0.5 * R * (un - u) * (un + u - 2 * ur)
     stage = 0.5 * ca.dot(xn - xr, Q @ (xn - xr)) + 0.5 * R * (un - ur) ** 2
     carry_in, carry_out, outs = [xn], [model.step(xn, un)], [un, stage, diff]
-    stage_in = [x, u, K, sigma, xr, ur, w, gamma]
+    stage_in = [x, u, K, sigma, xr, ur, Q_flat, R, gamma]
     if with_direction:
         dx = ca.SX.sym("dx", NX)
         if jacobians:
-            AB = ca.SX.sym("AB", NAB)
-            A_flat, B = AB[: NX * NX], AB[NX * NX :]
-            stage_in.append(AB)
+            A_flat, B = ca.SX.sym("A", NX * NX), ca.SX.sym("B", NX)
+            stage_in += [A_flat, B]
         else:
             A_flat, B = model.jac(x, u)
         du = sigma + ca.dot(K, dx)
@@ -135,16 +171,19 @@ def _update_stage(model, with_direction, jacobians):
     return carry_in, stage_in, carry_out, outs
 
 
+UPDATE_IN = ("carry", "x", "u", "K", "sigma", "xr", "ur", "Q", "R", "gamma")
+UPDATE_OUT = ("carry_next", "un", "cost", "diff", "du")
+
+
 def update_kernel(model, with_direction):
-    """Forward stage ``(carry, x, u, K, sigma, xr, ur, w, gamma) -> (carry+, [un, cost, diff[, du]])``, the
-    carry being ``xn`` (and ``dx`` with the direction)."""
+    """Forward stage ``(carry, x, u, K, sigma, xr, ur, Q, R, gamma) -> (carry+, un, cost, diff[, du])``, the
+    carry being ``xn`` (and ``dx`` with the direction: ``DIRECTION``)."""
     carry_in, stage_in, carry_out, outs = _update_stage(model, with_direction, False)
-    fn = ca.Function("stage", carry_in + stage_in, [ca.vertcat(*carry_out), ca.vertcat(*outs)])
-    c = ca.SX.sym("carry", ca.vertcat(*carry_in).numel())
-    args = [c[:NX]] + ([c[NX:]] if with_direction else [])
-    result = fn(*args, *stage_in)
+    fn = ca.Function("stage", carry_in + stage_in, [ca.vertcat(*carry_out), *outs])
+    c = ca.SX.sym("carry", NX * len(carry_in))
+    args = list(split(c, DIRECTION).values()) if with_direction else [c]
     name = "newton_update" + ("_direction" if with_direction else "")
-    return ca.Function(name, [c] + stage_in, list(result))
+    return ca.Function(name, [c] + stage_in, fn(*args, *stage_in), UPDATE_IN, UPDATE_OUT[: 1 + len(outs)])
 
 
 @functools.lru_cache(maxsize=32)
@@ -159,64 +198,75 @@ def rows(n):
     return -(-n // CHUNKS[-1]) * CHUNKS[-1]
 
 
+def _constants(fn):
+    """The indices of the inputs of the stage ``fn`` that are the same at every stage: the weights (and the
+    exact Hessian's scale, or the line search's step)."""
+    return tuple(fn.index_in(name) for name in ("Q", "R", "alpha", "gamma") if name in fn.name_in())
+
+
 class Chunked:
     """The sweeps as ``fastcall.Sweep`` kernels, with numpy around them: the reference runner."""
 
     def __init__(self, model, N, hessian):
         self.N, self.exact = N, hessian == "exact"
         k = kernels(model, hessian)
-        self.backward_sweep = Sweep(k["backward"], accumulate=True, constant=(5, 6) if self.exact else (5,))
-        self.update = Sweep(k["update"], accumulate=True, constant=(7, 8))
-        self.first = Sweep(k["first"], accumulate=True, constant=(7, 8))
+        self.backward_sweep, self.update, self.first = (Sweep(k[name], accumulate=True, constant=_constants(k[name]))
+                                                        for name in ("backward", "update", "first"))
         for sweep in (self.backward_sweep, self.update, self.first):
             sweep.prepare(N - 1)
         n = rows(N - 1)
-        self._stages, self._carries = np.empty((n, NX + 3)), np.empty((n, 2 * NX))
-        self._out, self._out3 = np.empty((n, 4)), np.empty((n, 3))
+        self._stages = {name: np.empty((n, k["backward"].nnz_out(name))) for name in BACKWARD_OUT[1:]}
+        self._carries = np.empty((n, size(DIRECTION)))
+        self._outs = {name: np.empty((n, 1)) for name in UPDATE_OUT[1:]}
 
-    def bind(self, cost, w):
+    def _set(self, sweep, name, value):
+        sweep.set_constant(sweep.fn.index_in(name), value)
+
+    def bind(self, cost):
         steps = self.N - 1
-        for sweep, index in ((self.backward_sweep, 5), (self.update, 7), (self.first, 7)):
-            sweep.set_constant(index, w)
+        for sweep in (self.backward_sweep, self.update, self.first):
+            self._set(sweep, "Q", cost.Q.ravel())
+            self._set(sweep, "R", cost.R.ravel())
         self.xr_rev = np.ascontiguousarray(cost.x_ref[steps - 1 :: -1])
         self.ur_rev = np.ascontiguousarray(cost.u_ref[steps - 1 :: -1])
         self.xr, self.ur = cost.x_ref[:steps], cost.u_ref[:steps]
 
     def backward(self, carry, x, u, alpha, K, sigma, keep=False):
-        """The backward sweep from ``carry`` at the last sample: writes ``K (N-1, 4)`` and ``sigma (N-1,)``;
-        returns ``(dJ, min Huu)`` (``-inf`` when some Huu is not finite). ``keep`` is for ``Fused``."""
+        """The backward sweep from ``carry`` at the last sample (``end_carry``): writes ``K (N-1, 4)`` and
+        ``sigma (N-1,)``; returns ``(dJ, min Huu)`` (``-inf`` when some Huu is not finite). ``keep`` is for
+        ``Fused``."""
         steps = self.N - 1
         if self.exact:
-            self.backward_sweep.set_constant(6, alpha)
+            self._set(self.backward_sweep, "alpha", alpha)
         x_rev = np.ascontiguousarray(x[steps - 1 :: -1])
         u_rev = np.ascontiguousarray(u[::-1])
-        self.backward_sweep(carry, x_rev, u_rev, self.xr_rev, self.ur_rev, carries=False, out=[self._stages])
-        stages = self._stages[steps - 1 :: -1]
-        K[:] = stages[:, :NX]
-        sigma[:] = stages[:, NX]
-        Huu = stages[:, NX + 1]
+        self.backward_sweep(carry, x_rev, u_rev, self.xr_rev, self.ur_rev, carries=False,
+                            out=list(self._stages.values()))
+        stages = {name: a[steps - 1 :: -1] for name, a in self._stages.items()}  # in time order
+        K[:] = stages["K"]
+        sigma[:] = stages["sigma"][:, 0]
+        Huu = stages["Huu"]
         min_huu = float(np.min(Huu)) if np.all(np.isfinite(Huu)) else -np.inf
-        return float(stages[:, NX + 2].sum()), min_huu
+        return float(stages["slope"].sum()), min_huu
 
     def rollout(self, x, u, K, sigma, gamma, x_new, u_new, du=None, kept=False):
         """The closed-loop update into ``x_new (N, 4)``, ``u_new (N-1,)`` (and the direction's ``du``):
         returns the sums of the stage costs and of their differences (the terminal ones not included)."""
         steps = self.N - 1
         x_new[0] = x[0]
+        outs = [self._outs[name] for name in ("un", "cost", "diff")]
         if du is not None:
-            self.first.set_constant(8, gamma)
+            self._set(self.first, "gamma", gamma)
             self.first(np.concatenate([x[0], np.zeros(NX)]), x[:-1], u, K, sigma, self.xr, self.ur,
-                       out=[self._carries, self._out])
-            x_new[1:] = self._carries[:steps, :NX]
-            out = self._out[:steps]
-            du[:] = out[:, 3]
+                       out=[self._carries, *outs, self._outs["du"]])
+            x_new[1:] = split(self._carries[:steps], DIRECTION)["xn"]
+            du[:] = self._outs["du"][:steps, 0]
         else:
-            self.update.set_constant(8, gamma)
-            self.update(x[0], x[:-1], u, K, sigma, self.xr, self.ur, out=[x_new[1:], self._out3])
-            out = self._out3[:steps]
-        u_new[:] = out[:, 0]
+            self._set(self.update, "gamma", gamma)
+            self.update(x[0], x[:-1], u, K, sigma, self.xr, self.ur, out=[x_new[1:], *outs])
+        u_new[:] = self._outs["un"][:steps, 0]
         with np.errstate(all="ignore"):
-            return out[:, 1].sum(), out[:, 2].sum()
+            return self._outs["cost"][:steps].sum(), self._outs["diff"][:steps].sum()
 
 
 # --------------------------------------------------------------------------
@@ -244,12 +294,12 @@ CASADI_SYMBOL_EXPORT int nk_work(nk_int* sizes) {
 }
 
 /* the backward sweep, stages n-1 .. 0, from carry (the last sample's):
-   K (n, 4), sigma (n), the stages' dJ terms (n) and, when ab is not NULL, the Jacobians (n, 20);
+   K (n, 4), sigma (n), the stages' dJ terms (n) and, when A is not NULL, the Jacobians A (n, 16), B (n, 4);
    out[0] = min Huu (-inf when one is not finite) */
 CASADI_SYMBOL_EXPORT int nk_sweep_backward(nk_int n, const double* x, const double* u, const double* xr,
-                                           const double* ur, const double* wq, const double* alpha,
-                                           const double* carry, double* K, double* sigma, double* slope, double* ab,
-                                           double* out) {
+                                           const double* ur, const double* Q, const double* R,
+                                           const double* alpha, const double* carry, double* K, double* sigma,
+                                           double* slope, double* A, double* B, double* out) {
   const casadi_real* arg[NK_ARG];
   casadi_real* res[NK_RES];
   casadi_int iw[NK_IW];
@@ -259,10 +309,10 @@ CASADI_SYMBOL_EXPORT int nk_sweep_backward(nk_int n, const double* x, const doub
   nk_int t;
   memcpy(c[0], carry, sizeof(c[0]));
   for (t = n - 1; t >= 0; --t) {
-    arg[0] = c[a]; arg[1] = x + 4 * t; arg[2] = u + t; arg[3] = xr + 4 * t; arg[4] = ur + t; arg[5] = wq;
-    arg[6] = alpha;
+    arg[0] = c[a]; arg[1] = x + 4 * t; arg[2] = u + t; arg[3] = xr + 4 * t; arg[4] = ur + t; arg[5] = Q;
+    arg[6] = R; arg[7] = alpha;
     res[0] = c[1 - a]; res[1] = K + 4 * t; res[2] = sigma + t; res[3] = &huu; res[4] = slope + t;
-    res[5] = ab ? ab + 20 * t : 0;
+    res[5] = A ? A + 16 * t : 0; res[6] = A ? B + 4 * t : 0;
     if (NK_BACKWARD(arg, res, iw, w, 0)) return 1;
     if (!(huu - huu == 0)) finite = 0;
     else if (huu < lowest) lowest = huu;
@@ -273,11 +323,11 @@ CASADI_SYMBOL_EXPORT int nk_sweep_backward(nk_int n, const double* x, const doub
 }
 
 /* the closed-loop update: xn (n+1, 4) from x[0], un (n), the stages' costs and differences (n);
-   with du (n), the direction too, with the Jacobians ab of the backward sweep, or computed when ab is NULL */
+   with du (n), the direction too, with the Jacobians A, B of the backward sweep, or computed when A is NULL */
 CASADI_SYMBOL_EXPORT int nk_sweep_rollout(nk_int n, const double* x, const double* u, const double* K,
-                                          const double* sigma, const double* xr, const double* ur, const double* wq,
-                                          double gamma, const double* ab, double* xn, double* un, double* du,
-                                          double* cost, double* diff) {
+                                          const double* sigma, const double* xr, const double* ur, const double* Q,
+                                          const double* R, double gamma, const double* A, const double* B,
+                                          double* xn, double* un, double* du, double* cost, double* diff) {
   const casadi_real* arg[NK_ARG];
   casadi_real* res[NK_RES];
   casadi_int iw[NK_IW];
@@ -291,8 +341,11 @@ CASADI_SYMBOL_EXPORT int nk_sweep_rollout(nk_int n, const double* x, const doubl
     arg[k++] = xn + 4 * t;
     if (du) arg[k++] = dx[a];
     arg[k++] = x + 4 * t; arg[k++] = u + t; arg[k++] = K + 4 * t; arg[k++] = sigma + t; arg[k++] = xr + 4 * t;
-    arg[k++] = ur + t; arg[k++] = wq; arg[k++] = &gamma;
-    if (du && ab) arg[k++] = ab + 20 * t;
+    arg[k++] = ur + t; arg[k++] = Q; arg[k++] = R; arg[k++] = &gamma;
+    if (du && A) {
+      arg[k++] = A + 16 * t;
+      arg[k++] = B + 4 * t;
+    }
     k = 0;
     res[k++] = xn + 4 * (t + 1);
     if (du) res[k++] = dx[1 - a];
@@ -300,7 +353,7 @@ CASADI_SYMBOL_EXPORT int nk_sweep_rollout(nk_int n, const double* x, const doubl
     if (du) res[k++] = du + t;
     if (!du) {
       if (nk_stage_update(arg, res, iw, w, 0)) return 1;
-    } else if (ab) {
+    } else if (A) {
       if (nk_stage_first(arg, res, iw, w, 0)) return 1;
     } else if (nk_stage_first_jac(arg, res, iw, w, 0)) {
       return 1;
@@ -317,7 +370,7 @@ def _fused_functions(model, exact):
     (``casadi.cse``: the exact Hessian's second derivatives share the Jacobians' sines and cosines)."""
     inputs, carry_new, stage, AB = _backward_stage(model, exact)
     name = "nk_stage_backward" + ("_exact" if exact else "")
-    functions = [ca.Function(name, inputs, ca.cse([carry_new, *stage, AB]))]
+    functions = [ca.Function(name, inputs, ca.cse([carry_new, *stage, *AB]))]
     for name, with_direction, jacobians in (("nk_stage_update", False, False), ("nk_stage_first", True, True),
                                             ("nk_stage_first_jac", True, False)):
         carry_in, stage_in, carry_out, outs = _update_stage(model, with_direction, jacobians)
@@ -339,7 +392,7 @@ def _library(model, exact):
     sizes = (max(f.sz_arg() for f in functions) + 1, max(f.sz_res() for f in functions) + 1,
              max(f.sz_iw() for f in functions) + 1, max(f.sz_w() for f in functions) + 1)
     defines = dict(NK_ARG=sizes[0], NK_RES=sizes[1], NK_IW=sizes[2], NK_W=sizes[3],
-                   NK_CARRY=N1 * (2 if exact else 1))
+                   NK_CARRY=size(EXACT if exact else RECURSION))
     code = "\n".join([fastcall.c_code("newton_fused", functions)]
                      + [f"#define {k} {v}" for k, v in defines.items()]
                      + [_DRIVER.replace("NK_BACKWARD", functions[0].name())])
@@ -348,8 +401,8 @@ def _library(model, exact):
     if lib is None:
         return None
     P, N, D = ctypes.c_void_p, ctypes.c_longlong, ctypes.c_double
-    lib.nk_sweep_backward.argtypes = [N] + [P] * 12
-    lib.nk_sweep_rollout.argtypes = [N] + [P] * 7 + [D] + [P] * 6
+    lib.nk_sweep_backward.argtypes = [N] + [P] * 14
+    lib.nk_sweep_rollout.argtypes = [N] + [P] * 8 + [D] + [P] * 7
     return lib
 
 
@@ -382,47 +435,47 @@ class Fused:
         self.lib = _library(model, self.exact)
         n = N - 1
         self._slope, self._cost, self._diff = np.empty(n), np.empty(n), np.empty(n)
-        self._ab, self._out, self._alpha = np.empty((n, NAB)), np.zeros(1), np.zeros(1)
-        self._scratch = [_address(a) for a in (self._slope, self._ab, self._out, self._cost, self._diff)]
-        self._scratch_alpha = _address(self._alpha)
-        self._kept = None  # the addresses of the (x, u) whose Jacobians _ab holds
+        self._A, self._B = np.empty((n, NX * NX)), np.empty((n, NX))  # the Jacobians kept for the first rollout
+        self._min_huu, self._alpha = np.zeros(1), np.zeros(1)
+        self._scratch = [_address(a) for a in (self._slope, self._cost, self._diff, self._A, self._B,
+                                                self._min_huu, self._alpha)]
+        self._kept = None  # the addresses of the (x, u) whose Jacobians _A, _B hold
         self._address = _Addresses()
 
     @property
     def available(self):
         return self.lib is not None
 
-    def bind(self, cost, w):
-        self._refs = [np.ascontiguousarray(cost.x_ref, dtype=float), np.ascontiguousarray(cost.u_ref, dtype=float),
-                      np.ascontiguousarray(w, dtype=float)]
+    def bind(self, cost):
+        self._refs = [np.ascontiguousarray(a, dtype=float) for a in (cost.x_ref, cost.u_ref, cost.Q, cost.R)]
         self._ref_addresses = [_address(a) for a in self._refs]
         self._kept = None
 
     def backward(self, carry, x, u, alpha, K, sigma, keep=False):
         """As ``Chunked.backward``; ``keep`` keeps the Jacobians for a rollout with ``kept=True``."""
-        slope, ab, out, _, _ = self._scratch
-        xr, ur, w = self._ref_addresses
+        slope, _, _, A, B, min_huu, p_alpha = self._scratch
+        xr, ur, Q, R = self._ref_addresses
         address = self._address
         self._alpha[0] = alpha
         px, pu = address(x), address(u)
-        status = self.lib.nk_sweep_backward(self.N - 1, px, pu, xr, ur, w, self._scratch_alpha, address(carry),
-                                            address(K), address(sigma), slope, ab if keep else None, out)
+        status = self.lib.nk_sweep_backward(self.N - 1, px, pu, xr, ur, Q, R, p_alpha, address(carry), address(K),
+                                            address(sigma), slope, A if keep else None, B, min_huu)
         if status:
             raise RuntimeError(f"the fused backward sweep failed with status {status}")
         self._kept = (px, pu) if keep else None
         with np.errstate(all="ignore"):
-            return float(self._slope.sum()), float(self._out[0])
+            return float(self._slope.sum()), float(self._min_huu[0])
 
     def rollout(self, x, u, K, sigma, gamma, x_new, u_new, du=None, kept=False):
         """As ``Chunked.rollout``; ``kept`` propagates the direction with the Jacobians of the last
         ``backward(..., keep=True)``, which must have been at this ``(x, u)``."""
-        _, ab, _, cost, diff = self._scratch
-        xr, ur, w = self._ref_addresses
+        _, cost, diff, A, B, _, _ = self._scratch
+        xr, ur, Q, R = self._ref_addresses
         address = self._address
         px, pu = address(x), address(u)
-        use_ab = du is not None and kept and self._kept == (px, pu)
-        status = self.lib.nk_sweep_rollout(self.N - 1, px, pu, address(K), address(sigma), xr, ur, w, gamma,
-                                           ab if use_ab else None, address(x_new), address(u_new),
+        use_kept = du is not None and kept and self._kept == (px, pu)
+        status = self.lib.nk_sweep_rollout(self.N - 1, px, pu, address(K), address(sigma), xr, ur, Q, R, gamma,
+                                           A if use_kept else None, B, address(x_new), address(u_new),
                                            None if du is None else address(du), cost, diff)
         if status:
             raise RuntimeError(f"the fused rollout failed with status {status}")

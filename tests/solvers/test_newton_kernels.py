@@ -34,9 +34,8 @@ def runners(model, N, hessian, cost):
     fused, chunked = nk.Fused(model, N, hessian), nk.Chunked(model, N, hessian)
     if not fused.available:
         pytest.skip("no C compiler: the fused sweeps fall back to the chunked ones")
-    w = np.concatenate([cost.Q.ravel(), cost.R.ravel()])
-    fused.bind(cost, w)
-    chunked.bind(cost, w)
+    fused.bind(cost)
+    chunked.bind(cost)
     return fused, chunked
 
 
@@ -65,9 +64,7 @@ def test_the_fused_sweeps_and_solve_equal_the_chunked_ones(param_set, method, he
     fused, chunked = runners(model, cost.N, hessian, cost)
     # each sweep at an iterate away from the optimum
     start = newton.solve(model, cost, x0, u_init, hessian=hessian, max_iter=1)
-    qT = cost.QT @ (start.x[-1] - cost.x_ref[-1])
-    triple = [nk.upper_triangle(cost.QT), qT, qT]
-    carry = np.concatenate(triple * 2 if hessian == "exact" else triple)
+    carry = nk.end_carry(cost.QT, cost.QT @ (start.x[-1] - cost.x_ref[-1]), hessian == "exact")
     for a, b in zip(_sweeps(fused, start.x, start.u, carry, cost.N - 1),
                     _sweeps(chunked, start.x, start.u, carry, cost.N - 1)):
         close(a, b)
