@@ -12,7 +12,8 @@ shared libraries here; ``generated`` keeps the Python source that SymPy's ``lamb
 * Size: at most ``$FLEXLINK_CACHE_MAX_MB`` megabytes (default 500) of entries. Each use of an entry sets
   its modification time to now (``touch``), so the times order the entries by their last use, across
   processes. Whenever a process adds an entry it removes the least recently used ones until the folder
-  fits (``trim``), except those used in the last ``GRACE_S`` seconds: those may be about to be loaded.
+  fits (``trim``), except those used in the last ``GRACE_S`` seconds: those may be about to be loaded
+  (a trim looks at each entry again just before removing it, and spares one used or rebuilt meanwhile).
   Removing is safe while other processes use the cache: a removed library stays mapped in the processes
   that have loaded it (the system frees the file when the last one unmaps it); a process about to load
   one that has just gone finds it absent and compiles it again. Entries are only ever removed whole,
@@ -134,6 +135,7 @@ class Entry(NamedTuple):
     path: pathlib.Path
     size: int  # bytes
     used: float  # its modification time: its last use [s since the epoch]
+    inode: int  # which file: a rebuild renames a new one into the same name
 
 
 class Summary(NamedTuple):
@@ -169,7 +171,7 @@ def _listing(folder):
         path = folder / name
         with contextlib.suppress(OSError):  # removed meanwhile by another process
             st = path.stat()
-            (temporaries if is_tmp else entries).append(Entry(path, st.st_size, st.st_mtime))
+            (temporaries if is_tmp else entries).append(Entry(path, st.st_size, st.st_mtime, st.st_ino))
     entries.sort(key=lambda e: e.used)
     return entries, temporaries
 
@@ -193,13 +195,23 @@ def trim(folder, keep=()):
     for entry in entries:
         if total <= limit:
             break
-        if entry.used >= recent or entry.path.name in keep:
+        if entry.used >= recent or entry.path.name in keep or not _unchanged(entry):
             continue
         with contextlib.suppress(FileNotFoundError):  # another process trimmed it first: it is gone either way
             entry.path.unlink()
             removed.append(entry.path)
         total -= entry.size
     return removed
+
+
+def _unchanged(entry):
+    """Whether ``entry`` is still the file listed, unused since: not touched by a process about to load it, nor
+    rebuilt under its name, since the listing (checked again just before removing it)."""
+    try:
+        st = entry.path.stat()
+    except OSError:
+        return False
+    return st.st_ino == entry.inode and st.st_mtime == entry.used
 
 
 def added(path):

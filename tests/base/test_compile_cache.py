@@ -175,3 +175,20 @@ def test_the_module_runs_with_exit_status_2_for_a_usage_mistake(cache):
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and done.stdout == ""
     assert done.stderr.splitlines() == ["python -m flexlink.cache: error: unrecognized arguments: --no-such-flag"]
+
+
+def test_an_entry_rebuilt_or_used_after_the_listing_is_not_removed(cache, monkeypatch):
+    # another process may rename a rebuilt library into the same name, or touch one to load it, between a
+    # trim's listing and its removal: the trim looks again just before removing, and spares it
+    cache.mkdir()
+    rebuilt = entry(cache, f"k1_{1:020x}.so", 1000, 600)
+    used = entry(cache, f"k2_{2:020x}.so", 1000, 500)
+    gone = entry(cache, f"k3_{3:020x}.so", 1000, 400)
+    stale = compile_cache._listing(cache)
+    replacement = entry(cache, "rebuilt.tmp", 1000, 600)
+    os.replace(replacement, rebuilt)  # a new file under the old name, with the old time
+    age(used, 300)  # used since the listing (as if touched three hundred seconds ago)
+    monkeypatch.setattr(compile_cache, "_listing", lambda folder: stale)
+    monkeypatch.setenv("FLEXLINK_CACHE_MAX_MB", "0")
+    assert compile_cache.trim(cache) == [gone]
+    assert names(cache) == sorted([rebuilt.name, used.name])
