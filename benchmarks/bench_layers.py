@@ -202,6 +202,8 @@ def persistence_rows(repeat):
         return ca.Function("backward_jit", args, swept(*args), opts)
 
     folder = pathlib.Path(tempfile.mkdtemp(prefix="bench-layers-jit-"))
+    here = os.getcwd()
+    os.chdir(folder)  # CasADi's jit and load write their libraries into the current folder
     try:
         compile_s = _best(jitted, 1)
         jitted().save(str(folder / "backward.casadi"))
@@ -209,12 +211,14 @@ def persistence_rows(repeat):
                  "load": _best(lambda: ca.Function.load(str(folder / "backward.casadi")), repeat),
                  "jit": compile_s}
         kernels = {"cache": fastcall.compiled(swept), "load": ca.Function.load(str(folder / "backward.casadi"))}
+        calls = {}
+        for name, fn in kernels.items():
+            buf = fastcall.Buffered(fn)
+            calls[name] = _best(buf.evaluate, 10 * repeat)
+        del kernels, buf
     finally:
+        os.chdir(here)
         shutil.rmtree(folder, ignore_errors=True)
-    calls = {}
-    for name, fn in kernels.items():
-        buf = fastcall.Buffered(fn)
-        calls[name] = _best(buf.evaluate, 10 * repeat)
     calls["jit"] = calls["load"]  # the same binary
     return {name: (ready[name], calls[name]) for name in ready}
 
