@@ -447,7 +447,7 @@ def solve(model, cost, x0, u_init, tol=TOL, max_iter=MAX_ITER, hessian=HESSIANS[
         status, message, k = _iterate(ws, armijo, tol, max_iter, reg, hist, log, t_start)
     else:
         status, k = "diverged", 0
-        message = ("the rollout of u_init is not finite" if not np.isfinite(x).all() else
+        message = ("the rollout of u_init is not finite" if not np.isfinite(hist.x).all() else
                    f"the cost of u_init's rollout overflows (J = {hist.J:g}): the weights are too large for its errors")
     result = hist.result(status, message, k, ws, t_start)
     if log is not None:
