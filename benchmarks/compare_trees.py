@@ -32,7 +32,8 @@ import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TOL = 1e-12
-TIMES = ("wall_time_s", "solve_time_s", "setup_time_s", "qp_time_s", "time_s", "table", "solve_s")
+# times, and the record of the code (which differs between trees by construction: results_io, "code")
+TIMES = ("wall_time_s", "solve_time_s", "setup_time_s", "qp_time_s", "time_s", "table", "solve_s", "code")
 TIME_SUFFIXES = ("time_s", "_step_us")  # times, which differ from run to run (the MPC-horizon study's step times)
 EXPECTED = ("Studies/mpc_horizon.png",)  # they plot times
 
@@ -87,7 +88,9 @@ def compare(old, new):
             continue
         with np.load(old / "results" / rel) as a, np.load(new / "results" / rel) as b:
             results += compare_arrays(str(rel), a, b)
-    images = sorted(p.relative_to(old / "images") for p in (old / "images").rglob("*") if p.is_file())
+    # (a report that run_all writes inside --out is text, not a figure)
+    images = sorted(p.relative_to(old / "images") for p in (old / "images").rglob("*")
+                    if p.is_file() and p.suffix != ".md")
     same = 0
     for rel in images:
         other = new / "images" / rel

@@ -96,11 +96,16 @@ KINDS = {
 # --------------------------------------------------------------------------
 
 
+TIMING_SUFFIX = "time_s"  # the keys of times, which differ on every run of the same computation
+
+
 def content_fingerprint(data):
-    """A hash of every array and scalar of a result (names, types, shapes and bytes): what a result
-    computed from it stores as ``source_fingerprint``."""
+    """A hash of every array and scalar of a result but its times and its code record (names, types, shapes
+    and bytes; the record is checked on its own): what a result computed from it stores as
+    ``source_fingerprint``. A result computed again to the same numbers (by new code of the same outcome, or
+    on another run) keeps its fingerprint, so that what was computed from it stays valid."""
     h = hashlib.sha256()
-    for key in sorted(data):
+    for key in sorted(k for k in data if not k.endswith(TIMING_SUFFIX) and k != "code"):
         value = np.ascontiguousarray(data[key])
         h.update(f"{key}:{value.dtype.str}:{value.shape}:".encode())
         h.update(value.tobytes())

@@ -44,7 +44,8 @@ def test_a_controllers_code_changed_recomputes_task4_and_says_why_and_reuses_tas
     assert lines[0].endswith("the code of solver_MPC changed since it was computed"), lines
 
 
-def test_newtons_code_changed_recomputes_task2_and_what_is_computed_from_it(short_results, tmp_path,
+def test_newtons_code_changed_recomputes_task2_and_keeps_what_was_computed_from_the_same_numbers(short_results,
+                                                                                                tmp_path,
                                                                            changed_module):
     results = tmp_path / "results"
     shutil.copytree(short_results, results)
@@ -55,7 +56,8 @@ def test_newtons_code_changed_recomputes_task2_and_what_is_computed_from_it(shor
     pipeline.ensure_tracking(cfg, "task3", results, log=lines.append)
     assert lines[0] == (f"recomputing Task 2's optimum: {pipeline.result_path(cfg, 'task2', results)}: the code of "
                         "flexlink.solvers.newton changed since it was computed"), lines
-    assert lines[1].startswith("recomputing Task 3's closed loop: ") and "another source result" in lines[1], lines
+    # the same numbers again (only the times differ): what was computed from Task 2 stays valid
+    assert len(lines) == 1, lines
 
 
 def test_a_package_version_is_part_of_the_record():

@@ -175,7 +175,12 @@ def test_a_tracking_result_from_another_nominal_is_not_reused(tmp_path, capsys):
     capsys.readouterr()
     pipeline.ensure_tracking(CFG, "task3", root)
     assert "recomputing" not in capsys.readouterr().out  # the same file: reused
-    data["wall_time_s"] = np.array(99.0)  # any array differs: another content fingerprint
+    data["wall_time_s"] = np.array(99.0)  # another time of the same computation: the same source
+    atomic_write(nominal_path, lambda fh: np.savez(fh, **data))
+    pipeline.ensure_tracking(CFG, "task3", root)
+    assert "recomputing" not in capsys.readouterr().out
+    data["solve_time_s"] = np.array(98.0)
+    data["iterations"] = data["iterations"] + 1  # any other array differs: another content fingerprint
     atomic_write(nominal_path, lambda fh: np.savez(fh, **data))
     pipeline.ensure_tracking(CFG, "task3", root)
     out = capsys.readouterr().out
