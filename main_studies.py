@@ -127,7 +127,7 @@ def run(cfg, out, names=NAMES, quick=False, log=print, drawer=None, full=False):
     results_folder = cfg.folder(out.results, "all", "studies")
     folder = cfg.folder(out.out, "all", "Studies")
     done = {}
-    background = executor.executor(out.jobs)
+    background = executor.pool(out.jobs)
     later = {name: background.submit(_compute, name, cfg, out, grids) for name in names if name in BACKGROUND}
     order = sorted((n for n in names if n not in later), key=lambda n: ORDER.index(n) if n in ORDER else len(ORDER))
     with console.Progress("studies", len(names), milestones=True) as bar:

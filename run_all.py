@@ -34,7 +34,7 @@ from equilibrium import equilibria
 from flexlink import cli
 from flexlink.app import pipeline
 from flexlink.base.errors import InputError, NumericalError, OutputError
-from flexlink.base.executor import WorkerError, executor
+from flexlink.base.executor import WorkerError, pool
 from flexlink.base.files import write_text
 from flexlink.present import console, plotting, report, style
 
@@ -215,7 +215,7 @@ def main(argv=None):
     t_all = time.perf_counter()
     runs = {}
     drawer = plotting.Drawer.for_outputs(out)
-    background = executor(1 if out.jobs == 1 else 2)
+    background = pool(1 if out.jobs == 1 else 2)
     rows, written = _run_tasks(tasks(config, out, args, drawer, runs, background), drawer)
     rows.insert(0, Row("Task 0, equilibria", "ok", f"u_eq2 = {u_eq2:.6g} N m at th = [{x_deg}] deg"))
     total = time.perf_counter() - t_all

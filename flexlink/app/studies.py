@@ -15,9 +15,9 @@ them; ``REPORT.md`` embeds their figures.
 - ``robustness``: seeded trials for every controller, with the pulse,
   mass-mismatch and noise scenarios, and the trials under real conditions
   (angles only with noise, torque noise, a heavier plant, offset-free).
-- ``attraction``: the region of attraction of the TV-LQR, the LTV MPC and the
-  NMPC: the report's Task 4 perturbation scaled by 1 to 8, and seeded random
-  directions at five radii; the statuses of every loop.
+
+The region of attraction (the attraction study and the basin maps) is in
+``regions``; its loops run as ``cells``.
 """
 
 import math
@@ -30,9 +30,9 @@ from flexlink.app import config as config_mod
 from flexlink.app import optimal_trajectory, pipeline, runs
 from flexlink.app import trials as trials_mod
 from flexlink.base import executor
-from flexlink.loop.metrics import STATUSES, error_norms
+from flexlink.loop.metrics import error_norms
 from flexlink.loop.nominal import linearize
-from flexlink.loop.simulate import closed_from, gain_loop, loop, simulate_bank
+from flexlink.loop.simulate import closed_from, gain_loop, simulate_bank
 from flexlink.solvers.newton import HESSIANS
 from flexlink.solvers.ocp_ipopt import solve_ipopt
 from solver_MPC import TERMINALS
@@ -44,9 +44,6 @@ GRIDS = {  # the default grids; --quick uses the second
     "trials": (200, 8),
     "attraction": ((tuple(1.0 + 0.5 * k for k in range(15)), 20), ((1.0, 4.0), 1)),  # (scales, directions)
 }
-ATTRACTION_RADII = (1.0, 2.0, 3.0, 4.0, 5.0)  # random directions at these multiples of |delta_report|_2
-ATTRACTION_FULL = 100  # directions per radius with --full
-CONVERGED_SQP = 20  # QPs a step at most of the converged SQP
 REAL_CONDITIONS = [("tracking.measure", "positions"), ("tracking.noise", (1e-3,)), ("tracking.torque_noise", 0.05),
                    ("tracking.mass_mismatch", 0.05), ("mpc.u_max", 17.0), ("tracking.offset_free", True)]
 
@@ -62,6 +59,7 @@ class Study(NamedTuple):
     ok: bool  # every case converged (or settled, or did not diverge)
     time_s: float
     timed: tuple = ()  # the columns that hold times: printed, but left out of REPORT.md (they vary by run)
+    provenance: tuple = None  # (configuration record, source fingerprint) of a study whose file is read back
 
     def _kept(self, times):
         keep = [i for i, c in enumerate(self.columns) if times or c not in self.timed]
@@ -390,136 +388,3 @@ def robustness(cfg, results_root, trials=None, jobs=None, note=None):
                    "worst RMS last 5 s", "violation [N m]", "estimator RMS"), rows, arrays, ok,
                   time.perf_counter() - t0)
     return Robustness(study, summaries, scenarios, nominal)
-
-
-class _Loop(NamedTuple):
-    """One loop's outcome, as a worker sends it back."""
-
-    status: str
-    last_window_error: float
-    max_error: float
-    violation: float
-
-
-class Outcomes(NamedTuple):
-    """One controller's loops of a study, one entry per case."""
-
-    status: np.ndarray  # (n,) str, of loop.metrics.STATUSES
-    last_window_error: np.ndarray  # (n,)
-    max_error: np.ndarray  # (n,)
-    violation: np.ndarray  # (n,) [N m], nan for a controller without bounds
-    time_s: float
-    kept: tuple = None  # (error norms (N,), applied torque (N-1,)) of the case ``keep``, when asked for
-
-
-def outcomes(config, nominal, controller, deltas, jobs=None, keep=None):
-    """The ``Outcomes`` of a ``trials.Controller`` from ``x_opt_0 + deltas (n, 4)``: the loops advance
-    together, split over ``jobs`` processes (default: the cores) as the trials are, every ``jobs``-th case to
-    each, so that the costly ones (far out, bounds active) spread over the workers. ``keep``: the index of a
-    case whose error norms and torque come back too (``Outcomes.kept``)."""
-    t0 = time.perf_counter()
-    jobs = min(jobs or executor.cores(), len(deltas))
-    order = np.concatenate([np.arange(len(deltas))[k::jobs] for k in range(jobs)])
-    if hasattr(controller.mpc, "prepare_batch"):
-        controller.mpc.prepare_batch()
-
-    def part(rows):
-        if controller.mpc is not None:
-            controller.mpc.reset()
-        closed = controller.simulate(nominal.x[0] + deltas[rows], ids=rows)
-        loops = [loop(closed, i) for i in range(len(rows))]
-        ms = [runs.metrics_of(config, nominal, one, controller.bounds) for one in loops]
-        kept = [(error_norms(nominal, one), np.asarray(one.u, dtype=float)) for r, one in zip(rows, loops) if r == keep]
-        return [_Loop(m.status, m.last_window_error, m.max_error, m.bound_violation) for m in ms], kept
-
-    chunks = executor.split_map(part, order, jobs)
-    rows = [r for chunk, _ in chunks for r in chunk]
-    kept = next((k[0] for _, k in chunks if k), None)
-    back = np.empty(len(order), dtype=int)
-    back[order] = np.arange(len(order))
-    rows = [rows[i] for i in back]
-    return Outcomes(np.array([r.status for r in rows]), np.array([r.last_window_error for r in rows]),
-                    np.array([r.max_error for r in rows]), np.array([r.violation for r in rows]),
-                    time.perf_counter() - t0, kept)
-
-
-def attraction_cases(cfg, scales, directions):
-    """The perturbations of the attraction study: ``scales`` times the report's Task 4 delta, then
-    ``directions`` seeded unit directions (the same at every radius) at each of ``ATTRACTION_RADII`` times
-    its 2-norm. Returns ``(scaled (len(scales), 4), random (5 directions, 4))``."""
-    delta = np.array(config_mod.REPORT_PERTURBATIONS["task4"])
-    rng = np.random.default_rng(cfg.tracking.seed)
-    unit = rng.standard_normal((directions, 4))
-    unit /= np.linalg.norm(unit, axis=1)[:, None]
-    scaled = np.array(scales)[:, None] * delta
-    radii = np.linalg.norm(delta) * np.repeat(ATTRACTION_RADII, directions)
-    return scaled, radii[:, None] * np.tile(unit, (len(ATTRACTION_RADII), 1))
-
-
-def _attraction_controllers(cfg, nominal, lin):
-    """``{key: (label, Controller)}``: the TV-LQR with the MPC's weights, the LTV MPC, the NMPC by real-time
-    iteration and with converged SQP, each with the configuration's terminal weight, bounds and conditions."""
-    ltv = trials_mod.controllers(_set(cfg, ("mpc.kind", "ltv"), ("mpc.sqp_iterations", 1)), "task4", nominal, lin)
-    rti = trials_mod.controllers(_set(cfg, ("mpc.kind", "nonlinear"), ("mpc.sqp_iterations", 1)), "task4", nominal,
-                                 lin)[1]
-    sqp = trials_mod.controllers(_set(cfg, ("mpc.kind", "nonlinear"), ("mpc.sqp_iterations", CONVERGED_SQP)),
-                                 "task4", nominal, lin)[1]
-    return {"tvlqr": ("TV-LQR", ltv[0]), "ltv": ("LTV MPC", ltv[1]), "rti": ("NMPC RTI", rti),
-            "sqp": (f"NMPC SQP {CONVERGED_SQP}", sqp)}
-
-
-def _counts(status):
-    """``settled/not settled/lost/diverged`` counts of ``status`` as one cell."""
-    return "/".join(str(int(np.count_nonzero(status == s))) for s in STATUSES)
-
-
-ATTRACTION_EXAMPLE = 4.0  # the scale of the loops the figure draws: where the linear trackers are lost
-
-
-def attraction(cfg, results_root, scales=None, directions=None, jobs=None, note=None):
-    """The region of attraction: every controller of ``_attraction_controllers`` from the scaled and the
-    random perturbations of ``attraction_cases`` (the converged SQP on the scaled ones only); ``note``, if
-    given, gets a line as each controller is done."""
-    t0 = time.perf_counter()
-    scales = GRIDS["attraction"][0][0] if scales is None else tuple(scales)
-    directions = GRIDS["attraction"][0][1] if directions is None else directions
-    nominal = pipeline.ensure_nominal(cfg, results_root)
-    lin = linearize(nominal)
-    scaled, random = attraction_cases(cfg, scales, directions)
-    every = np.concatenate([scaled, random])
-    controllers = _attraction_controllers(cfg, nominal, lin)
-    delta = scaled[0] / scales[0]
-    example = scales.index(ATTRACTION_EXAMPLE) if ATTRACTION_EXAMPLE in scales else int(np.argmax(scales))
-    arrays = {"t": nominal.t, "example_scale": np.array(scales[example])}
-    found = {}
-    for k, (key, (label, controller)) in enumerate(controllers.items()):
-        found[key] = (label, outcomes(cfg, nominal, controller, scaled if key == "sqp" else every, jobs,
-                                      keep=None if key == "sqp" else example))  # the figure's loops
-        if key != "sqp":
-            arrays[f"example_{key}_error"], arrays[f"example_{key}_u"] = found[key][1].kept
-        if note is not None:
-            note(f"{label} done, {len(found[key][1].status)} loops ({k + 1} of {len(controllers)} controllers)")
-    n = len(scaled)
-    rows = [(f"delta x {s:g}", float(np.linalg.norm(d)), *(o.status[i] for _, o in found.values()))
-            for i, (s, d) in enumerate(zip(scales, scaled))]
-    arrays.update({"scales": np.array(scales), "radii": np.array(ATTRACTION_RADII), "statuses": np.array(STATUSES),
-                   "delta_norm": np.array(float(np.linalg.norm(delta))),
-                   "delta_max": np.array(float(np.abs(delta).max())), "directions": np.array(directions),
-                   "bounds": np.array(cfg.torque_bounds(), dtype=float)})
-    for k, r in enumerate(ATTRACTION_RADII):
-        part = slice(n + k * directions, n + (k + 1) * directions)
-        rows.append((f"{directions} directions at r = {r:g}", float(r * np.linalg.norm(delta)),
-                     *(_counts(o.status[part]) for key, (_, o) in found.items() if key != "sqp"), "-"))
-    for key, (label, o) in found.items():
-        arrays[f"{key}_status"] = o.status
-        arrays[f"{key}_last_window_error"] = o.last_window_error
-        arrays[f"{key}_violation"] = o.violation
-        arrays[f"{key}_time_s"] = np.array(o.time_s)
-        if key != "sqp":
-            settled = (o.status[n:] == "settled").reshape(len(ATTRACTION_RADII), directions)
-            arrays[f"{key}_success"] = settled.mean(axis=1)
-    arrays["labels"] = np.array([label for label, _ in found.values()])
-    title = (f"Region of attraction: the report's Task 4 delta scaled, and {directions} seeded directions per "
-             "radius (counts settled/not settled/lost/diverged)")
-    return Study("attraction", title, ("case", "|delta|_2", *(label for label, _ in found.values())), rows, arrays,
-                 True, time.perf_counter() - t0)

@@ -1,36 +1,49 @@
-"""Work in forked processes, behind the standard ``concurrent.futures.Executor`` interface.
+"""Work in worker processes: forked children on this machine, or a dask.distributed cluster (``dask_pool``).
 
-``ForkExecutor`` runs each submitted call in a ``multiprocessing`` ``Process``
-of the *fork* start method: the child shares the parent's memory at that
-moment (compiled kernels, arrays, closures), so nothing is pickled on the
-way in; only the return value comes back, pickled through a pipe. At most
-``max_workers`` children run at once. ``submit`` returns a
-``concurrent.futures.Future``; its ``result()`` collects the child (no
-background thread, so forking stays safe). A child that raises one of the
-project's errors raises it again in the parent; one that fails otherwise or
-dies (a signal) gives a ``WorkerError`` of one line; it never hangs.
+Both pools have one interface, and neither claims to be a ``concurrent.futures.Executor``:
 
-``SerialExecutor`` has the same interface and runs each call at once, in
-this process: where ``os.fork`` does not exist, for ``jobs = 1``, and when
-windows are open. ``executor(jobs)`` picks one of the two; any object with
-``submit(fn, *args) -> future`` works where these are used (a
-``dask.distributed.Client``, say). ``split_map`` runs a function on
-contiguous parts of a sequence over an executor.
+- ``map(fn, items, on_result=None)`` runs ``fn(*item)`` for every tuple of ``items`` in the workers and
+  returns the results in the order of ``items``, whichever worker ran what and in whatever order they
+  finished. ``on_result(k, value)`` is called in this process as each item finishes (for progress). The
+  first item that fails raises its error here, after the others are cancelled.
+- ``share(value)``: a handle to a value that many items take as an argument (fork: the value itself;
+  dask: the value sent to every worker once).
+- ``submit(fn, *args)``: a ``Job`` whose ``result()`` waits for it and returns its value (or raises its
+  error). A fork job starts at once when fewer than ``workers`` children run, else ``submit`` waits for
+  the oldest; it is collected in ``result()``. Use ``map`` to hear of each item as it finishes.
+- ``workers``, ``close()``, and ``with pool: ...``.
+
+``ForkPool`` forks one child per item or job (the *fork* start method): the child shares the parent's memory
+at that moment (compiled kernels, arrays, closures), so nothing is pickled on the way in and ``fn`` may be a
+closure; only the return value comes back, pickled through a pipe. Everything runs in the caller's thread
+(``multiprocessing.connection.wait`` on the children's pipes), no thread is started, so forking stays safe.
+A child that raises one of the project's errors raises it again in the parent; one that fails otherwise
+gives a ``WorkerError`` of one line (its traceback on stderr); a child killed by a signal has its item run
+again, at most ``RETRIES`` times, then a ``WorkerError``. A child exits quietly (status 130, no traceback)
+on SIGINT or SIGTERM. On Ctrl-C in the parent its children are ended and reaped before the interruption
+goes on.
+
+``SerialPool`` has the same interface and runs everything at once in this process: where ``os.fork`` does
+not exist, for one job, and when windows are open. ``pool(jobs)`` picks one of the two; ``split_map``
+runs a function on contiguous parts of a sequence, the first part in this process.
 """
 
-import concurrent.futures
 import multiprocessing
+import multiprocessing.connection
 import os
+import signal
 import sys
 import traceback
 
 from flexlink.base.errors import InputError, NumericalError, OutputError
 
 CAN_FORK = "fork" in multiprocessing.get_all_start_methods()
+RETRIES = 2  # times an item whose child was killed by a signal is run again
+INTERRUPTED = 130  # a child's exit status after SIGINT or SIGTERM
 
 
 class WorkerError(RuntimeError):
-    """A call in a worker process failed; the message is one line."""
+    """A call in a worker failed, or no worker could be reached; the message is one line."""
 
 
 def cores():
@@ -41,10 +54,18 @@ def cores():
         return os.cpu_count() or 1
 
 
-def _child(fn, args, kwargs, conn):
+def _quiet_exit(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _child(fn, args, conn):
+    signal.signal(signal.SIGTERM, _quiet_exit)  # like Ctrl-C: files being written are removed on the way out
     try:
-        value = ("ok", fn(*args, **kwargs))
-    except (InputError, NumericalError, OutputError) as err:  # one line, raised again in the parent
+        value = ("ok", fn(*args))
+    except KeyboardInterrupt:  # the run was interrupted: the parent says so, once
+        conn.close()
+        os._exit(INTERRUPTED)
+    except (InputError, NumericalError, OutputError, WorkerError) as err:  # one line, raised in the parent
         value = ("raise", err)
     except BaseException as err:  # a bug: its traceback, and one line for the parent
         traceback.print_exc()
@@ -59,91 +80,194 @@ def _child(fn, args, kwargs, conn):
         sys.stderr.flush()
 
 
-class _Future(concurrent.futures.Future):
-    """A future whose ``result()`` first collects its child process."""
+class _Child:
+    """One forked child running ``fn(*args)``, and how to collect it."""
 
-    def __init__(self, owner):
-        super().__init__()
-        self._owner = owner
-
-    def result(self, timeout=None):
-        self._owner._collect(self)
-        return super().result(timeout)
-
-    def exception(self, timeout=None):
-        self._owner._collect(self)
-        return super().exception(timeout)
-
-
-class ForkExecutor(concurrent.futures.Executor):
-    """Each call in a forked child, at most ``max_workers`` at once (default: the cores)."""
-
-    def __init__(self, max_workers=None):
-        self.max_workers = max(1, cores() if max_workers is None else int(max_workers))
-        self._context = multiprocessing.get_context("fork")
-        self._running = {}  # future -> (process, connection)
-
-    def submit(self, fn, /, *args, **kwargs):
-        while len(self._running) >= self.max_workers:
-            self._collect(next(iter(self._running)))
+    def __init__(self, context, fn, args):
         sys.stdout.flush()
         sys.stderr.flush()
-        receive, send = self._context.Pipe(duplex=False)
-        process = self._context.Process(target=_child, args=(fn, args, kwargs, send), daemon=True)
-        process.start()
+        self.receive, send = context.Pipe(duplex=False)
+        self.process = context.Process(target=_child, args=(fn, args, send), daemon=True)
+        self.process.start()
         send.close()
-        future = _Future(self)
-        self._running[future] = (process, receive)
-        return future
 
-    def _collect(self, future):
-        if future not in self._running:
-            return
-        process, receive = self._running.pop(future)
+    def collect(self):
+        """``("ok", value)``, ``("raise", error)``, ``("killed", detail)`` or ``("error", detail)``."""
         try:
-            kind, value = receive.recv()
+            kind, value = self.receive.recv()
         except (EOFError, OSError):
             kind, value = "error", None
-        receive.close()
-        process.join()
-        if kind == "ok" and process.exitcode == 0:
-            future.set_result(value)
-        elif kind == "raise":
-            future.set_exception(value)
+        self.receive.close()
+        self.process.join()
+        code = self.process.exitcode
+        if kind == "ok" and code == 0 or kind == "raise":
+            return kind, value
+        if value is None:
+            value = f"it exited with status {code}"
+            if code is not None and code < 0:
+                return "killed", value
+        return "error", value
+
+    def end(self):
+        if self.process.is_alive():
+            self.process.terminate()
+        self.process.join()
+        self.receive.close()
+
+
+def _outcome(kind, value):
+    if kind == "ok":
+        return value
+    if kind == "raise":
+        raise value
+    raise WorkerError(f"a worker process failed: {value}")
+
+
+class Job:
+    """A submitted call: ``result()`` waits for it and returns its value or raises its error."""
+
+    def __init__(self, child=None, outcome=None):
+        self._child, self._outcome = child, outcome
+
+    def done(self):
+        """The call has been collected (``result()`` returns at once)."""
+        return self._outcome is not None
+
+    def _collect(self):
+        if self._outcome is None:
+            self._outcome = self._child.collect()
+            self._child = None
+
+    def result(self):
+        self._collect()
+        return _outcome(*self._outcome)
+
+
+class ForkPool:
+    """Each item or job in a forked child, at most ``workers`` at once (default: the cores)."""
+
+    local = True  # the work runs on copies of this process's memory: build what it needs here, once
+
+    def __init__(self, workers=None):
+        self.workers = max(1, cores() if workers is None else int(workers))
+        self._context = multiprocessing.get_context("fork")
+        self._jobs = []  # submitted jobs not yet collected, oldest first
+
+    def share(self, value):
+        return value
+
+    def submit(self, fn, /, *args):
+        self._jobs = [job for job in self._jobs if not job.done()]
+        while len(self._jobs) >= self.workers:
+            self._jobs.pop(0)._collect()
+        job = Job(_Child(self._context, fn, args))
+        self._jobs.append(job)
+        return job
+
+    def map(self, fn, items, on_result=None):
+        items = [tuple(item) for item in items]
+        results, todo, tries = [None] * len(items), list(range(len(items))), [0] * len(items)
+        running = {}  # pipe -> (item index, _Child)
+        try:
+            while todo or running:
+                while todo and len(running) < self.workers:
+                    k = todo.pop(0)
+                    child = _Child(self._context, fn, items[k])
+                    running[child.receive] = (k, child)
+                for pipe in multiprocessing.connection.wait(list(running)):
+                    k, child = running.pop(pipe)
+                    kind, value = child.collect()
+                    if kind == "killed" and tries[k] < RETRIES:  # a lost worker: its item runs again
+                        tries[k] += 1
+                        todo.insert(0, k)
+                        continue
+                    results[k] = _outcome(kind, value)
+                    if on_result is not None:
+                        on_result(k, results[k])
+        finally:  # a failure or Ctrl-C: end the other children before going on
+            for _, child in running.values():
+                child.end()
+        return results
+
+    def close(self):
+        for job in self._jobs:
+            job._collect()
+        self._jobs = []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if exc[0] is None:
+            self.close()
         else:
-            detail = value or f"it exited with status {process.exitcode}"
-            future.set_exception(WorkerError(f"a worker process failed: {detail}"))
-
-    def shutdown(self, wait=True, *, cancel_futures=False):
-        for future in list(self._running):
-            self._collect(future)
+            for job in self._jobs:
+                if job._child is not None:
+                    job._child.end()
+        return False
 
 
-class SerialExecutor(concurrent.futures.Executor):
+class SerialPool:
     """The same interface, each call run at once in this process."""
 
-    max_workers = 1
+    workers = 1
+    local = True
 
-    def submit(self, fn, /, *args, **kwargs):
-        future = concurrent.futures.Future()
+    def share(self, value):
+        return value
+
+    def submit(self, fn, /, *args):
         try:
-            future.set_result(fn(*args, **kwargs))
-        except Exception as err:
-            future.set_exception(err)
-        return future
+            return Job(outcome=("ok", fn(*args)))
+        except Exception as err:  # raised by result(), as a fork job's would be
+            return Job(outcome=("raise", err))
+
+    def map(self, fn, items, on_result=None):
+        results = []
+        for k, item in enumerate(items):
+            results.append(fn(*item))
+            if on_result is not None:
+                on_result(k, results[-1])
+        return results
+
+    def close(self):
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
 
 
-def executor(jobs=None):
-    """A ``ForkExecutor`` of ``jobs`` workers (default: the cores), or a ``SerialExecutor`` when
-    ``jobs <= 1`` or this system cannot fork."""
+def pool(jobs=None):
+    """A ``ForkPool`` of ``jobs`` workers (default: the cores), or a ``SerialPool`` when ``jobs <= 1`` or
+    this system cannot fork."""
     jobs = cores() if jobs is None else jobs
-    return ForkExecutor(jobs) if CAN_FORK and jobs > 1 else SerialExecutor()
+    return ForkPool(jobs) if CAN_FORK and jobs > 1 else SerialPool()
+
+
+EXECUTORS = ("fork", "dask")  # what --executor takes
+
+
+def open_pool(kind="fork", jobs=None, scheduler=None):
+    """The pool of ``--executor kind`` (``fork``: ``pool(jobs)``; ``dask``: a ``dask_pool.DaskPool`` of
+    ``jobs`` local workers, or of the cluster at ``scheduler``). dask is imported only for ``dask``."""
+    if kind not in EXECUTORS:
+        raise InputError(f"--executor must be one of {', '.join(EXECUTORS)}, got {kind!r}", source="--executor")
+    if kind == "fork":
+        if scheduler is not None:
+            raise InputError("--scheduler needs --executor dask", source="--scheduler")
+        return pool(jobs)
+    from flexlink.base.dask_pool import DaskPool  # here only: the fork path imports nothing of dask
+
+    return DaskPool(jobs, scheduler)
 
 
 def split_map(fn, items, jobs, pool=None):
     """``fn`` on ``jobs`` contiguous parts of ``items`` at once; the parts' results in order.
 
-    The first part runs in this process, the others through ``pool`` (default: a ``ForkExecutor`` of
+    The first part runs in this process, the others through ``pool`` (default: a ``ForkPool`` of
     ``jobs - 1`` workers, so that ``jobs = 2`` runs the second part in a worker, not after the first).
     """
     jobs = max(1, min(jobs, len(items)))
@@ -152,7 +276,8 @@ def split_map(fn, items, jobs, pool=None):
     if jobs == 1:
         return [fn(parts[0])]
     if pool is None:
-        pool = ForkExecutor(jobs - 1) if CAN_FORK else SerialExecutor()
-    futures = [pool.submit(fn, part) for part in parts[1:]]
-    first = fn(parts[0])
-    return [first] + [f.result() for f in futures]
+        pool = ForkPool(jobs - 1) if CAN_FORK else SerialPool()
+    with pool:
+        jobs_ = [pool.submit(fn, part) for part in parts[1:]]
+        first = fn(parts[0])
+        return [first] + [job.result() for job in jobs_]

@@ -577,7 +577,7 @@ class Drawer:
 
     def __init__(self, jobs=None, show=False):
         jobs = executor.cores() if jobs is None else jobs
-        self.pool = executor.ForkExecutor(jobs) if executor.CAN_FORK and jobs > 0 and not show else None
+        self.pool = executor.ForkPool(jobs) if executor.CAN_FORK and jobs > 0 and not show else None
         self._futures = []
         self.paths = []
 
