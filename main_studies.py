@@ -1,4 +1,4 @@
-"""The studies: horizon, Hessians, MPC horizon, parameter sets, robustness and region of attraction.
+"""The studies: horizon, Hessians, MPC horizon, parameter sets, robustness, region of attraction and basin.
 
 Each study prints its table, writes its result file (results/studies/<name>.npz)
 and its figure (images/Studies/<name>.png; the robustness study also one
@@ -6,24 +6,33 @@ figure per scenario), all under a sub-folder named after the settings when
 they differ from the defaults. --quick runs reduced grids (for the tests);
 --full runs the attraction study with 100 random directions per radius
 instead of 20. --mpc and --sqp-iterations choose the MPC of the studies of
-Task 4 (the attraction study runs every MPC). See studies.py for what each
-study computes.
+Task 4 (the attraction study and the basin run every MPC). See studies.py and
+regions.py for what each study computes.
 
-    python main_studies.py [--only horizon,hessians,mpc_horizon,parameter_sets,robustness,attraction]
-                           [--quick] [--full]
+The basin maps (--only basin) run N x N closed loops a controller (--grid N,
+default 41) over a plane of perturbations (--plane, default delta,th2: the
+report's Task 4 delta and the direction orthogonal to it that moves th2 most);
+results/studies/basin.npz is reused when it fits. --executor dask runs the
+loops of the basin and the attraction study on a dask.distributed cluster: a
+LocalCluster of --jobs workers, or the one at --scheduler (docs/scaling.md).
+
+    python main_studies.py [--only horizon,hessians,mpc_horizon,parameter_sets,robustness,attraction,basin]
+                           [--quick] [--full] [--grid N] [--plane delta,th2]
+                           [--executor fork|dask] [--scheduler tcp://HOST:PORT]
 """
 
 import sys
 import time
 
 from flexlink import cli
-from flexlink.app import pipeline, results_io, studies
+from flexlink.app import pipeline, regions, results_io, studies
 from flexlink.base import executor
 from flexlink.base.errors import InputError, NumericalError
 from flexlink.present import console, plotting, study_plots, style
 from reference_curve import T_DEFAULT
 
-NAMES = ("horizon", "hessians", "mpc_horizon", "parameter_sets", "robustness", "attraction")
+NAMES = ("horizon", "hessians", "mpc_horizon", "parameter_sets", "robustness", "attraction", "basin")
+GRID_MAX = 1001  # cells a side of a basin at most (a 201 x 201 map is already hours on two cores)
 FLAGS = cli.COMMON + cli.NOMINAL + cli.MPC_KIND
 
 
@@ -32,8 +41,33 @@ def parse(argv):
     parser.add_argument("--only", default=",".join(NAMES), help="studies to run, separated by commas")
     parser.add_argument("--quick", action="store_true", help="reduced grids (a few seconds in all)")
     parser.add_argument("--full", action="store_true",
-                        help=f"the attraction study with {studies.ATTRACTION_FULL} random directions per radius")
+                        help=f"the attraction study with {regions.ATTRACTION_FULL} random directions per radius")
+    parser.add_argument("--grid", type=cli.number("--grid", int), default=None, metavar="N",
+                        help=f"the basin's cells a side (default {regions.BASIN_GRID}; --quick "
+                             f"{studies.GRIDS['basin'][1]})")
+    parser.add_argument("--plane", type=_plane, default=regions.BASIN_PLANE, metavar="D1,D2",
+                        help=f"the basin's plane: two of {', '.join(regions.DIRECTIONS)} (default "
+                             f"{','.join(regions.BASIN_PLANE)}: the report's delta and the direction orthogonal to "
+                             "it that moves th2 most)")
     return parser.parse_args(argv)
+
+
+def _plane(text):
+    names = tuple(n.strip() for n in text.split(","))
+    try:
+        regions.plane(names)
+    except InputError as err:
+        raise cli.argparse.ArgumentTypeError(str(err)) from None
+    return names
+
+
+def grid(args):
+    """The basin's cells a side: ``--grid``, else the default (``--quick``: the reduced one)."""
+    if args.grid is None:
+        return studies.GRIDS["basin"][1 if args.quick else 0]
+    if not 2 <= args.grid <= GRID_MAX:
+        raise InputError(f"--grid must be between 2 and {GRID_MAX}, got {args.grid}")
+    return args.grid
 
 
 def trials(quick):
@@ -49,9 +83,18 @@ def _names(text):
     return names
 
 
-def _compute(name, cfg, out, grids, note=None):
+def _basin(cfg, out, grids, pool, note):
+    """The basin study, with a progress line per tenth of its cells (a bar on a terminal)."""
+    n, names = grids["basin"]
+    saved = cfg.folder(out.results, "all", "studies") / f"{regions.basin_name(n, names)}.npz"
+    with console.Progress("basin", len(regions.BASIN_CONTROLLERS) * n * n, milestones=True, unit="cells") as bar:
+        return regions.basin(cfg, out.results, n, names, pool, saved, log=note or print, on_cells=bar.update)
+
+
+def _compute(name, cfg, out, grids, note=None, pool=None):
     """Run the study ``name``: its ``Study`` (for the robustness study, its ``studies.Robustness``); the long
-    studies say through ``note`` when each part is done."""
+    studies say through ``note`` when each part is done; the basin and the attraction study run their loops
+    through ``pool`` (default: a fork pool of ``--jobs``)."""
     if name == "horizon":
         return studies.horizon(cfg, grids["horizon"], out.results)
     if name == "hessians":
@@ -61,13 +104,15 @@ def _compute(name, cfg, out, grids, note=None):
     if name == "parameter_sets":
         return studies.parameter_sets(cfg, out.results, grids["sets"], out.jobs)
     if name == "attraction":
-        return studies.attraction(cfg, out.results, *grids["attraction"], jobs=out.jobs, note=note)
+        return regions.attraction(cfg, out.results, *grids["attraction"], jobs=out.jobs, note=note, pool=pool)
+    if name == "basin":
+        return _basin(cfg, out, grids, pool or executor.pool(out.jobs), note)
     return studies.robustness(cfg, out.results, grids["trials"], out.jobs, note=note)
 
 
 # the order in which the studies are computed (others after them): the long ones first, so that their figures
 # are drawn while the short ones compute (the results, tables and files keep the order asked for)
-ORDER = ("attraction", "robustness", "mpc_horizon", "parameter_sets", "hessians", "horizon")
+ORDER = ("basin", "attraction", "robustness", "mpc_horizon", "parameter_sets", "hessians", "horizon")
 BACKGROUND = ("hessians", "horizon")  # one process each, and short: computed in a worker meanwhile
 
 
@@ -105,25 +150,39 @@ def figures(name, outcome, cfg, folder, formats, dpi, trials, part=0):
         writer(study_plots.parameter_set_study(outcome, tol), name)
     elif name == "attraction":
         writer(study_plots.attraction_study(outcome, tol, cfg.tracking.settle_window), name)
+    elif name == "basin":
+        writer(study_plots.basin_study(outcome), outcome.name)
     else:
         _robustness_figures(outcome, cfg, trials, writer, part)
     return writer.paths
 
 
-def _grids(quick, full):
+def _grids(quick, full, basin=None, plane=regions.BASIN_PLANE):
     grids = {k: v[1 if quick else 0] for k, v in studies.GRIDS.items()}
     if full:
-        grids["attraction"] = (grids["attraction"][0], studies.ATTRACTION_FULL)
+        grids["attraction"] = (grids["attraction"][0], regions.ATTRACTION_FULL)
+    grids["basin"] = (grids["basin"] if basin is None else basin, tuple(plane))
     return grids
 
 
-def run(cfg, out, names=NAMES, quick=False, log=print, drawer=None, full=False):
-    """Run the studies ``names`` (in ``ORDER``; ``full``: the attraction study's long grid); save, print and
-    draw each (through ``drawer``, see ``main_task1.run``, while the next study computes). Returns
-    ``([Study], files)`` in the order of ``names``."""
+def _save(folder, study, cfg):
+    """The study's result file (the basin's with the provenance that its reuse checks)."""
+    record, source = study.provenance or (cfg.to_dict(), "")
+    return results_io.save(folder / f"{study.name}.npz", "study", record,
+                           dict(study.arrays, status="ok" if study.ok else "failed", wall_time_s=study.time_s,
+                                table=study.table()), source_fingerprint=source)
+
+
+def run(cfg, out, names=NAMES, quick=False, log=print, drawer=None, full=False, basin=None,
+        plane=regions.BASIN_PLANE, pool=None):
+    """Run the studies ``names`` (in ``ORDER``; ``full``: the attraction study's long grid; ``basin``: the
+    basin's cells a side, default ``studies.GRIDS``'; ``plane`` its plane); save, print and draw each (through
+    ``drawer``, see ``main_task1.run``, while the next study computes), the basin's and the attraction study's
+    loops through ``pool`` (default: fork pools of ``--jobs``). Returns ``([Study], files)`` in the order of
+    ``names``."""
     own = drawer is None
     drawer = plotting.Drawer.for_outputs(out) if own else drawer
-    grids = _grids(quick, full)
+    grids = _grids(quick, full, basin, plane)
     results_folder = cfg.folder(out.results, "all", "studies")
     folder = cfg.folder(out.out, "all", "Studies")
     done = {}
@@ -133,16 +192,13 @@ def run(cfg, out, names=NAMES, quick=False, log=print, drawer=None, full=False):
     with console.Progress("studies", len(names), milestones=True) as bar:
         for name in order + list(later):
             part = lambda text, name=name: bar.note(f"  {name}: {text}")  # noqa: E731
-            outcome = later[name].result() if name in later else _compute(name, cfg, out, grids, part)
+            outcome = later[name].result() if name in later else _compute(name, cfg, out, grids, part, pool)
             study = outcome.study if isinstance(outcome, studies.Robustness) else outcome
             if out.plots:
                 for part in figure_parts(name, outcome):
                     drawer.submit(figures, name, outcome, cfg, folder, out.formats, out.dpi, grids["trials"], part)
             bar.update(note=f"{name} done ({study.time_s:.1f} s)")
-            path = results_io.save(results_folder / f"{study.name}.npz", "study", cfg.to_dict(),
-                                   dict(study.arrays, status="ok" if study.ok else "failed",
-                                        wall_time_s=study.time_s, table=study.table()))
-            done[name] = (study, path)
+            done[name] = (study, _save(results_folder, study, cfg))
     for name in names:
         study = done[name][0]
         log(f"\n{study.title} ({study.time_s:.1f} s)")
@@ -157,10 +213,14 @@ def main(argv=None):
     cfg = cli.configuration(args, FLAGS)
     out = cli.outputs(args)
     cli.check_limits(cfg, ("task3", "task4"), trials(args.quick))
+    n = grid(args)
     style.setup(out.show, out.plots)
     print(console.config_line(cfg, "all"))
     t0 = time.perf_counter()
-    done, files = run(cfg, out, names, args.quick, full=args.full)
+    with cli.open_pool(out) as pool:  # a cluster that cannot be reached stops the run here, before any work
+        if out.executor == "dask":
+            print(f"dask: {pool.workers} workers at {pool.address}")
+        done, files = run(cfg, out, names, args.quick, full=args.full, basin=n, plane=args.plane, pool=pool)
     print(f"\nstudies: {time.perf_counter() - t0:.1f} s")
     style.show()
     console.files_written(map(pipeline.relative, files))

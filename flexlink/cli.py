@@ -28,6 +28,8 @@ from typing import NamedTuple
 
 from flexlink.app import config, limits
 from flexlink.base.errors import InputError, NumericalError, OutputError
+from flexlink.base.executor import EXECUTORS, WorkerError
+from flexlink.base.executor import open_pool as open_executor
 from flexlink.base.files import make_folder, reason
 from flexlink.present.style import DPI
 from flexlink.present.style import FIGURE_FORMATS as FORMATS
@@ -284,6 +286,11 @@ def build_parser(doc, flags, *, outputs=True, plots=True):
         out.add_argument("--show", action="store_true", help="also open the figures in windows")
         out.add_argument("--jobs", type=number("--jobs", int), default=None, metavar="N",
                          help="processes for the trials and the figures (default: the cores; 1: this one only)")
+        out.add_argument("--executor", default="fork", choices=EXECUTORS,
+                         help="where the studies' closed loops run: fork (processes of this machine) or dask "
+                              "(a LocalCluster of --jobs workers, or the cluster of --scheduler) (default fork)")
+        out.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                         help="with --executor dask: the address of a running dask scheduler")
     return parser
 
 
@@ -309,6 +316,8 @@ class Outputs(NamedTuple):
     dpi: int
     show: bool
     jobs: int = None  # processes for trials and figures; None: the cores
+    executor: str = "fork"  # where the studies' loops run (base.executor.open_pool)
+    scheduler: str = None  # a dask scheduler's address
 
 
 def configuration(args, flags, extra=()):
@@ -346,8 +355,19 @@ def outputs(args, plots=True):
     jobs = getattr(args, "jobs", None)
     if jobs is not None and jobs < 1:
         raise InputError(f"--jobs must be at least 1, got {jobs}")
+    scheduler = getattr(args, "scheduler", None)
+    executor = getattr(args, "executor", "fork")
+    if scheduler is not None and executor != "dask":
+        raise InputError(f"--scheduler needs --executor dask, got --executor {executor}")
     out = check_folder("--out", args.out) if draw else pathlib.Path(args.out)
-    return Outputs(out, check_folder("--results", args.results), draw, args.format, args.dpi, args.show, jobs)
+    return Outputs(out, check_folder("--results", args.results), draw, args.format, args.dpi, args.show, jobs,
+                   executor, scheduler)
+
+
+def open_pool(out):
+    """The pool of the ``Outputs``' ``--executor``, ``--jobs`` and ``--scheduler``; a scheduler that cannot
+    be reached is a ``WorkerError`` (one line, exit 1), before any computing."""
+    return open_executor(out.executor, out.jobs, out.scheduler)
 
 
 def program():
@@ -400,7 +420,8 @@ def exit_status(m, name, settle_tol, settle_window):
 def run(main, argv=None):
     """Run ``main(argv)`` and turn each kind of failure into one line and an exit status.
 
-    ``InputError`` -> 2; ``NumericalError`` and ``OutputError`` (a file the system refused) -> 1; an
+    ``InputError`` -> 2; ``NumericalError``, ``OutputError`` (a file the system refused) and ``WorkerError``
+    (a worker failed, or no cluster could be reached) -> 1; an
     interruption (Ctrl-C, SIGTERM) -> 130. Anything else is a bug and keeps its traceback.
     """
     previous = signal.signal(signal.SIGTERM, _terminate) if _main_thread() else None
@@ -414,6 +435,9 @@ def run(main, argv=None):
         return 1
     except OutputError as err:
         print(f"{program()}: failed: cannot write {err}", file=sys.stderr)
+        return 1
+    except WorkerError as err:  # a worker failed (a bug's traceback is above), or no cluster could be reached
+        print(f"{program()}: failed: {err}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the files being written were removed on the way out
         print(f"{program()}: interrupted", file=sys.stderr)

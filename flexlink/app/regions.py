@@ -106,7 +106,7 @@ def attraction(cfg, results_root, scales=None, directions=None, jobs=None, note=
 # The basin maps: a grid of closed loops over a plane of perturbations.
 # --------------------------------------------------------------------------
 
-BASIN_GRID = 41  # cells a side by default (--grid)
+BASIN_GRID = GRIDS["basin"][0]  # cells a side by default (--grid)
 BASIN_EXTENT = 8.0  # each axis from -8 to +8 times |delta_report|_2
 BASIN_PLANE = ("delta", "th2")  # the report's delta, and the direction orthogonal to it that moves th2 most
 DIRECTIONS = ("delta", "th1", "th2", "dth1", "dth2")  # the names --plane takes
@@ -142,6 +142,13 @@ def basin_cases(n, d1, d2):
     return a, (A.reshape(-1, 1) * d1 + B.reshape(-1, 1) * d2)
 
 
+def basin_name(n, names):
+    """The basin's file name (results and figure): ``basin`` for the default grid and plane, else with them
+    (``basin_N-11``, ``basin_N-41_plane-th1-th2``), so that a coarse map never replaces a fine one."""
+    name = "basin" if n == BASIN_GRID else f"basin_N-{n}"
+    return name if tuple(names) == BASIN_PLANE else f"{name}_plane-{'-'.join(names)}"
+
+
 def provenance(cfg, n, names):
     """What basin.npz records of its making, and a reuse must match: the run's configuration and the map's."""
     return dict(cfg.slice("all"), basin={"grid": int(n), "plane": list(names), "extent": BASIN_EXTENT,
@@ -171,7 +178,8 @@ def basin_study(arrays, time_s, record, source):
     title = (f"Basin of attraction: {n} x {n} initial states x_opt(0) + a d1 + b d2 (d1 along {names[0]}, d2 "
              f"along {names[1]}, a, b from -{BASIN_EXTENT:g} to {BASIN_EXTENT:g}; cells settled/not settled/lost/"
              "diverged)")
-    return Study("basin", title, ("controller", "settled share", "cells", "worker time [s]"), rows, arrays, True,
+    return Study(basin_name(n, names), title, ("controller", "settled share", "cells", "worker time [s]"), rows,
+                 arrays, True,
                  time_s, timed=("worker time [s]",), provenance=(record, source))
 
 
@@ -219,7 +227,7 @@ def basin(cfg, results_root, n=BASIN_GRID, names=BASIN_PLANE, pool=None, saved=N
     if saved is not None:
         loaded = read_basin(saved, record, nominal.fingerprint, cfg.tracking.settle_tol)
         if loaded.data is not None:
-            log(f"the basin: reused {pipeline.relative(saved)}")
+            log(f"reused {pipeline.relative(saved)}")
             kept = {k: v for k, v in loaded.data.items() if k not in PROVENANCE_KEYS}
             return basin_study(kept, float(loaded.data["wall_time_s"]), record, nominal.fingerprint)
         if not loaded.missing:

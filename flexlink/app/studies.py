@@ -43,6 +43,7 @@ GRIDS = {  # the default grids; --quick uses the second
     "sets": ((1, 2, 3), (2,)),
     "trials": (200, 8),
     "attraction": ((tuple(1.0 + 0.5 * k for k in range(15)), 20), ((1.0, 4.0), 1)),  # (scales, directions)
+    "basin": (41, 3),  # cells a side
 }
 REAL_CONDITIONS = [("tracking.measure", "positions"), ("tracking.noise", (1e-3,)), ("tracking.torque_noise", 0.05),
                    ("tracking.mass_mismatch", 0.05), ("mpc.u_max", 17.0), ("tracking.offset_free", True)]

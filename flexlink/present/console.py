@@ -31,9 +31,12 @@ class Progress:
     milestones : bool
         Off a terminal, print one line each time another tenth of the steps is done (and the notes), so that
         a long loop is not silent in a pipe or a log.
+    unit : str, optional
+        What a step is (``"cells"``): the lines and the bar then add the steps a second and the time left at
+        that rate.
     """
 
-    def __init__(self, label, total, stream=None, force=False, min_interval=0.1, milestones=False):
+    def __init__(self, label, total, stream=None, force=False, min_interval=0.1, milestones=False, unit=None):
         self.label, self.total = label, max(int(total), 1)
         self.stream = sys.stderr if stream is None else stream
         self.tty = force or bool(getattr(self.stream, "isatty", lambda: False)())
@@ -41,6 +44,7 @@ class Progress:
         self.enabled = total > 0 and (self.tty or milestones)
         self.min_interval = min_interval
         self.count = 0
+        self.unit = unit
         self._tenth = 0  # the tenths of the steps already printed (off a terminal)
         self._last = -1.0
         self._start = time.perf_counter()
@@ -62,10 +66,17 @@ class Progress:
                 self._tenth = tenth
                 elapsed = time.perf_counter() - self._start
                 text = f"{self.label}: {self.count}/{self.total} ({100 * self.count / self.total:.0f} %) " \
-                       f"after {elapsed:.1f} s" + (f": {note}" if note else "")
+                       f"after {elapsed:.1f} s" + self._rate(elapsed) + (f": {note}" if note else "")
                 self._line(text)
             return
         self._draw(force=self.count == self.total)
+
+    def _rate(self, elapsed):
+        """``, 8.4 cells/s, 3 min 20 s left`` (nothing without a unit, or before any step is done)."""
+        if self.unit is None or self.count == 0 or elapsed <= 0:
+            return ""
+        rate = self.count / elapsed
+        return f", {rate:.3g} {self.unit}/s, {duration((self.total - self.count) / rate)} left"
 
     def note(self, text):
         """A line of its own: above the bar on a terminal, as it is off one."""
@@ -92,7 +103,7 @@ class Progress:
         width = 30
         filled = int(round(width * fraction))
         text = (f"\r{self.label}: [{'#' * filled}{'.' * (width - filled)}] {self.count}/{self.total} "
-                f"{100 * fraction:3.0f} % {now - self._start:6.1f} s")
+                f"{100 * fraction:3.0f} % {now - self._start:6.1f} s" + self._rate(now - self._start))
         self.stream.write(text[: WIDTH + 1])
         self.stream.flush()
 
@@ -103,6 +114,16 @@ class Progress:
             self.stream.write("\n")
             self.stream.flush()
         self.enabled = False
+
+
+def duration(seconds):
+    """``45 s``, ``3 min 20 s`` or ``2 h 5 min``."""
+    seconds = max(0, int(round(seconds)))
+    if seconds < 60:
+        return f"{seconds} s"
+    if seconds < 3600:
+        return f"{seconds // 60} min {seconds % 60} s"
+    return f"{seconds // 3600} h {seconds % 3600 // 60} min"
 
 
 def files_written(paths, log=print):

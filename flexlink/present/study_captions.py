@@ -178,10 +178,30 @@ def attraction(study, cfg):
              f"from {example:g} × δ", look)]
 
 
+def basin(study, cfg):
+    a = study.arrays
+    keys = [k for k in ("tvlqr", "ltv", "rti") if f"{k}_status" in a]
+    labels = dict(zip(keys, (str(v) for v in a["labels"])))
+    settled = {k: a[f"{k}_status"] == "settled" for k in keys}
+    n, names = len(a["a"]), [str(v) for v in a["plane"]]
+    shares = ", ".join(f"{labels[k]} {100 * settled[k].mean():.1f} %" for k in keys)
+    look = f"the share of the plane from which each settles: {shares}"
+    if "rti" in settled and len(keys) == 3:
+        only = int(np.count_nonzero(settled["rti"] & ~settled["tvlqr"] & ~settled["ltv"]))
+        lost = int(np.count_nonzero(~settled["rti"] & (settled["tvlqr"] | settled["ltv"])))
+        look += (f"; the NMPC settles from {only} of the {n * n} cells from which neither linear tracker does, "
+                 f"and fails in {lost} from which one of them settles")
+    what = (f"The basin of attraction on the plane of d1 ({names[0]}) and d2 ({names[1]}), |d1| = |d2| = |δ|₂: "
+            f"{n} × {n} closed loops a controller from x_opt(0) + a d1 + b d2, each cell coloured by its status; "
+            "every controller's basin (its settled cells) outlined on each panel (its own solid, the others "
+            "dashed), with the report's δ (circle) and 4 δ (square) where they lie on the plane")
+    return [(study.name, what, look)]
+
+
 CAPTIONS = {"horizon": horizon, "hessians": hessians, "mpc_horizon": mpc_horizon, "parameter_sets": parameter_sets,
-            "robustness": robustness, "attraction": attraction}
+            "robustness": robustness, "attraction": attraction, "basin": basin}
 
 
 def captions(study, cfg):
     """``[(figure name, what, look for)]`` of ``study``'s figures."""
-    return CAPTIONS[study.name](study, cfg)
+    return CAPTIONS["basin" if study.name.startswith("basin") else study.name](study, cfg)

@@ -1,5 +1,5 @@
-"""The figures of the studies (``app.studies``): the horizon, the Hessians, the MPC's horizon, the
-parameter sets, the region of attraction."""
+"""The figures of the studies (``app.studies``, ``app.regions``): the horizon, the Hessians, the MPC's
+horizon, the parameter sets, the region of attraction and the basin maps."""
 
 import numpy as np
 
@@ -167,4 +167,57 @@ def attraction_study(study, settle_tol, settle_window):
     for ax in axes:
         ax.grid(True, which="major", alpha=0.3)
         legend(ax, fontsize=FONT - 2)
+    return fig
+
+
+BASIN_STYLE = {"tvlqr": "tvlqr", "ltv": "mpc", "rti": "nmpc"}  # each controller's contour
+STATUS_COLORS = {"settled": PALETTE["green"], "not_settled": PALETTE["yellow"], "lost": PALETTE["grey"],
+                 "diverged": PALETTE["black"]}
+
+
+def basin_study(study):
+    """One panel per controller over the plane ``(a, b)``: each cell coloured by its status, the contour of
+    every controller's basin (the settled cells) over it, and the report's delta and 4 delta where they lie on
+    the plane; the legend gives each controller's share of the plane that settles."""
+    from matplotlib.colors import ListedColormap
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    a = study.arrays
+    keys = [k for k in BASIN_STYLE if f"{k}_status" in a]
+    statuses = [str(s) for s in a["statuses"]]
+    names = [str(v) for v in a["plane"]]
+    n = len(a["a"])
+    title = f"Basin of attraction on the plane of {names[0]} and {names[1]}: {n} × {n} closed loops a controller"
+    fig, axes = figure(1, title, height=3.6, width=12.0, cols=len(keys), titled=True)
+    fig.subplots_adjust(bottom=0.34, left=0.06)
+    cmap = ListedColormap([STATUS_COLORS[s] for s in statuses])
+    x, y = a["a"], a["b"]
+    shares = {k: float(np.mean(a[f"{k}_status"] == "settled")) for k in keys}
+    for ax, key, label in zip(axes, keys, a["labels"]):
+        index = np.zeros(a[f"{key}_status"].shape, dtype=int)
+        for i, s in enumerate(statuses):
+            index[a[f"{key}_status"] == s] = i
+        ax.pcolormesh(x, y, index, cmap=cmap, vmin=-0.5, vmax=len(statuses) - 0.5, shading="nearest")
+        for other in keys:
+            settled = (a[f"{other}_status"] == "settled").astype(float)
+            if 0 < settled.sum() < settled.size and len(x) > 1:
+                ax.contour(x, y, settled, levels=[0.5], colors=STYLE[BASIN_STYLE[other]]["color"],
+                           linewidths=2.2 if other == key else 1.2, linestyles="-" if other == key else "--")
+        if np.all(np.isfinite(a["delta_ab"])):
+            for scale, marker in ((1.0, "o"), (4.0, "s")):
+                ax.plot(*(scale * a["delta_ab"]), marker=marker, color="white", markeredgecolor="black",
+                        markersize=7, linestyle="none")
+        ax.set_title(f"{label}: {100 * shares[key]:.1f} % settles", fontsize=FONT)
+        ax.set_xlabel(f"a: along d1 ({names[0]}) [× |δ|₂]")
+        ax.set_aspect("equal")
+    axes[0].set_ylabel(f"b: along d2 ({names[1]}) [× |δ|₂]")
+    handles = [Patch(color=STATUS_COLORS[s], label=s.replace("_", " ")) for s in statuses]
+    handles += [Line2D([], [], color=STYLE[BASIN_STYLE[k]]["color"], linewidth=1.8,
+                       label=f"{label} basin ({100 * shares[k]:.1f} % of the plane)")
+                for k, label in zip(keys, a["labels"])]
+    if np.all(np.isfinite(a["delta_ab"])):
+        handles += [Line2D([], [], marker=m, color="white", markeredgecolor="black", linestyle="none", label=t)
+                    for m, t in (("o", "the report's Task 4 δ"), ("s", "4 δ"))]
+    fig.legend(handles=handles, loc="lower center", ncol=5, fontsize=FONT - 1, framealpha=0.9)
     return fig
