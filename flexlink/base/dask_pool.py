@@ -78,6 +78,7 @@ class DaskPool:
                 n_workers=cores() if workers is None else int(workers), threads_per_worker=1, processes=True,
                 host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR, env=env or {})
             self.client = distributed.Client(self.cluster, set_as_default=False)
+            self.client.wait_for_workers(len(self.cluster.workers), timeout=60)
         else:
             try:
                 self.client = distributed.Client(scheduler, timeout=CONNECT_S, set_as_default=False)

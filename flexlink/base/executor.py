@@ -54,30 +54,42 @@ def cores():
         return os.cpu_count() or 1
 
 
-def _quiet_exit(signum, frame):
+STOPS = (signal.SIGINT, signal.SIGTERM)  # a child exits quietly on either
+
+
+def _stop(signum, frame):
+    for sig in STOPS:  # once: the cleanup on the way out is not interrupted again
+        signal.signal(sig, signal.SIG_IGN)
     raise KeyboardInterrupt
 
 
 def _child(fn, args, conn):
-    signal.signal(signal.SIGTERM, _quiet_exit)  # like Ctrl-C: files being written are removed on the way out
+    for sig in STOPS:
+        signal.signal(sig, _stop)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOPS)  # blocked by the parent around the fork
     try:
-        value = ("ok", fn(*args))
-    except KeyboardInterrupt:  # the run was interrupted: the parent says so, once
-        conn.close()
-        os._exit(INTERRUPTED)
-    except (InputError, NumericalError, OutputError, WorkerError) as err:  # one line, raised in the parent
-        value = ("raise", err)
-    except BaseException as err:  # a bug: its traceback, and one line for the parent
-        traceback.print_exc()
-        value = ("error", f"{type(err).__name__}: {err}".splitlines()[0])
-    try:
-        conn.send(value)
-    except Exception as err:  # an unpicklable value
-        conn.send(("error", f"the result could not be sent back ({type(err).__name__}: {err})"))
-    finally:
-        conn.close()
+        try:
+            value = ("ok", fn(*args))
+        except (InputError, NumericalError, OutputError, WorkerError) as err:  # one line, raised in the parent
+            value = ("raise", err)
+        except KeyboardInterrupt:
+            raise
+        except BaseException as err:  # a bug: its traceback, and one line for the parent
+            traceback.print_exc()
+            value = ("error", f"{type(err).__name__}: {err}".splitlines()[0])
+        try:
+            conn.send(value)
+        except KeyboardInterrupt:
+            raise
+        except Exception as err:  # an unpicklable value
+            conn.send(("error", f"the result could not be sent back ({type(err).__name__}: {err})"))
         sys.stdout.flush()
         sys.stderr.flush()
+    except KeyboardInterrupt:  # the run was interrupted (files being written were removed): the parent says so
+        os._exit(INTERRUPTED)
+    for sig in STOPS:  # done: nothing may raise on the way out of multiprocessing
+        signal.signal(sig, signal.SIG_IGN)
+    conn.close()
 
 
 class _Child:
@@ -88,7 +100,12 @@ class _Child:
         sys.stderr.flush()
         self.receive, send = context.Pipe(duplex=False)
         self.process = context.Process(target=_child, args=(fn, args, send), daemon=True)
-        self.process.start()
+        # a signal between the fork and the child's own handlers would end it with a traceback: held until then
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOPS)
+        try:
+            self.process.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         send.close()
 
     def collect(self):
