@@ -66,8 +66,8 @@ def _stop(signum, frame):
 def _child(fn, args, conn):
     for sig in STOPS:
         signal.signal(sig, _stop)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOPS)  # blocked by the parent around the fork
     try:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, STOPS)  # held by the parent around the fork: may raise here
         try:
             value = ("ok", fn(*args))
         except (InputError, NumericalError, OutputError, WorkerError) as err:  # one line, raised in the parent
