@@ -39,6 +39,7 @@ from flexlink.base.files import write_text
 from flexlink.present import console, plotting, report, style
 
 FLAGS = cli.COMMON + cli.MPC_KIND
+COARSE_BASIN = 5  # cells a side of the basin map in the default run (main_studies.py --grid draws the fine one)
 FAST = [("task1.T", 6.0, "--fast"), ("task1_compare.T", 4.0, "--fast"), ("task2.T", 10.0, "--fast"),
         ("animation.skip", 100, "--fast"), ("animation.dpi", 40, "--fast")]
 
@@ -102,10 +103,11 @@ def _timed(fn, *args):
     return time.perf_counter() - t0, result
 
 
-def tasks(config, out, args, drawer, runs, background):
+def tasks(config, out, args, drawer, runs, background, loops=None):
     """``[(label, callable -> ([Row], files) or Later)]`` in the order they run; each callable also puts its
     task's result into ``runs``. The figures of Tasks 1 to 4 are drawn by ``drawer`` while the next task
-    computes, Task 5's GIF by ``background`` (an executor) while the studies do."""
+    computes, Task 5's GIF by ``background`` (a pool) while the studies do; the studies' closed loops run through
+    ``loops`` (the pool of ``--executor``)."""
     def task1():
         (main, compare), files = main_task1.run(config, out, drawer=drawer)
         runs["task1"] = (main, compare)
@@ -139,7 +141,8 @@ def tasks(config, out, args, drawer, runs, background):
         return Later(background.submit(_timed, main_task5.run, config, out), rows)
 
     def studies():
-        done, files = main_studies.run(config, out, quick=args.fast, log=lambda line: None, drawer=drawer)
+        done, files = main_studies.run(config, out, quick=args.fast, log=lambda line: None, drawer=drawer,
+                                       basin=None if args.fast else COARSE_BASIN, pool=loops)
         runs["studies"] = done
         names = ", ".join(s.name for s in done)
         return [Row("Studies", "ok" if all(s.ok for s in done) else "FAIL", f"{len(done)} studies: {names}")], files
@@ -216,7 +219,8 @@ def main(argv=None):
     runs = {}
     drawer = plotting.Drawer.for_outputs(out)
     background = pool(1 if out.jobs == 1 else 2)
-    rows, written = _run_tasks(tasks(config, out, args, drawer, runs, background), drawer)
+    with cli.open_pool(out) as loops:  # a cluster that cannot be reached stops the run here, before any work
+        rows, written = _run_tasks(tasks(config, out, args, drawer, runs, background, loops), drawer)
     rows.insert(0, Row("Task 0, equilibria", "ok", f"u_eq2 = {u_eq2:.6g} N m at th = [{x_deg}] deg"))
     total = time.perf_counter() - t_all
     written.append(write_timings(rows, runs, config.folder(out.results, "all"), total))

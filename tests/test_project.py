@@ -40,7 +40,7 @@ def test_ci_runs_the_readme_test_command():
 
 def test_requirements_have_lower_bounds():
     lines = [line for line in (ROOT / "requirements.txt").read_text().splitlines() if line.strip()]
-    names = {re.split(r"[<>=]", line)[0].lower() for line in lines}
+    names = {re.split(r"[<>=\[]", line)[0].lower() for line in lines}
     assert names == {"numpy", "sympy", "casadi", "matplotlib", "pillow", "scipy", "pytest", "pytest-xdist",
-                     "selenium"}
+                     "selenium", "dask"}
     assert all(">=" in line for line in lines)

@@ -136,6 +136,7 @@ def test_the_basin_figure_has_a_panel_per_controller_titled_with_its_share(tiny)
     assert titles == [f"{label}: {s:.1f} % settles" for label, s in zip(study.arrays["labels"], shares)]
 
 
+@pytest.mark.slow  # about 6 s: the connection is tried for CONNECT_S seconds
 def test_an_unreachable_scheduler_is_one_line_and_exit_1_before_any_work(tmp_path):
     import socket
 
@@ -285,3 +286,29 @@ def test_a_cells_status_is_that_of_main_task4_from_its_perturbation(tmp_path):
         want = status[i, j]
         assert what != "lost" or want == "lost"
         assert _script_status(tmp_path, ["--mpc", "nonlinear"], deltas[i * 5 + j]) == want, (what, i, j)
+
+
+def test_main_studies_draws_saves_and_reuses_the_basin_with_progress_lines(tmp_path, capsys):
+    import main_studies
+
+    args = ["--only", "basin", "--grid", "2", "--T", str(T_TINY), "--out", str(tmp_path / "img"), "--results",
+            str(tmp_path / "res"), "--jobs", "2"]
+    assert main_studies.main(args) == 0
+    first = capsys.readouterr()
+    cfg = short_config(T=T_TINY)
+    name = regions.basin_name(2, regions.BASIN_PLANE)
+    assert name == "basin_N-2" and (cfg.folder(tmp_path / "img", "all", "Studies") / f"{name}.png").is_file()
+    lines = [line for line in first.err.splitlines() if line.startswith("basin: ")]
+    assert lines and all(re.match(r"basin: \d+/12 \(\d+ %\) after [\d.]+ s, [\d.]+ cells/s, \d+ (min \d+ )?s left$",
+                                  line) for line in lines), first.err
+    assert lines[-1].startswith("basin: 12/12 (100 %)")
+    assert main_studies.main(args) == 0  # the second run reads the file back
+    second = capsys.readouterr()
+    assert "basin: reused" in second.err and not any(line.startswith("basin: 12/12") for line in
+                                                       second.err.splitlines())
+    table = lambda out: out[out.index("Basin of attraction"):].split("\n\nstudies:")[0]  # noqa: E731
+    assert table(first.out).splitlines()[1:] == table(second.out).splitlines()[1:]
+    from flexlink import cli
+
+    assert cli.run(main_studies.main, args[:2] + ["--grid", "1"] + args[4:]) == 2  # refused, naming the flag
+    assert "--grid must be between 2 and 1001, got 1" in capsys.readouterr().err
