@@ -115,10 +115,12 @@ def run_many(pool, specs, nominal, deltas, size, keep=None, on_cells=None):
             controller(spec, nominal)
     shared = pool.share(nominal)
     items, whose = [], []
-    for j, (spec, d) in enumerate(zip(specs, deltas)):
-        for order in chunks(len(d), size):
-            items.append((spec, shared, d[order], order, keep))
-            whose.append((j, order))
+    parts = [chunks(len(d), size) for d in deltas]
+    for k in range(max(map(len, parts))):  # the controllers' chunks in turn: the rate so far is the whole map's
+        for j, (spec, d) in enumerate(zip(specs, deltas)):
+            if k < len(parts[j]):
+                items.append((spec, shared, d[parts[j][k]], parts[j][k], keep))
+                whose.append((j, parts[j][k]))
     done = None if on_cells is None else (lambda k, value: on_cells(len(value.status)))
     parts = pool.map(run_cells, items, done)
     return [join([p for p, (i, _) in zip(parts, whose) if i == j], [o for i, o in whose if i == j], len(d))

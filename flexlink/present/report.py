@@ -378,10 +378,12 @@ def _studies(cfg, here, study_results, study_out):
             out.append("A loop is `lost` when its largest error over the last 5 s and its final error are at least "
                        "half its initial error (Definitions); the cells of the random directions count "
                        "settled/not settled/lost/diverged.\n")
-        if study.name == "basin":
-            out.append("Each cell is one closed loop, its status as in Definitions; the map here is the coarse one "
-                       "of `run_all.py`; `python main_studies.py --only basin --grid 41` draws the fine one "
-                       "(docs/scaling.md: on a cluster with `--executor dask`).\n")
+        if study.name.startswith("basin"):
+            fine = folder / "basin.png"  # the default 41 x 41 map, when main_studies.py --only basin drew it
+            link = f" ([the fine map]({_link(here, fine)}))" if study.name != "basin" and fine.exists() else ""
+            out.append("Each cell is one closed loop, its status as in Definitions; `run_all.py` draws a coarse map, "
+                       f"`python main_studies.py --only basin` the fine one of 41 × 41{link} (docs/scaling.md: on a "
+                       "cluster with `--executor dask`).\n")
         for name, what, look in study_captions.captions(study, cfg):
             number += 1
             out.append(_figure(here, folder, name, f"7.{number}", what, look))
