@@ -107,7 +107,7 @@ def _compute(name, cfg, out, grids, note=None, pool=None):
         return regions.attraction(cfg, out.results, *grids["attraction"], jobs=out.jobs, note=note, pool=pool)
     if name == "basin":
         return _basin(cfg, out, grids, pool or executor.pool(out.jobs), note)
-    return studies.robustness(cfg, out.results, grids["trials"], out.jobs, note=note)
+    return studies.robustness(cfg, out.results, grids["trials"], out.jobs, note=note, pool=pool)
 
 
 # the order in which the studies are computed (others after them): the long ones first, so that their figures

@@ -20,9 +20,10 @@ from flexlink.present import console, plotting, style
 FLAGS = cli.COMMON + cli.NOMINAL + cli.TRACKING + cli.weight_flags("tracking", cli.WEIGHTS["tracking"])
 
 
-def run(config, out, log=print, drawer=None):
+def run(config, out, log=print, drawer=None, pool=None):
     """Task 3: its closed loop, scenarios and trials, its result file and its figures (drawn through
-    ``drawer``, see ``main_task1.run``). Returns ``(TrackingRun, files)``."""
+    ``drawer``, see ``main_task1.run``; the trials on ``pool`` when given, a dask cluster). Returns
+    ``(TrackingRun, files)``."""
     own = drawer is None
     drawer = plotting.Drawer.for_outputs(out) if own else drawer
     upstream = []
@@ -37,7 +38,8 @@ def run(config, out, log=print, drawer=None):
     if conditions:
         log(f"  {result.metrics.noise_line()}")
     with console.Progress(f"{config.tracking.trials} trials", 1 if config.tracking.trials else 0) as bar:
-        scenario_runs, summaries = trials.task_studies(config, "task3", nominal, lin, log, out.jobs, bar.update)
+        scenario_runs, summaries = trials.task_studies(config, "task3", nominal, lin, log, out.jobs, bar.update,
+                                                             pool)
     if out.plots:
         for part in (0, 1):
             drawer.submit(plotting.tracking_task_figures, result, config, out, scenario_runs, summaries, part)
@@ -52,7 +54,12 @@ def main(argv=None):
     cli.check_limits(config, ("task3",))
     style.setup(out.show, out.plots)
     print(console.config_line(config, "task3"))
-    result, written = run(config, out)
+    pool = cli.open_pool(out) if out.executor == "dask" and config.tracking.trials else None  # before any work
+    try:
+        result, written = run(config, out, pool=pool)
+    finally:
+        if pool is not None:
+            pool.close()
     style.show()
     console.files_written(map(pipeline.relative, written))
     s = config.tracking

@@ -125,3 +125,18 @@ def run_many(pool, specs, nominal, deltas, size, keep=None, on_cells=None):
     parts = pool.map(run_cells, items, done)
     return [join([p for p, (i, _) in zip(parts, whose) if i == j], [o for i, o in whose if i == j], len(d))
             for j, d in enumerate(deltas)]
+
+
+def _trial_part(loops, nominal, deltas, rows, noisy):
+    return trials_mod.trial_part(loops.config, nominal, controller(loops, nominal), deltas, rows, noisy)
+
+
+def run_trials(pool, loops, nominal, deltas, size, noisy):
+    """The robustness trials of ``loops``' controller from ``x_opt_0 + deltas (n, 4)`` through ``pool``, in
+    contiguous parts of at most ``size``: the ``trials._Part`` of each, in order (``trials.trials``)."""
+    if pool.local:
+        controller(loops, nominal)
+    shared = pool.share(nominal)
+    rows = np.arange(len(deltas))
+    parts = [rows[k : k + size] for k in range(0, len(rows), size)]
+    return pool.map(_trial_part, [(loops, shared, deltas[r], r, noisy) for r in parts])

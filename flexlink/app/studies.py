@@ -26,8 +26,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from flexlink.app import cells, optimal_trajectory, pipeline, runs
 from flexlink.app import config as config_mod
-from flexlink.app import optimal_trajectory, pipeline, runs
 from flexlink.app import trials as trials_mod
 from flexlink.base import executor
 from flexlink.loop.metrics import error_norms
@@ -321,21 +321,27 @@ SCENARIOS = (("pulse", [("tracking.pulse", True)]),
              ("noise", [("tracking.measure", "positions"), ("tracking.noise", (1e-3,))]))
 
 
-def _trial_summaries(base, nominal, lin, jobs, note):
+def _group(config, task, nominal, lin, jobs, pool, first=0):
+    """The trials of ``task``'s controllers from index ``first`` on (``trials.controllers``), their loops through
+    ``pool`` when it is a cluster's (else forked as the trials are)."""
+    items = trials_mod.controllers(config, task, nominal, lin)[first:]
+    remote = pool is not None and not pool.local
+    specs = [cells.Loops(config, task, first + i) for i in range(len(items))] if remote else None
+    return trials_mod.trials(config, nominal, items, lambda line: None, jobs, pool=pool if remote else None,
+                             specs=specs)
+
+
+def _trial_summaries(base, nominal, lin, jobs, note, pool=None):
     """``[(case label, TrialSummary)]``: Task 3's TV-LQR, the MPC with each terminal weight, and both
     controllers of Task 4 under the real conditions (``note`` gets a line as each group is done)."""
-    quiet = lambda line: None  # noqa: E731
-    out = [("exact state", s) for s in trials_mod.trials(base, nominal, trials_mod.controllers(
-        base, "task3", nominal, lin), quiet, jobs)]
+    out = [("exact state", s) for s in _group(base, "task3", nominal, lin, jobs, pool)]
     note(f"trials of the TV-LQR done (1 of {2 + len(TERMINALS)} groups)")
     for k, term in enumerate(TERMINALS):
         c = _set(base, ("mpc.terminal", term))
-        items = trials_mod.controllers(c, "task4", nominal, lin)[1:]  # the MPC only
-        out += [("exact state", s) for s in trials_mod.trials(c, nominal, items, quiet, jobs)]
+        out += [("exact state", s) for s in _group(c, "task4", nominal, lin, jobs, pool, first=1)]  # the MPC only
         note(f"trials of the MPC, terminal {term} done ({k + 2} of {2 + len(TERMINALS)} groups)")
     real = _set(base, *REAL_CONDITIONS)
-    out += [("real conditions", s) for s in trials_mod.trials(real, nominal, trials_mod.controllers(
-        real, "task4", nominal, lin), quiet, jobs)]
+    out += [("real conditions", s) for s in _group(real, "task4", nominal, lin, jobs, pool)]
     note(f"trials under real conditions done ({2 + len(TERMINALS)} of {2 + len(TERMINALS)} groups)")
     return out
 
@@ -354,15 +360,15 @@ def _scenario(cfg, name, settings, nominal, lin):
     return name, runs.conditions(c), scenario_runs
 
 
-def robustness(cfg, results_root, trials=None, jobs=None, note=None):
+def robustness(cfg, results_root, trials=None, jobs=None, note=None, pool=None):
     """Seeded trials of every controller, the scenarios, and trials under real conditions (``note``, if given,
-    gets a line as each group of trials is done)."""
+    gets a line as each group of trials is done; the trials' loops through ``pool`` when it is a cluster's)."""
     t0 = time.perf_counter()
     trials = GRIDS["trials"][0] if trials is None else trials
     base = _set(cfg, ("tracking.trials", trials))
     nominal = pipeline.ensure_nominal(base, results_root)
     lin = linearize(nominal)
-    summaries = _trial_summaries(base, nominal, lin, jobs, note or (lambda line: None))
+    summaries = _trial_summaries(base, nominal, lin, jobs, note or (lambda line: None), pool)
     rows, arrays = [], {"t": nominal.t}
     for i, (label, summary) in enumerate(summaries):
         noise_aware = "-" if math.isnan(summary.noise_success_rate) else f"{100 * summary.noise_success_rate:.1f} %"

@@ -168,38 +168,49 @@ def _summary(name, parts, window_s, time_s):
         window_s=window_s, lost=sum(m.status == "lost" for m in ms), noise_success_rate=_noise_success(parts))
 
 
-def trials(config, nominal, items, log=print, jobs=None, progress=None):
+def trial_part(config, nominal, c, deltas, rows, noisy):
+    """The ``_Part`` of the trials ``rows`` of the ``Controller`` ``c`` from ``x_opt_0 + deltas (len(rows),
+    4)`` (with noise: also each trial's noise floor)."""
+    if c.mpc is not None:
+        c.mpc.reset()
+    closed = c.simulate(nominal.x[0] + deltas, ids=rows)
+    e = error_norms(nominal, closed)
+    ms = [metrics_of(config, nominal, loop(closed, i), c.bounds, e[i]) for i in range(len(rows))]
+    counters = (c.mpc.fallbacks, c.mpc.steps_qp) if c.mpc is not None else (0, 0)
+    floor = None
+    if noisy:  # the same loops from the nominal itself, under the same noise (the same seeds)
+        still = c.simulate(np.repeat(nominal.x[:1], len(rows), axis=0), ids=rows)
+        floor = np.array([metrics_of(config, nominal, loop(still, i), c.bounds).rms_last_window
+                          for i in range(len(rows))])
+    return _Part(ms, e, *counters, floor)
+
+
+def trials(config, nominal, items, log=print, jobs=None, progress=None, pool=None, specs=None):
     """The robustness study: ``config.tracking.trials`` seeded perturbations for every ``Controller``.
 
     Returns ``[TrialSummary]``. Each controller advances its trials together, split over ``jobs``
-    processes (default: the cores); a process sends back only the trials' metrics and error norms.
-    ``progress()`` is called once per controller done.
+    processes (default: the cores); a process sends back only the trials' metrics and error norms. With a
+    ``pool`` (``base.executor``) and ``specs`` (the ``cells.Loops`` that build ``items``), the parts run
+    through the pool instead, one per worker (on a dask cluster too). ``progress()`` is called once per
+    controller done.
     """
     s = config.tracking
     deltas = trial_perturbations(s.trials, s.seed, s.perturbation_high)
     noisy = s.noise is not None or s.torque_noise > 0
     jobs = executor.cores() if jobs is None else jobs
     out = []
-    for c in items:
+    for k, c in enumerate(items):
         t0 = time.perf_counter()
-        if hasattr(c.mpc, "prepare_batch"):  # the NMPC's batch kernels, loaded once before the workers fork
-            c.mpc.prepare_batch()
+        if pool is not None and specs is not None:
+            from flexlink.app import cells  # it builds controllers with this module: imported when used
 
-        def part(rows, c=c):
-            if c.mpc is not None:
-                c.mpc.reset()
-            closed = c.simulate(nominal.x[0] + deltas[rows], ids=rows)
-            e = error_norms(nominal, closed)
-            ms = [metrics_of(config, nominal, loop(closed, i), c.bounds, e[i]) for i in range(len(rows))]
-            counters = (c.mpc.fallbacks, c.mpc.steps_qp) if c.mpc is not None else (0, 0)
-            floor = None
-            if noisy:  # the same loops from the nominal itself, under the same noise (the same seeds)
-                still = c.simulate(np.repeat(nominal.x[:1], len(rows), axis=0), ids=rows)
-                floor = np.array([metrics_of(config, nominal, loop(still, i), c.bounds).rms_last_window
-                                  for i in range(len(rows))])
-            return _Part(ms, e, *counters, floor)
-
-        parts = executor.split_map(part, np.arange(len(deltas)), jobs if len(deltas) >= 8 else 1)
+            size = -(-len(deltas) // pool.workers)
+            parts = cells.run_trials(pool, specs[k], nominal, deltas, size, noisy)
+        else:
+            if hasattr(c.mpc, "prepare_batch"):  # the NMPC's batch kernels, loaded once before the workers fork
+                c.mpc.prepare_batch()
+            parts = executor.split_map(lambda rows, c=c: trial_part(config, nominal, c, deltas[rows], rows, noisy),
+                                       np.arange(len(deltas)), jobs if len(deltas) >= 8 else 1)
         summary = _summary(c.name, parts, s.settle_window, time.perf_counter() - t0)
         if progress is not None:
             progress()
@@ -208,11 +219,18 @@ def trials(config, nominal, items, log=print, jobs=None, progress=None):
     return out
 
 
-def task_studies(config, task, nominal, lin, log=print, jobs=None, progress=None):
-    """The scenarios and the trials that ``config`` asks of Task 3 or 4: ``(scenarios, trial summaries)``."""
+def task_studies(config, task, nominal, lin, log=print, jobs=None, progress=None, pool=None):
+    """The scenarios and the trials that ``config`` asks of Task 3 or 4: ``(scenarios, trial summaries)``; the
+    trials' loops through ``pool`` when it is a cluster's (``base.dask_pool``), else forked."""
     if not (config.tracking.pulse or config.tracking.trials):
         return [], []  # nothing asked: the controllers are not built a second time
     items = controllers(config, task, nominal, lin)
     scenarios = [pulse_scenario(config, nominal, items, log)] if config.tracking.pulse else []
-    summaries = trials(config, nominal, items, log, jobs, progress) if config.tracking.trials else []
+    remote = pool is not None and not pool.local
+    if remote:
+        from flexlink.app.cells import Loops  # cells builds controllers with this module: imported when used
+
+        specs = [Loops(config, task, i) for i in range(len(items))]
+    summaries = trials(config, nominal, items, log, jobs, progress, pool if remote else None,
+                       specs if remote else None) if config.tracking.trials else []
     return scenarios, summaries

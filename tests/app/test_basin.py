@@ -91,6 +91,23 @@ def test_a_dask_pool_keeps_the_pools_contract_and_gives_the_forks_map(tiny, loca
     assert same_maps(forked, regions.basin(cfg, root, 2, pool=executor.SerialPool(), log=lambda line: None))
 
 
+def test_the_trials_on_a_cluster_are_those_forked_here(tiny, local_cluster):
+    from flexlink.app import trials as trials_mod
+    from flexlink.loop.nominal import linearize
+
+    cfg, root, _ = tiny
+    c = config.build([("tracking.trials", 6, "test"), ("tracking.noise", (1e-3,), "test")], base=cfg)
+    nominal = pipeline.ensure_nominal(c, root, log=lambda line: None)
+    lin = linearize(nominal)
+    quiet = lambda line: None  # noqa: E731
+    _, forked = trials_mod.task_studies(c, "task4", nominal, lin, quiet, jobs=2)
+    _, remote = trials_mod.task_studies(c, "task4", nominal, lin, quiet, jobs=2, pool=local_cluster)
+    assert [s.name for s in remote] == [s.name for s in forked] == ["TV-LQR, MPC weights", "LTV MPC (cost-to-go)"]
+    for a, b in zip(forked, remote):  # the noise is seeded by the trial's number, whoever runs it
+        assert np.array_equal(a.error_norms, b.error_norms) and a.success_rate == b.success_rate
+        assert a.noise_success_rate == b.noise_success_rate and a.qp_steps == b.qp_steps
+
+
 def _raise(text):
     raise InputError(text)
 
@@ -121,8 +138,8 @@ def test_the_basin_file_is_reused_only_when_it_fits(tiny, tmp_path, monkeypatch)
     _save(path, study)  # another grid or plane is another map: recomputed, and named apart
     regions.basin(cfg, root, 2, ("th1", "th2"), pool=executor.SerialPool(), saved=path, log=lines.append)
     assert computed == [1, 1] and "was made with basin.plane" in lines[-1]
-    assert regions.basin_name(2, ("th1", "th2")) == "basin_N-2_plane-th1-th2" and regions.basin_name(41,
-                                                                                                     ("delta", "th2")) == "basin"
+    assert regions.basin_name(2, ("th1", "th2")) == "basin_N-2_plane-th1-th2"
+    assert regions.basin_name(41, ("delta", "th2")) == "basin"
 
 
 def test_the_basin_figure_has_a_panel_per_controller_titled_with_its_share(tiny):
