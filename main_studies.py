@@ -57,7 +57,7 @@ def _plane(text):
     try:
         regions.plane(names)
     except InputError as err:
-        raise cli.argparse.ArgumentTypeError(str(err)) from None
+        raise cli.argparse.ArgumentTypeError(str(err).replace("--plane: ", "").replace("--plane ", "")) from None
     return names
 
 

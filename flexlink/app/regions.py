@@ -11,6 +11,7 @@ from flexlink.app import cells, pipeline, results_io
 from flexlink.app import config as config_mod
 from flexlink.app.studies import GRIDS, Study, _set
 from flexlink.base import executor
+from flexlink.base.errors import InputError
 from flexlink.loop.metrics import STATUSES
 
 ATTRACTION_RADII = (1.0, 2.0, 3.0, 4.0, 5.0)  # random directions at these multiples of |delta_report|_2
@@ -122,13 +123,13 @@ def plane(names=BASIN_PLANE):
     delta = np.array(config_mod.REPORT_PERTURBATIONS["task4"])
     bad = [n for n in names if n not in DIRECTIONS]
     if len(names) != 2 or bad:
-        raise config_mod.InputError(f"--plane must be two of {', '.join(DIRECTIONS)} separated by a comma, "
+        raise InputError(f"--plane must be two of {', '.join(DIRECTIONS)} separated by a comma, "
                                     f"got {','.join(names)!r}", source="--plane")
     vectors = [delta if n == "delta" else np.eye(4)[DIRECTIONS.index(n) - 1] for n in names]
     d1 = vectors[0] / np.linalg.norm(vectors[0])
     d2 = vectors[1] - (vectors[1] @ d1) * d1
     if np.linalg.norm(d2) < 1e-9:
-        raise config_mod.InputError(f"--plane: {names[0]} and {names[1]} are parallel, got {','.join(names)!r}",
+        raise InputError(f"--plane: {names[0]} and {names[1]} are parallel, got {','.join(names)!r}",
                                     source="--plane")
     length = np.linalg.norm(delta)
     return length * d1, length * d2 / np.linalg.norm(d2)

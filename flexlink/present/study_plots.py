@@ -171,7 +171,7 @@ def attraction_study(study, settle_tol, settle_window):
 
 
 BASIN_STYLE = {"tvlqr": "tvlqr", "ltv": "mpc", "rti": "nmpc"}  # each controller's contour
-STATUS_COLORS = {"settled": PALETTE["green"], "not_settled": PALETTE["yellow"], "lost": PALETTE["grey"],
+STATUS_COLORS = {"settled": "#A6DBA0", "not_settled": PALETTE["yellow"], "lost": "#BDBDBD",  # pale: the contours show
                  "diverged": PALETTE["black"]}
 
 
@@ -189,8 +189,8 @@ def basin_study(study):
     names = [str(v) for v in a["plane"]]
     n = len(a["a"])
     title = f"Basin of attraction on the plane of {names[0]} and {names[1]}: {n} × {n} closed loops a controller"
-    fig, axes = figure(1, title, height=3.6, width=12.0, cols=len(keys), titled=True)
-    fig.subplots_adjust(bottom=0.34, left=0.06)
+    fig, axes = figure(1, title, height=4.2, width=12.0, cols=len(keys), titled=True)
+    fig.subplots_adjust(bottom=0.24, left=0.06, right=0.99, top=0.88, wspace=0.12)
     cmap = ListedColormap([STATUS_COLORS[s] for s in statuses])
     x, y = a["a"], a["b"]
     shares = {k: float(np.mean(a[f"{k}_status"] == "settled")) for k in keys}
