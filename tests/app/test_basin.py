@@ -153,6 +153,22 @@ def test_the_basin_figure_has_a_panel_per_controller_titled_with_its_share(tiny)
     assert titles == [f"{label}: {s:.1f} % settles" for label, s in zip(study.arrays["labels"], shares)]
 
 
+def test_the_basin_caption_counts_what_the_map_shows():
+    from flexlink.present import study_captions
+
+    labels = np.array(["TV-LQR", "LTV MPC", "NMPC RTI"])
+    grid = {"tvlqr": [["settled", "lost"], ["lost", "lost"]], "ltv": [["settled", "settled"], ["lost", "lost"]],
+            "rti": [["settled", "lost"], ["settled", "lost"]]}
+    arrays = {"a": np.array([-8.0, 8.0]), "plane": np.array(["delta", "th2"]), "labels": labels,
+              **{f"{k}_status": np.array(v) for k, v in grid.items()}}
+    study = regions.Study("basin_N-2", "t", (), [], arrays, True, 0.0)
+    ((name, what, look),) = study_captions.captions(study, config.DEFAULT)
+    assert name == "basin_N-2" and "2 × 2 closed loops" in what
+    assert look == ("the share of the plane from which each settles: TV-LQR 25.0 %, LTV MPC 50.0 %, NMPC RTI 50.0 %; "
+                    "the NMPC settles from 1 of the 4 cells from which neither linear tracker does, and fails in 1 "
+                    "from which one of them settles")
+
+
 @pytest.mark.slow  # about 6 s: the connection is tried for CONNECT_S seconds
 def test_an_unreachable_scheduler_is_one_line_and_exit_1_before_any_work(tmp_path):
     import socket
