@@ -55,9 +55,11 @@ class _Job:
     def done(self):
         return self.future.done()
 
-    def result(self):
+    def result(self, timeout=None):
         try:
-            return self.future.result()
+            return self.future.result(timeout)
+        except TimeoutError:
+            raise
         except Exception as err:
             raise _failure(err) from None
 

@@ -8,8 +8,8 @@ Both pools have one interface, and neither claims to be a ``concurrent.futures.E
   first item that fails raises its error here, after the others are cancelled.
 - ``share(value)``: a handle to a value that many items take as an argument (fork: the value itself;
   dask: the value sent to every worker once).
-- ``submit(fn, *args)``: a ``Job`` whose ``result()`` waits for it and returns its value (or raises its
-  error). A fork job starts at once when fewer than ``workers`` children run, else ``submit`` waits for
+- ``submit(fn, *args)``: a ``Job`` whose ``result(timeout=None)`` waits for it and returns its value (or
+  raises its error; ``TimeoutError`` after ``timeout`` seconds). A fork job starts at once when fewer than ``workers`` children run, else ``submit`` waits for
   the oldest; it is collected in ``result()``. Use ``map`` to hear of each item as it finishes.
 - ``workers``, ``close()``, and ``with pool: ...``.
 
@@ -108,8 +108,11 @@ class _Child:
             signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         send.close()
 
-    def collect(self):
-        """``("ok", value)``, ``("raise", error)``, ``("killed", detail)`` or ``("error", detail)``."""
+    def collect(self, timeout=None):
+        """``("ok", value)``, ``("raise", error)``, ``("killed", detail)`` or ``("error", detail)``; a
+        ``TimeoutError`` when nothing came within ``timeout`` seconds (the child goes on)."""
+        if timeout is not None and not self.receive.poll(timeout):
+            raise TimeoutError(f"the worker process did not finish within {timeout:g} s")
         try:
             kind, value = self.receive.recv()
         except (EOFError, OSError):
@@ -141,7 +144,8 @@ def _outcome(kind, value):
 
 
 class Job:
-    """A submitted call: ``result()`` waits for it and returns its value or raises its error."""
+    """A submitted call: ``result(timeout=None)`` waits for it (``TimeoutError`` after ``timeout`` seconds, the
+    call going on) and returns its value or raises its error."""
 
     def __init__(self, child=None, outcome=None):
         self._child, self._outcome = child, outcome
@@ -150,13 +154,13 @@ class Job:
         """The call has been collected (``result()`` returns at once)."""
         return self._outcome is not None
 
-    def _collect(self):
+    def _collect(self, timeout=None):
         if self._outcome is None:
-            self._outcome = self._child.collect()
+            self._outcome = self._child.collect(timeout)
             self._child = None
 
-    def result(self):
-        self._collect()
+    def result(self, timeout=None):
+        self._collect(timeout)
         return _outcome(*self._outcome)
 
 

@@ -84,6 +84,8 @@ def test_a_dask_pool_keeps_the_pools_contract_and_gives_the_forks_map(tiny, loca
         [(3, 1), (2, 1), (1, 0)]
     assert sorted(heard) == [0, 1, 2]
     assert local_cluster.submit(divmod, 9, 2).result() == (4, 1)
+    with pytest.raises(TimeoutError):
+        local_cluster.submit(time.sleep, 2.0).result(timeout=0.05)
     with pytest.raises(InputError, match="a bad item"):
         local_cluster.map(_raise, [("a bad item",)])
     cfg, root, forked = tiny

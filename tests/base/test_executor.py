@@ -48,6 +48,14 @@ def test_no_pool_claims_the_executor_interface_it_does_not_keep():
 
 
 @needs_fork
+def test_a_jobs_result_honours_its_timeout_and_the_job_goes_on():
+    job = executor.ForkPool(1).submit(_nap, 7, 0.5)
+    with pytest.raises(TimeoutError, match="did not finish within 0.05 s"):
+        job.result(timeout=0.05)
+    assert not job.done() and job.result(timeout=30)[0] == 7 and job.done()
+
+
+@needs_fork
 @pytest.mark.parametrize("error", [InputError("bad value", field="mpc.horizon"), NumericalError("diverged", "x"),
                                    OutputError("/a/b.png", "no space left on the device")])
 def test_the_projects_errors_come_back_whole(error):
