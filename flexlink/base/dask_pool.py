@@ -78,7 +78,9 @@ class DaskPool:
         if scheduler is None:
             self.cluster = distributed.LocalCluster(
                 n_workers=cores() if workers is None else int(workers), threads_per_worker=1, processes=True,
-                host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR, env=env or {})
+                host="127.0.0.1", silence_logs=logging.ERROR, env=env or {},
+                # no dashboard, and the scheduler's own HTTP routes on a free port of loopback (not 8787)
+                dashboard_address="127.0.0.1:0", scheduler_kwargs={"dashboard": False})
             self.client = distributed.Client(self.cluster, set_as_default=False)
             self.client.wait_for_workers(len(self.cluster.workers), timeout=60)
         else:
