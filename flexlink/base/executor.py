@@ -9,8 +9,9 @@ Both pools have one interface, and neither claims to be a ``concurrent.futures.E
 - ``share(value)``: a handle to a value that many items take as an argument (fork: the value itself;
   dask: the value sent to every worker once).
 - ``submit(fn, *args)``: a ``Job`` whose ``result(timeout=None)`` waits for it and returns its value (or
-  raises its error; ``TimeoutError`` after ``timeout`` seconds). A fork job starts at once when fewer than ``workers`` children run, else ``submit`` waits for
-  the oldest; it is collected in ``result()``. Use ``map`` to hear of each item as it finishes.
+  raises its error; ``TimeoutError`` after ``timeout`` seconds, the call going on). A fork job starts at
+  once when fewer than ``workers`` children run, else ``submit`` waits for the oldest; it is collected in
+  ``result()``. Use ``map`` to hear of each item as it finishes.
 - ``workers``, ``close()``, and ``with pool: ...``.
 
 ``ForkPool`` forks one child per item or job (the *fork* start method): the child shares the parent's memory
