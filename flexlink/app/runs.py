@@ -116,6 +116,8 @@ class TrackingRun(NamedTuple):
     comparison_metrics: metrics_mod.Metrics = None
     mpc: object = None  # Task 4: the LTVMPC or NonlinearMPC (its counters)
     wall_time_s: float = 0.0
+    clipped: Closed = None  # Task 4: that TV-LQR with its torque saturated to the MPC's bounds at each step
+    clipped_metrics: metrics_mod.Metrics = None
 
 
 def metrics_of(config, nominal, closed, bounds=(None, None), e=None):
@@ -138,7 +140,8 @@ def run_task3(config, nominal, lin=None):
 
 
 def run_task4(config, nominal, lin=None):
-    """Task 4: the MPC from ``x_opt_0 + delta``, and the TV-LQR with the MPC's weights from the same state."""
+    """Task 4: the MPC from ``x_opt_0 + delta``, and from the same state the TV-LQR with the MPC's weights,
+    unbounded and clipped to the MPC's bounds."""
     t0 = time.perf_counter()
     lin = linearize(nominal) if lin is None else lin
     mpc, K = build_mpc(config, nominal, lin)
@@ -146,10 +149,12 @@ def run_task4(config, nominal, lin=None):
     x0 = nominal.x[0] + delta
     plant, sensing = plant_of(config, nominal.params), sensing_of(config, nominal, lin)
     closed = simulate(nominal, mpc, x0, plant, sensing=sensing)
-    lqr = gain_loop(nominal, K, x0, plant, sensing)
     bounds = (mpc.u_min, mpc.u_max)
+    lqr = gain_loop(nominal, K, x0, plant, sensing)
+    clipped = gain_loop(nominal, K, x0, plant, sensing, bounds=bounds)
     return TrackingRun("task4", nominal, delta, closed, metrics_of(config, nominal, closed, bounds), K, bounds, lqr,
-                       metrics_of(config, nominal, lqr, bounds), mpc, time.perf_counter() - t0)
+                       metrics_of(config, nominal, lqr, bounds), mpc, time.perf_counter() - t0, clipped,
+                       metrics_of(config, nominal, clipped, bounds))
 
 
 def result_arrays(run, config):
@@ -175,6 +180,7 @@ def result_arrays(run, config):
         arrays.update(u_min=mpc.u_min, u_max=mpc.u_max, horizon=mpc.horizon, qp_time_s=closed.step_time_s,
                       qp_status=closed.status, qp_path=path, fallbacks=mpc.fallbacks, terminal=mpc.terminal,
                       qp_solves=mpc.steps_qp, x_tvlqr=run.comparison.x, u_tvlqr=run.comparison.u,
+                      x_clipped=run.clipped.x, u_clipped=run.clipped.commanded,
                       mpc_kind=config.mpc.kind, mpc_name=config.mpc.label,
                       sqp_iterations=config.mpc.sqp_iterations)
         if config.mpc.kind == "nonlinear":

@@ -331,7 +331,7 @@ def _trial_summaries(base, nominal, lin, jobs, note):
     note(f"trials of the TV-LQR done (1 of {2 + len(TERMINALS)} groups)")
     for k, term in enumerate(TERMINALS):
         c = _set(base, ("mpc.terminal", term))
-        items = trials_mod.controllers(c, "task4", nominal, lin)[1:]  # the MPC only
+        items = trials_mod.controllers(c, "task4", nominal, lin)[1:2]  # the MPC only
         out += [("exact state", s) for s in trials_mod.trials(c, nominal, items, quiet, jobs)]
         note(f"trials of the MPC, terminal {term} done ({k + 2} of {2 + len(TERMINALS)} groups)")
     real = _set(base, *REAL_CONDITIONS)

@@ -43,18 +43,24 @@ class Controller(NamedTuple):
 
 def controllers(config, task, nominal, lin):
     """The controllers of a task's studies, each on ``config``'s plant and sensing. Task 3: its TV-LQR.
-    Task 4: the TV-LQR with the MPC's weights (unconstrained) and the MPC."""
+    Task 4: the TV-LQR with the MPC's weights (unconstrained), the MPC, and that TV-LQR clipped to the MPC's
+    bounds (the baseline of what the MPC adds where a bound is active)."""
     plant, sensing = plant_of(config, nominal.params), sensing_of(config, nominal, lin)
 
-    def gains(K):
-        return lambda x0, w=None, ids=None: gain_loop(nominal, K, x0, plant, sensing, w, ids)
+    def gains(K, bounds=(None, None)):
+        return lambda x0, w=None, ids=None: gain_loop(nominal, K, x0, plant, sensing, w, ids, bounds)
 
     if task == "task3":
         return [Controller("TV-LQR", "actual", gains(tracking_gains(config, lin)), (None, None))]
     mpc, K = build_mpc(config, nominal, lin)
     run = lambda x0, w=None, ids=None: simulate(nominal, mpc, x0, plant, w, sensing, ids)  # noqa: E731
+    bounds = (mpc.u_min, mpc.u_max)
     return [Controller("TV-LQR, MPC weights", "tvlqr", gains(K), (None, None)),
-            Controller(f"{config.mpc.label} ({mpc.terminal})", "mpc", run, (mpc.u_min, mpc.u_max), mpc)]
+            Controller(f"{config.mpc.label} ({mpc.terminal})", "mpc", run, bounds, mpc),
+            Controller(CLIPPED, "clipped", gains(K, bounds), bounds)]
+
+
+CLIPPED = "TV-LQR, clipped"  # the TV-LQR with the MPC's weights, its torque saturated to the MPC's bounds
 
 
 class ScenarioRun(NamedTuple):

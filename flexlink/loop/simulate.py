@@ -27,18 +27,23 @@ ACTIVE_TOL = 1e-9  # [N m] a commanded torque this close to a bound has the boun
 class GainController:
     """``u_t = u_opt_t + K_t dx - shift``, for ``dx (4,)`` or a batch ``(n, 4)``; status always 0.
 
-    ``shift`` is the offset-free filter's estimate of the input disturbance (default 0).
+    ``shift`` is the offset-free filter's estimate of the input disturbance (default 0). With ``bounds =
+    (u_min, u_max)`` the commanded torque is saturated to them at each step: the clipped TV-LQR, the
+    baseline that shows what the MPC adds where a bound is active.
     """
 
-    def __init__(self, u_nom, K):
+    def __init__(self, u_nom, K, bounds=None):
         self.u_nom = np.asarray(u_nom, dtype=float)
         self.K = np.asarray(K, dtype=float).reshape(-1, NX)
+        self.bounds = None if bounds is None or bounds[0] is None else (float(bounds[0]), float(bounds[1]))
 
     def __call__(self, t, dx, shift=None):
         if np.ndim(dx) == 1:
-            return float(self.u_nom[t] + self.K[t] @ dx - (0.0 if shift is None else shift)), 0
+            u = float(self.u_nom[t] + self.K[t] @ dx - (0.0 if shift is None else shift))
+            return (u if self.bounds is None else min(max(u, self.bounds[0]), self.bounds[1])), 0
         u = self.u_nom[t] + dx @ self.K[t]
-        return (u if shift is None else u - shift), np.zeros(dx.shape[0], dtype=int)
+        u = u if shift is None else u - shift
+        return (u if self.bounds is None else np.clip(u, *self.bounds)), np.zeros(dx.shape[0], dtype=int)
 
 
 class Closed(NamedTuple):
@@ -271,12 +276,13 @@ def simulate_gains(nominal, K, x0, plant=None, disturbance=None):
     return Closed(x, u + w, np.zeros(steps), np.zeros(steps, dtype=int), np.array(diverged_at), u_cmd=u)
 
 
-def gain_loop(nominal, K, x0, plant=None, sensing=None, w=None, ids=None):
-    """The loop of the gains ``K``: compiled when the controller sees the exact state, else stepped with
-    ``sensing``; ``x0 (4,)`` gives one ``Closed``, ``x0 (n, 4)`` a batch."""
+def gain_loop(nominal, K, x0, plant=None, sensing=None, w=None, ids=None, bounds=None):
+    """The loop of the gains ``K``: compiled when the controller sees the exact state and has no ``bounds``,
+    else stepped (``sensing``; ``bounds`` saturate the commanded torque, see ``GainController``);
+    ``x0 (4,)`` gives one ``Closed``, ``x0 (n, 4)`` a batch."""
     x0 = np.asarray(x0, dtype=float)
-    if sensing is not None:
-        return simulate(nominal, GainController(nominal.u, K), x0, plant, w, sensing, ids)
+    if sensing is not None or (bounds is not None and bounds[0] is not None):
+        return simulate(nominal, GainController(nominal.u, K, bounds), x0, plant, w, sensing, ids)
     if x0.ndim == 1:
         return simulate_gains(nominal, K, x0, plant, w)
     runs = [simulate_gains(nominal, K, x, plant, w) for x in x0]

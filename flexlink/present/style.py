@@ -3,7 +3,7 @@
 Colours (Okabe and Ito's palette): references and the optimum being
 tracked are black and dashed, drawn on top; the optimal trajectory of Tasks
 1 and 2 is blue; a closed loop is vermillion; in comparisons the MPC is blue
-and the TV-LQR orange; bounds are purple and dotted, with the feasible band
+and the TV-LQR orange (clipped to the bounds: sky blue, dash-dotted); bounds are purple and dotted, with the feasible band
 or the intervals where a bound is active shaded. Newton iterations 0, 1, 2
 and the final one have distinct colours, the final one bold.
 
@@ -31,6 +31,7 @@ STYLE = {
     "actual": dict(color=PALETTE["vermillion"], linewidth=1.4),
     "tvlqr": dict(color=PALETTE["orange"], linewidth=1.4),
     "mpc": dict(color=PALETTE["blue"], linewidth=1.4),
+    "clipped": dict(color=PALETTE["sky"], linewidth=1.4, linestyle="-."),  # the TV-LQR saturated to the bounds
     "nmpc": dict(color=PALETTE["green"], linewidth=1.4),  # the non-linear MPC (real-time iteration)
     "sqp": dict(color=PALETTE["purple"], linewidth=1.4, linestyle="--"),  # the non-linear MPC, converged SQP
     "estimate": dict(color=PALETTE["green"], linewidth=1.1),

@@ -195,3 +195,24 @@ def test_a_bound_is_active_where_the_commanded_torque_is_on_it_whatever_the_plan
     assert closed.bound_active(-1.5, 15.0).tolist() == [False, True, True, True, False]
     plain = closed._replace(u_cmd=None)  # without a separate command, the applied torque is the command
     assert plain.bound_active(-1.5, 15.0).tolist() == [False] * 5
+
+
+def test_the_clipped_tvlqr_is_the_tvlqr_law_saturated_at_each_step(short_nominal):
+    """Task 4's clipped baseline: from its own states, every commanded torque is clip(u_opt + K dx, bounds); its
+    bound is active where the unbounded law would leave the bounds, and the two loops differ only after that."""
+    nom = short_nominal
+    cfg = config.build([("task2.T", 10.0, "test")])
+    lin = nominal_mod.linearize(nom)
+    run = runs.run_task4(cfg, nom, lin)
+    lo, hi = run.bounds
+    clipped, free = run.clipped, run.comparison
+    law = nom.u + np.einsum("ti,ti->t", run.K[:, 0], clipped.x[:-1] - nom.x[:-1])  # the TV-LQR law, its own states
+    np.testing.assert_allclose(clipped.commanded, np.clip(law, lo, hi), rtol=0, atol=1e-12)
+    assert np.count_nonzero(clipped.bound_active(lo, hi)) >= 5 and law.min() < lo - 0.5  # the clip mattered
+    first = int(np.argmax((free.commanded < lo) | (free.commanded > hi)))
+    np.testing.assert_allclose(clipped.x[: first + 1], free.x[: first + 1], rtol=0, atol=1e-12)
+    assert np.abs(clipped.x[first + 2] - free.x[first + 2]).max() > 1e-6
+    assert run.clipped_metrics.bound_violation == 0 and run.comparison_metrics.bound_violation > 0.5
+    trial = trials_mod.controllers(cfg, "task4", nom, lin)[-1]
+    assert trial.name == trials_mod.CLIPPED and trial.bounds == (lo, hi)
+    np.testing.assert_allclose(trial.simulate(nom.x[0] + cfg.tracking.delta("task4")).x, clipped.x, atol=1e-12)
