@@ -9,8 +9,12 @@ default), Q (the report's code) or the DARE solution. --mpc nonlinear solves
 the same window problem on the non-linear model by real-time iteration (one
 QP a step, linearized along the previous solution; --sqp-iterations N
 iterates to convergence). It is compared with the TV-LQR with the same
-weights from the same perturbation. The run exits 1 when the closed loop
-diverged or was lost. Figures go to images/Task4/, results to
+weights from the same perturbation, unbounded and clipped to the bounds.
+With figures, Task 4's cases follow (app/cases.py): a push that puts both
+bounds to work, the MPC with H = 5, 25 and 100 there, and the non-linear
+MPC against the LTV MPC and the clipped TV-LQR from the report's
+perturbation and four times it (results/task4_cases.npz). The run exits 1
+when the closed loop diverged or was lost. Figures go to images/Task4/, results to
 results/task4.npz (under a sub-folder named after the settings when they
 differ from the defaults).
 
@@ -24,9 +28,9 @@ import sys
 import numpy as np
 
 from flexlink import cli
-from flexlink.app import limits, pipeline, runs, trials
+from flexlink.app import cases, limits, pipeline, runs, trials
 from flexlink.loop.nominal import bounds_warning, linearize
-from flexlink.present import console, plotting, style
+from flexlink.present import case_plots, console, plotting, style
 
 FLAGS = (cli.COMMON + cli.NOMINAL + cli.TRACKING + cli.MPC + cli.MPC_KIND
          + cli.weight_flags("mpc", cli.WEIGHTS["mpc"]))
@@ -68,11 +72,16 @@ def run(config, out, log=print, drawer=None):
     _report(result, config, log)
     with console.Progress(f"{config.tracking.trials} trials", 2 if config.tracking.trials else 0) as bar:
         scenario_runs, summaries = trials.task_studies(config, "task4", nominal, lin, log, out.jobs, bar.update)
+    written = upstream + [path]
     if out.plots:
         for part in (0, 1):
             drawer.submit(plotting.tracking_task_figures, result, config, out, scenario_runs, summaries, part)
-    written = upstream + [path] + (drawer.wait() if own else [])
-    return result, written
+        log("Task 4's cases (both bounds at work, the horizons, the non-linear MPC):")
+        found = cases.compute(config, nominal, lin, log)
+        written.append(cases.save(config, out.results, nominal, found))
+        drawer.submit(case_plots.case_figures, found, nominal, config.task2.transition[0],
+                      config.folder(out.out, "task4", "Task4"), out.formats, out.dpi)
+    return result, written + (drawer.wait() if own else [])
 
 
 def main(argv=None):

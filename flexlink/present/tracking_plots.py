@@ -63,9 +63,10 @@ def zoom_window(intervals, t_end):
     return 0.0, min(max(1.0, last + 0.3), 3.0, t_end)
 
 
-def inset(ax, window, draw, where=(0.6, 0.24, 0.36, 0.42)):
-    """A zoomed copy of ``ax`` on the time ``window`` in its corner: ``draw(axes)`` draws the curves again;
-    the value axis fits what is inside the window. Returns the inset axes."""
+def inset(ax, window, draw, where=(0.6, 0.24, 0.36, 0.42), ylabel=None):
+    """A zoomed copy of ``ax`` on the time ``window`` in its corner, with its own axis labels (time in s,
+    ``ylabel`` or the axes' own): ``draw(axes)`` draws the curves again; the value axis fits what is inside the
+    window. Returns the inset axes."""
     zoom = ax.inset_axes(where)
     draw(zoom)
     zoom.set_xlim(*window)
@@ -77,6 +78,8 @@ def inset(ax, window, draw, where=(0.6, 0.24, 0.36, 0.42)):
         pad = 0.12 * (hi - lo) if hi > lo else 1.0
         zoom.set_ylim(lo - pad, hi + pad)
     zoom.tick_params(labelsize=FONT - 2)
+    zoom.set_xlabel(TIME_LABEL, fontsize=FONT - 2, labelpad=1)
+    zoom.set_ylabel(ylabel or ax.get_ylabel() or "", fontsize=FONT - 2, labelpad=1)
     zoom.set_title(f"the first {window[1]:.2g} s", fontsize=FONT - 1)
     zoom.grid(True, alpha=0.3)
     ax.indicate_inset_zoom(zoom, edgecolor=PALETTE["grey"])
@@ -109,7 +112,7 @@ def tracking_figures(run, writer, name, part=None):
                 axes[-1].axhline(b, label=f"{label} = {b:g} N m", **STYLE["bound"])
             _shade(axes[-1], intervals, f"bound active ({sum(b - a for a, b in intervals):.2f} s)")
             legend(axes[-1], ncol=2, loc="upper left")
-            inset(axes[-1], zoom_window(intervals, t[-1]), torques)
+            inset(axes[-1], zoom_window(intervals, t[-1]), torques, ylabel="τ [N m]")
         writer(fig, "tracking_positions_torque")
         fig, _ = compare_states(t, series, (2, 3), f"{tag}: tracking, velocities")
         writer(fig, "tracking_velocities")
@@ -143,44 +146,50 @@ def _correction_figure(t, du, u_opt, bounds, intervals, tag):
     ax.set_xlabel(TIME_LABEL)
     legend(ax, loc="lower left")
     if bounds is not None:  # lower right, where the band has no edge after the transition
-        zoom = inset(ax, zoom_window(intervals, t[-1]), draw, where=(0.6, 0.14, 0.36, 0.3))
+        zoom = inset(ax, zoom_window(intervals, t[-1]), draw, where=(0.6, 0.14, 0.36, 0.3), ylabel="Δu [N m]")
         zoom.set_ylim(min(-0.3 * span, float(np.nanmin(du[t[:-1] <= 3.0])) * 1.3), 1.3 * span)
     return fig
 
 
 def controller_comparison(run, writer, terminal, name="LTV MPC"):
-    """Task 4: the MPC (``name``) against the TV-LQR with the same weights, from the same perturbation."""
+    """Task 4: the MPC (``name``) against the TV-LQR with the same weights from the same perturbation, unbounded
+    and clipped to the MPC's bounds."""
     nominal = run.nominal
     t = nominal.t
-    fig, axes = figure(4, f"Task 4: {name} (terminal {terminal}) vs TV-LQR, same weights, {_delta_text(run.delta)}")
-    for label, closed, style in (("TV-LQR (unconstrained)", run.comparison, "tvlqr"), (name, run.closed, "mpc")):
+    fig, axes = figure(4, f"Task 4: {name} (terminal {terminal}) against the TV-LQR of the same weights, "
+                          f"{_delta_text(run.delta)}")
+    loops = [(label, closed, style) for label, closed, style in (
+        ("TV-LQR (unbounded)", run.comparison, "tvlqr"), ("TV-LQR, clipped to the bounds", run.clipped, "clipped"),
+        (name, run.closed, "mpc")) if closed is not None]
+    for label, closed, style in loops:
         e = closed.x - nominal.x
         axes[0].semilogy(t, np.maximum(np.abs(e).max(axis=1), np.finfo(float).tiny), label=label, **STYLE[style])
         axes[1].plot(t, e[:, 0], label=label, **STYLE[style])
         axes[2].plot(t, e[:, 1], label=label, **STYLE[style])
-        axes[3].plot(t[:-1], closed.u, label=label, **STYLE[style])
+        axes[3].plot(t[:-1], closed.commanded, label=label, **STYLE[style])
     axes[3].plot(t[:-1], nominal.u, label="optimal", **STYLE["nominal"])
     for b, label in zip(run.bounds, ("u_min", "u_max")):
         axes[3].axhline(b, label=f"{label} = {b:g} N m", **STYLE["bound"])
     intervals = active_intervals(t[:-1], run.closed.bound_active(*run.bounds))
 
     def torques(ax):
-        for closed, style in ((run.comparison, "tvlqr"), (run.closed, "mpc")):
-            ax.plot(t[:-1], closed.u, **STYLE[style])
+        for _, closed, style in loops:
+            ax.plot(t[:-1], closed.commanded, **STYLE[style])
         ax.plot(t[:-1], nominal.u, **STYLE["nominal"])
         for b in run.bounds:
             ax.axhline(b, **STYLE["bound"])
 
-    inset(axes[3], zoom_window(intervals, t[-1]), torques)
-    legend(axes[3], ncol=2, loc="upper left")
+    inset(axes[3], zoom_window(intervals, t[-1]), torques, ylabel="τ [N m]")
+    legend(axes[3], ncol=2, loc="upper left", fontsize=FONT - 2)
     axes[0].set_ylabel(ENORM_UNITS)
     axes[0].grid(True, which="both", alpha=0.3)
     axes[1].set_ylabel(ERROR_LABELS[0])
     axes[2].set_ylabel(ERROR_LABELS[1])
     axes[3].set_ylabel(TORQUE_LABEL)
-    legend(axes[0])
+    legend(axes[0], fontsize=FONT - 2)
     axes[-1].set_xlabel(TIME_LABEL)
     writer(fig, "mpc_vs_tvlqr")
+
 
 def tracking_task_figures(run, config, out, scenario_runs, summaries, part):
     """The figures of Task 3 or 4 (``run.task``) into their folder: ``part`` 0 the trajectories (and for
