@@ -19,6 +19,26 @@ from flexlink.base.errors import InputError
 Q_TASK2, R_TASK2 = (100.0, 100.0, 1.0, 1.0), 1.0  # the report's weights of Tasks 1 and 2 (Task 3 keeps them)
 
 
+class TrackingWeights(NamedTuple):
+    """The default weights of one parameter set's trackers: diagonals of Q and R."""
+
+    tvlqr: tuple  # (Q (4,), R) of Task 3's TV-LQR
+    mpc: tuple  # (Q (4,), R) of Task 4's MPCs (and of the TV-LQR they are compared with)
+
+
+HEAVY = ((1.0, 1e4, 5e3, 1.0), 0.1)  # Sets 2 and 3: chosen by the weight study (docs/model.md, "Tracking weights")
+TRACKING_WEIGHTS = {  # per parameter set; a set without an entry takes Set 1's
+    1: TrackingWeights((Q_TASK2, R_TASK2), ((200.0, 200.0, 1.0, 1.0), 0.1)),  # the report's
+    2: TrackingWeights(HEAVY, HEAVY),
+    3: TrackingWeights(HEAVY, HEAVY),
+}
+
+
+def tracking_weights(param_set, tracker):
+    """``(Q (4,), R)`` by default of ``tracker`` (``"tvlqr"`` or ``"mpc"``) on the parameter set ``param_set``."""
+    return getattr(TRACKING_WEIGHTS.get(param_set, TRACKING_WEIGHTS[1]), tracker)
+
+
 class CostGradients(NamedTuple):
     """First derivatives of the stage and terminal costs."""
 

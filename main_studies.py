@@ -1,4 +1,4 @@
-"""The studies: horizon, Hessians, MPC horizon, parameter sets, robustness and region of attraction.
+"""The studies: horizon, Hessians, MPC horizon, parameter sets, weights, robustness and region of attraction.
 
 Each study prints its table, writes its result file (results/studies/<name>.npz)
 and its figure (images/Studies/<name>.png; the robustness study also one
@@ -9,7 +9,7 @@ instead of 20. --mpc and --sqp-iterations choose the MPC of the studies of
 Task 4 (the attraction study runs every MPC). See studies.py for what each
 study computes.
 
-    python main_studies.py [--only horizon,hessians,mpc_horizon,parameter_sets,robustness,attraction]
+    python main_studies.py [--only horizon,hessians,mpc_horizon,parameter_sets,weights,robustness,attraction]
                            [--quick] [--full]
 """
 
@@ -17,13 +17,13 @@ import sys
 import time
 
 from flexlink import cli
-from flexlink.app import pipeline, results_io, studies
+from flexlink.app import pipeline, results_io, studies, weight_study
 from flexlink.base import executor
 from flexlink.base.errors import InputError, NumericalError
-from flexlink.present import console, plotting, study_plots, style
+from flexlink.present import console, plotting, study_plots, style, weight_plots
 from reference_curve import T_DEFAULT
 
-NAMES = ("horizon", "hessians", "mpc_horizon", "parameter_sets", "robustness", "attraction")
+NAMES = ("horizon", "hessians", "mpc_horizon", "parameter_sets", "weights", "robustness", "attraction")
 FLAGS = cli.COMMON + cli.NOMINAL + cli.MPC_KIND
 
 
@@ -60,6 +60,8 @@ def _compute(name, cfg, out, grids, note=None):
         return studies.mpc_horizon(cfg, out.results, grids["mpc_horizon"], out.jobs)
     if name == "parameter_sets":
         return studies.parameter_sets(cfg, out.results, grids["sets"], out.jobs)
+    if name == "weights":
+        return weight_study.weights(cfg, out.results, *grids["weights"], jobs=out.jobs)
     if name == "attraction":
         return studies.attraction(cfg, out.results, *grids["attraction"], jobs=out.jobs, note=note)
     return studies.robustness(cfg, out.results, grids["trials"], out.jobs, note=note)
@@ -67,7 +69,7 @@ def _compute(name, cfg, out, grids, note=None):
 
 # the order in which the studies are computed (others after them): the long ones first, so that their figures
 # are drawn while the short ones compute (the results, tables and files keep the order asked for)
-ORDER = ("attraction", "robustness", "mpc_horizon", "parameter_sets", "hessians", "horizon")
+ORDER = ("attraction", "robustness", "weights", "mpc_horizon", "parameter_sets", "hessians", "horizon")
 BACKGROUND = ("hessians", "horizon")  # one process each, and short: computed in a worker meanwhile
 
 
@@ -105,6 +107,8 @@ def figures(name, outcome, cfg, folder, formats, dpi, trials, part=0):
         writer(study_plots.parameter_set_study(outcome, tol), name)
     elif name == "attraction":
         writer(study_plots.attraction_study(outcome, tol, cfg.tracking.settle_window), name)
+    elif name == "weights":
+        writer(weight_plots.weight_study_figure(outcome, tol), name)
     else:
         _robustness_figures(outcome, cfg, trials, writer, part)
     return writer.paths
@@ -112,6 +116,7 @@ def figures(name, outcome, cfg, folder, formats, dpi, trials, part=0):
 
 def _grids(quick, full):
     grids = {k: v[1 if quick else 0] for k, v in studies.GRIDS.items()}
+    grids["weights"] = weight_study.GRIDS[1 if quick else 0]
     if full:
         grids["attraction"] = (grids["attraction"][0], studies.ATTRACTION_FULL)
     return grids

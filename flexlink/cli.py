@@ -143,9 +143,10 @@ def weight_flags(section, what):
     QT = (f"diagonal of QT of {what}, the terminal weight of each window with --terminal Q (default: Q); the "
           f"terminal weights cost-to-go and dare are computed, and it is not used" if section == "mpc" else
           f"diagonal of QT of {what} (default: Q)")
+    per_set = "; the default is Set 1's, other sets have their own" if section in ("tracking", "mpc") else ""
     return [
-        Flag("--Q", f"{section}.Q", numbers("--Q", 4), f"diagonal of Q of {what}", "a,b,c,d"),
-        Flag("--R", f"{section}.R", number("--R"), f"R of {what}", "r"),
+        Flag("--Q", f"{section}.Q", numbers("--Q", 4), f"diagonal of Q of {what}{per_set}", "a,b,c,d"),
+        Flag("--R", f"{section}.R", number("--R"), f"R of {what}{per_set}", "r"),
         Flag("--QT", f"{section}.QT", numbers("--QT", 4), QT, "a,b,c,d"),
     ]
 

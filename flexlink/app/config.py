@@ -36,7 +36,7 @@ import tomllib
 
 import numpy as np
 
-from cost import Q_TASK2, R_TASK2
+from cost import Q_TASK2, R_TASK2, tracking_weights
 from dynamics import DT, METHODS, PARAM_NAMES, PARAMETER_SETS, Params
 from equilibrium import equilibria
 from flexlink.app.limits import GIF_MAX_DELAY_S, GIF_MAX_FPS, GIF_MAX_PIXELS, GIF_MIN_FPS
@@ -110,9 +110,10 @@ def _optional(check, name, value, *args, **kwargs):
 
 
 def _weights(obj, prefix):
-    """Validate the diagonal weights ``Q``, ``R``, ``QT`` of ``obj`` (frozen dataclass) in place."""
-    object.__setattr__(obj, "Q", _vector(f"{prefix}Q", obj.Q, 4, low=0.0))
-    object.__setattr__(obj, "R", _real(f"{prefix}R", obj.R, low=0.0, low_open=True))
+    """Validate the diagonal weights ``Q``, ``R``, ``QT`` of ``obj`` (frozen dataclass) in place (``None``: the
+    parameter set's default, which ``Config`` fills in)."""
+    object.__setattr__(obj, "Q", _optional(_vector, f"{prefix}Q", obj.Q, 4, low=0.0))
+    object.__setattr__(obj, "R", _optional(_real, f"{prefix}R", obj.R, low=0.0, low_open=True))
     object.__setattr__(obj, "QT", _optional(_vector, f"{prefix}QT", obj.QT, 4, low=0.0))
 
 
@@ -174,10 +175,10 @@ class Case(_WeightsMixin):
 
 @dataclasses.dataclass(frozen=True)
 class TrackingSettings(_WeightsMixin):
-    """Tasks 3 and 4: the TV-LQR's weights (Task 2's by default), the perturbation, the scenarios."""
+    """Tasks 3 and 4: the TV-LQR's weights, the perturbation, the scenarios."""
 
-    Q: tuple = Q_TASK2
-    R: float = R_TASK2
+    Q: tuple = None  # None: the parameter set's (cost.TRACKING_WEIGHTS; Set 1: Task 2's)
+    R: float = None
     QT: tuple = None
     perturbation: object = "report"  # "report" (the report's vector of the task), "random" (seeded), or 4 numbers
     seed: int = 0  # of the random perturbation, the trials and the noise
@@ -266,8 +267,8 @@ class TrackingSettings(_WeightsMixin):
 class MPCSettings(_WeightsMixin):
     """Task 4's MPC: the LTV MPC (``kind = "ltv"``) or the non-linear MPC by real-time iteration."""
 
-    Q: tuple = (200.0, 200.0, 1.0, 1.0)
-    R: float = 0.1
+    Q: tuple = None  # None: the parameter set's (cost.TRACKING_WEIGHTS; Set 1: the report's 200, 200, 1, 1 and 0.1)
+    R: float = None
     QT: tuple = None  # only with terminal = "Q": the terminal weight (default Q)
     horizon: int = 25  # [steps] (0.125 s at dt = 5 ms)
     terminal: str = "cost-to-go"  # "cost-to-go" (Riccati P_{t+H}), "Q" (the report's code) or "dare"
@@ -353,6 +354,10 @@ class Config:
             raise InputError(f"params must be a dynamics.Params, got {type(self.params).__name__}")
         object.__setattr__(self, "dt", _real("dt", self.dt, 0.0, low_open=True))
         _choice("method", self.method, METHODS)
+        for name, tracker in (("tracking", "tvlqr"), ("mpc", "mpc")):  # weights left None: the set's defaults
+            section, (Q, R) = getattr(self, name), tracking_weights(self.param_set, tracker)
+            object.__setattr__(self, name, dataclasses.replace(section, Q=Q if section.Q is None else section.Q,
+                                                               R=R if section.R is None else section.R))
 
     def check(self):
         """The checks across fields, once every layer is applied (``build`` calls it); returns ``self``."""
@@ -451,8 +456,8 @@ class Config:
         ``set = 2`` is one difference and only the parameter values overridden on top of the set
         are others.
         """
-        if other is None:
-            other = dataclasses.replace(DEFAULT, params=PARAMETER_SETS[self.param_set])
+        if other is None:  # the set's defaults (its weights included), with the default set's number
+            other = dataclasses.replace(Config(param_set=self.param_set), param_set=DEFAULT.param_set)
         extra = []
         if task == "task5" and self.animation.source != other.animation.source:
             # compare the source's own settings with the defaults of that source; the source is one difference
@@ -616,7 +621,9 @@ def _apply(config, path, value):
         if field == "param_set":
             # a new set replaces the parameter values too (overrides are applied after it)
             _set_number(value)
-            return dataclasses.replace(config, param_set=value, params=PARAMETER_SETS[value])
+            return dataclasses.replace(config, param_set=value, params=PARAMETER_SETS[value],
+                                       tracking=_follow(config.tracking, config.param_set, "tvlqr"),
+                                       mpc=_follow(config.mpc, config.param_set, "mpc"))
         return dataclasses.replace(config, **{field: value})
     if parts[0] == "params" and len(parts) == 2:
         if parts[1] not in PARAM_NAMES:
@@ -639,6 +646,13 @@ def _apply(config, path, value):
             raise InputError(f"{parts[0]}.{err}" if not str(err).startswith(parts[0]) else str(err)) from None
         return dataclasses.replace(config, **{parts[0]: section})
     raise InputError(f"unknown setting {path!r}")
+
+
+def _follow(section, param_set, tracker):
+    """``section`` with the weights that are ``param_set``'s defaults set to ``None``: a new set gets its own."""
+    Q, R = tracking_weights(param_set, tracker)
+    return dataclasses.replace(section, Q=None if section.Q == Q else section.Q,
+                               R=None if section.R == R else section.R)
 
 
 def read_toml(path, source=None):

@@ -6,6 +6,7 @@ import math
 import numpy as np
 
 from flexlink.app import limits
+from flexlink.present import weight_plots
 
 
 def _column(study, name):
@@ -179,7 +180,7 @@ def attraction(study, cfg):
 
 
 CAPTIONS = {"horizon": horizon, "hessians": hessians, "mpc_horizon": mpc_horizon, "parameter_sets": parameter_sets,
-            "robustness": robustness, "attraction": attraction}
+            "weights": weight_plots.caption, "robustness": robustness, "attraction": attraction}
 
 
 def captions(study, cfg):

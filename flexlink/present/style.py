@@ -3,7 +3,8 @@
 Colours (Okabe and Ito's palette): references and the optimum being
 tracked are black and dashed, drawn on top; the optimal trajectory of Tasks
 1 and 2 is blue; a closed loop is vermillion; in comparisons the MPC is blue
-and the TV-LQR orange (clipped to the bounds: sky blue, dash-dotted); bounds are purple and dotted, with the feasible band
+and the TV-LQR orange (clipped to the bounds: sky blue, dash-dotted);
+bounds are purple and dotted, with the feasible band
 or the intervals where a bound is active shaded. Newton iterations 0, 1, 2
 and the final one have distinct colours, the final one bold.
 

@@ -32,6 +32,32 @@ def test_defaults_are_the_reports():
     assert all(c.tag(task) == "" for task in config.TASKS)
 
 
+def test_each_set_has_its_own_default_tracking_weights_and_given_ones_follow_a_new_set():
+    from cost import TRACKING_WEIGHTS
+
+    explicit = config.build([("tracking.Q", (100, 100, 1, 1), "t"), ("tracking.R", 1.0, "t"),
+                             ("mpc.Q", (200, 200, 1, 1), "t"), ("mpc.R", 0.1, "t")])
+    # None is Set 1's weights: the same slices and fingerprints
+    assert all(explicit.fingerprint(task) == config.DEFAULT.fingerprint(task) for task in config.TASKS)
+    for s in (2, 3):
+        c = config.build([("set", s, "t")])
+        (Q, R), (Qm, Rm) = TRACKING_WEIGHTS[s]
+        assert (c.tracking.Q, c.tracking.R, c.mpc.Q, c.mpc.R) == (Q, R, Qm, Rm) != (Q_SET1, 1.0, Q_SET1, 1.0)
+        assert c.tag("task4") == f"set-{s}" and c.differences("task3") == [("set", s)]
+        back = config.build([("set", 1, "t")], base=c)  # back to Set 1: its own defaults again, no tag
+        assert back.fingerprint("all") == config.DEFAULT.fingerprint("all")
+    given = config.build([("set", 2, "t"), ("tracking.R", 0.5, "t")])  # a given weight stays given
+    assert given.tracking.R == 0.5 and given.tracking.Q == TRACKING_WEIGHTS[2].tvlqr[0]
+    assert "R-0.5" in given.tag("task3")
+    assert config.build([("set", 3, "t")], base=given).tracking.R == 0.5
+    from cost import tracking_weights
+
+    assert tracking_weights(4, "mpc") == TRACKING_WEIGHTS[1].mpc  # a set added without an entry takes Set 1's
+
+
+Q_SET1 = (100.0, 100.0, 1.0, 1.0)
+
+
 def test_precedence_defaults_then_file_then_flags(tmp_path):
     toml = tmp_path / "run.toml"
     toml.write_text('set = 2\n[params]\nk = 0.9\nf1 = 0.5\n[mpc]\nhorizon = 40\nterminal = "dare"\n'
