@@ -2,6 +2,7 @@
 loops and their result arrays (docs/model.md, "TV-LQR tracking" and "LTV MPC")."""
 
 import dataclasses
+import math
 import time
 from typing import NamedTuple
 
@@ -64,6 +65,26 @@ def sensing_of(config, nominal, lin):
     C = output_matrix(s.measure)
     gains = _filter_gains(s, lin, C) if s.uses_estimator else None
     return Sensing(C, s.sigmas("noise"), s.torque_noise, gains, nominal.model, s.seed)
+
+
+def predicted_rms(config, nominal, lin):
+    """The RMS of ``|e|_2`` over the last ``settle_window`` seconds that the loop's information allows with
+    measurement noise: with the Kalman filter, the RMS of the estimation error that its own covariance predicts
+    (``sqrt`` of the mean trace of ``P_post`` over those steps, the four error states); without it, the RMS of
+    the measurement noise the controller sees (``sqrt(sum sigma_i^2)``); nan without measurement noise.
+
+    A controller acts on its estimate, so it cannot hold the arm closer to the trajectory than it knows where
+    the arm is: a loop within a small factor of this number does as well as its information allows, and one
+    far above it has an error of another cause (a transient not yet gone, an offset, amplified noise)."""
+    s = config.tracking
+    if s.noise is None:
+        return math.nan
+    sensing = sensing_of(config, nominal, lin)
+    if sensing.gains is None:
+        return float(np.sqrt(np.sum(np.square(sensing.noise))))
+    window = nominal.t[:-1] >= nominal.t[-1] - s.settle_window
+    P = sensing.gains.P_post[window][:, :NX, :NX]
+    return float(np.sqrt(np.mean(np.trace(P, axis1=1, axis2=2))))
 
 
 def mpc_lqr(config, lin):

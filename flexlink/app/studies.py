@@ -372,6 +372,7 @@ def robustness(cfg, results_root, trials=None, jobs=None, note=None):
                      summary.worst_error, summary.worst_last_window_error, summary.rms_last_window,
                      summary.max_bound_violation, summary.estimator_rms))
         arrays[f"{i}_error_norms"] = summary.error_norms
+        arrays[f"{i}_noise_bar"] = np.array(summary.noise_bar)  # the noise-aware criterion's RMS (nan: none)
     scenarios = [_scenario(cfg, name, settings, nominal, lin) for name, settings in SCENARIOS]
     for name, _, scenario_runs in scenarios:
         for r in scenario_runs:

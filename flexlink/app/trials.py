@@ -17,11 +17,13 @@ from flexlink.app.runs import (
     build_mpc,
     metrics_of,
     plant_of,
+    predicted_rms,
     sensing_of,
     tracking_gains,
 )
 from flexlink.base import executor
 from flexlink.loop.metrics import error_norms
+from flexlink.loop.nominal import linearize
 from flexlink.loop.simulate import (
     gain_loop,
     loop,
@@ -116,7 +118,8 @@ class TrialSummary(NamedTuple):
     estimator_rms: float  # the largest estimator RMS error among them (nan without estimator)
     window_s: float  # the settle window [s]
     lost: int = 0  # trials that were lost (loop.metrics)
-    noise_success_rate: float = math.nan  # with noise: the fraction within NOISE_FACTOR of the noise floor
+    noise_success_rate: float = math.nan  # with noise: the fraction within NOISE_FACTOR of the predicted RMS
+    noise_bar: float = math.nan  # with noise: the RMS that the loop's information predicts (runs.predicted_rms)
 
     def line(self):
         violation = "" if math.isnan(self.max_bound_violation) else f", viol. {self.max_bound_violation:.2g}"
@@ -124,13 +127,13 @@ class TrialSummary(NamedTuple):
         mpc = f", {self.qp_steps} QP" if self.qp_steps else ""
         mpc += f", {self.fallbacks} fallbacks" if self.fallbacks else ""
         noise = "" if math.isnan(self.noise_success_rate) else \
-            f" ({100 * self.noise_success_rate:.0f} % within {NOISE_FACTOR:g}x the noise floor)"
+            f" ({100 * self.noise_success_rate:.0f} % within {NOISE_FACTOR:g}x the predicted RMS {self.noise_bar:.1e})"
         return (f"{self.name}: success {100 * self.success_rate:.0f} %{noise}{failed}, "
                 f"worst |e| {self.worst_error:.3g}, last {self.window_s:g} s {self.worst_last_window_error:.0e}"
                 f"{violation}{mpc}, {self.time_s:.1f} s")
 
 
-NOISE_FACTOR = 2.0  # success under noise: RMS over the last window at most this many times the noise floor's
+NOISE_FACTOR = 2.0  # success under noise: RMS over the last window at most this many times runs.predicted_rms
 
 
 class _Part(NamedTuple):
@@ -140,7 +143,6 @@ class _Part(NamedTuple):
     error_norms: np.ndarray
     fallbacks: int
     qp_steps: int
-    floor_rms: np.ndarray = None  # with noise: each trial's noise floor, the RMS of the same loop from delta = 0
 
 
 def _worst(values):
@@ -149,18 +151,16 @@ def _worst(values):
     return max(values) if values else math.nan
 
 
-def _noise_success(parts):
-    """The fraction of trials within ``NOISE_FACTOR`` of their noise floor (a diverged one fails); nan
-    without noise."""
-    if parts[0].floor_rms is None:
+def _noise_success(parts, bar):
+    """The fraction of trials whose RMS error over the last window is at most ``NOISE_FACTOR`` times ``bar``
+    (``runs.predicted_rms``; a diverged trial fails); nan without noise."""
+    if math.isnan(bar):
         return math.nan
     ms = [m for p in parts for m in p.metrics]
-    floors = np.concatenate([p.floor_rms for p in parts])
-    return float(np.mean([m.status != "diverged" and m.rms_last_window <= NOISE_FACTOR * f
-                          for m, f in zip(ms, floors)]))
+    return float(np.mean([m.status != "diverged" and m.rms_last_window <= NOISE_FACTOR * bar for m in ms]))
 
 
-def _summary(name, parts, window_s, time_s):
+def _summary(name, parts, window_s, time_s, bar=math.nan):
     ms = [m for p in parts for m in p.metrics]
     kept = [m for m in ms if m.status != "diverged"]
     return TrialSummary(
@@ -171,7 +171,8 @@ def _summary(name, parts, window_s, time_s):
         diverged=len(ms) - len(kept), error_norms=np.concatenate([p.error_norms for p in parts]),
         fallbacks=sum(p.fallbacks for p in parts), qp_steps=sum(p.qp_steps for p in parts), time_s=time_s,
         rms_last_window=_worst(m.rms_last_window for m in kept), estimator_rms=_worst(m.estimator_rms for m in kept),
-        window_s=window_s, lost=sum(m.status == "lost" for m in ms), noise_success_rate=_noise_success(parts))
+        window_s=window_s, lost=sum(m.status == "lost" for m in ms), noise_success_rate=_noise_success(parts, bar),
+        noise_bar=bar)
 
 
 def trials(config, nominal, items, log=print, jobs=None, progress=None):
@@ -183,7 +184,7 @@ def trials(config, nominal, items, log=print, jobs=None, progress=None):
     """
     s = config.tracking
     deltas = trial_perturbations(s.trials, s.seed, s.perturbation_high)
-    noisy = s.noise is not None or s.torque_noise > 0
+    bar = predicted_rms(config, nominal, linearize(nominal)) if s.noise is not None else math.nan
     jobs = executor.cores() if jobs is None else jobs
     out = []
     for c in items:
@@ -198,15 +199,10 @@ def trials(config, nominal, items, log=print, jobs=None, progress=None):
             e = error_norms(nominal, closed)
             ms = [metrics_of(config, nominal, loop(closed, i), c.bounds, e[i]) for i in range(len(rows))]
             counters = (c.mpc.fallbacks, c.mpc.steps_qp) if c.mpc is not None else (0, 0)
-            floor = None
-            if noisy:  # the same loops from the nominal itself, under the same noise (the same seeds)
-                still = c.simulate(np.repeat(nominal.x[:1], len(rows), axis=0), ids=rows)
-                floor = np.array([metrics_of(config, nominal, loop(still, i), c.bounds).rms_last_window
-                                  for i in range(len(rows))])
-            return _Part(ms, e, *counters, floor)
+            return _Part(ms, e, *counters)
 
         parts = executor.split_map(part, np.arange(len(deltas)), jobs if len(deltas) >= 8 else 1)
-        summary = _summary(c.name, parts, s.settle_window, time.perf_counter() - t0)
+        summary = _summary(c.name, parts, s.settle_window, time.perf_counter() - t0, bar)
         if progress is not None:
             progress()
         log(f" {summary.line()}")

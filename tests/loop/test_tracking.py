@@ -216,3 +216,27 @@ def test_the_clipped_tvlqr_is_the_tvlqr_law_saturated_at_each_step(short_nominal
     trial = trials_mod.controllers(cfg, "task4", nom, lin)[-1]
     assert trial.name == trials_mod.CLIPPED and trial.bounds == (lo, hi)
     np.testing.assert_allclose(trial.simulate(nom.x[0] + cfg.tracking.delta("task4")).x, clipped.x, atol=1e-12)
+
+
+def test_the_noise_aware_criterion_is_the_filters_predicted_rms_and_a_loop_can_fail_it(full_nominal):
+    """Angles measured with noise and a heavier plant: with the offset-free filter every trial tracks within
+    twice the RMS that the filter's covariance predicts; without it the offset keeps every trial above."""
+    nom = full_nominal
+    lin = nominal_mod.linearize(nom)
+    settings = [("tracking.trials", 2), ("tracking.measure", "positions"),
+                ("tracking.noise", (1e-3,)), ("tracking.mass_mismatch", 0.05), ("mpc.u_max", 17.0)]
+    rates = {}
+    for offset_free in (True, False):
+        cfg = config.build([(p, v, "test") for p, v in settings + [("tracking.offset_free", offset_free)]])
+        bar = runs.predicted_rms(cfg, nom, lin)
+        gains = runs.sensing_of(cfg, nom, lin).gains
+        window = nom.t[:-1] >= nom.t[-1] - cfg.tracking.settle_window
+        assert bar == pytest.approx(np.sqrt(np.mean([np.trace(P[:4, :4]) for P in gains.P_post[window]])))
+        assert 1e-4 < bar < 1e-2  # of the order of the angles' noise, 1e-3 rad
+        (summary,) = trials_mod.trials(cfg, nom, trials_mod.controllers(cfg, "task4", nom, lin)[:1], lambda l: None, 1)
+        assert summary.noise_bar == bar
+        rates[offset_free] = summary.noise_success_rate
+        worst = summary.rms_last_window / bar
+        assert (worst <= trials_mod.NOISE_FACTOR) == (summary.noise_success_rate == 1.0)
+    assert rates == {True: 1.0, False: 0.0}, rates
+    assert math.isnan(runs.predicted_rms(config.DEFAULT, nom, lin))  # no noise, no criterion
