@@ -233,7 +233,8 @@ def test_the_noise_aware_criterion_is_the_filters_predicted_rms_and_a_loop_can_f
         window = nom.t[:-1] >= nom.t[-1] - cfg.tracking.settle_window
         assert bar == pytest.approx(np.sqrt(np.mean([np.trace(P[:4, :4]) for P in gains.P_post[window]])))
         assert 1e-4 < bar < 1e-2  # of the order of the angles' noise, 1e-3 rad
-        (summary,) = trials_mod.trials(cfg, nom, trials_mod.controllers(cfg, "task4", nom, lin)[:1], lambda line: None, 1)
+        tvlqr = trials_mod.controllers(cfg, "task4", nom, lin)[:1]
+        (summary,) = trials_mod.trials(cfg, nom, tvlqr, lambda line: None, 1)
         assert summary.noise_bar == bar
         rates[offset_free] = summary.noise_success_rate
         worst = summary.rms_last_window / bar
