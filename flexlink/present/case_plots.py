@@ -3,6 +3,7 @@ TV-LQR, the MPC's horizon where the bounds are active, and the non-linear MPC ag
 
 import numpy as np
 
+from flexlink.present.panels import active_intervals
 from flexlink.present.style import (
     BAND,
     ENORM_UNITS,
@@ -15,7 +16,6 @@ from flexlink.present.style import (
     figure,
     legend,
 )
-from flexlink.present.tracking_plots import active_intervals
 
 TINY = 1e-14  # the floor of the log axes of errors and differences
 

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 
+from flexlink.present.panels import active_intervals, inset
 from flexlink.present.style import BAND, ENORM_UNITS, FONT, STYLE, TIME_LABEL, TORQUE_LABEL, figure, legend
 
 
@@ -65,7 +66,11 @@ def scenario_figure(t, runs, title, bounds=(None, None)):
         u_all = np.concatenate([np.asarray(c.u, dtype=float) for _, _, c, _ in runs] + [np.asarray(bounds, float)])
         lo, hi = np.nanmin(u_all), np.nanmax(u_all)
         axes[1].set_ylim(lo - 0.08 * (hi - lo), hi + 0.08 * (hi - lo))  # both bounds in view, off the frame
-        legend(axes[1], fontsize=FONT - 2, ncol=2)
+        _saturation_inset(axes[1], t, runs, bounds)
+    # below the axes: inside, the legend would cover the rising torque of the transition
+    axes[1].legend(loc="upper center", bbox_to_anchor=(0.5, -0.3), ncol=3, fontsize=FONT - 2, framealpha=0.9)
+    height = fig.get_size_inches()[1]
+    fig.subplots_adjust(bottom=(0.42 + 0.25 * (1 + (len(runs) + 2) // 3)) / height)
     finite = np.concatenate([e[np.isfinite(e)] for e in errors])
     top = 3 * finite.max() if finite.size else 1.0
     axes[0].set_ylim(_floor(errors), top)  # both ends: the autoscale's margin on a log axis spans the floor's decades
@@ -75,6 +80,30 @@ def scenario_figure(t, runs, title, bounds=(None, None)):
     legend(axes[0])
     axes[-1].set_xlabel(TIME_LABEL)
     return fig
+
+
+def _saturation_inset(ax, t, runs, bounds):
+    """A zoom on where a bounded controller's commanded torque first sits on a bound (nothing when none
+    does), at the lower right, where the torque has risen to the final equilibrium's."""
+    on = np.zeros(len(t) - 1, dtype=bool)
+    for _, _, closed, _ in runs:
+        u = closed.commanded
+        if np.all(u >= bounds[0] - 1e-9) and np.all(u <= bounds[1] + 1e-9):  # a controller that has the bounds
+            on |= closed.bound_active(*bounds)
+    intervals = active_intervals(t[:-1], on)
+    if not intervals:
+        return
+
+    def draw(zoom):
+        for _, style, closed, _ in runs:
+            zoom.plot(t[:-1], closed.commanded, **STYLE[style])
+        for b in bounds:
+            zoom.axhline(b, **STYLE["bound"])
+
+    a = intervals[0][0]
+    b = max(end for start, end in intervals if start < a + 2.0)
+    zoom = inset(ax, (max(0.0, a - 0.3), min(t[-1], b + 0.6)), draw, where=(0.62, 0.17, 0.35, 0.42), ylabel="τ [N m]")
+    zoom.set_title(f"on a bound from t = {a:.2f} s", fontsize=FONT - 1)
 
 
 def scenario_runs_figure(nominal, scenario_runs, title):

@@ -13,7 +13,7 @@ def horizon_study(study, report_T, u_max):
     """Task 2's optimum against the horizon: cost, cost per second, iterations, peaks."""
     a = study.arrays
     fig, axes = figure(2, study.title, height=2.6, cols=2, sharex=True)
-    panels = ((a["J"], "J [-]", True), (a["J_per_s"], "J / T [1/s]", True), (a["peak_u"], "peak |u| [N m]", False),
+    panels = ((a["J"], "J [-]", False), (a["J_per_s"], "J / T [1/s]", True), (a["peak_u"], "peak |u| [N m]", False),
               (a["peak_dth1"], "peak |dθ₁/dt| [rad/s]", False))
     for ax, (values, label, log) in zip(axes, panels):
         (ax.semilogy if log else ax.plot)(a["T"], values, "o-", color=STYLE["optimal"]["color"])
@@ -81,8 +81,8 @@ def mpc_horizon_study(study, settle_tol):
                 ax.axvline(H, color=style["color"], linewidth=0.8, alpha=0.4)
     axes[1].axhline(settle_tol, label=f"settled below {settle_tol:g}", **STYLE["bound"])
     axes[0].set_ylabel("max |e| [rad, rad/s]")
-    axes[1].set_ylabel("max |e|, last 5 s")
-    axes[2].set_ylabel("steps that need the QP")
+    axes[1].set_ylabel("max |e|, last 5 s\n[rad, rad/s]")
+    axes[2].set_ylabel("steps that need\nthe QP [steps]")
     axes[2].set_yscale("symlog", linthresh=10)  # tens and thousands both readable, zero included
     axes[2].set_ylim(bottom=0)
     axes[-1].set_xlabel("horizon H [steps] (25 = 0.125 s)")
@@ -102,13 +102,15 @@ def parameter_set_study(study, settle_tol):
     a = study.arrays
     fig, axes = figure(1, study.title, height=3.4, cols=2, sharex=False)
     x = np.arange(len(a["set"]))
-    bars = (("tvlqr_mpc_weights_last", "TV-LQR, the MPC's weights and δ", STYLE["tvlqr"]["color"], None),
-            ("mpc_last", "MPC (Task 4)", STYLE["mpc"]["color"], None),
-            ("tvlqr_last", "TV-LQR of Task 3 (its weights and δ)", STYLE["tvlqr"]["color"], "//"))
-    for k, (key, label, color, hatch) in enumerate(bars):
-        fill = dict(color="white", edgecolor=color, hatch=hatch) if hatch else dict(color=color)
-        axes[0].bar(x + 0.27 * (k - 1), a[key], 0.27, label=label, **fill)
-    axes[0].set_yscale("log")
+    marks = (("tvlqr_mpc_weights_last", "TV-LQR, the MPC's weights and δ", STYLE["tvlqr"]["color"], "o", True),
+             ("mpc_last", "MPC (Task 4)", STYLE["mpc"]["color"], "s", True),
+             ("tvlqr_last", "TV-LQR of Task 3 (its weights and δ)", STYLE["tvlqr"]["color"], "D", False))
+    for k, (key, label, color, marker, filled) in enumerate(marks):  # markers: a bar on a log axis has no base
+        axes[0].semilogy(x + 0.2 * (k - 1), a[key], linestyle="none", marker=marker, markersize=8, color=color,
+                         markerfacecolor=color if filled else "white", label=label)
+        for xi, v in zip(x + 0.2 * (k - 1), a[key]):
+            axes[0].plot([xi, xi], [settle_tol, v], color=color, linewidth=0.8, alpha=0.5)
+    axes[0].set_xlim(-0.6, len(x) - 0.4)
     axes[0].axhline(settle_tol, label=f"settled below {settle_tol:g}", **STYLE["bound"])
     axes[0].set_ylabel("max |e| over the last 5 s [rad, rad/s]")
     axes[1].bar(x, a["mpc_active_s"], 0.5, color=STYLE["bound"]["color"])
@@ -145,7 +147,7 @@ def attraction_study(study, settle_tol, settle_window):
     axes[0].plot(scales, 0.5 * scales * a["delta_max"], label="lost above half |δ₀|∞", **STYLE["reference"])
     axes[0].axvline(example, color=PALETTE["black"], linewidth=0.8, alpha=0.4)
     axes[0].set_xlabel("δ = s × the report's Task 4 δ: s [-]")
-    axes[0].set_ylabel(f"max |e| over the last {settle_window:g} s")
+    axes[0].set_ylabel(f"max |e| over the last {settle_window:g} s\n[rad, rad/s]")
     axes[1].set_xlabel(f"radius r: |δ|₂ = r × {float(a['delta_norm']):.3g} [-]")
     axes[1].set_ylabel(f"settled [%] of {int(a['directions'])} directions")
     axes[1].set_ylim(-5, 105)

@@ -4,6 +4,7 @@ its errors, its torque correction, the MPC against the TV-LQRs, and the state es
 import numpy as np
 
 from flexlink.app.runs import conditions
+from flexlink.present.panels import active_intervals, inset, mark_active, shade, zoom_window
 from flexlink.present.scenario_plots import study_figures
 from flexlink.present.style import (
     BAND,
@@ -21,18 +22,6 @@ from flexlink.present.style import (
 from flexlink.present.trajectory_plots import compare_states
 
 
-def active_intervals(t, on):
-    """``[(t_start, t_end)]`` of the steps where ``on`` (``Closed.bound_active``) holds."""
-    edges = np.flatnonzero(np.diff(np.r_[0, on.astype(int), 0]))
-    dt = t[1] - t[0]
-    return [(t[a], t[b - 1] + dt) for a, b in zip(edges[::2], edges[1::2])]
-
-
-def _shade(ax, intervals, label=None):
-    for i, (a, b) in enumerate(intervals):
-        ax.axvspan(a, b, label=label if i == 0 else None, **BAND)
-
-
 def _delta_text(delta):
     return "δ = [" + ", ".join(f"{d:.3g}" for d in delta) + "]"
 
@@ -44,46 +33,19 @@ def error_figure(t, e, rows, title, style="actual", intervals=()):
         ax.plot(t, e[:, i], **STYLE[style])
         ax.axhline(0.0, color=PALETTE["grey"], linewidth=0.8)
         ax.set_ylabel(ERROR_LABELS[i])
-        _shade(ax, intervals)
+        shade(ax, intervals)
     norm = np.abs(e[:, list(rows)]).max(axis=1)
     axes[-1].semilogy(t, np.maximum(norm, np.finfo(float).tiny), **STYLE[style])
-    axes[-1].set_ylabel("max |Δx| of\nthese states")
+    names = ", ".join(f"|{ERROR_LABELS[i].split(' [')[0]}|" for i in rows)
+    units = ", ".join(dict.fromkeys(ERROR_LABELS[i].split(" [")[1].rstrip("]") for i in rows))
+    axes[-1].set_ylabel(f"max({names})\n[{units}]")
     axes[-1].grid(True, which="both", alpha=0.3)
-    _shade(axes[-1], intervals, "a bound is active" if intervals else None)
+    shade(axes[-1], intervals)
+    mark_active(axes[-1], intervals, t[-1])
     if intervals:
         legend(axes[-1])
     axes[-1].set_xlabel(TIME_LABEL)
     return fig
-
-
-def zoom_window(intervals, t_end):
-    """The start of a closed loop worth a closer look: the first second, or until shortly after the last
-    interval with a bound active when that is later (at most 3 s)."""
-    last = max((b for _, b in intervals), default=0.0)
-    return 0.0, min(max(1.0, last + 0.3), 3.0, t_end)
-
-
-def inset(ax, window, draw, where=(0.6, 0.24, 0.36, 0.42), ylabel=None):
-    """A zoomed copy of ``ax`` on the time ``window`` in its corner, with its own axis labels (time in s,
-    ``ylabel`` or the axes' own): ``draw(axes)`` draws the curves again; the value axis fits what is inside the
-    window. Returns the inset axes."""
-    zoom = ax.inset_axes(where)
-    draw(zoom)
-    zoom.set_xlim(*window)
-    values = [line.get_ydata()[(line.get_xdata() >= window[0]) & (line.get_xdata() <= window[1])]
-              for line in zoom.get_lines() if len(np.atleast_1d(line.get_xdata())) > 2]
-    values = np.concatenate([v[np.isfinite(v)] for v in values if len(v)]) if values else np.array([])
-    if len(values):
-        lo, hi = values.min(), values.max()
-        pad = 0.12 * (hi - lo) if hi > lo else 1.0
-        zoom.set_ylim(lo - pad, hi + pad)
-    zoom.tick_params(labelsize=FONT - 2)
-    zoom.set_xlabel(TIME_LABEL, fontsize=FONT - 2, labelpad=1)
-    zoom.set_ylabel(ylabel or ax.get_ylabel() or "", fontsize=FONT - 2, labelpad=1)
-    zoom.set_title(f"the first {window[1]:.2g} s", fontsize=FONT - 1)
-    zoom.grid(True, alpha=0.3)
-    ax.indicate_inset_zoom(zoom, edgecolor=PALETTE["grey"])
-    return zoom
 
 
 def tracking_figures(run, writer, name, part=None):
@@ -106,11 +68,11 @@ def tracking_figures(run, writer, name, part=None):
                     ax.plot(t_u, u, **STYLE[style])
                 for b in bounds:
                     ax.axhline(b, **STYLE["bound"])
-                _shade(ax, intervals)
+                shade(ax, intervals)
 
             for b, label in zip(bounds, ("u_min", "u_max")):
                 axes[-1].axhline(b, label=f"{label} = {b:g} N m", **STYLE["bound"])
-            _shade(axes[-1], intervals, f"bound active ({sum(b - a for a, b in intervals):.2f} s)")
+            shade(axes[-1], intervals, f"bound active ({sum(b - a for a, b in intervals):.2f} s)")
             legend(axes[-1], ncol=2, loc="upper left")
             inset(axes[-1], zoom_window(intervals, t[-1]), torques, ylabel="τ [N m]")
         writer(fig, "tracking_positions_torque")
@@ -231,7 +193,7 @@ def estimation_figure(run, writer, title):
     for i, name in enumerate(("θ₁", "θ₂", "dθ₁/dt", "dθ₂/dt")):
         axes[2].semilogy(t, np.maximum(miss[:, i], 1e-16), linewidth=0.9, label=name,
                          color=(PALETTE["vermillion"], PALETTE["blue"], PALETTE["green"], PALETTE["orange"])[i])
-    axes[2].set_ylabel("|ê − e|")
+    axes[2].set_ylabel("|ê − e|\n[rad, rad/s]")
     axes[2].grid(True, which="both", alpha=0.3)
     legend(axes[2], ncol=4)
     if closed.d_hat is not None:

@@ -138,7 +138,8 @@ def armijo(gammas, J_grid, J0, dJ, c, trials, accepted, title):
     """The line search of one iteration: ``J(gamma) - J(0)`` of closed-loop rollouts, the Armijo line,
     the tangent, the rejected and the accepted steps (no axis offset: the values are what they say). A
     trial above the axis is drawn at its edge with its value."""
-    fig, (ax,) = figure(1, title, height=3.6, width=7.5)
+    fig, (ax,) = figure(1, title, height=3.6, width=7.5, titled=True)
+    note = ""
     D = J_grid - J0
     bottom, top = _armijo_limits(D, dJ, c)
     # a finite cost above the axis is drawn leaving it through the top edge (held just above it, so that the
@@ -159,12 +160,29 @@ def armijo(gammas, J_grid, J0, dJ, c, trials, accepted, title):
         J_acc = trials[trials[:, 0] == accepted][0, 1]
         ax.plot([accepted], [J_acc - J0], "o", color=PALETTE["vermillion"], markersize=8,
                 label=f"accepted γ = {accepted:.4g}")
+        better = better_rejected(trials, accepted)
+        if better is not None:  # in the title: inside the axes it would cover the curves
+            g, Jg = better
+            note = (f"\nγ = {g:.3g} lowers J by {J0 - Jg:.4g}, more than the accepted γ = {accepted:.3g} "
+                    f"({J0 - J_acc:.4g}),\nbut less than the c γ |dJ| = {c * g * abs(dJ):.4g} that the Armijo line "
+                    f"asks: c = {c:g} rejects the better step")
     ax.set_ylim(bottom, top)
     ax.set_xlabel("step size γ [-]")
     ax.set_ylabel("J(γ) − J(0) [-]")
-    ax.set_title(f"J(0) = {J0:.10g}, dJ = {dJ:.4g}", fontsize=FONT)
+    ax.set_title(f"J(0) = {J0:.10g}, dJ = {dJ:.4g}{note}", fontsize=FONT)
     legend(ax)
     return fig
+
+
+def better_rejected(trials, accepted):
+    """``(gamma, J)`` of the rejected trial with the lowest cost when it is below the accepted step's, else
+    ``None``: Armijo's test asks for a decrease proportional to the step, so it can reject a better step."""
+    J_acc = trials[trials[:, 0] == accepted][0, 1]
+    rejected = trials[(trials[:, 0] != accepted) & np.isfinite(trials[:, 1])]
+    if not len(rejected) or rejected[:, 1].min() >= J_acc:
+        return None
+    g, Jg = rejected[int(np.argmin(rejected[:, 1]))]
+    return float(g), float(Jg)
 
 
 def trajectory_figures(run, writer, profiles, armijo_c, tol, part=None):
