@@ -79,6 +79,7 @@ def run(config, out, log=print, drawer=None):
         log("Task 4's cases (both bounds at work, the horizons, the non-linear MPC):")
         found = cases.compute(config, nominal, lin, log)
         written.append(cases.save(config, out.results, nominal, found))
+        result = result._replace(cases=found)
         drawer.submit(case_plots.case_figures, found, nominal, config.task2.transition[0],
                       config.folder(out.out, "task4", "Task4"), out.formats, out.dpi)
     return result, written + (drawer.wait() if own else [])

@@ -30,6 +30,7 @@ import main_task2
 import main_task3
 import main_task4
 import main_task5
+from benchmarks import wrong_m11
 from equilibrium import equilibria
 from flexlink import cli
 from flexlink.app import pipeline
@@ -138,6 +139,12 @@ def tasks(config, out, args, drawer, runs, background):
                                f"rendered in {rendered.render_time_s:.1f} s")], files
         return Later(background.submit(_timed, main_task5.run, config, out), rows)
 
+    def wrong():  # the course report's M11 (benchmarks/wrong_m11.py): for the report's comparison, in a worker
+        def rows(peaks):
+            runs["wrong_m11"] = peaks
+            return [], []
+        return Later(background.submit(_timed, wrong_m11.wrong_peaks), rows)
+
     def studies():
         done, files = main_studies.run(config, out, quick=args.fast, log=lambda line: None, drawer=drawer)
         runs["studies"] = done
@@ -147,6 +154,8 @@ def tasks(config, out, args, drawer, runs, background):
     items = [("Task 1", task1), ("Task 2", task2), ("Task 3", task3), ("Task 4", task4)]
     if not args.no_gif:
         items.append(("Task 5", task5))
+    if out.plots and not args.no_report and not config.tag("all"):  # the comparison is of the default run
+        items.append(("The course report's M11", wrong))
     if not args.no_studies:
         items.append(("Studies", studies))
     return items
@@ -222,7 +231,8 @@ def main(argv=None):
     written.append(write_timings(rows, runs, config.folder(out.results, "all"), total))
     if not args.no_report and out.plots:
         written.append(report.write(config, out.out, runs, summary_table(rows, times=False),
-                                    runs.get("studies", ()), out.out, keep_studies=args.no_studies))
+                                    runs.get("studies", ()), out.out, keep_studies=args.no_studies,
+                                    wrong=_wrong(runs)))
     print()
     print(summary_table(rows))
     print(f"total {total:.1f} s (each task's time includes the figures it queued; timings.json has them all)")
@@ -230,6 +240,18 @@ def main(argv=None):
     if not args.no_report and out.plots:
         print(f"start with {pipeline.relative(report.report_path(config, out.out))}: every figure with its caption")
     return 0 if all(row.status in ("ok", "not settled") for row in rows) else 1
+
+
+def _wrong(runs):
+    """``(peaks, table)`` of the course report's M11 for REPORT.md (``benchmarks.wrong_m11``), or ``None``."""
+    if "wrong_m11" not in runs or "task2" not in runs:
+        return None
+    (main, compare), task2 = runs["task1"], runs["task2"]
+    right = {}
+    for (_, label), run in zip(wrong_m11.LABELS, (compare, main, task2)):
+        x = run.result.x
+        right[label] = (float(np.abs(x[:, 2]).max()), float(np.abs(x[:, 3]).max()))
+    return runs["wrong_m11"], wrong_m11.table(right, runs["wrong_m11"])
 
 
 def summary_table(rows, times=True):

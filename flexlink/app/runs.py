@@ -139,6 +139,7 @@ class TrackingRun(NamedTuple):
     wall_time_s: float = 0.0
     clipped: Closed = None  # Task 4: that TV-LQR with its torque saturated to the MPC's bounds at each step
     clipped_metrics: metrics_mod.Metrics = None
+    cases: object = None  # Task 4: its cases (app.cases.Cases), when they were computed
 
 
 def metrics_of(config, nominal, closed, bounds=(None, None), e=None):

@@ -147,8 +147,9 @@ def nmpc_figure(nominal, scenarios, bounds):
         axes[col].grid(True, which="both", alpha=0.3)
         legend(axes[col], fontsize=FONT - 2, loc="lower left")
         axes[n + col].set_xlabel(TIME_LABEL)
-    axes[0].set_ylabel(ENORM_UNITS)
-    axes[n].set_ylabel(TORQUE_LABEL + " (commanded)")
+    for col in range(n):
+        axes[col].set_ylabel(ENORM_UNITS)
+        axes[n + col].set_ylabel(TORQUE_LABEL + " (commanded)")
     legend(axes[n], fontsize=FONT - 2, loc="lower right")
     return fig
 

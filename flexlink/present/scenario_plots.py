@@ -4,8 +4,9 @@ import math
 
 import numpy as np
 
+from flexlink.app.trials import NOISE_FACTOR
 from flexlink.present.panels import active_intervals, inset
-from flexlink.present.style import BAND, ENORM_UNITS, FONT, STYLE, TIME_LABEL, TORQUE_LABEL, figure, legend
+from flexlink.present.style import BAND, ENORM_UNITS, FONT, PALETTE, STYLE, TIME_LABEL, TORQUE_LABEL, figure, legend
 
 
 def trial_error_norms(t, summaries, title, settle_tol, settle_window):
@@ -21,6 +22,9 @@ def trial_error_norms(t, summaries, title, settle_tol, settle_window):
         ax.axhline(settle_tol, label=f"success: below {settle_tol:g} over the last {settle_window:g} s",
                    **STYLE["bound"])
         ax.axvspan(t[-1] - settle_window, t[-1], **BAND)
+        if not math.isnan(s.noise_bar):  # the noise-aware criterion's level (an RMS of |e|_2: the scale, not a bound)
+            ax.axhline(NOISE_FACTOR * s.noise_bar, color=PALETTE["green"], linestyle="--", linewidth=1.1,
+                       label=f"noise-aware: RMS of |e|₂ below {NOISE_FACTOR:g} × {s.noise_bar:.2g} (predicted)")
         ax.set_ylim(lo, hi)
         aware = "" if math.isnan(s.noise_success_rate) else f" (noise-aware {100 * s.noise_success_rate:.0f} %)"
         ax.set_title(f"{s.name}: {len(s.error_norms)} trials, success {100 * s.success_rate:.0f} %{aware}, "
@@ -68,9 +72,10 @@ def scenario_figure(t, runs, title, bounds=(None, None)):
         axes[1].set_ylim(lo - 0.08 * (hi - lo), hi + 0.08 * (hi - lo))  # both bounds in view, off the frame
         _saturation_inset(axes[1], t, runs, bounds)
     # below the axes: inside, the legend would cover the rising torque of the transition
-    axes[1].legend(loc="upper center", bbox_to_anchor=(0.5, -0.3), ncol=3, fontsize=FONT - 2, framealpha=0.9)
+    axes[1].legend(loc="upper center", bbox_to_anchor=(0.5, -0.3), ncol=2, fontsize=FONT - 2, framealpha=0.9)
     height = fig.get_size_inches()[1]
-    fig.subplots_adjust(bottom=(0.42 + 0.25 * (1 + (len(runs) + 2) // 3)) / height)
+    entries = len(runs) + (2 if bounds[0] is not None else 0)
+    fig.subplots_adjust(bottom=(0.55 + 0.2 * ((entries + 1) // 2)) / height)
     finite = np.concatenate([e[np.isfinite(e)] for e in errors])
     top = 3 * finite.max() if finite.size else 1.0
     axes[0].set_ylim(_floor(errors), top)  # both ends: the autoscale's margin on a log axis spans the floor's decades

@@ -46,19 +46,22 @@ def hessians(study, cfg):
 
 
 def mpc_horizon(study, cfg):
-    H, terms, statuses = _column(study, "H"), _column(study, "terminal"), _column(study, "status")
+    H, terms, statuses, last = (_column(study, c) for c in ("H", "terminal", "status", "last 5 s"))
+    tol = cfg.tracking.settle_tol
     parts = []
     for term in dict.fromkeys(terms):
-        cases = [(h, s) for h, t, s in zip(H, terms, statuses) if t == term]
-        settled = [h for h, s in cases if s == "settled"]
-        diverged = [h for h, s in cases if s == "diverged"]
-        text = f"terminal {term}: settled at H = {_list(settled)}"
-        if diverged:
-            text += f", diverged at H = {_list(diverged)}"
-        parts.append(text)
-    look = ("; ".join(parts) + ". The cost-to-go terminal weight (the TV-LQR's Riccati matrix) makes the loop the "
-            "same at every horizon; the others need a long one. The QP runs only on the steps where the window "
-            "leaves the bounds")
+        cases = [(h, s, e) for h, t, s, e in zip(H, terms, statuses, last) if t == term]
+        groups = []
+        for status in ("settled", "not_settled", "diverged"):
+            hit = [f"{h:g} ({e:.3g})" if status != "diverged" else f"{h:g}" for h, s, e in cases if s == status]
+            if hit:
+                groups.append(f"{status.replace('_', ' ')} at H = {', '.join(hit)}")
+        parts.append(f"terminal {term}: " + "; ".join(groups))
+    look = (f"the status of each horizon with its largest error over the last 5 s in brackets, against the "
+            f"threshold {tol:g}: " + " | ".join(parts) + ". From the report's δ a bound is active only at the start, "
+            "so the cost-to-go terminal weight (the TV-LQR's Riccati matrix) gives the same loop at every horizon "
+            "(where the bounds work, the horizons differ: Task 4's horizons case); the others need a long window. "
+            "The QP runs only on the steps where the window leaves the bounds")
     return [("mpc_horizon", "Task 4's MPC from the report's δ against its horizon H, per terminal weight: the "
              "largest error, the largest over the last 5 s, and the number of steps (of "
              f"{limits.samples(cfg, 'task2') - 1}) that needed the QP", look)]
@@ -77,14 +80,39 @@ def parameter_sets(study, cfg):
              "MPC's weights and δ, and of Task 3's TV-LQR; right, how long the MPC has a bound active", look)]
 
 
+REAL_WORDS = {"tracking.measure": "the angles measured, not the velocities",
+              "tracking.noise": "noise of {} rad on them",
+              "tracking.torque_noise": "torque noise of {} N m", "tracking.mass_mismatch": "a plant {:.0%} heavier",
+              "mpc.u_max": "the MPC's u_max raised to {:g} N m", "tracking.offset_free": "offset-free control"}
+
+
+def real_conditions(settings):
+    """The words of the real conditions' settings (``studies.REAL_CONDITIONS``), every one of them."""
+    out = []
+    for key, value in settings:
+        value = value[0] if isinstance(value, tuple) else value
+        out.append(REAL_WORDS.get(key, f"{key} = {{}}").format(value))
+    return ", ".join(out)
+
+
 def robustness(study, cfg):
-    case, name, success, aware = (_column(study, c) for c in ("case", "controller", "success",
-                                                                "noise-aware success"))
+    from flexlink.app.studies import REAL_CONDITIONS
+    from flexlink.app.trials import NOISE_FACTOR
+
+    case, name, success, aware, rms = (_column(study, c) for c in ("case", "controller", "success",
+                                                                     "noise-aware success", "worst RMS last 5 s"))
     exact = [f"{n} {s}" for c, n, s in zip(case, name, success) if c == "exact state"]
-    real = [f"{n} {s} (noise-aware {w})" for c, n, s, w in zip(case, name, success, aware) if c == "real conditions"]
-    look = ("the share of trials that settle: " + ", ".join(exact) + "; under real conditions (noise, a Kalman "
-            "filter, a heavier plant) no trial can settle below the tolerance, so the noise-aware criterion "
-            "(Definitions) counts them: " + ", ".join(real))
+    bars = [float(study.arrays[f"{i}_noise_bar"]) for i in range(len(case)) if f"{i}_noise_bar" in study.arrays]
+    real = [(n, w, r) for c, n, w, r in zip(case, name, aware, rms) if c == "real conditions"]
+    bar = next((b for b in bars if not math.isnan(b)), math.nan)
+    ratio = max(r for _, _, r in real) / bar if real and not math.isnan(bar) else math.nan
+    u_max = dict(REAL_CONDITIONS).get("mpc.u_max")
+    against = f"; its violation column is measured against u_max = {u_max:g} N m" if u_max is not None else ""
+    look = ("the share of trials that settle: " + ", ".join(exact) + "; under real conditions ("
+            + real_conditions(REAL_CONDITIONS) + against + ") no "
+            f"trial can settle below the tolerance, so the noise-aware criterion counts them (within {NOISE_FACTOR:g} "
+            f"times the RMS the Kalman filter predicts, {bar:.2g}; Definitions): "
+            + ", ".join(f"{n} {w}" for n, w, _ in real) + f"; the worst trial's RMS is {ratio:.2g} times that")
     out = [("robustness", "the error norm of every seeded trial, one panel per controller (the first rows with "
             "the exact state, the last under real conditions), against the tolerance and the last 5 s (shaded)",
             look)]
@@ -101,7 +129,7 @@ def _scenarios(study, cfg):
     out = []
     text = {"pulse": ("a torque pulse of {amp:g} N m for {dur:g} s on the plant at the start of the transition, "
                       "from x_opt(0): the error, and the torque against the bounds",
-                      "{pulse_look}"),
+                      "{pulse_look}; the inset shows where a bound is first active"),
             "mass_mismatch": ("a plant 10 % heavier than the model, with the MPC's u_max raised to 17 N m (the "
                               "dotted bounds), from x_opt(0)",
                               "a steady offset: a proportional controller cannot hold a heavier arm without one "

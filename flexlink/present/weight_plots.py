@@ -82,7 +82,7 @@ def _horizons(ax, study, s, color):
 
 
 def _fmt(v):
-    return f"{v:.2g}"
+    return f"{v:.1e}"
 
 
 def caption(study, cfg):

@@ -40,6 +40,17 @@ def test_committed_report_links_every_default_figure_and_every_link_resolves():
     assert "<" not in re.sub(r"```.*?```", "", report, flags=re.S)  # no HTML a repository page strips
     for name in ("Python", "NumPy", "CasADi", "SymPy"):
         assert f"- {name}: " in report
+    # no file that a clone lacks: every path the text names is in the repository
+    tracked = set(subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True).stdout.split())
+    named = set(re.findall(r"`((?:[\w.-]+/)*[\w.-]+\.(?:py|md|toml|txt|json|npz))`", report))
+    produced = {"task1.npz", "task1_T10.npz", "task2.npz", "task3.npz", "task4.npz", "task4_cases.npz"}
+    assert all(p in tracked or p in produced for p in named), sorted(p for p in named if p not in tracked | produced)
+    assert "timings.json" not in report
+    for section in ("## Task 0", "## Task 1", "## Task 2", "## Task 3", "## Task 4", "## Task 5"):
+        part = report[report.index(section):]
+        part = part[: part.index("\n## ", 1)]
+        assert "### Method" in part and "### Discussion" in part, section
+    assert "## Conclusions" in report
 
 
 PARTS = {  # the six studies in two runs, so that two workers share them
@@ -156,13 +167,18 @@ def test_a_script_piped_to_a_file_prints_no_progress(tmp_path):
 @pytest.mark.slow
 def test_two_runs_of_the_pipeline_on_a_clean_clone_leave_git_status_clean(tmp_path):
     """The committed figures, GIF and REPORT.md are what the code writes, byte for byte, on every run."""
+    from flexlink.present.report_mpc import STEP_TIMES
+
     clone = tmp_path / "clone"
     subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
     for _ in range(2):
         done = subprocess.run([sys.executable, "run_all.py"], cwd=clone, capture_output=True, text=True)
         assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
         status = subprocess.run(["git", "status", "--porcelain"], cwd=clone, capture_output=True, text=True).stdout
-        assert status == "", status
+        assert status in ("", " M REPORT.md\n"), status
+        diff = subprocess.run(["git", "diff", "-U0", "REPORT.md"], cwd=clone, capture_output=True, text=True).stdout
+        changed = [line for line in diff.splitlines() if line[:1] in "+-" and not line.startswith(("+++", "---"))]
+        assert all(STEP_TIMES in line for line in changed), changed  # the measured times, and nothing else
 
 
 def test_no_studies_keeps_the_reports_studies_section(tmp_path):

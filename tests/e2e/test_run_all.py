@@ -1,8 +1,12 @@
 """The whole pipeline in its fast mode (short horizons, a small GIF), and its FAIL rows."""
 
+import contextlib
+import io
 import re
+import types
 
 import numpy as np
+import pytest
 
 import main_task4
 import run_all
@@ -18,10 +22,23 @@ def summary_rows(text):
     return {line.split("  ")[0].strip(): line for line in table.splitlines()[1:] if line.startswith("Task ")}
 
 
-def test_fast_pipeline_runs_every_task_and_summarizes(tmp_path, capsys):
-    out, res = tmp_path / "img", tmp_path / "res"
-    assert run_all.main(["--fast", "--no-studies", "--out", str(out), "--results", str(res)]) == 0
-    text = capsys.readouterr().out
+@pytest.fixture(scope="module")
+def fast(tmp_path_factory):
+    """One ``run_all.py --fast --no-studies`` that the tests of this module read: its printed text, its folders
+    and its report."""
+    tmp = tmp_path_factory.mktemp("fast")
+    out, res = tmp / "img", tmp / "res"
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        code = run_all.main(["--fast", "--no-studies", "--out", str(out), "--results", str(res)])
+    reports = list(tmp.glob("REPORT-*.md"))  # REPORT-<hash>.md for the --fast configuration
+    return types.SimpleNamespace(code=code, text=printed.getvalue(), out=out, res=res, reports=reports,
+                                 report=reports[0].read_text() if reports else "")
+
+
+def test_fast_pipeline_runs_every_task_and_summarizes(fast):
+    assert fast.code == 0
+    text, out, res = fast.text, fast.out, fast.res
     rows = summary_rows(text)
     assert sorted(rows) == ["Task 0, equilibria", "Task 1, T = 4 s (compare)", "Task 1, T = 6 s",
                             "Task 2, T = 10 s", "Task 3, TV-LQR", "Task 4, LTV MPC", "Task 5, animation"]
@@ -34,8 +51,8 @@ def test_fast_pipeline_runs_every_task_and_summarizes(tmp_path, capsys):
     assert "fallbacks" not in rows["Task 4, LTV MPC"]
     assert re.search(r"GIF \d+ frames of \d+ ms$", rows["Task 5, animation"])
     assert re.search(r"start with \S*REPORT-\w+\.md: every figure with its caption$", text.strip())  # where to begin
-    written = list(tmp_path.glob("REPORT-*.md"))  # REPORT-<hash>.md for the --fast configuration
-    assert len(written) == 1 and "wall [s]" not in written[0].read_text()  # no times in the report
+    assert len(fast.reports) == 1 and "wall [s]" not in fast.report  # no times in the report's summary
+    assert "The course report's M11" not in text  # the comparison with the course report is the defaults' only
     assert len(list(res.rglob("timings.json"))) == 1
     assert re.search(r"total [0-9.]+ s", text)
     # each task reused the one before: Tasks 3 and 4 track Task 2's optimum, Task 5 replays Task 3
@@ -48,8 +65,82 @@ def test_fast_pipeline_runs_every_task_and_summarizes(tmp_path, capsys):
     assert "recomputing" not in text
     assert (FAST.folder(out, "task5", "Task5") / "task5_animation.gif").exists()
     assert (FAST.folder(out, "task1_compare", "Task1_10s") / "cost.png").exists()
+    for name in ("bounds_push", "bounds_horizons", "nmpc", "mpc_vs_tvlqr"):
+        assert (FAST.folder(out, "task4", "Task4") / f"{name}.png").stat().st_size > 10_000, name
 
 
+def caption(report, label):
+    """The caption text of ``**label**`` (e.g. "Figure 2.4") in ``report``."""
+    match = re.search(re.escape(f"**{label}**") + r": (.*)", report)
+    assert match, label
+    return match.group(1)
+
+
+def number(text, before):
+    """The number that follows ``before`` in ``text``."""
+    match = re.search(re.escape(before) + r" ?(-?[0-9.]+(?:e[-+]?[0-9]+)?)", text)
+    assert match, (before, text[:200])
+    return float(match.group(1))
+
+
+def close(value, want, digits=3):
+    """``value`` printed with ``digits`` significant digits is ``want``'s."""
+    return float(f"{want:.{digits}g}") == pytest.approx(value, rel=1e-9, abs=1e-300)
+
+
+def test_the_trajectory_captions_quote_their_result_files(fast):
+    for label, file, words in (("Figure 2.4", "task1", "peak |dθ₁/dt| ="), ("Figure 2.3", "task1_T10",
+                                                                             "peak |dθ₁/dt| ="),
+                               ("Figure 3.2", "task2", "dθ₁/dt peaks at")):
+        data = np.load(next(fast.res.rglob(f"{file}.npz")))
+        text = caption(fast.report, label)
+        assert close(number(text, words), np.abs(data["x"][:, 2]).max()), (label, text)
+    data = np.load(next(fast.res.rglob("task1.npz")))
+    text = caption(fast.report, "Figure 2.2")  # the torque's jump at the step
+    jump = np.abs(np.diff(data["u"])).max()
+    assert close(number(text, "it jumps by"), jump)
+    text = caption(fast.report, "Figure 2.10")
+    assert close(number(text, "J* ="), data["cost_history"][-1], 12)
+    assert f"{len(data['cost_history']) - 1} iterations" in text
+    for k, label in ((0, "Figure 2.14"), (1, "Figure 2.16")):
+        text = caption(fast.report, label)
+        assert close(number(text, "; J(0) ="), data["cost_history"][k], 6)
+        assert close(number(text, ", dJ ="), data["dJ_history"][k])
+        assert close(number(text, "> c dJ ="), 0.5 * data["dJ_history"][k], 4)  # Armijo's c = 0.5
+        assert close(number(text, "accepted γ ="), data["step_sizes"][k], 4)
+
+
+def test_the_tracking_captions_quote_their_result_files(fast):
+    t3 = np.load(next(fast.res.rglob("task3.npz")))
+    du = np.abs(t3["u"] - t3["u_opt"])
+    assert close(number(caption(fast.report, "Figure 4.5"), "its peak is"), du.max())
+    t4 = np.load(next(fast.res.rglob("task4.npz")))
+    free = t4["u_tvlqr"]
+    lo, hi = float(t4["u_min"]), float(t4["u_max"])
+    violation = max(0.0, free.max() - hi, lo - free.min())
+    assert close(number(fast.report, "the unbounded TV-LQR leaves the bounds by"), violation)
+    gap = np.abs(t4["u_cmd"] - t4["u_clipped"]).max()  # the MPC against the clipped TV-LQR
+    assert close(number(fast.report, "the clipped TV-LQR's torque differs from the MPC's by at most"), gap, 2)
+
+
+def test_the_task4_cases_captions_quote_their_result_file(fast):
+    data = np.load(next(fast.res.rglob("task4_cases.npz")))
+    lo, hi = data["bounds"]
+    dt = float(FAST.dt)
+    u = data["push_0_u_cmd"]
+    on_lo = np.count_nonzero(np.abs(u - lo) <= 1e-9) * dt
+    on_hi = np.count_nonzero(np.abs(u - hi) <= 1e-9) * dt
+    text = fast.report[fast.report.index("both bounds at work:"):]
+    assert close(number(text, "the MPC sits on u_min for"), on_lo, 2) or f"{on_lo:.2f}" in text
+    assert f"on u_max for {on_hi:.2f} s" in text
+    assert close(number(text, "the unbounded TV-LQR brakes down to"), data["push_2_u_cmd"].min())
+    h = fast.report[fast.report.index("the horizons give the same torque"):]
+    ref = data["horizons_2_u_cmd"]
+    for j, H in ((0, 5), (1, 25)):
+        shown = float(re.search(r"([0-9.e-]+) N m \(H = " + str(H) + r"\)", h).group(1))
+        assert close(shown, np.abs(data[f"horizons_{j}_u_cmd"] - ref).max(), 2)
+    for name in data["nmpc_4_names"]:
+        assert f"{name} " in fast.report
 def test_a_failing_task_gets_a_fail_row_and_the_others_still_run(tmp_path, capsys, monkeypatch):
     def fails(*args, **kwargs):
         raise NumericalError("diverged", "Task 4's closed loop DIVERGED (made to fail by the test)")
