@@ -158,6 +158,22 @@ def _diag(W):
     return "diag(" + ", ".join(f"{v:g}" for v in np.diag(W)) + ")"
 
 
+def _why_horizon(cfg, horizon_study):
+    """The horizon study's reasons for the report's T, in a sentence ("" without the study)."""
+    if horizon_study is None:
+        return ""
+    arr = horizon_study.arrays
+    best = int(np.argmin(arr["J"]))
+    at = int(np.argmin(np.abs(arr["T"] - cfg.task2.T)))
+    u_max = cfg.torque_bounds()[1]
+    over = arr["T"][arr["peak_u"] > u_max]
+    return (f" The horizon study (Figure 7.1) gives the reasons for T = {cfg.task2.T:g} s: Task 2's J is least "
+            f"at T = {arr['T'][best]:g} s ({arr['J'][best]:.6g}) and only "
+            f"{100 * (arr['J'][at] / arr['J'][best] - 1):.1f} % higher at T = {cfg.task2.T:g} s, and its peak torque "
+            f"({arr['peak_u'][at]:.4g} N m) stays below Task 4's u_max = {u_max:g} N m, which the optima of T = "
+            + ", ".join(f"{v:g}" for v in over) + " s exceed.")
+
+
 def method(cfg, runs, task2=None, settling=None, horizon_study=None):
     """The Method of Tasks 1 and 2 (one text: the same solver on two references); ``task2`` its run,
     ``settling`` Task 3's settling time [s], ``horizon_study`` the horizon study, when there are."""
@@ -165,19 +181,7 @@ def method(cfg, runs, task2=None, settling=None, horizon_study=None):
     peak_u = float(np.abs((task2 or main).result.u).max())
     a, b = cfg.task2.transition
     armijo = newton.default_armijo(cfg.newton.hessian)
-    why_T = ""
-    if horizon_study is not None:
-        arr = horizon_study.arrays
-        best = int(np.argmin(arr["J"]))
-        at = int(np.argmin(np.abs(arr["T"] - cfg.task2.T)))
-        u_max = cfg.torque_bounds()[1]
-        over = arr["T"][arr["peak_u"] > u_max]
-        why_T = (f" The horizon study (Figure 7.1) gives the reasons for T = {cfg.task2.T:g} s: Task 2's J is least "
-                 f"at T = {arr['T'][best]:g} s ({arr['J'][best]:.6g}) and only "
-                 f"{100 * (arr['J'][at] / arr['J'][best] - 1):.1f} % "
-                 f"higher at T = {cfg.task2.T:g} s, and its peak torque ({arr['peak_u'][at]:.4g} N m) stays below "
-                 f"Task 4's u_max = {u_max:g} N m, which the optima of T = "
-                 + ", ".join(f"{v:g}" for v in over) + " s exceed.")
+    why_T = _why_horizon(cfg, horizon_study)
     return ["### Method\n",
             "Tasks 1 and 2 solve the same discrete optimal control problem with two references: follow "
             "$(x^{ref}, u^{ref})$ from x_eq1 with the non-linear model as the constraint.\n",
