@@ -54,8 +54,8 @@ def test_committed_report_links_every_default_figure_and_every_link_resolves():
 
 
 PARTS = {  # the six studies in two runs, so that two workers share them
-    "trajectory": (("horizon", "hessians", "mpc_horizon", "parameter_sets"), ("horizon", "hessians", "mpc_horizon",
-                                                                           "parameter_sets")),
+    "trajectory": (("horizon", "hessians", "mpc_horizon", "parameter_sets", "weights"),
+                   ("horizon", "hessians", "mpc_horizon", "parameter_sets", "weights")),
     "loops": (("robustness", "attraction"), ("robustness", "scenario_pulse", "scenario_mass_mismatch",
                                              "scenario_noise", "attraction")),
 }
@@ -83,11 +83,14 @@ def test_the_trajectory_studies_on_reduced_grids_write_their_figures_and_result_
     folder, names = quick_studies(tmp_path, "trajectory")
     captured = capsys.readouterr()
     err = captured.err.splitlines()  # stderr is no terminal here: the lines of a pipe
-    for k, pct in ((1, 25), (2, 50), (4, 100)):
-        assert any(re.match(rf"studies: {k}/4 \({pct} %\) after [\d.]+ s: \w+ done", line) for line in err), err
+    for k, pct in ((1, 20), (2, 40), (5, 100)):
+        assert any(re.match(rf"studies: {k}/5 \({pct} %\) after [\d.]+ s: \w+ done", line) for line in err), err
     hessians = np.load(folder / "hessians.npz")
     assert hessians["exact_norm"][-1] < 1e-10 and len(hessians["exact_norm"]) < len(hessians["gauss-newton_norm"])
     assert "IPOPT (exact Hessian)  Solve_Succeeded" in captured.out
+    weights = np.load(folder / "weights.npz")  # --quick: Set 2 only, no longer horizons
+    assert list(weights["sets"]) == [2] and len(weights["set2_grid_last"]) == len(weights["grid_R"]) == 16
+    assert "the set's: Q = diag(1, 10000, 5000, 1), R = 0.1" in str(weights["table"])
 
 
 def test_the_closed_loop_studies_on_reduced_grids_write_their_figures_and_result_files(tmp_path, capsys):
