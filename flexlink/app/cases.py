@@ -113,7 +113,10 @@ def compute(config, nominal, lin, log=print):
     scenarios = [push, horizon_case(config, nominal, lin, push)]
     scenarios += nmpc_cases(config, nominal, lin)
     for s in scenarios:
-        log(f"  {s.name}: " + "; ".join(f"{r.name} {r.metrics.status}" for r in s.runs))
+        log(f"  {s.name}:")
+        for r in s.runs:
+            m = r.metrics
+            log(f"    {r.name}: {m.status}, max |e| {m.max_error:.3g}, last {m.window_s:g} s {m.last_window_error:.1e}")
     return Cases(scenarios, push_torque(config, nominal), config.torque_bounds(), config.tracking.delta("task4"))
 
 

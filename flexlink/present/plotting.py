@@ -6,11 +6,12 @@ The figures themselves live by concern: ``trajectory_plots`` (Tasks 1 and 2), ``
 """
 
 from flexlink.base import executor
+from flexlink.present.panels import active_intervals
 from flexlink.present.scenario_plots import scenario_runs_figure, trial_error_norms
 from flexlink.present.tracking_plots import tracking_task_figures
 from flexlink.present.trajectory_plots import task1_vs_task2, trajectory_task_figures
 
-__all__ = ["Drawer", "scenario_runs_figure", "task1_vs_task2", "tracking_task_figures", "trajectory_task_figures",
+__all__ = ["Drawer", "active_intervals", "scenario_runs_figure", "task1_vs_task2", "tracking_task_figures", "trajectory_task_figures",
            "trial_error_norms"]
 
 class Drawer:
