@@ -11,8 +11,8 @@ from flexlink.present.scenario_plots import scenario_runs_figure, trial_error_no
 from flexlink.present.tracking_plots import tracking_task_figures
 from flexlink.present.trajectory_plots import task1_vs_task2, trajectory_task_figures
 
-__all__ = ["Drawer", "active_intervals", "scenario_runs_figure", "task1_vs_task2", "tracking_task_figures", "trajectory_task_figures",
-           "trial_error_norms"]
+__all__ = ["Drawer", "active_intervals", "scenario_runs_figure", "task1_vs_task2", "tracking_task_figures",
+           "trajectory_task_figures", "trial_error_norms"]
 
 class Drawer:
     """Draws figures through an executor (``base.executor``), so that the next task computes meanwhile.

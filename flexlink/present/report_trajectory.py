@@ -211,8 +211,8 @@ def method(cfg, runs, task2=None, settling=None, horizon_study=None):
             "$\\delta x_{t+1} = A_t \\delta x_t + B_t \\delta u_t$, $\\delta x_0 = 0$. **Stopping**: when "
             f"‖Δu‖₂ ≤ {cfg.newton.tol:g} N m (converged), or after {cfg.newton.max_iter} iterations (`max_iter`). "
             f"(The report sets 20 iterations; the 10 s comparison needs {compare.result.iterations}.)\n",
-            f"**References.** Task 1's is a step: (x_eq1, u_eq1) on the first N/2 samples, (x_eq2, u_eq2) after (at t = "
-            f"{cfg.task1.T / 2:g} s for T = {cfg.task1.T:g} s). Task 2's rests at x_eq1, moves on the window "
+            "**References.** Task 1's is a step: (x_eq1, u_eq1) on the first N/2 samples, (x_eq2, u_eq2) after "
+            f"(at t = {cfg.task1.T / 2:g} s for T = {cfg.task1.T:g} s). Task 2's rests at x_eq1, moves on the window "
             f"[{a:g}, {b:g}] s with a trapezoidal velocity, and rests at x_eq2: with τ = (t − {a:g} s) / "
             f"{b - a:g} s clipped to [0, 1],\n",
             math_md(r"s(\tau) = \begin{cases} \tfrac94 \tau^2 & 0 \le \tau \lt \tfrac13 \\ \tfrac14 + \tfrac32 (\tau - "
