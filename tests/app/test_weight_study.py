@@ -6,6 +6,7 @@ import pytest
 from cost import TRACKING_WEIGHTS, tracking_weights
 from flexlink.app import config, pipeline, runs, weight_study
 from flexlink.loop.nominal import linearize
+from flexlink.loop.simulate import simulate
 
 
 @pytest.fixture(scope="module")
@@ -37,20 +38,27 @@ def test_the_grid_chooses_the_default_weights_of_sets_2_and_3(heavy):
 
 @pytest.mark.parametrize("s", [2, 3])
 def test_the_default_weights_lower_the_last_5_s_error_tenfold_against_set_1s(heavy, s):
-    """Task 3's TV-LQR and the LTV MPC of Task 4, from the report's perturbations (the NMPC: the slow test)."""
+    """Task 3's TV-LQR and the LTV MPC of Task 4, from the report's perturbations (the NMPC: the next test)."""
     c, nominal, lin = heavy[s]
     old = set1_weights(c)
     assert (old.mpc.Q, old.mpc.R) == ((200.0, 200.0, 1.0, 1.0), 0.1) and old.tracking.Q != c.tracking.Q
-    pairs = [(runs.run_task3(k, nominal, lin).metrics.last_window_error for k in (old, c)),
-             (runs.run_task4(k, nominal, lin).metrics.last_window_error for k in (old, c))]
-    for before, after in (tuple(p) for p in pairs):
+    tvlqr = [runs.run_task3(k, nominal, lin).metrics.last_window_error for k in (old, c)]
+    mpc = [mpc_last(k, nominal, lin) for k in (old, c)]
+    for before, after in (tvlqr, mpc):
         assert after * 10 <= before, (s, before, after)
 
 
-@pytest.mark.slow
+def mpc_last(c, nominal, lin):
+    """The largest error over the last 5 s of Task 4's MPC of ``c`` from the report's perturbation (the loop of
+    ``runs.run_task4``, without its two TV-LQR baselines)."""
+    mpc, _ = runs.build_mpc(c, nominal, lin)
+    closed = simulate(nominal, mpc, nominal.x[0] + c.tracking.delta("task4"))
+    return runs.metrics_of(c, nominal, closed, (mpc.u_min, mpc.u_max)).last_window_error
+
+
 @pytest.mark.parametrize("s", [2, 3])
 def test_the_default_weights_lower_the_nmpcs_last_5_s_error_tenfold(heavy, s):
     c, nominal, lin = heavy[s]
-    before, after = (runs.run_task4(config.build([("mpc.kind", "nonlinear", "test")], base=k), nominal, lin)
-                     .metrics.last_window_error for k in (set1_weights(c), c))
+    before, after = (mpc_last(config.build([("mpc.kind", "nonlinear", "test")], base=k), nominal, lin)
+                     for k in (set1_weights(c), c))
     assert after * 10 <= before, (s, before, after)

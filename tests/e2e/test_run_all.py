@@ -15,6 +15,7 @@ from flexlink.app import config, pipeline, results_io
 from flexlink.base.errors import NumericalError
 
 FAST = config.build([(path, value, "--fast") for path, value, _ in run_all.FAST])
+pytestmark = pytest.mark.xdist_group("fast-pipeline")  # one worker: the fast run below is made once
 
 
 def summary_rows(text):
