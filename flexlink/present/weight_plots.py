@@ -96,7 +96,11 @@ def caption(study, cfg):
                            f"({tr[(name, True)]['last 5 s'] / tr[(name, False)]['last 5 s']:.0f}x)"
                            for name in TRACKER_STYLE if (name, True) in tr)
         settles = _settling(study, s)
-        parts.append(f"Set {s}: {ratios}; with Set 1's weights {settles}; the swing at x_eq2 decays at "
+        grid = rows(study, "grid", s)
+        chosen = min(grid, key=lambda r: r["last 5 s"]) if grid else None
+        asks = (f"; the chosen weights' unbounded TV-LQR asks up to {chosen['peak |du| [N m]']:.3g} N m at the start, "
+                "which the MPCs clip to their bounds" if chosen else "")
+        parts.append(f"Set {s}: {ratios}{asks}; with Set 1's weights {settles}; the swing at x_eq2 decays at "
                      f"{float(a[f'set{s}_open_rate']):.3g} 1/s without control and at most "
                      f"{float(np.max(a[f'set{s}_grid_rate'])):.3g} 1/s in the closed loops of the grid")
     best = next(r for r in rows(study, "trackers") if r["weights"].startswith("the set's"))
