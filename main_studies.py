@@ -1,4 +1,5 @@
-"""The studies: horizon, Hessians, MPC horizon, parameter sets, robustness, region of attraction and basin.
+"""The studies: horizon, Hessians, MPC horizon, parameter sets, weights, robustness, region of attraction
+and basin.
 
 Each study prints its table, writes its result file (results/studies/<name>.npz)
 and its figure (images/Studies/<name>.png; the robustness study also one
@@ -16,7 +17,7 @@ results/studies/basin.npz is reused when it fits. --executor dask runs the
 loops of the basin and the attraction study on a dask.distributed cluster: a
 LocalCluster of --jobs workers, or the one at --scheduler (docs/scaling.md).
 
-    python main_studies.py [--only horizon,hessians,mpc_horizon,parameter_sets,robustness,attraction,basin]
+    python main_studies.py [--only horizon,hessians,mpc_horizon,parameter_sets,weights,robustness,attraction,basin]
                            [--quick] [--full] [--grid N] [--plane delta,th2]
                            [--executor fork|dask] [--scheduler tcp://HOST:PORT]
 """
@@ -25,13 +26,13 @@ import sys
 import time
 
 from flexlink import cli
-from flexlink.app import pipeline, regions, results_io, studies
+from flexlink.app import pipeline, regions, results_io, studies, weight_study
 from flexlink.base import executor
 from flexlink.base.errors import InputError, NumericalError
-from flexlink.present import console, plotting, study_plots, style
+from flexlink.present import console, plotting, study_plots, style, weight_plots
 from reference_curve import T_DEFAULT
 
-NAMES = ("horizon", "hessians", "mpc_horizon", "parameter_sets", "robustness", "attraction", "basin")
+NAMES = ("horizon", "hessians", "mpc_horizon", "parameter_sets", "weights", "robustness", "attraction", "basin")
 GRID_MAX = 1001  # cells a side of a basin at most (a 201 x 201 map is already hours on two cores)
 FLAGS = cli.COMMON + cli.NOMINAL + cli.MPC_KIND
 
@@ -106,6 +107,8 @@ def _compute(name, cfg, out, grids, note=None, pool=None):
         return studies.mpc_horizon(cfg, out.results, grids["mpc_horizon"], out.jobs)
     if name == "parameter_sets":
         return studies.parameter_sets(cfg, out.results, grids["sets"], out.jobs)
+    if name == "weights":
+        return weight_study.weights(cfg, out.results, *grids["weights"], jobs=out.jobs)
     if name == "attraction":
         return regions.attraction(cfg, out.results, *grids["attraction"], jobs=out.jobs, note=note, pool=pool)
     if name == "basin":
@@ -115,7 +118,7 @@ def _compute(name, cfg, out, grids, note=None, pool=None):
 
 # the order in which the studies are computed (others after them): the long ones first, so that their figures
 # are drawn while the short ones compute (the results, tables and files keep the order asked for)
-ORDER = ("basin", "attraction", "robustness", "mpc_horizon", "parameter_sets", "hessians", "horizon")
+ORDER = ("basin", "attraction", "robustness", "weights", "mpc_horizon", "parameter_sets", "hessians", "horizon")
 BACKGROUND = ("hessians", "horizon")  # one process each, and short: computed in a worker meanwhile
 
 
@@ -155,6 +158,8 @@ def figures(name, outcome, cfg, folder, formats, dpi, trials, part=0):
         writer(study_plots.attraction_study(outcome, tol, cfg.tracking.settle_window), name)
     elif name == "basin":
         writer(study_plots.basin_study(outcome), outcome.name)
+    elif name == "weights":
+        writer(weight_plots.weight_study_figure(outcome, tol), name)
     else:
         _robustness_figures(outcome, cfg, trials, writer, part)
     return writer.paths
@@ -162,6 +167,7 @@ def figures(name, outcome, cfg, folder, formats, dpi, trials, part=0):
 
 def _grids(quick, full, basin=None, plane=regions.BASIN_PLANE):
     grids = {k: v[1 if quick else 0] for k, v in studies.GRIDS.items()}
+    grids["weights"] = weight_study.GRIDS[1 if quick else 0]
     if full:
         grids["attraction"] = (grids["attraction"][0], regions.ATTRACTION_FULL)
     grids["basin"] = (grids["basin"] if basin is None else basin, tuple(plane))

@@ -127,11 +127,11 @@ def run_many(pool, specs, nominal, deltas, size, keep=None, on_cells=None):
             for j, d in enumerate(deltas)]
 
 
-def _trial_part(loops, nominal, deltas, rows, noisy):
-    return trials_mod.trial_part(loops.config, nominal, controller(loops, nominal), deltas, rows, noisy)
+def _trial_part(loops, nominal, deltas, rows):
+    return trials_mod.trial_part(loops.config, nominal, controller(loops, nominal), deltas, rows)
 
 
-def run_trials(pool, loops, nominal, deltas, size, noisy):
+def run_trials(pool, loops, nominal, deltas, size):
     """The robustness trials of ``loops``' controller from ``x_opt_0 + deltas (n, 4)`` through ``pool``, in
     contiguous parts of at most ``size``: the ``trials._Part`` of each, in order (``trials.trials``)."""
     if pool.local:
@@ -139,4 +139,4 @@ def run_trials(pool, loops, nominal, deltas, size, noisy):
     shared = pool.share(nominal)
     rows = np.arange(len(deltas))
     parts = [rows[k : k + size] for k in range(0, len(rows), size)]
-    return pool.map(_trial_part, [(loops, shared, deltas[r], r, noisy) for r in parts])
+    return pool.map(_trial_part, [(loops, shared, deltas[r], r) for r in parts])

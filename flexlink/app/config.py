@@ -27,6 +27,7 @@ import math
 import numbers
 import pathlib
 
+from cost import tracking_weights
 from dynamics import DT, METHODS, PARAM_NAMES, PARAMETER_SETS, Params
 from equilibrium import equilibria
 from flexlink.app import tags
@@ -105,6 +106,10 @@ class Config:
             raise InputError(f"params must be a dynamics.Params, got {type(self.params).__name__}")
         object.__setattr__(self, "dt", _DT("dt", self.dt))
         _METHOD("method", self.method)
+        for name, tracker in (("tracking", "tvlqr"), ("mpc", "mpc")):  # weights left None: the set's defaults
+            section, (Q, R) = getattr(self, name), tracking_weights(self.param_set, tracker)
+            object.__setattr__(self, name, dataclasses.replace(section, Q=Q if section.Q is None else section.Q,
+                                                               R=R if section.R is None else section.R))
 
     def check(self):
         """The checks across fields, once every layer is applied (``build`` calls it); returns ``self``."""
@@ -217,8 +222,8 @@ class Config:
         ``set = 2`` is one difference and only the parameter values overridden on top of the set
         are others.
         """
-        if other is None:
-            other = dataclasses.replace(DEFAULT, params=PARAMETER_SETS[self.param_set])
+        if other is None:  # the set's defaults (its weights included), with the default set's number
+            other = dataclasses.replace(Config(param_set=self.param_set), param_set=DEFAULT.param_set)
         extra = []
         if task == "task5" and self.animation.source != other.animation.source:
             # compare the source's own settings with the defaults of that source; the source is one difference
@@ -277,7 +282,9 @@ def _apply(config, path, value):
         if field == "param_set":
             # a new set replaces the parameter values too (overrides are applied after it)
             _set_number(value)
-            return dataclasses.replace(config, param_set=value, params=PARAMETER_SETS[value])
+            return dataclasses.replace(config, param_set=value, params=PARAMETER_SETS[value],
+                                       tracking=_follow(config.tracking, config.param_set, "tvlqr"),
+                                       mpc=_follow(config.mpc, config.param_set, "mpc"))
         return dataclasses.replace(config, **{field: value})
     if parts[0] == "params" and len(parts) == 2:
         if parts[1] not in PARAM_NAMES:
@@ -302,6 +309,13 @@ def _apply(config, path, value):
             raise InputError(f"{parts[0]}.{err}" if not str(err).startswith(parts[0]) else str(err)) from None
         return dataclasses.replace(config, **{parts[0]: section})
     raise InputError(f"unknown setting {path!r}")
+
+
+def _follow(section, param_set, tracker):
+    """``section`` with the weights that are ``param_set``'s defaults set to ``None``: a new set gets its own."""
+    Q, R = tracking_weights(param_set, tracker)
+    return dataclasses.replace(section, Q=None if section.Q == Q else section.Q,
+                               R=None if section.R == R else section.R)
 
 
 def build(settings=(), toml=None, base=None):

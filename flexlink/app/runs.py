@@ -2,6 +2,7 @@
 loops and their result arrays (docs/model.md, "TV-LQR tracking" and "LTV MPC")."""
 
 import dataclasses
+import math
 import time
 from typing import NamedTuple
 
@@ -66,6 +67,26 @@ def sensing_of(config, nominal, lin):
     return Sensing(C, s.sigmas("noise"), s.torque_noise, gains, nominal.model, s.seed)
 
 
+def predicted_rms(config, nominal, lin):
+    """The RMS of ``|e|_2`` over the last ``settle_window`` seconds that the loop's information allows with
+    measurement noise: with the Kalman filter, the RMS of the estimation error that its own covariance predicts
+    (``sqrt`` of the mean trace of ``P_post`` over those steps, the four error states); without it, the RMS of
+    the measurement noise the controller sees (``sqrt(sum sigma_i^2)``); nan without measurement noise.
+
+    A controller acts on its estimate, so it cannot hold the arm closer to the trajectory than it knows where
+    the arm is: a loop within a small factor of this number does as well as its information allows, and one
+    far above it has an error of another cause (a transient not yet gone, an offset, amplified noise)."""
+    s = config.tracking
+    if s.noise is None:
+        return math.nan
+    sensing = sensing_of(config, nominal, lin)
+    if sensing.gains is None:
+        return float(np.sqrt(np.sum(np.square(sensing.noise))))
+    window = nominal.t[:-1] >= nominal.t[-1] - s.settle_window
+    P = sensing.gains.P_post[window][:, :NX, :NX]
+    return float(np.sqrt(np.mean(np.trace(P, axis1=1, axis2=2))))
+
+
 def mpc_lqr(config, lin):
     """The TV-LQR with the MPC's weights along ``lin``, from the DARE solution at the end (``LQRSolution``):
     the same for every horizon and terminal weight of the MPC."""
@@ -116,6 +137,9 @@ class TrackingRun(NamedTuple):
     comparison_metrics: metrics_mod.Metrics = None
     mpc: object = None  # Task 4: the LTVMPC or NonlinearMPC (its counters)
     wall_time_s: float = 0.0
+    clipped: Closed = None  # Task 4: that TV-LQR with its torque saturated to the MPC's bounds at each step
+    clipped_metrics: metrics_mod.Metrics = None
+    cases: object = None  # Task 4: its cases (app.cases.Cases), when they were computed
 
 
 def metrics_of(config, nominal, closed, bounds=(None, None), e=None):
@@ -138,7 +162,8 @@ def run_task3(config, nominal, lin=None):
 
 
 def run_task4(config, nominal, lin=None):
-    """Task 4: the MPC from ``x_opt_0 + delta``, and the TV-LQR with the MPC's weights from the same state."""
+    """Task 4: the MPC from ``x_opt_0 + delta``, and from the same state the TV-LQR with the MPC's weights,
+    unbounded and clipped to the MPC's bounds."""
     t0 = time.perf_counter()
     lin = linearize(nominal) if lin is None else lin
     mpc, K = build_mpc(config, nominal, lin)
@@ -146,10 +171,12 @@ def run_task4(config, nominal, lin=None):
     x0 = nominal.x[0] + delta
     plant, sensing = plant_of(config, nominal.params), sensing_of(config, nominal, lin)
     closed = simulate(nominal, mpc, x0, plant, sensing=sensing)
-    lqr = gain_loop(nominal, K, x0, plant, sensing)
     bounds = (mpc.u_min, mpc.u_max)
+    lqr = gain_loop(nominal, K, x0, plant, sensing)
+    clipped = gain_loop(nominal, K, x0, plant, sensing, bounds=bounds)
     return TrackingRun("task4", nominal, delta, closed, metrics_of(config, nominal, closed, bounds), K, bounds, lqr,
-                       metrics_of(config, nominal, lqr, bounds), mpc, time.perf_counter() - t0)
+                       metrics_of(config, nominal, lqr, bounds), mpc, time.perf_counter() - t0, clipped,
+                       metrics_of(config, nominal, clipped, bounds))
 
 
 def result_arrays(run, config):
@@ -175,6 +202,7 @@ def result_arrays(run, config):
         arrays.update(u_min=mpc.u_min, u_max=mpc.u_max, horizon=mpc.horizon, qp_time_s=closed.step_time_s,
                       qp_status=closed.status, qp_path=path, fallbacks=mpc.fallbacks, terminal=mpc.terminal,
                       qp_solves=mpc.steps_qp, x_tvlqr=run.comparison.x, u_tvlqr=run.comparison.u,
+                      x_clipped=run.clipped.x, u_clipped=run.clipped.commanded,
                       mpc_kind=config.mpc.kind, mpc_name=config.mpc.label,
                       sqp_iterations=config.mpc.sqp_iterations)
         if config.mpc.kind == "nonlinear":

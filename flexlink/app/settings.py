@@ -85,10 +85,11 @@ class Case(_Weights, Settings):
 
 @dataclasses.dataclass(frozen=True)
 class TrackingSettings(_Weights, Settings):
-    """Tasks 3 and 4: the TV-LQR's weights (Task 2's by default), the perturbation, the scenarios."""
+    """Tasks 3 and 4: the TV-LQR's weights (the parameter set's by default), the perturbation, the scenarios."""
 
-    Q: tuple = setting(Q_TASK2, WEIGHT, "", "the diagonal of the TV-LQR's state weight")
-    R: float = setting(R_TASK2, TORQUE_WEIGHT, "", "the TV-LQR's torque weight")
+    Q: tuple = setting(None, Optional(WEIGHT), "", "the diagonal of the TV-LQR's state weight (default: the "
+                                                   "parameter set's, cost.TRACKING_WEIGHTS; Set 1: Task 2's)")
+    R: float = setting(None, Optional(TORQUE_WEIGHT), "", "the TV-LQR's torque weight (default: the set's)")
     QT: tuple = setting(None, Optional(WEIGHT), "", "the TV-LQR's terminal weight (default: Q)")
     perturbation: object = setting("report", Either(("report", "random"), Vector(4)), "rad, rad, rad/s, rad/s",
                                    "the initial perturbation: the report's vector of the task, seeded random, "
@@ -157,8 +158,9 @@ class TrackingSettings(_Weights, Settings):
 class MPCSettings(_Weights, Settings):
     """Task 4's MPC: the LTV MPC (``kind = "ltv"``) or the non-linear MPC by real-time iteration."""
 
-    Q: tuple = setting((200.0, 200.0, 1.0, 1.0), WEIGHT, "", "the diagonal of the MPC's state weight")
-    R: float = setting(0.1, TORQUE_WEIGHT, "", "the MPC's torque weight")
+    Q: tuple = setting(None, Optional(WEIGHT), "", "the diagonal of the MPC's state weight (default: the parameter "
+                                                   "set's, cost.TRACKING_WEIGHTS; Set 1: 200, 200, 1, 1)")
+    R: float = setting(None, Optional(TORQUE_WEIGHT), "", "the MPC's torque weight (default: the set's; Set 1: 0.1)")
     QT: tuple = setting(None, Optional(WEIGHT), "", "only with terminal = Q: the terminal weight (default: Q)")
     horizon: int = setting(25, Integer(1), "steps", "the window's length (0.125 s at dt = 5 ms)")
     terminal: str = setting("cost-to-go", Choice(TERMINALS), "",

@@ -321,10 +321,10 @@ SCENARIOS = (("pulse", [("tracking.pulse", True)]),
              ("noise", [("tracking.measure", "positions"), ("tracking.noise", (1e-3,))]))
 
 
-def _group(config, task, nominal, lin, jobs, pool, first=0):
-    """The trials of ``task``'s controllers from index ``first`` on (``trials.controllers``), their loops through
-    ``pool`` when it is a cluster's (else forked as the trials are)."""
-    items = trials_mod.controllers(config, task, nominal, lin)[first:]
+def _group(config, task, nominal, lin, jobs, pool, first=0, count=None):
+    """The trials of ``count`` (default: all the rest) of ``task``'s controllers from index ``first`` on
+    (``trials.controllers``), their loops through ``pool`` when it is a cluster's (else forked as the trials are)."""
+    items = trials_mod.controllers(config, task, nominal, lin)[first:None if count is None else first + count]
     remote = pool is not None and not pool.local
     specs = [cells.Loops(config, task, first + i) for i in range(len(items))] if remote else None
     return trials_mod.trials(config, nominal, items, lambda line: None, jobs, pool=pool if remote else None,
@@ -338,7 +338,7 @@ def _trial_summaries(base, nominal, lin, jobs, note, pool=None):
     note(f"trials of the TV-LQR done (1 of {2 + len(TERMINALS)} groups)")
     for k, term in enumerate(TERMINALS):
         c = _set(base, ("mpc.terminal", term))
-        out += [("exact state", s) for s in _group(c, "task4", nominal, lin, jobs, pool, first=1)]  # the MPC only
+        out += [("exact state", s) for s in _group(c, "task4", nominal, lin, jobs, pool, first=1, count=1)]  # the MPC
         note(f"trials of the MPC, terminal {term} done ({k + 2} of {2 + len(TERMINALS)} groups)")
     real = _set(base, *REAL_CONDITIONS)
     out += [("real conditions", s) for s in _group(real, "task4", nominal, lin, jobs, pool)]
@@ -377,6 +377,7 @@ def robustness(cfg, results_root, trials=None, jobs=None, note=None, pool=None):
                      summary.worst_error, summary.worst_last_window_error, summary.rms_last_window,
                      summary.max_bound_violation, summary.estimator_rms))
         arrays[f"{i}_error_norms"] = summary.error_norms
+        arrays[f"{i}_noise_bar"] = np.array(summary.noise_bar)  # the noise-aware criterion's RMS (nan: none)
     scenarios = [_scenario(cfg, name, settings, nominal, lin) for name, settings in SCENARIOS]
     for name, _, scenario_runs in scenarios:
         for r in scenario_runs:

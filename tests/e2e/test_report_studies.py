@@ -40,11 +40,22 @@ def test_committed_report_links_every_default_figure_and_every_link_resolves():
     assert "<" not in re.sub(r"```.*?```", "", report, flags=re.S)  # no HTML a repository page strips
     for name in ("Python", "NumPy", "CasADi", "SymPy"):
         assert f"- {name}: " in report
+    # no file that a clone lacks: every path the text names is in the repository
+    tracked = set(subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True).stdout.split())
+    named = set(re.findall(r"`((?:[\w.-]+/)*[\w.-]+\.(?:py|md|toml|txt|json|npz))`", report))
+    produced = {"task1.npz", "task1_T10.npz", "task2.npz", "task3.npz", "task4.npz", "task4_cases.npz"}
+    assert all(p in tracked or p in produced for p in named), sorted(p for p in named if p not in tracked | produced)
+    assert "timings.json" not in report
+    for section in ("## Task 0", "## Task 1", "## Task 2", "## Task 3", "## Task 4", "## Task 5"):
+        part = report[report.index(section):]
+        part = part[: part.index("\n## ", 1)]
+        assert "### Method" in part and "### Discussion" in part, section
+    assert "## Conclusions" in report
 
 
 PARTS = {  # the six studies in two runs, so that two workers share them
-    "trajectory": (("horizon", "hessians", "mpc_horizon", "parameter_sets"), ("horizon", "hessians", "mpc_horizon",
-                                                                           "parameter_sets")),
+    "trajectory": (("horizon", "hessians", "mpc_horizon", "parameter_sets", "weights"),
+                   ("horizon", "hessians", "mpc_horizon", "parameter_sets", "weights")),
     "loops": (("robustness", "attraction"), ("robustness", "scenario_pulse", "scenario_mass_mismatch",
                                              "scenario_noise", "attraction")),
 }
@@ -72,11 +83,14 @@ def test_the_trajectory_studies_on_reduced_grids_write_their_figures_and_result_
     folder, names = quick_studies(tmp_path, "trajectory")
     captured = capsys.readouterr()
     err = captured.err.splitlines()  # stderr is no terminal here: the lines of a pipe
-    for k, pct in ((1, 25), (2, 50), (4, 100)):
-        assert any(re.match(rf"studies: {k}/4 \({pct} %\) after [\d.]+ s: \w+ done", line) for line in err), err
+    for k, pct in ((1, 20), (2, 40), (5, 100)):
+        assert any(re.match(rf"studies: {k}/5 \({pct} %\) after [\d.]+ s: \w+ done", line) for line in err), err
     hessians = np.load(folder / "hessians.npz")
     assert hessians["exact_norm"][-1] < 1e-10 and len(hessians["exact_norm"]) < len(hessians["gauss-newton_norm"])
     assert "IPOPT (exact Hessian)  Solve_Succeeded" in captured.out
+    weights = np.load(folder / "weights.npz")  # --quick: Set 2 only, no longer horizons
+    assert list(weights["sets"]) == [2] and len(weights["set2_grid_last"]) == len(weights["grid_R"]) == 16
+    assert "the set's: Q = diag(1, 10000, 5000, 1), R = 0.1" in str(weights["table"])
 
 
 def test_the_closed_loop_studies_on_reduced_grids_write_their_figures_and_result_files(tmp_path, capsys):
@@ -156,13 +170,18 @@ def test_a_script_piped_to_a_file_prints_no_progress(tmp_path):
 @pytest.mark.slow
 def test_two_runs_of_the_pipeline_on_a_clean_clone_leave_git_status_clean(tmp_path):
     """The committed figures, GIF and REPORT.md are what the code writes, byte for byte, on every run."""
+    from flexlink.present.report_mpc import STEP_TIMES
+
     clone = tmp_path / "clone"
     subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
     for _ in range(2):
         done = subprocess.run([sys.executable, "run_all.py"], cwd=clone, capture_output=True, text=True)
         assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
         status = subprocess.run(["git", "status", "--porcelain"], cwd=clone, capture_output=True, text=True).stdout
-        assert status == "", status
+        assert status in ("", " M REPORT.md\n"), status
+        diff = subprocess.run(["git", "diff", "-U0", "REPORT.md"], cwd=clone, capture_output=True, text=True).stdout
+        changed = [line for line in diff.splitlines() if line[:1] in "+-" and not line.startswith(("+++", "---"))]
+        assert all(STEP_TIMES in line for line in changed), changed  # the measured times, and nothing else
 
 
 def test_no_studies_keeps_the_reports_studies_section(tmp_path):
