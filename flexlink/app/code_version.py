@@ -20,7 +20,8 @@ ROOTS = {  # the modules whose functions compute each kind of result
     "trajectory": ("flexlink.app.optimal_trajectory",),  # Tasks 1 and 2
     "tracking": ("flexlink.app.runs",),  # Task 3
     "mpc": ("flexlink.app.runs",),  # Task 4
-    "study": ("flexlink.app.studies", "flexlink.app.regions"),  # the studies, the attraction study and the basins
+    # the studies, the attraction study and the basins, Task 4's cases, the weight study
+    "study": ("flexlink.app.studies", "flexlink.app.regions", "flexlink.app.cases", "flexlink.app.weight_study"),
 }
 # modules a kind's roots import for the other kinds only: not followed (tests/app/test_code_version.py runs
 # Task 3 and checks that none of their code executes)
