@@ -104,7 +104,8 @@ def test_the_trials_on_a_cluster_are_those_forked_here(tiny, local_cluster):
     quiet = lambda line: None  # noqa: E731
     _, forked = trials_mod.task_studies(c, "task4", nominal, lin, quiet, jobs=2)
     _, remote = trials_mod.task_studies(c, "task4", nominal, lin, quiet, jobs=2, pool=local_cluster)
-    assert [s.name for s in remote] == [s.name for s in forked] == ["TV-LQR, MPC weights", "LTV MPC (cost-to-go)"]
+    assert [s.name for s in remote] == [s.name for s in forked] == ["TV-LQR, MPC weights", "LTV MPC (cost-to-go)",
+                                                                  "TV-LQR, clipped"]
     for a, b in zip(forked, remote):  # the noise is seeded by the trial's number, whoever runs it
         assert np.array_equal(a.error_norms, b.error_norms) and a.success_rate == b.success_rate
         assert a.noise_success_rate == b.noise_success_rate and a.qp_steps == b.qp_steps

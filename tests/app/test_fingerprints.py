@@ -79,9 +79,11 @@ def changed(path, value, check):
         if candidate == value:
             continue
         try:
-            return base, config.build(base_settings + [(path, candidate, "test")])
+            other = config.build(base_settings + [(path, candidate, "test")])
         except InputError:
             continue
+        if config.lookup(other.to_dict(), path) != config.lookup(base.to_dict(), path):  # None can be the default
+            return base, other
     raise AssertionError(f"{path}: no other value passes the checks; add a companion setting to COMPANIONS")
 
 

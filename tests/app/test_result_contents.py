@@ -122,12 +122,16 @@ def test_a_consistent_but_wrong_closed_loop_is_named_and_recomputed(kind, files,
     assert pipeline.read(CFG, task, tmp_path, nominal).reason is None
 
 
-def test_the_content_fingerprint_covers_every_array(files):
+def test_the_content_fingerprint_covers_every_array_but_the_times_and_the_code_record(files):
     data = arrays(io.BytesIO(files["task2"]))
     base = results_io.content_fingerprint(data)
     assert results_io.content_fingerprint(dict(data)) == base
+    left_out = []
     for key in data:
         changed = dict(data)
         value = np.asarray(data[key])
         changed[key] = np.array(str(value) + "!") if value.dtype.kind == "U" else value + 1
-        assert results_io.content_fingerprint(changed) != base, key
+        if results_io.content_fingerprint(changed) == base:
+            left_out.append(key)
+    # a result computed again to the same numbers keeps what was computed from it valid
+    assert sorted(left_out) == ["code", "setup_time_s", "solve_time_s", "wall_time_s"], left_out
