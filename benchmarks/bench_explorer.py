@@ -26,7 +26,7 @@ import sys
 import tempfile
 import time
 
-from flexlink.explorer import headless
+from benchmarks import headless
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TARGETS = {"task2.R": 150.0, "mpc.horizon": 400.0, "first load": 3000.0, "fps": 30.0}

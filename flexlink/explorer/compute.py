@@ -1,185 +1,232 @@
-"""The explorer's results for a configuration, computed by the scripts' own library functions.
+"""The explorer's results for a configuration, cached by fingerprint, in bounded memory.
 
-Task 2's optimum is ``optimal_trajectory.solve``, the closed loops are ``runs.run_task3`` and
-``runs.run_task4``, the metrics theirs: the page's numbers are the command line's for the same
-configuration. Each result is cached under its task and the fingerprint of the configuration's slice of
-that task (``Config.fingerprint``), so a change re-solves only the tasks whose slice it changes: a weight
-of Task 2 re-solves Task 2 and the tracker, a setting of the MPC only the MPC.
+Each stage of the page is computed by the scripts' own functions (``results``): ``task2`` (Newton's
+optimum), ``tracking`` (the chosen tracker's closed loop), ``task1`` (Task 1's two cases), ``trials`` (the
+robustness trials) and ``pulse`` (the pulse scenario). A result is cached under its stage and the
+fingerprint of the configuration's slice that it depends on (``Config.fingerprint``), so a change
+re-solves only what it changes: a weight of Task 2 re-solves Task 2 and the tracker, a setting of the MPC
+only the MPC; the number of trials re-runs only the trials.
 
-A result is a ``Result``: a JSON-ready dict of exact scalars (non-finite ones as the strings ``"nan"``,
-``"inf"``), whose time series, which the page only draws, are little-endian float32 in one ``blob``;
-``result["arrays"]`` gives each one's ``[offset, count]`` in floats.
+Memory stays bounded however many distinct values arrive:
+
+- at most ``MAX_RESULTS`` results and ``MAX_BYTES`` bytes of them, the least recently used dropped first;
+- at most ``MAX_MODELS`` models ``(params, dt, method)``. The library keeps every model's compiled kernels
+  in module-level ``functools.lru_cache``\\ s (``dynamics.model``, Newton's and the NMPC's kernels, the sweeps'
+  chunks), which are bounded by their own sizes, or not at all. When a model beyond ``MAX_MODELS`` arrives,
+  the engine drops the results of the least recently used one and empties those caches (``release``), so
+  that only the models it keeps are built again, from the compile cache on disk (about 20 to 50 ms each).
+
+A numerical failure inside a solve (``NumericalError``, or a numerical exception of numpy or Python) is
+cached as a ``Failure`` and raised as a ``NumericalError``: the server answers it with 422 and its line.
 """
 
 import collections
-import math
+import ctypes
+import ctypes.util
+import functools
+import gc
+import sys
 import threading
+import time
+from typing import NamedTuple
 
 import numpy as np
 
-import dynamics
-from flexlink.app import optimal_trajectory, pipeline, runs
+from flexlink.app import config, optimal_trajectory, pipeline, runs
 from flexlink.base.errors import NumericalError
-from flexlink.loop.metrics import error_norms
-from flexlink.loop.nominal import Nominal, bounds_warning, linearize
-from flexlink.present.plotting import active_intervals
+from flexlink.explorer import results
 
-CACHE_SIZE = 24  # results kept (a Task 2 entry holds its nominal and linearization, a few MB at 6,100 steps)
-
-
-def scalar(value):
-    """A float for JSON: itself when finite, else ``"nan"``, ``"inf"`` or ``"-inf"`` (JSON has none)."""
-    value = float(value)
-    return value if math.isfinite(value) else str(value)
-
-
-def _list(values):
-    return [scalar(v) for v in np.asarray(values, dtype=float).ravel()]
+MAX_RESULTS = 64  # results kept
+MAX_BYTES = 256 * 2**20  # and their bytes (a Task 2 entry at 6,100 steps holds about 1.5 MB)
+MAX_MODELS = 8  # models whose compiled kernels are kept
+MAX_COMPUTED = 10_000  # keys of the latest computations kept in Engine.computed (a list of small tuples)
+BUILD_S = 3.0  # seconds a new model's kernels take to compile, until one is measured
+STAGES = ("task2", "tracking", "task1", "trials", "pulse")
+NUMERICAL = (ArithmeticError, np.linalg.LinAlgError, RuntimeWarning)  # raised by numpy or Python in a solve
+ROOTS = ("flexlink", "dynamics", "equilibrium", "cost", "reference_curve", "ltv_solver_LQR", "solver_MPC")
 
 
-class Result(dict):
-    """A result for the page: JSON-ready scalars, and its time series in ``blob`` (see the module)."""
+class Failure(NamedTuple):
+    """A solve that failed numerically: its status and its one line."""
 
-    blob = b""
-    nominal = None  # Task 2: the Nominal the trackers follow (None when Newton did not converge)
-    lin = None  # and its linearization
-
-
-def _pack(result, **columns):
-    """Put the 1-D ``columns`` into ``result.blob`` as float32 and their places into ``result["arrays"]``."""
-    index, parts, offset = {}, [], 0
-    for name, values in columns.items():
-        with np.errstate(over="ignore"):  # beyond float32 (a diverged loop) is inf, which the page skips
-            data = np.ascontiguousarray(np.ravel(values), dtype="<f4")
-        index[name] = [offset, int(data.size)]
-        parts.append(data.tobytes())
-        offset += int(data.size)
-    result["arrays"] = index
-    result.blob = b"".join(parts)
-    return result
+    status: str
+    message: str
+    nbytes: int = 256
 
 
-def _states(prefix, x):
-    return {f"{prefix}{i}": x[:, i] for i in range(x.shape[1])}
+def _libc_trim():
+    """``malloc_trim(0)`` of glibc, or a no-op elsewhere: the freed kernels' heap goes back to the system."""
+    name = ctypes.util.find_library("c")
+    try:
+        return ctypes.CDLL(name).malloc_trim if name and sys.platform.startswith("linux") else (lambda pad: 0)
+    except (OSError, AttributeError):
+        return lambda pad: 0
 
 
-def _arm(prefix, x, params):
-    elbow, tip = dynamics.forward_kinematics(x, params)
-    return {f"{prefix}elbow_x": elbow[:, 0], f"{prefix}elbow_y": elbow[:, 1], f"{prefix}tip_x": tip[:, 0],
-            f"{prefix}tip_y": tip[:, 1]}
+_trim = _libc_trim()
 
 
-def trajectory_result(run, cfg):
-    """The page's view of a Task 2 ``TrajectoryRun``: J, iterations, status, timing, the cost history with
-    ``J - J*``, the optimum and its reference, the optimal arm."""
-    r, cost = run.result, run.cost
-    J = np.asarray(r.cost_history, dtype=float)
-    out = Result(
-        task="task2", fingerprint=cfg.fingerprint("task2"), title=run.title, status=r.status, message=r.message,
-        J=scalar(r.cost), iterations=int(r.iterations), solve_ms=scalar(1e3 * r.solve_time_s),
-        setup_ms=scalar(1e3 * r.setup_time_s), hessian=r.hessian, dt=cfg.dt, N=int(cost.N),
-        reach=cfg.params.l1 + cfg.params.l2, tol=cfg.newton.tol, cost=_list(J), gap=_list(J[:-1] - J[-1]),
-        descent=_list(r.descent_norm_history),
-    )
-    _pack(out, **_states("x", r.x), u=r.u, **_states("ref", cost.x_ref), u_ref=cost.u_ref[: cost.N - 1],
-          **_arm("opt_", r.x, cfg.params))
-    if r.converged:
-        out.nominal = Nominal(t=run.t, x=r.x, u=r.u, params=cfg.params, dt=cfg.dt, method=cfg.method,
-                              fingerprint=out["fingerprint"])
-        out.lin = linearize(out.nominal)
-    return out
+def release():
+    """Empty the library's module-level caches (those of the project's modules that are loaded) and give the
+    freed memory back: the compiled models they held are built again when used. Returns how many."""
+    count = 0
+    for name, module in list(sys.modules.items()):
+        if module is None or name.split(".")[0] not in ROOTS:
+            continue
+        for value in list(vars(module).values()):
+            if isinstance(value, functools._lru_cache_wrapper):
+                value.cache_clear()
+                count += 1
+    gc.collect()
+    _trim(0)
+    return count
 
 
-def _metrics(m):
-    return dict(status=m.status, max_error=scalar(m.max_error), final_error=scalar(m.final_error),
-                tail_error=scalar(m.last_window_error), settling_time=scalar(m.settling_time),
-                violation=scalar(m.bound_violation), diverged_at=scalar(m.diverged_at_s),
-                rms_tail=scalar(m.rms_last_window), estimator_rms=scalar(m.estimator_rms), line=m.line())
+def main_config(cfg):
+    """``cfg`` without trials and pulse: what the tracker's own closed loop depends on."""
+    if not (cfg.tracking.trials or cfg.tracking.pulse):
+        return cfg
+    return config.build([("tracking.trials", 0, "explorer"), ("tracking.pulse", False, "explorer")], base=cfg)
 
 
-def tracking_result(run, cfg, tracker, lin):
-    """The page's view of a ``TrackingRun`` along ``lin``: its metrics, its closed loop, its errors, its
-    torque with the bounds and the intervals where one is active, and (Task 4) the TV-LQR with the same
-    weights and the warning ``main_task4`` prints when the bounds cannot hold the nominal torque."""
-    nominal, closed = run.nominal, run.closed
-    bounds = run.bounds if run.bounds[0] is not None else None
-    out = Result(task=run.task, tracker=tracker.name, label=tracker.label, fingerprint=cfg.fingerprint(run.task),
-               nominal=nominal.fingerprint, delta=_list(run.delta), wall_ms=scalar(1e3 * run.wall_time_s),
-               settle_tol=cfg.tracking.settle_tol, settle_window=cfg.tracking.settle_window,
-               bounds=None if bounds is None else [scalar(b) for b in bounds],
-               config_bounds=[scalar(b) for b in cfg.torque_bounds()], conditions=runs.conditions(cfg),
-               active=[] if bounds is None else
-               [[scalar(a), scalar(b)] for a, b in active_intervals(nominal.t[:-1], closed.bound_active(*bounds))],
-               **_metrics(run.metrics))
-    columns = dict(**_states("x", closed.x), u=closed.u, u_cmd=closed.commanded, e=error_norms(nominal, closed),
-                   **_arm("cl_", closed.x, nominal.params))
-    if run.comparison is not None:
-        columns["e_cmp"] = error_norms(nominal, run.comparison)
-        columns["u_cmp"] = run.comparison.commanded
-        out["comparison"] = _metrics(run.comparison_metrics)
-    if run.mpc is not None:
-        mpc = run.mpc
-        out.update(horizon=mpc.horizon, terminal=mpc.terminal, qp_steps=int(mpc.steps_qp),
-                   fallbacks=int(mpc.fallbacks), warning=bounds_warning(nominal, *bounds, lin.u_end))
-    return _pack(out, **columns)
+def model_key(cfg):
+    """The model every result of ``cfg`` is computed on."""
+    return cfg.params, cfg.dt, cfg.method
 
 
-def not_run(tracker, cfg, status, message):
-    """A tracker's result when it could not run (its nominal did not converge, or a numerical failure)."""
-    return Result(task=tracker.task, tracker=tracker.name, label=tracker.label,
-                  fingerprint=cfg.fingerprint(tracker.task), status=status, message=message)
+def stage_key(stage, cfg, tracker):
+    """The cache key of ``stage`` for ``cfg`` and ``tracker``: the fingerprints of what it depends on."""
+    if stage == "task2":
+        return ("task2", cfg.fingerprint("task2"))
+    if stage == "task1":
+        return ("task1", cfg.fingerprint("task1"), cfg.fingerprint("task1_compare"))
+    if stage == "tracking":
+        return (tracker.task, main_config(cfg).fingerprint(tracker.task), tracker.name)
+    other = ("tracking.pulse", False, "explorer") if stage == "trials" else ("tracking.trials", 0, "explorer")
+    return (stage, config.build([other], base=cfg).fingerprint(tracker.task), tracker.name)
 
 
 class Engine:
-    """Results by fingerprint: ``trajectory(cfg)`` and ``tracking(cfg, tracker)``, each computed at most once
-    while it stays among the ``size`` most recently used. ``computed`` lists ``(task, fingerprint)`` of every
-    computation, in order (what a change re-solved)."""
+    """Results by fingerprint: ``solve(stage, cfg, tracker)``, each computed at most once while it stays
+    among the kept ones. ``computed`` lists the keys of the latest computations, in order (what a change
+    re-solved; its older half goes past ``MAX_COMPUTED``); ``released`` counts the models dropped."""
 
-    def __init__(self, size=CACHE_SIZE):
-        self.size = size
-        self._cache = collections.OrderedDict()
+    def __init__(self, size=MAX_RESULTS, max_bytes=MAX_BYTES, models=MAX_MODELS):
+        self.size, self.max_bytes, self.max_models = size, max_bytes, models
+        self._cache = collections.OrderedDict()  # key -> (Result | Failure, model key)
+        self._models = collections.OrderedDict()  # model key -> None, least recently used first
         self._lock = threading.Lock()
+        self._warm = set()  # keys computed before any page asked for them
         self.computed = []
+        self.released = 0
+        self.build_s = BUILD_S
+
+    @property
+    def bytes(self):
+        """The bytes the kept results hold."""
+        with self._lock:
+            return sum(value.nbytes for value, _ in self._cache.values())
+
+    def __len__(self):
+        return len(self._cache)
+
+    def knows(self, cfg):
+        """Whether ``cfg``'s model is among the kept ones (its kernels are in memory)."""
+        with self._lock:
+            return model_key(cfg) in self._models
+
+    def cached(self, stage, cfg, tracker):
+        """Whether ``stage``'s result for ``cfg`` is kept."""
+        with self._lock:
+            return stage_key(stage, cfg, tracker) in self._cache
 
     def _get(self, key):
         with self._lock:
-            if key in self._cache:
-                self._cache.move_to_end(key)
-                return self._cache[key]
-        return None
+            if key not in self._cache:
+                return None
+            self._cache.move_to_end(key)
+            value, model = self._cache[key]
+            if model in self._models:
+                self._models.move_to_end(model)
+            return value
 
-    def _put(self, key, value):
+    def _put(self, key, value, model):
         with self._lock:
-            self._cache[key] = value
-            while len(self._cache) > self.size:
-                self._cache.popitem(last=False)
+            self._cache[key] = (value, model)
+            self._cache.move_to_end(key)
             self.computed.append(key)
+            if len(self.computed) > MAX_COMPUTED:
+                del self.computed[: MAX_COMPUTED // 2]
+            total = sum(v.nbytes for v, _ in self._cache.values())
+            while len(self._cache) > 1 and (len(self._cache) > self.size or total > self.max_bytes):
+                _, (old, _) = self._cache.popitem(last=False)
+                total -= old.nbytes
 
-    def trajectory(self, cfg):
-        """``(Result, cached)`` of Task 2 for ``cfg``."""
-        key = ("task2", cfg.fingerprint("task2"))
-        hit = self._get(key)
-        if hit is not None:
-            return hit, True
-        solved = trajectory_result(optimal_trajectory.solve(cfg, "task2"), cfg)
-        self._put(key, solved)
-        return solved, False
+    def _use_model(self, cfg):
+        """Mark ``cfg``'s model as used; beyond ``max_models``, drop the oldest one and release the caches.
+        Returns whether the model is new here (its kernels are built or loaded)."""
+        key = model_key(cfg)
+        with self._lock:
+            new = key not in self._models
+            self._models[key] = None
+            self._models.move_to_end(key)
+            dropped = []
+            while len(self._models) > self.max_models:
+                dropped.append(self._models.popitem(last=False)[0])
+            for k in [k for k, (_, model) in self._cache.items() if model in dropped]:
+                del self._cache[k]
+        if dropped:
+            release()
+            self.released += len(dropped)
+        return new
 
-    def tracking(self, cfg, tracker):
-        """``(result, cached)`` of ``tracker``'s closed loop for ``cfg`` (Task 2 solved first if needed)."""
-        key = (tracker.task, cfg.fingerprint(tracker.task))
+    def solve(self, stage, cfg, tracker, warm=False):
+        """``(result, cached)`` of ``stage`` for ``cfg``; raises ``NumericalError`` for a failed solve.
+        ``warm``: computed before a page asks, so that the first answer does not say "cached"."""
+        key = stage_key(stage, cfg, tracker)
         hit = self._get(key)
-        if hit is not None:
-            return hit, True
-        solved, _ = self.trajectory(cfg)
+        if hit is None:
+            new = self._use_model(cfg)
+            t0 = time.perf_counter()
+            try:
+                hit = self._compute(stage, cfg, tracker)
+            except NumericalError as err:
+                hit = Failure(err.status, err.detail)
+            except NUMERICAL as err:
+                hit = Failure("numerical_error", f"{type(err).__name__}: {err}")
+            if isinstance(hit, results.Result):
+                hit["wall_ms"] = 1e3 * (time.perf_counter() - t0)
+                hit["new_model"] = new
+                if new and stage == "task2":
+                    self.build_s = max(0.0, hit["wall_ms"] / 1e3 - hit["solve_ms"] / 1e3)
+            self._put(key, hit, model_key(cfg))
+            if warm:
+                self._warm.add(key)
+            cached = False
+        else:
+            cached = not (key in self._warm and not warm)
+            self._warm.discard(key)
+        if isinstance(hit, Failure):
+            raise NumericalError(hit.status, hit.message)
+        return hit, cached
+
+    def _compute(self, stage, cfg, tracker):
+        if stage == "task2":
+            return results.trajectory_result(optimal_trajectory.solve(cfg, "task2"), cfg)
+        if stage == "task1":
+            main, compare = (optimal_trajectory.solve(cfg, task) for task in ("task1", "task1_compare"))
+            return results.task1_result(main, compare, cfg)
+        solved, _ = self.solve("task2", cfg, tracker)
         if solved.nominal is None:  # the command line stops here too (pipeline.ensure_nominal)
             message = f"{pipeline.LABELS['task2']} did not converge: {solved['message']}"
-            result = not_run(tracker, cfg, "not_run", f"{solved['status']}: {message}")
-        else:
+            return results.Result(task=tracker.task, tracker=tracker.name, label=tracker.label, style=tracker.style,
+                                  status="not_run", message=f"{solved['status']}: {message}", reason=message)
+        if stage == "tracking":
+            main = main_config(cfg)
             run = runs.run_task3 if tracker.task == "task3" else runs.run_task4
-            try:
-                result = tracking_result(run(cfg, solved.nominal, solved.lin), cfg, tracker, solved.lin)
-            except NumericalError as err:
-                result = not_run(tracker, cfg, err.status, str(err))
-        self._put(key, result)
-        return result, False
+            return results.tracking_result(run(main, solved.nominal, solved.lin), main, tracker, solved.lin)
+        if stage == "trials":
+            summaries = results.trials_of(cfg, tracker.task, solved.nominal, solved.lin)
+            return results.trials_result(summaries, cfg, tracker)
+        scenario = results.pulse_of(cfg, tracker.task, solved.nominal, solved.lin)
+        return results.pulse_result(scenario, cfg, tracker, solved.nominal)

@@ -15,6 +15,7 @@ from dynamics import METHODS, PARAM_NAMES, PARAMETER_SETS
 from flexlink import cli
 from flexlink.app import config, limits
 from flexlink.base.errors import InputError
+from flexlink.explorer import words
 from flexlink.solvers.estimator import MEASUREMENTS
 from flexlink.solvers.newton import HESSIANS
 from reference_curve import REFERENCES
@@ -22,7 +23,8 @@ from solver_MPC import QP_SOLVERS, TERMINALS
 
 MAX_TEXT = 200  # characters in one field
 MAX_STEPS = 200_000  # steps of Task 2 one request may ask for (1000 s at dt = 5 ms); the scripts have no bound
-MAX_MPC_SECONDS = 30.0  # the longest an MPC of one request may take (estimated: H = 136 at the default T)
+MAX_MPC_SECONDS = 30.0  # the longest an MPC of one request may take (limits.check_mpc_time)
+MAX_TRIALS = {"task3": 200, "task4": 20}  # trials one request may ask for, of the TV-LQR and of an MPC
 
 
 class Tracker(NamedTuple):
@@ -31,14 +33,15 @@ class Tracker(NamedTuple):
     name: str  # the value of the "tracker" select
     label: str
     task: str  # "task3" (app.runs.run_task3) or "task4" (app.runs.run_task4)
+    style: str  # its colour when it is overlaid on another (present.style.STYLE)
     settings: tuple = ()  # ((dotted.key, value), ...) applied on top of the page's fields
 
 
-# One line per tracker.
+# One line per tracker: the page offers each as the tracker shown and as an overlay of the others.
 TRACKERS = (
-    Tracker("ltv-mpc", "LTV MPC (Task 4)", "task4"),
-    Tracker("tvlqr", "TV-LQR (Task 3)", "task3"),
-    Tracker("nmpc", "non-linear MPC, RTI (Task 4, --mpc nonlinear)", "task4", (("mpc.kind", "nonlinear"),)),
+    Tracker("ltv-mpc", "LTV MPC (Task 4)", "task4", "mpc"),
+    Tracker("tvlqr", "TV-LQR (Task 3)", "task3", "tvlqr"),
+    Tracker("nmpc", "non-linear MPC, RTI (Task 4, --mpc nonlinear)", "task4", "nmpc", (("mpc.kind", "nonlinear"),)),
 )
 DEFAULT_TRACKER = TRACKERS[0].name
 SWITCH = ("false", "true")
@@ -47,7 +50,7 @@ CHOICES = {
     "set": tuple(str(s) for s in sorted(PARAMETER_SETS)), "method": METHODS, "task2.reference": REFERENCES,
     "newton.hessian": HESSIANS, "tracker": tuple(t.name for t in TRACKERS), "mpc.terminal": TERMINALS,
     "mpc.solver": QP_SOLVERS, "tracking.measure": MEASUREMENTS, "tracking.estimator": config.ESTIMATORS,
-    "tracking.offset_free": SWITCH,
+    "tracking.offset_free": SWITCH, "tracking.pulse": SWITCH,
 }
 PARAM_UNITS = dict(m1="kg", m2="kg", l1="m", l2="m", lc1="m", lc2="m", I1="kg m²", I2="kg m²", f1="N m s/rad",
                    f2="N m s/rad", k="N m/rad", g="m/s²")
@@ -56,6 +59,8 @@ HELP = {  # keys without a flag of their own
     "task2.reference": "reference of Task 2: step, or smooth (trapezoidal velocity)",
     "tracking.perturbation_high": "random perturbation: U[0, high]^4",
     "tracking.settle_window": "settled: the largest |e| over this last window [s] is below settle_tol",
+    "tracking.pulse_amplitude": "the torque pulse's amplitude [N m]",
+    "tracking.pulse_duration": "the torque pulse's duration [s]",
     **{f"params.{name}": f"{name} of the parameter set [{unit}] (empty: the set's value)"
        for name, unit in PARAM_UNITS.items()},
 }
@@ -72,7 +77,11 @@ GROUPS = (
                          "tracking.offset_free", "tracking.kf_noise", "tracking.kf_process",
                          "tracking.kf_disturbance")),
     ("Settling", ("tracking.settle_tol", "tracking.settle_window")),
+    ("Robustness and pulse", ("tracking.trials", "tracking.pulse", "tracking.pulse_amplitude",
+                              "tracking.pulse_duration")),
+    ("Task 1: step reference", ("task1.T", "task1_compare.T", "task1.Q", "task1.R", "task1.QT")),
 )
+EXTRAS = {"task1": "task1.", "trials": "tracking.trials", "pulse": "tracking.pulse"}  # a view's own fields
 
 
 WHOSE = {"mpc": "MPC", "tracking": "TV-LQR"}  # whose weights a section's Q, R, QT are
@@ -85,12 +94,24 @@ class Field(NamedTuple):
     group: str
     label: str
     choices: tuple  # the options of a select; () for a text field
-    help: str
+    help: str  # what it is, its unit, what raising it does (words.HELP)
     flag: str  # the command line's flag for it, "" when only a TOML file sets it
-    tasks: tuple  # the tasks whose results it changes
+    tasks: tuple  # the views whose results it changes
+    section: str  # the heading of docs/model.md that explains it
+    anchor: str  # and its id in the page /docs/model
+
+
+LABELS = {"task1.T": "T, main case", "task1_compare.T": "T, comparison", "tracking.trials": "trials",
+          "tracking.pulse": "pulse"}
 
 
 def _tasks(key):
+    if key.startswith(("task1.", "task1_compare.")):
+        return ("task1",)
+    if key == "tracking.trials":
+        return ("trials",)
+    if key.startswith("tracking.pulse"):
+        return ("pulse",)
     if key.startswith("mpc."):
         return ("task4",)
     if key in ("tracking.Q", "tracking.R", "tracking.QT"):
@@ -107,8 +128,11 @@ def _field(group, key):
         label += f" [{PARAM_UNITS[label]}]"
     elif section in WHOSE and label in ("Q", "R", "QT"):
         label += f" ({WHOSE[section]})"
-    return Field(key, group, label, CHOICES.get(key, ()), flag.help if flag else HELP[key],
-                 flag.name if flag else ("--params" if key.startswith("params.") else ""), _tasks(key))
+    heading, anchor = words.section(key)
+    return Field(key, group, LABELS.get(key, label), CHOICES.get(key, ()),
+                 words.help_text(key, flag.help if flag else HELP.get(key, "")),
+                 flag.name if flag else ("--params" if key.startswith("params.") else ""), _tasks(key), heading,
+                 anchor)
 
 
 FIELDS = {key: _field(group, key) for group, keys in GROUPS for key in keys}
@@ -180,15 +204,60 @@ def _tracker(name):
 
 def configure(raw, available=None):
     """``(Config, Tracker)`` of the page's fields, through every check the scripts make before computing
-    (``config.build``; the MPC's memory check for an MPC, as ``main_task4`` makes it) and the explorer's
-    bounds on the steps and on the MPC's time of one request. Raises ``InputError``; ``cli.message`` words it."""
+    (``config.build``; the memory check of ``app.limits``, as ``main_task4`` makes it for an MPC) and the
+    explorer's bounds of one request: the steps of Task 2, the number of trials and the MPC's time. Raises
+    ``InputError``; ``cli.message`` words it."""
     settings, tracker = read(raw)
     cfg = config.build(settings)
     limits.check_steps(cfg, MAX_STEPS, what="the explorer")
-    limits.check(cfg, ("task2", tracker.task), available)  # what the scripts check before computing
-    if tracker.task == "task4":  # and a bound of the explorer's own, after the scripts' checks
-        limits.check_mpc_time(cfg, MAX_MPC_SECONDS, what="the explorer")
+    trials = cfg.tracking.trials
+    if trials > MAX_TRIALS[tracker.task]:
+        raise InputError(f"the explorer runs at most {MAX_TRIALS[tracker.task]} trials of {tracker.label} "
+                         f"(the scripts run any number), got {trials}", field="tracking.trials")
+    tasks = ("task1", "task1_compare", "task2", tracker.task)
+    if tracker.task != "task4":
+        limits.check(cfg, tasks, available)  # what the scripts check before computing
+    else:
+        _one_horizon_limit(settings, cfg, tasks, available)
     return cfg, tracker
+
+
+def _horizon_checks(tasks, available):
+    """The two limits of an MPC's horizon: the memory (the scripts' check) and the explorer's time."""
+    return (("memory", lambda c: limits.check(c, tasks, available)),
+            ("time", lambda c: limits.check_mpc_time(c, MAX_MPC_SECONDS, what="the explorer")))
+
+
+def _refusals(cfg, checks):
+    """``{name: InputError}`` of the ``checks`` that refuse ``cfg``; an error of another field is raised."""
+    refused = {}
+    for name, check in checks:
+        try:
+            check(cfg)
+        except InputError as err:
+            if err.field != "mpc.horizon":
+                raise
+            refused[name] = err
+    return refused
+
+
+def _one_horizon_limit(settings, cfg, tasks, available):
+    """Refuse a horizon with the one limit that applies, time or memory: the one whose largest passing
+    horizon is the smaller, so that the largest value its message names passes both. Each limit is a
+    function of ``app.limits`` (monotone in H); the largest horizon that passes both is found by bisection."""
+    checks = _horizon_checks(tasks, available)
+    refused = _refusals(cfg, checks)
+    if len(refused) < 2:
+        if refused:
+            raise next(iter(refused.values()))
+        return
+    with_horizon = lambda h: config.build([("mpc.horizon", h, "explorer")], base=cfg)  # noqa: E731
+    lo, hi = 0, cfg.mpc.horizon  # _refusals(lo) is empty (H = 0 stands for "none passes"), hi refused
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (mid, hi) if not _refusals(with_horizon(mid), checks) else (lo, mid)
+    binding = _refusals(with_horizon(hi), checks)
+    raise refused["time" if "time" in binding else "memory"]
 
 
 def _text(value):
@@ -206,15 +275,28 @@ def values(cfg, tracker):
     full = cfg.to_dict()
     derived = {"mpc.u_min": cfg.torque_bounds()[0], "mpc.u_max": cfg.torque_bounds()[1],
                "task2.window": cfg.task2.transition, "task2.QT": cfg.task2.Q, "tracking.QT": cfg.tracking.Q,
+               "task1.QT": cfg.task1.Q,
                "mpc.QT": cfg.mpc.Q, "tracker": tracker.name, "tracking.noise": "none",
                "tracking.kf_noise": "the noise", "tracking.mass_mismatch": 0.0, "tracking.stiffness_mismatch": 0.0,
                "tracking.friction_mismatch": 0.0}
     out = {}
     for key in FIELDS:
-        value = config._lookup(full, key)
+        value = _lookup(full, key)
         value = derived.get(key) if value is None else value
         out[key] = "" if value is None else _text(value)
     return out
+
+
+def _lookup(tree, key):
+    """The value of the dotted ``key`` in the nested dict ``tree`` (``Config.to_dict``), or ``None``."""
+    for part in key.split("."):
+        tree = tree.get(part) if isinstance(tree, dict) else None
+    return tree
+
+
+def value_of(cfg, key):
+    """The value of the configuration key ``key`` in ``cfg``."""
+    return _lookup(cfg.to_dict(), key)
 
 
 def toml(cfg, raw):
@@ -232,4 +314,4 @@ def toml(cfg, raw):
 def describe():
     """The fields as the page builds its form from them (JSON-ready)."""
     return [dict(key=f.key, group=f.group, label=f.label, choices=list(f.choices), help=f.help, flag=f.flag,
-                 tasks=list(f.tasks)) for f in FIELDS.values()]
+                 tasks=list(f.tasks), section=f.section, anchor=f.anchor) for f in FIELDS.values()]

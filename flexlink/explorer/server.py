@@ -2,52 +2,51 @@
 
 Routes (nothing else exists; no path from a request ever reaches the file system):
 
-- ``GET /`` and ``GET /static/<name>``: the page, from the files of ``STATIC`` read at start-up;
-- ``GET /api/fields``: the inputs, their groups, choices and defaults, the trackers, the colours;
-- ``POST /api/solve`` ``{"settings": {key: text}, "stage": "task2"|"tracking", "client": id, "seq": n}``:
-  Task 2's result, or the tracker's, as a ``frame``: a JSON head and the float32 time series (no base64
-  and no parsing of numbers for the page); 400 with ``{"error": {"field", "message"}}`` for a bad value
-  (the command line's message, nothing solved), 409 when a newer request of the same client superseded it;
+- ``GET /`` and ``GET /static/<name>``: the page, from the files of ``service.STATIC`` read at start-up
+  (uPlot among them, vendored from npm: ``static/VENDOR.txt``);
+- ``GET /docs/model``: docs/model.md as a page, each heading with its id (``docs``), which the fields' help
+  links to;
+- ``GET /api/fields``: the inputs, their groups, choices, defaults and help, the trackers, the colours;
+- ``POST /api/solve`` ``{"settings": {key: text}, "stage": STAGE, "client": id, "seq": n}``, where STAGE is
+  ``task2``, ``tracking``, ``task1``, ``trials`` or ``pulse`` (``compute.STAGES``): that result as a
+  ``frame``, a JSON head and the float32 time series (no base64 and no parsing of numbers for the page);
+  400 with ``{"error": {"field", "message"}}`` for a bad value (the command line's message, nothing
+  solved), 422 with ``{"error": {"field": null, "message", "status"}}`` for a numerical failure of the solve,
+  409 when a newer request of the same client superseded it;
+- ``POST /api/plan`` ``{"settings", "stages"}``: what solving them will do (a new model's kernels, cached
+  results), in words, before it is done;
 - ``POST /api/toml`` ``{"settings": ...}``: the configuration as a TOML file for ``--config``.
 
 Every request is bounded: a body of at most ``MAX_BODY`` bytes, of type JSON, each value through the
-configuration's validation (``fields.configure``); a socket that stays silent ``SOCKET_TIMEOUT`` seconds is
-closed. A request that fails in any way gets an answer (4xx for the client's mistakes, 500 with a line on
-the server's output for a bug) and the server goes on. Bound to a loopback address, it also refuses a
-``Host`` header that names another machine (a page of another site that resolves its name to 127.0.0.1).
+configuration's validation (``fields.configure``). At most ``MAX_CONNECTIONS`` connections are served at
+once (a thread each; one more is answered 503 and closed), and a connection that has not sent its request,
+headers and body, within ``REQUEST_S`` seconds is closed (the serving loop checks every ``poll_interval``).
+A request that fails in any way gets an answer (4xx for the client's mistakes, 500 with a line on the
+server's output for a bug) and the server goes on. Bound to a loopback address, it refuses a ``Host``
+header that names another machine (a page of another site that resolves its name to 127.0.0.1); whatever
+the address, a request whose ``Origin`` is not the page's own is refused with 403.
 """
 
-import concurrent.futures
 import http.server
-import importlib.resources
 import ipaddress
 import json
 import socket
 import sys
 import threading
+import time
 import traceback
 import urllib.parse
 import webbrowser
 
 from flexlink import cli
-from flexlink.app import config
 from flexlink.base.errors import InputError
-from flexlink.explorer import compute, fields
-from flexlink.explorer.worker import Busy, Superseded, Worker
-from flexlink.present import style
+from flexlink.explorer.service import App, ClientError
 
 HOST, PORT = "127.0.0.1", 8050
 MAX_BODY = 16 * 1024  # bytes of a request body
-SOCKET_TIMEOUT = 30.0  # seconds a connection may stay silent
-JOB_TIMEOUT = 300.0  # seconds a request waits for its result
-MAX_CLIENT_ID = 64
-STATIC = {  # route -> (file of flexlink/explorer/static, content type)
-    "/": ("index.html", "text/html; charset=utf-8"),
-    "/static/explorer.css": ("explorer.css", "text/css; charset=utf-8"),
-    "/static/chart.js": ("chart.js", "text/javascript; charset=utf-8"),
-    "/static/arm.js": ("arm.js", "text/javascript; charset=utf-8"),
-    "/static/explorer.js": ("explorer.js", "text/javascript; charset=utf-8"),
-}
+SOCKET_TIMEOUT = 30.0  # seconds a connection may stay silent while the server writes
+REQUEST_S = 10.0  # seconds a connection has to send a request (its headers and body)
+MAX_CONNECTIONS = 32  # connections served at once, a thread each
 HEADERS = {
     "Content-Security-Policy": "default-src 'self'; img-src 'self' data: blob:; style-src 'self'; "
                                "script-src 'self'; connect-src 'self'; frame-ancestors 'none'",
@@ -55,6 +54,9 @@ HEADERS = {
     "Referrer-Policy": "no-referrer",
     "Cache-Control": "no-store",
 }
+_BUSY = b'{"error":{"field":null,"message":"too many connections at once: try again soon"}}'
+BUSY = (b"HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\nConnection: close\r\n"
+        b"Content-Length: %d\r\n\r\n%s" % (len(_BUSY), _BUSY))
 
 
 def frame(head, blob):
@@ -65,14 +67,6 @@ def frame(head, blob):
     return len(text).to_bytes(4, "little") + text + blob
 
 
-class ClientError(Exception):
-    """A request the server refuses: an HTTP status and one line."""
-
-    def __init__(self, status, message):
-        super().__init__(message)
-        self.status = status
-
-
 def is_loopback(host):
     """Whether ``host`` (a name or an address) is this machine only."""
     if host == "localhost":
@@ -81,83 +75,6 @@ def is_loopback(host):
         return ipaddress.ip_address(host.strip("[]")).is_loopback
     except ValueError:
         return False
-
-
-class App:
-    """What every request shares: the page's files, the fields, the engine and its one worker."""
-
-    def __init__(self, available=None):
-        folder = importlib.resources.files("flexlink.explorer") / "static"
-        self.static = {route: ((folder / name).read_bytes(), kind) for route, (name, kind) in STATIC.items()}
-        self.engine = compute.Engine()
-        self.worker = Worker()
-        self.available = available  # bytes the memory check assumes (None: what the system says)
-        self._check = threading.Lock()
-        default = config.DEFAULT
-        tracker = next(t for t in fields.TRACKERS if t.name == fields.DEFAULT_TRACKER)
-        defaults = fields.values(default, tracker)
-        self.fields = dict(
-            fields=[dict(f, default=defaults[f["key"]]) for f in fields.describe()],
-            groups=[name for name, _ in fields.GROUPS],
-            trackers=[dict(name=t.name, label=t.label, task=t.task) for t in fields.TRACKERS],
-            default_tracker=fields.DEFAULT_TRACKER, colors=style.PALETTE,
-            styles={k: v["color"] for k, v in style.STYLE.items()}, max_text=fields.MAX_TEXT,
-            labels=dict(states=style.STATE_LABELS, torque=style.TORQUE_LABEL, error_norm=style.ENORM_LABEL),
-        )
-
-    def configure(self, settings):
-        """``(Config, Tracker)`` of the page's fields (``fields.configure``), one check at a time."""
-        with self._check:
-            return fields.configure(settings, self.available)
-
-    def solve(self, request):
-        """The answer to ``POST /api/solve``: ``(status, JSON-ready head, blob of the time series)``."""
-        stage, client, seq = _stage(request), _client(request), _seq(request)
-        cfg, tracker = self.configure(request.get("settings", {}))
-        if stage == "task2":
-            job = lambda: self.engine.trajectory(cfg)  # noqa: E731
-        else:
-            job = lambda: self.engine.tracking(cfg, tracker)  # noqa: E731
-        try:
-            result, cached = self.worker.submit(client, seq, job).result(JOB_TIMEOUT)
-        except Superseded:
-            return 409, dict(seq=seq, stage=stage, superseded=True), None
-        except Busy:
-            raise ClientError(503, "the explorer is busy: too many requests are waiting") from None
-        except concurrent.futures.TimeoutError:
-            raise ClientError(503, f"no result within {JOB_TIMEOUT:g} s; it is still being computed") from None
-        body = dict(seq=seq, stage=stage, cached=cached, result=result, tracker=tracker.name,
-                    values=fields.values(cfg, tracker))
-        return 200, body, result.blob
-
-    def warm(self):
-        """Compute the default configuration's results before the first page asks for them."""
-        cfg, tracker = self.configure({})
-        self.worker.submit(None, 0, lambda: self.engine.tracking(cfg, tracker))
-
-    def close(self):
-        self.worker.close()
-
-
-def _stage(request):
-    stage = request.get("stage")
-    if stage not in ("task2", "tracking"):
-        raise ClientError(400, f"stage must be task2 or tracking, got {str(stage)[:40]!r}")
-    return stage
-
-
-def _client(request):
-    client = request.get("client")
-    if client is not None and not (isinstance(client, str) and 0 < len(client) <= MAX_CLIENT_ID):
-        raise ClientError(400, f"client must be a text of 1 to {MAX_CLIENT_ID} characters")
-    return client
-
-
-def _seq(request):
-    seq = request.get("seq", 0)
-    if isinstance(seq, bool) or not isinstance(seq, int) or not 0 <= seq < 2 ** 53:
-        raise ClientError(400, f"seq must be a non-negative integer, got {str(seq)[:40]!r}")
-    return seq
 
 
 class Handler(http.server.BaseHTTPRequestHandler):
@@ -173,7 +90,15 @@ class Handler(http.server.BaseHTTPRequestHandler):
         super().setup()
         self.connection.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # no 40 ms Nagle wait
 
+    def handle_one_request(self):
+        self.server.awaiting(self.connection, True)  # the request must be in within REQUEST_S
+        try:
+            super().handle_one_request()
+        finally:
+            self.server.awaiting(self.connection, False)
+
     def do_GET(self):
+        self.server.awaiting(self.connection, False)
         self._guard(self._get)
 
     def do_POST(self):
@@ -185,9 +110,11 @@ class Handler(http.server.BaseHTTPRequestHandler):
     def _guard(self, handle):
         try:
             self._check_host()
+            self._check_origin()
             handle()
         except ClientError as err:
-            self._json(err.status, dict(error=dict(field=None, message=str(err))))
+            error = dict(field=None, message=str(err), **({"status": err.failure} if err.failure else {}))
+            self._json(err.status, dict(error=error))
         except InputError as err:
             self._json(400, dict(error=dict(field=err.field, message=cli.message(err))))
         except (BrokenPipeError, ConnectionResetError, socket.timeout):
@@ -203,6 +130,15 @@ class Handler(http.server.BaseHTTPRequestHandler):
             self.close_connection = True
             raise ClientError(403, "the Host header does not name this server")
 
+    def _check_origin(self):
+        """A request that a page sends says where the page came from (``Origin``): it must be this server's
+        own page, ``http://`` and the ``Host`` the request is addressed to. Without ``Origin`` (a link, a
+        script outside a browser) the request goes on."""
+        origin = self.headers.get("Origin")
+        if origin is not None and origin.lower() != "http://" + (self.headers.get("Host") or "").lower():
+            self.close_connection = True
+            raise ClientError(403, "the request comes from another site's page (Origin)")
+
     def _get(self):
         path = urllib.parse.urlsplit(self.path).path
         if path == "/api/fields":
@@ -214,7 +150,7 @@ class Handler(http.server.BaseHTTPRequestHandler):
 
     def _post(self):
         path = urllib.parse.urlsplit(self.path).path
-        if path not in ("/api/solve", "/api/toml"):
+        if path not in ("/api/solve", "/api/plan", "/api/toml"):
             self._drain()
             raise ClientError(404, "not found")
         request = self._body()
@@ -224,9 +160,9 @@ class Handler(http.server.BaseHTTPRequestHandler):
             if blob is None:
                 return self._json(status, head)
             return self._send(status, frame(head, blob), "application/octet-stream")
-        cfg, tracker = app.configure(request.get("settings", {}))
-        text = fields.toml(cfg, request.get("settings", {}))
-        name = f"flexlink-{tracker.task}-{cfg.fingerprint(tracker.task)[:8]}.toml"
+        if path == "/api/plan":
+            return self._json(200, app.plan(request))
+        name, text = app.toml(request)
         self._send(200, text.encode(), "application/toml; charset=utf-8",
                    {"Content-Disposition": f'attachment; filename="{name}"'})
 
@@ -244,17 +180,24 @@ class Handler(http.server.BaseHTTPRequestHandler):
             raise ClientError(413, f"a body may hold at most {MAX_BODY} bytes, got {text[:20]!r}")
         return length
 
+    def _read(self, length):
+        data = self.rfile.read(length)
+        self.server.awaiting(self.connection, False)
+        if len(data) < length:  # closed (or cut off at REQUEST_S) before the whole body came
+            self.close_connection = True
+            raise ClientError(400, "the body ended before its Content-Length")
+        return data
+
     def _drain(self):
         try:
             length = self._length()
         except ClientError:
             return
-        self.rfile.read(length)
+        self._read(length)
 
     def _body(self):
         """The request's JSON object (bounded in size)."""
-        length = self._length()
-        data = self.rfile.read(length)
+        data = self._read(self._length())
         kind = (self.headers.get("Content-Type") or "").split(";")[0].strip().lower()
         if kind != "application/json":
             raise ClientError(415, "the body must be application/json")
@@ -281,26 +224,78 @@ class Handler(http.server.BaseHTTPRequestHandler):
 
 
 class Server(http.server.ThreadingHTTPServer):
-    """A thread per connection; ``app`` and the ``Host`` names it answers (``None``: any)."""
+    """A thread per connection, at most ``MAX_CONNECTIONS`` at once; ``app`` and the ``Host`` names it
+    answers (``None``: any). ``awaiting`` tracks the connections whose request is not in yet, and the
+    serving loop closes those past ``REQUEST_S``."""
 
     daemon_threads = True
     request_queue_size = 64
 
-    def __init__(self, host, port, app, allow_remote=False):
+    def __init__(self, host, port, app, allow_remote=False, max_connections=MAX_CONNECTIONS,
+                 request_s=REQUEST_S):
         self.address_family = socket.AF_INET6 if ":" in host else socket.AF_INET
         super().__init__((host, port), Handler)
         self.app = app
         self.url = f"http://{f'[{host}]' if ':' in host else host}:{self.server_port}/"
         names = {host, "localhost", "127.0.0.1", "[::1]"} if is_loopback(host) and not allow_remote else None
         self.allowed_hosts = None if names is None else {f"{n}:{self.server_port}" for n in names}
+        self.request_s = request_s
+        self._slots = threading.BoundedSemaphore(max_connections)
+        self._deadlines = {}  # connection -> when its request must be in
+        self._lock = threading.Lock()
+
+    def awaiting(self, connection, waiting):
+        """Start (``waiting``) or stop the clock of ``connection``'s request."""
+        with self._lock:
+            if waiting:
+                self._deadlines[connection] = time.monotonic() + self.request_s
+            else:
+                self._deadlines.pop(connection, None)
+
+    def service_actions(self):
+        """Called by ``serve_forever`` every ``poll_interval``: close the connections past their deadline (the
+        handler's blocked read then ends)."""
+        now = time.monotonic()
+        with self._lock:
+            late = [c for c, deadline in self._deadlines.items() if deadline < now]
+            for connection in late:
+                del self._deadlines[connection]
+        for connection in late:
+            try:
+                connection.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+
+    def process_request(self, request, client_address):
+        if not self._slots.acquire(blocking=False):  # answered and closed here, without a thread
+            try:
+                request.settimeout(1.0)
+                request.sendall(BUSY)
+            except OSError:
+                pass
+            self.shutdown_request(request)
+            return
+        try:
+            super().process_request(request, client_address)
+        except BaseException:
+            self._slots.release()
+            raise
+
+    def process_request_thread(self, request, client_address):
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            self.awaiting(request, False)
+            self._slots.release()
 
     def handle_error(self, request, client_address):  # a connection's failure ends that connection only
         print(f"explorer: a request from {client_address[0]} failed: {sys.exc_info()[1]!r}", file=sys.stderr)
 
 
-def start(host=HOST, port=PORT, allow_remote=False, available=None):
-    """A ``Server`` listening on ``host:port`` (port 0: any free one), not yet serving. Raises ``InputError``
-    for a host that is not a loopback address without ``allow_remote``, or one it cannot listen on."""
+def start(host=HOST, port=PORT, allow_remote=False, available=None, **limits):
+    """A ``Server`` listening on ``host:port`` (port 0: any free one), not yet serving (``limits``:
+    ``max_connections``, ``request_s``). Raises ``InputError`` for a host that is not a loopback address
+    without ``allow_remote``, or one it cannot listen on."""
     if not is_loopback(host) and not allow_remote:
         raise InputError(f"--host: {host} is not a loopback address; the explorer serves this machine only "
                          f"unless --allow-remote is given")
@@ -308,7 +303,7 @@ def start(host=HOST, port=PORT, allow_remote=False, available=None):
         raise InputError(f"--port must be between 0 and 65535, got {port}")
     app = App(available)
     try:
-        return Server(host, port, app, allow_remote)
+        return Server(host, port, app, allow_remote, **limits)
     except OSError as err:
         app.close()
         raise InputError(f"--port: cannot listen on {host}:{port} ({err.strerror or err})") from None

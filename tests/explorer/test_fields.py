@@ -1,6 +1,8 @@
 """The explorer's fields: each is a configuration key, parsed by its flag's parser, and a bad value is refused
 in the command line's words (the reference: the scripts run on the same text)."""
 
+import re
+
 import pytest
 
 import main_task2
@@ -61,10 +63,23 @@ def test_a_check_across_fields_names_the_field_and_words_it_as_the_command_line(
                                            capsys)
 
 
-def test_the_horizon_memory_check_is_the_command_lines(monkeypatch, tmp_path, capsys):
+def test_a_refused_horizon_names_the_one_limit_that_applies_with_the_largest_value_that_passes(
+        monkeypatch, tmp_path, capsys):
+    """H = 100000 passes neither the memory nor the time limit: the message is the time's, whose largest
+    horizon is the smaller and passes both. With little memory, the memory's: the command line's words."""
     monkeypatch.setattr(limits, "available_memory", lambda: 8 * 2**30)
     field, message = explorer_message({"mpc.horizon": "100000"})
-    assert field == "mpc.horizon" and "the largest horizon that fits" in message
+    largest = int(re.search(r"at most H = (\d+) steps", message).group(1))
+    assert field == "mpc.horizon" and "the largest horizon that fits" not in message
+    fields.configure({"mpc.horizon": str(largest)})  # passes both
+    assert f"at most H = {largest} steps" in explorer_message({"mpc.horizon": str(largest + 1)})[1]
+    small = 2**28  # 256 MiB: memory is the limit now
+    monkeypatch.setattr(limits, "available_memory", lambda: small)
+    field, message = explorer_message({"mpc.horizon": "100000"})
+    assert field == "mpc.horizon" and "the largest horizon that fits is H = " in message
+    fits = int(re.search(r"fits is H = (\d+)", message).group(1))
+    assert fits < largest
+    fields.configure({"mpc.horizon": str(fits)})  # its largest value passes both
     assert message == command_line_message("task4", ["--horizon", "100000"], tmp_path, capsys)
     fields.configure({"mpc.horizon": "100000", "tracker": "tvlqr"})  # Task 3 has no MPC, as main_task3
 

@@ -21,6 +21,7 @@ import main_task4
 from flexlink.app import config, optimal_trajectory
 from flexlink.base.errors import InputError
 from flexlink.explorer import server as server_mod
+from flexlink.explorer import service
 from flexlink.explorer import worker as worker_mod
 
 T = "10"  # 2000 steps: fast, and far from the default horizon
@@ -82,12 +83,12 @@ def test_a_change_re_solves_only_what_it_affects_and_results_are_cached(explorer
     assert status == 200 and head["cached"] and len(engine.computed) == start
     solve(explorer, {**base, "mpc.horizon": "31"}, "task2")
     solve(explorer, {**base, "mpc.horizon": "31"}, "tracking")
-    assert [task for task, _ in engine.computed[start:]] == ["task4"]  # a tracker setting: only the tracker
+    assert [key[0] for key in engine.computed[start:]] == ["task4"]  # a tracker setting: only the tracker
     solve(explorer, {**base, "mpc.horizon": "31", "task2.R": "3"}, "task2")
     solve(explorer, {**base, "mpc.horizon": "31", "task2.R": "3"}, "tracking")
-    assert [task for task, _ in engine.computed[start + 1:]] == ["task2", "task4"]  # a weight of Task 2
+    assert [key[0] for key in engine.computed[start + 1:]] == ["task2", "task4"]  # a weight of Task 2
     cfg = config.build([("task2.T", 6.0, "test"), ("mpc.horizon", 31, "test"), ("task2.R", 3.0, "test")])
-    assert engine.computed[-1] == ("task4", cfg.fingerprint("task4"))
+    assert engine.computed[-1][:2] == ("task4", cfg.fingerprint("task4"))
 
 
 def test_a_status_other_than_converged_is_said_and_the_tracker_does_not_run(explorer):
@@ -172,9 +173,11 @@ def test_the_page_and_its_files_come_from_the_repository_and_name_no_other_host(
     status, headers, page = request(explorer, "GET", "/")
     assert status == 200 and b'data-testid="J"' in page
     assert "default-src 'self'" in headers["Content-Security-Policy"]
-    for route in server_mod.STATIC:
+    for route in service.STATIC:
         status, _, data = request(explorer, "GET", route)
-        assert status == 200 and b"http://" not in data and b"https://" not in data, route
+        banner = b"/*! https://github.com/leeoniya/uPlot (v"  # uPlot's first line names its source, as vendored
+        urls = data.replace(banner, b"", 1) if data.startswith(banner) else data
+        assert status == 200 and b"http://" not in urls and b"https://" not in urls, route
     status, _, data = request(explorer, "GET", "/api/fields")
     meta = json.loads(data)
     keys = {f["key"] for f in meta["fields"]}
@@ -224,7 +227,7 @@ def test_a_superseded_request_is_not_computed_and_says_so(explorer):
     blocker.result(10)
     assert s1 == 409 and h1 == {"seq": 1, "stage": "task2", "superseded": True}
     assert s2 == 200 and h2["seq"] == 2
-    computed = [key for key, _ in explorer.app.engine.computed]
+    computed = [key[0] for key in explorer.app.engine.computed]
     cfg_old = config.build([("task2.T", 5.0, "t"), ("task2.R", 0.25, "t")])
     assert ("task2", cfg_old.fingerprint("task2")) not in explorer.app.engine.computed and computed
 

@@ -1,16 +1,20 @@
-// The explorer's page: the form built from /api/fields, one request per change (Task 2 first, then the
-// tracker), the outputs with their exact values in data-value, the plots, the arm, the URL and the exports.
+// The explorer's page: the form (form.js), one request per stage of a change (Task 2 first, then the
+// tracker, then the overlays and the extra views), the outputs with their exact values in data-value, a
+// pinned run beside them, the plots (plots.js, views.js), the arm (arm.js), the history and the exports.
 //
 // Every change gets the next sequence number; an answer to an older one is never drawn, and the server
 // drops the jobs it supersedes. A bad value leaves the last good result on screen and shows the server's
-// message (the command line's) beside its field.
+// message (the command line's) beside its field. Each applied change is a history entry: Back and Forward
+// fill the fields from the address and take their results from the server's cache.
 "use strict";
 
 (function () {
   const byTestId = id => document.querySelector(`[data-testid="${CSS.escape(id)}"]`);
+  const OUTPUTS = ["J", "iterations", "status", "tracking-status", "max-error", "tail-error", "violation"];
   const state = {
-    meta: null, fields: {}, client: randomId(), seq: 0, requested: null, applied: {},
-    view: {task2: null, tracking: null}, charts: {}, arm: null, changes: {},
+    meta: null, form: null, client: randomId(), seq: 0, requested: null, applied: {}, extras: {overlay: [], show: []},
+    tracker: null, view: {task2: null, tracking: null, overlays: {}, task1: null, trials: null, pulse: null},
+    plots: {}, arm: null, changes: {}, pinned: null, views: null,
   };
 
   // When each change started and when its results were on screen (the frame after their drawing), in ms
@@ -50,103 +54,6 @@
     return {status: response.status, data};
   }
 
-  // ---- the form ------------------------------------------------------------------------------------
-
-  function buildForm(meta) {
-    const form = document.getElementById("settings");
-    form.addEventListener("submit", event => event.preventDefault());
-    for (const group of meta.groups) {
-      const set = document.createElement("fieldset");
-      const legend = document.createElement("legend");
-      legend.textContent = group;
-      set.appendChild(legend);
-      for (const field of meta.fields.filter(f => f.group === group)) set.appendChild(fieldRow(field, meta));
-      form.appendChild(set);
-    }
-  }
-
-  function fieldRow(field, meta) {
-    const row = document.createElement("div");
-    row.className = "field";
-    const label = document.createElement("label");
-    label.htmlFor = "f-" + field.key;
-    label.textContent = field.label;
-    label.title = field.key + ": " + field.help + (field.flag ? " (" + field.flag + ")" : " (TOML files)");
-    const input = field.choices.length ? choiceInput(field, meta) : document.createElement("input");
-    if (!field.choices.length) {
-      input.type = "text";
-      input.placeholder = field.default;
-      input.spellcheck = false;
-    }
-    input.id = "f-" + field.key;
-    input.name = field.key;
-    input.dataset.testid = field.key;
-    input.title = label.title;
-    input.addEventListener("change", () => apply());
-    input.addEventListener("keydown", event => { if (event.key === "Enter") apply(); });
-    const error = document.createElement("div");
-    error.className = "error";
-    error.dataset.testid = "error:" + field.key;
-    error.hidden = true;
-    row.append(label, input, error);
-    state.fields[field.key] = {spec: field, input, error, row};
-    return row;
-  }
-
-  function choiceInput(field, meta) {
-    const select = document.createElement("select");
-    const labels = {};
-    if (field.key === "tracker") for (const t of meta.trackers) labels[t.name] = t.label;
-    for (const choice of field.choices) {
-      const option = document.createElement("option");
-      option.value = choice;
-      option.textContent = labels[choice] || choice;
-      select.appendChild(option);
-    }
-    select.value = field.default;
-    return select;
-  }
-
-  function collect() {
-    const out = {};
-    for (const [key, {spec, input}] of Object.entries(state.fields)) {
-      const value = input.value.trim();
-      if (spec.choices.length ? value !== spec.default : value !== "") out[key] = value;
-    }
-    return out;
-  }
-
-  function fill(settings) {
-    for (const [key, {spec, input}] of Object.entries(state.fields)) {
-      input.value = key in settings ? settings[key] : (spec.choices.length ? spec.default : "");
-    }
-  }
-
-  function showError(error) {
-    clearErrors();
-    const field = error.field && state.fields[error.field];
-    if (field) {
-      field.error.textContent = error.message;
-      field.error.hidden = false;
-      field.input.setAttribute("aria-invalid", "true");
-      field.row.classList.add("invalid");
-      field.row.closest("fieldset").classList.add("has-error");
-    } else {
-      message(error.message, "error");
-    }
-  }
-
-  function clearErrors() {
-    for (const {input, error, row} of Object.values(state.fields)) {
-      error.hidden = true;
-      error.textContent = "";
-      input.removeAttribute("aria-invalid");
-      row.classList.remove("invalid");
-    }
-    for (const set of document.querySelectorAll("fieldset.has-error")) set.classList.remove("has-error");
-    message("", "error");
-  }
-
   function message(text, kind) {
     let line = document.querySelector(`#messages [data-kind="${kind}"]`);
     if (!line) {
@@ -159,79 +66,156 @@
     line.hidden = !text;
   }
 
-  function placeholders(values, tracker) {
-    for (const [key, {spec, input, row}] of Object.entries(state.fields)) {
-      if (!spec.choices.length && key in values) input.placeholder = values[key];
-      const task = state.meta.trackers.find(t => t.name === tracker).task;
-      row.classList.toggle("unused", !spec.tasks.includes(task) && !spec.tasks.includes("task2"));
+  // ---- the address: the settings, the overlays and the views switched on ----------------------------
+
+  function query(settings, extras) {
+    const q = new URLSearchParams(settings);
+    if (extras.overlay.length) q.set("overlay", extras.overlay.join(","));
+    if (extras.show.length) q.set("show", extras.show.join(","));
+    const text = q.toString();
+    return text ? "?" + text : location.pathname;
+  }
+
+  function fromAddress() {
+    const settings = {}, extras = {overlay: [], show: []};
+    for (const [key, value] of new URLSearchParams(location.search)) {
+      if (key in state.form.fields) settings[key] = value;
+      else if (key === "overlay" || key === "show") extras[key] = value.split(",").filter(Boolean);
     }
+    return {settings, extras};
+  }
+
+  // ---- progress ------------------------------------------------------------------------------------
+
+  function progress(text, kind) {
+    const el = byTestId("progress");
+    el.textContent = text;
+    el.dataset.state = kind;
+    document.body.dataset.busy = kind === "working" ? "true" : "false";
+  }
+
+  function announce(seq, settings, stages, first) {
+    progress(first ? "computing the default results…" : "computing…", "working");
+    post("/api/plan", {settings, stages}).then(answer => {
+      if (seq !== state.seq || answer.status !== 200 || state.changes[seq].done) return;
+      const steps = answer.data.steps;
+      if (steps.length) progress((first ? "computing the default results: " : "") + steps.join(", then ") + "…", "working");
+    }).catch(() => {});
+  }
+
+  function finished(seq, cached) {
+    const c = state.changes[seq];
+    c.done = performance.now();
+    const ms = c.done - c.start;
+    const took = ms >= 1000 ? (ms / 1000).toFixed(2) + " s" : Math.round(ms) + " ms";
+    progress(cached ? "from the cache in " + took : "done in " + took, "done");
   }
 
   // ---- a change ------------------------------------------------------------------------------------
-
-  function setBusy(on) {
-    document.body.dataset.busy = on ? "true" : "false";
-    document.getElementById("busy").textContent = on ? "computing…" : "";
-  }
 
   // Whether the change from the last good settings can change Task 2's result (else only the tracker runs).
   function touchesTask2(settings) {
     if (!state.view.task2) return true;
     const keys = new Set([...Object.keys(settings), ...Object.keys(state.applied)]);
-    return [...keys].some(k => settings[k] !== state.applied[k] && state.fields[k].spec.tasks.includes("task2"));
+    return [...keys].some(k => settings[k] !== state.applied[k] && state.form.fields[k].spec.tasks.includes("task2"));
   }
 
-  function apply(force) {
-    const settings = collect();
-    const text = JSON.stringify(settings);
-    if (!force && text === state.requested) return;
+  function stagesOf(settings, extras) {
+    const extra = [];
+    if (extras.show.includes("task1")) extra.push("task1");
+    if (Number(settings["tracking.trials"] || 0) > 0) extra.push("trials");
+    if (settings["tracking.pulse"] === "true") extra.push("pulse");
+    return extra;
+  }
+
+  function apply(options) {
+    const opts = {force: false, push: true, ...(options || {})};
+    const settings = state.form.settings();
+    const tracker = settings.tracker || state.meta.default_tracker;
+    const extras = state.form.extras(tracker);
+    const text = JSON.stringify([settings, extras]);
+    if (!opts.force && text === state.requested) return;
     state.requested = text;
     const seq = ++state.seq;
     state.changes[seq] = {start: performance.now()};
     delete state.changes[seq - 50];
     document.body.dataset.seq = String(seq);
-    setBusy(true);
+    const task2 = opts.force || touchesTask2(settings);
+    const extra = stagesOf(settings, extras);
+    announce(seq, settings, [...(task2 ? ["task2"] : []), "tracking", ...extra], !state.view.task2);
+    for (const [id, plot] of Object.entries(state.plots)) {
+      if (task2 || !["cost"].includes(id)) plot.setPending(true);
+    }
     const body = {settings, client: state.client, seq};
     const current = () => seq === state.seq;
-    const tracking = () => post("/api/solve", {...body, stage: "tracking"}).then(reply => {
-      if (current() && accepted(reply, settings, seq)) drawTracking(reply.data, seq);
+    let cached = true;
+    const ask = (stage, more) => post("/api/solve", {...body, ...(more || {}), stage}).then(answer => {
+      if (answer.status === 200) cached = cached && answer.data.cached;
+      return answer;
     });
-    let work;
-    if (force || touchesTask2(settings)) {
-      work = post("/api/solve", {...body, stage: "task2"}).then(answer => {
-        if (!current() || !accepted(answer, settings, seq)) return null;
-        drawTask2(answer.data, seq);
-        return tracking();
-      });
-    } else {
-      for (const id of ["errors", "torque"]) state.charts[id].setPending(true);
-      work = tracking();
-    }
+    const rest = () => Promise.all([
+      ...extras.overlay.map(name => ask("tracking", {settings: {...settings, tracker: name}})
+        .then(a => current() && drawOverlay(name, a))),
+      ...extra.map(stage => ask(stage).then(a => current() && drawExtra(stage, a, seq))),
+    ]);
+    const tracking = () => ask("tracking").then(answer => {
+      if (!current()) return null;
+      if (!accepted(answer, settings, extras, seq, opts.push, "tracking")) return null;
+      drawTracking(answer.data, seq);
+      state.extras = extras;
+      clearUnused(extras, extra);
+      return rest();
+    });
+    const work = task2 ? ask("task2").then(answer => {
+      if (!current() || !accepted(answer, settings, extras, seq, opts.push, "task2")) return null;
+      drawTask2(answer.data, seq);
+      return tracking();
+    }) : tracking();
     work.catch(err => {
       if (!current()) return;
       message("the explorer's server does not answer (" + err.message + ")", "error");
       state.changes[seq].error = performance.now();
     }).finally(() => {
-      if (current()) setBusy(false);
+      if (current()) finished(seq, cached);
     });
   }
 
-  function accepted(answer, settings, seq) {
-    if (answer.status === 200) {
-      clearErrors();
+  // Whether an answer is drawn: 200 yes (the address then holds its settings: a new history entry when
+  // `push`), 409 (superseded) no, 422 for the tracker: drawn as a failure; else its error is shown.
+  function accepted(answer, settings, extras, seq, push, stage) {
+    if (answer.status === 200 || (answer.status === 422 && stage === "tracking")) {
+      state.form.clearErrors(message);
       state.applied = settings;
-      const query = new URLSearchParams(settings).toString();
-      history.replaceState(null, "", query ? "?" + query : location.pathname);
+      const url = query(settings, extras);
+      if (url !== location.search && !(url === location.pathname && !location.search)) {
+        if (push) history.pushState(null, "", url); else history.replaceState(null, "", url);
+      }
+      if (answer.status === 422) answer.data = failure(answer.data.error, settings);
       return true;
     }
-    if (answer.status === 409) return false;  // a newer change of this page superseded it
-    showError((answer.data && answer.data.error) || {message: "HTTP " + answer.status});
-    for (const chart of Object.values(state.charts)) chart.setPending(false);
+    if (answer.status === 409) return false;
+    state.form.showError((answer.data && answer.data.error) || {message: "HTTP " + answer.status}, message);
+    for (const plot of Object.values(state.plots)) plot.setPending(false);
     if (state.changes[seq]) state.changes[seq].error = performance.now();
+    progress("", "done");
     return false;
   }
 
+  function failure(error, settings) {
+    const name = settings.tracker || state.meta.default_tracker;
+    const tracker = state.meta.trackers.find(t => t.name === name);
+    return {result: {status: error.status || "failed", message: error.message, reason: error.message,
+                     label: tracker.label, style: tracker.style}, arrays: null, tracker: name, values: null};
+  }
+
   // ---- outputs -------------------------------------------------------------------------------------
+
+  function number(value, digits) {
+    if (typeof value === "string") return value;  // "nan", "inf"
+    if (value === 0) return "0";
+    const a = Math.abs(value);
+    return a >= 1e5 || a < 1e-3 ? value.toExponential(2) : String(parseFloat(value.toPrecision(digits || 4)));
+  }
 
   function output(id, value, text, seq, bad) {
     const el = byTestId(id);
@@ -241,142 +225,206 @@
     el.classList.toggle("bad", !!bad);
   }
 
-  function number(value, digits) {
-    if (typeof value === "string") return value;  // "nan", "inf"
-    if (value === 0) return "0";
-    const a = Math.abs(value);
-    return a >= 1e5 || a < 1e-3 ? value.toExponential(2) : String(parseFloat(value.toPrecision(digits || 4)));
+  // The numbers the header shows of a run: {id: [value, text]}.
+  function numbers(n, c) {
+    const out = {};
+    if (n) {
+      out.J = [n.J, typeof n.J === "number" ? n.J.toFixed(6) : n.J];
+      out.iterations = [n.iterations, String(n.iterations)];
+      out.status = [n.status, n.status];
+    }
+    if (c) {
+      const ran = c.max_error !== undefined;
+      out["tracking-status"] = [c.status, c.status.replace("_", " ")];
+      out["max-error"] = [ran ? c.max_error : "", ran ? number(c.max_error) : "—"];
+      out["tail-error"] = [ran ? c.tail_error : "", ran ? number(c.tail_error) : "—"];
+      const bounded = ran && c.bounds !== null && c.bounds !== undefined;
+      out.violation = [ran ? c.violation : "", !ran ? "—" : bounded ? number(c.violation) + " N m" : "no bounds"];
+    }
+    return out;
+  }
+
+  // The pinned run's numbers under the current ones, with their differences.
+  function drawPinned() {
+    const p = state.pinned;
+    document.body.classList.toggle("pinned", !!p);
+    byTestId("unpin").disabled = !p;
+    const now = numbers(state.view.task2 && state.view.task2.r, state.view.tracking && state.view.tracking.r);
+    const then = p ? numbers(p.task2 && p.task2.r, p.tracking && p.tracking.r) : {};
+    for (const id of OUTPUTS) {
+      const el = byTestId("pinned-" + id);
+      const [value, text] = then[id] || ["", ""];
+      el.dataset.value = value === null || value === undefined ? "" : String(value);
+      const delta = typeof value === "number" && now[id] && typeof now[id][0] === "number" ? now[id][0] - value : null;
+      el.dataset.delta = delta === null ? "" : String(delta);
+      el.textContent = !p ? "" : "pinned " + text + (delta !== null && delta !== 0 ? " (Δ " + (delta > 0 ? "+" : "") +
+        number(delta) + ")" : "");
+    }
+  }
+
+  function reason(id, text) {
+    const el = byTestId(id);
+    el.textContent = text || "";
+    el.hidden = !text;
   }
 
   function drawTask2(data, seq) {
     const r = data.result;
-    const view = {r, a: data.arrays, seq, tracker: data.tracker};
     const previous = state.view.tracking;
-    state.view.task2 = view;
+    state.view.task2 = {r, a: data.arrays, seq};
     if (previous && previous.r.nominal !== r.fingerprint) state.view.tracking = null;
     const good = r.status === "converged";
-    output("J", r.J, typeof r.J === "number" ? r.J.toFixed(6) : r.J, seq, !good);
-    output("iterations", r.iterations, String(r.iterations), seq, !good);
-    output("status", r.status, r.status, seq, !good);
+    for (const [id, [value, text]] of Object.entries(numbers(r, null))) output(id, value, text, seq, !good);
     output("solve-ms", r.solve_ms, number(r.solve_ms, 3) + " ms" + (data.cached ? " (cached)" : ""), seq);
-    message(good ? "" : r.title + ": " + r.status + ": " + r.message, "task2");
-    placeholders(data.values, data.tracker);
-    for (const id of ["errors", "torque"]) state.charts[id].setPending(true);
-    drawCharts();
+    byTestId("J-samples").textContent = "Σ over " + r.N + " samples";
+    reason("status-reason", good ? "" : "Task 2: " + r.status + ": " + r.reason);
+    state.form.placeholders(data.values, data.tracker);
+    drawPlots(["positions", "velocities", "cost"]);
     painted(seq, "task2");
   }
 
   function drawTracking(data, seq) {
     const r = data.result;
-    placeholders(data.values, data.tracker);
-    const view = {r, a: r.arrays ? data.arrays : null, seq};
-    state.view.tracking = view;
-    const ran = view.a !== null;
-    const ok = r.status === "settled";
-    output("tracking-status", r.status, r.status.replace("_", " "), seq, !ok);
-    output("max-error", ran ? r.max_error : "", ran ? number(r.max_error) : "—", seq);
-    output("tail-error", ran ? r.tail_error : "", ran ? number(r.tail_error) : "—", seq, ran && !ok);
-    const bounded = ran && r.bounds !== null;
-    output("violation", ran ? r.violation : "", !ran ? "—" : bounded ? number(r.violation) + " N m" : "no bounds",
-           seq, bounded && r.violation > 0);
-    const line = ran ? r.label + ": " + r.line + (r.qp_steps !== undefined ? ", " + r.qp_steps + " QP steps" : "")
-      : r.label + ": " + r.message;
-    document.getElementById("tracking-line").textContent = line;
-    message(ran ? (r.warning || "") : r.label + ": " + r.message, "tracking");
-    for (const id of ["errors", "torque"]) state.charts[id].setPending(false);
-    drawCharts();
+    if (data.values) state.form.placeholders(data.values, data.tracker);
+    state.tracker = data.tracker;
+    state.view.tracking = {r, a: r.arrays ? data.arrays : null, seq};
+    for (const [id, [value, text]] of Object.entries(numbers(null, r))) {
+      output(id, value, text, seq, id === "tracking-status" ? r.status !== "settled" : id === "tail-error" &&
+             r.status !== "settled" && r.max_error !== undefined);
+    }
+    const ran = r.max_error !== undefined;
+    byTestId("tracking-line").textContent = ran ? r.label + ": " + r.line +
+      (r.qp_steps !== undefined ? ", " + r.qp_steps + " QP steps" : "") : r.label + ": " + r.message;
+    reason("tracking-reason", r.status === "settled" ? "" : r.label + ": " + r.status.replace("_", " ") + ": " + r.reason);
+    message(ran ? (r.sentence || "") : "", "tracking");
+    drawPlots(["positions", "velocities", "error", "torque"]);
+    drawPinned();
     painted(seq, "tracking");
+  }
+
+  function drawOverlay(name, answer) {
+    state.view.overlays[name] = answer.status === 200 ? {r: answer.data.result, a: answer.data.arrays} : null;
+    drawPlots(["positions", "velocities", "error", "torque"]);
+  }
+
+  function drawExtra(stage, answer, seq) {
+    const plot = extraPlot(stage);
+    if (answer.status !== 200) {
+      state.view[stage] = null;
+      plot.waiting(stage + ": " + ((answer.data && answer.data.error && answer.data.error.message) || "HTTP " + answer.status));
+      return;
+    }
+    state.view[stage] = {r: answer.data.result, a: answer.data.arrays, seq};
+    plot.set(state.views[stage]());
+    extraNumbers(stage, answer.data.result);
+    painted(seq, stage);
+  }
+
+  function extraNumbers(stage, r) {
+    const el = byTestId("summary-" + stage);
+    if (!el) return;
+    if (stage === "task1") {
+      el.textContent = r.cases.map(c => `${c.title}: ${c.status}, ${c.iterations} iterations, J = ${c.J}` +
+                                   (c.reason ? " (" + c.reason + ")" : "")).join("; ");
+      el.dataset.value = JSON.stringify(r.cases.map(c => c.J));
+    } else if (stage === "trials") {
+      el.textContent = r.controllers.map(c => c.line).join("; ");
+      el.dataset.value = JSON.stringify(r.controllers.map(c => c.success_rate));
+    } else {
+      el.textContent = r.label + ": " + r.runs.map(run => run.name + " " + run.status.replace("_", " ") +
+                                                  (run.reason ? " (" + run.reason + ")" : "")).join("; ");
+      el.dataset.value = JSON.stringify(r.runs.map(run => run.status));
+    }
+  }
+
+  // The overlays and the extra views that the latest change does not ask for go.
+  function clearUnused(extras, extra) {
+    for (const name of Object.keys(state.view.overlays)) {
+      if (!extras.overlay.includes(name)) delete state.view.overlays[name];
+    }
+    for (const stage of ["task1", "trials", "pulse"]) {
+      if (!extra.includes(stage) && state.plots[stage]) {
+        state.view[stage] = null;
+        state.plots[stage].root.remove();
+        delete state.plots[stage];
+      }
+    }
   }
 
   // ---- plots and the arm ---------------------------------------------------------------------------
 
-  const CHARTS = [
-    {id: "positions", title: "Positions and torque: the optimum against the reference", rows: [0, 1, "u"],
-     time: true},
-    {id: "velocities", title: "Velocities", rows: [2, 3], time: true},
-    {id: "cost", title: "Newton: the cost over the iterations", xlabel: "iteration"},
-    {id: "errors", title: "Tracking error (log scale)", time: true},
-    {id: "torque", title: "Torque of the closed loop, its bounds and where they are active", time: true},
-  ];
+  const X = "t [s]";
+  const PLOTS = {
+    positions: {title: "Positions and torque: closed loop, optimum and reference", group: "time", xlabel: X,
+                panels: [{ylabel: "θ₁ [rad]"}, {ylabel: "θ₂ [rad]"}, {ylabel: "τ [N m]"}]},
+    velocities: {title: "Velocities", group: "time", xlabel: X,
+                 panels: [{ylabel: "dθ₁/dt [rad/s]"}, {ylabel: "dθ₂/dt [rad/s]"}]},
+    cost: {title: "Newton: the cost J and J − J* over the iterations (log)", group: null, xlabel: "iteration",
+           panels: [{ylabel: "J", log: true}]},
+    error: {title: "Tracking error ‖x − x_opt‖∞ (log)", group: "time", xlabel: X,
+            panels: [{ylabel: "‖e‖∞ [rad, rad/s]", log: true, height: 200}]},
+    torque: {title: "Torque of the closed loop, its bounds, and where a bound is active", group: "time", xlabel: X,
+             panels: [{ylabel: "τ [N m]", height: 200}]},
+    task1: {title: "Task 1: the step reference, main case and comparison", group: "task1", xlabel: X,
+            panels: [{ylabel: "θ₁ [rad]"}, {ylabel: "θ₂ [rad]"}, {ylabel: "τ [N m]"}]},
+    trials: {title: "Robustness: each trial's largest error over the last window", group: null,
+             xlabel: "error [rad, rad/s]", xvalues: (u, vals) => vals.map(v => "1e" + (+v.toFixed(2))),
+             panels: [{ylabel: "trials", height: 200}]},
+    pulse: {title: "The pulse scenario: error (log) and torque of each controller", group: "time", xlabel: X,
+            panels: [{ylabel: "‖e‖∞ [rad, rad/s]", log: true}, {ylabel: "τ [N m]"}]},
+  };
 
-  function buildCharts(meta) {
-    const labels = meta.labels;
-    const panels = {
-      positions: [{label: labels.states[0]}, {label: labels.states[1]}, {label: labels.torque}],
-      velocities: [{label: labels.states[2]}, {label: labels.states[3]}],
-      cost: [{label: "J", log: true}, {label: "J − J*", log: true}],
-      errors: [{label: labels.error_norm, log: true}],
-      torque: [{label: labels.torque}],
-    };
-    const parent = document.getElementById("plots");
-    for (const spec of CHARTS) {
-      const chart = new window.FlexChart(parent, {...spec, panels: panels[spec.id]});
-      chart.button.addEventListener("click", () => download(chart.png(), spec.id + ".png"));
-      state.charts[spec.id] = chart;
+  function makePlot(id, parent) {
+    const plot = new window.FlexPlots.Plot(parent, {id, ...PLOTS[id]});
+    plot.button.addEventListener("click", () => download(plot.png(), id + ".png"));
+    state.plots[id] = plot;
+    if (["task1", "trials", "pulse"].includes(id)) {
+      const summary = document.createElement("p");
+      summary.className = "summary";
+      summary.dataset.testid = "summary-" + id;
+      plot.root.appendChild(summary);
     }
+    return plot;
   }
 
-  function line(y, dt, style, label, extra) {
-    return {y, x0: 0, dx: dt, color: state.meta.styles[style], label, ...(extra || {})};
+  function extraPlot(stage) {
+    return state.plots[stage] || makePlot(stage, document.getElementById("extras"));
   }
 
-  function drawCharts() {
-    const n = state.view.task2, c = state.view.tracking;
-    if (!n) return;
-    const dt = n.r.dt, cl = c && c.a;
-    const REF = {dash: [6, 4], width: 1.2}, THIN = {width: 1.1};
-    // the closed loop below, the optimum over it, the reference dashed on top (as in the figures)
-    const statePanel = i => ({series: [
-      ...(cl ? [line(cl["x" + i], dt, "actual", "closed loop", THIN)] : []),
-      line(n.a["x" + i], dt, "optimal", "optimal", {width: 1.4}),
-      line(n.a["ref" + i], dt, "reference", "reference", REF)]});
-    state.charts.positions.set({panels: [statePanel(0), statePanel(1), {series: [
-      ...(cl ? [line(cl.u, dt, "actual", "closed loop", THIN)] : []),
-      line(n.a.u, dt, "optimal", "optimal", {width: 1.4}), line(n.a.u_ref, dt, "reference", "reference", REF)]}]});
-    state.charts.velocities.set({panels: [statePanel(2), statePanel(3)]});
-    const iterations = n.r.cost.map((_, i) => i);
-    state.charts.cost.set({xrange: [0, Math.max(1, iterations.length - 1)], note: "J* = " + n.r.J, panels: [
-      {series: [{x: iterations, y: n.r.cost, color: state.meta.styles.optimal, markers: true, label: "J"}]},
-      {series: [{x: iterations.slice(0, -1), y: n.r.gap, color: state.meta.styles.optimal, markers: true,
-                 label: "J − J*"}]}]});
-    drawTrackingCharts(n, c, dt);
-    state.arm.set({dt, N: n.r.N, reach: n.r.reach, label: c ? c.r.label : "", missing: c ? "not run" : "computing…",
-      cl: cl ? {
-      elbow_x: cl.cl_elbow_x, elbow_y: cl.cl_elbow_y, tip_x: cl.cl_tip_x, tip_y: cl.cl_tip_y} : null,
+  function drawPlots(ids) {
+    if (!state.view.task2) return;
+    for (const id of ids) state.plots[id].set(state.views[id]());
+    for (const stage of ["pulse"]) if (state.plots[stage] && state.view[stage]) state.plots[stage].set(state.views[stage]());
+    const n = state.view.task2, c = state.view.tracking, cl = c && c.a;
+    state.arm.set({dt: n.r.dt, N: n.r.N, reach: n.r.reach, label: c ? c.r.label : "",
+      missing: c ? "not run" : "computing…",
+      cl: cl ? {elbow_x: cl.cl_elbow_x, elbow_y: cl.cl_elbow_y, tip_x: cl.cl_tip_x, tip_y: cl.cl_tip_y} : null,
       opt: {elbow_x: n.a.opt_elbow_x, elbow_y: n.a.opt_elbow_y, tip_x: n.a.opt_tip_x, tip_y: n.a.opt_tip_y}});
   }
 
-  function drawTrackingCharts(n, c, dt) {
-    const T = (n.r.N - 1) * dt;
-    const xrange = [0, T];
-    if (!c || !c.a) {
-      const note = c ? "not run: " + c.r.status : "closed loop: computing…";
-      state.charts.errors.set({xrange, note, panels: [{series: []}]});
-      state.charts.torque.set({xrange, note, panels: [{series: [line(n.a.u, dt, "optimal", "optimal")]}]});
-      return;
-    }
-    const r = c.r, a = c.a, styles = state.meta.styles;
-    const bound = {color: styles.bound, dash: [2, 3], width: 1.3};
-    const window = {a: T - r.settle_window, b: T, fill: "rgba(0,0,0,0.06)", label: "settle window"};
-    state.charts.errors.set({xrange, panels: [{bands: [window], series: [
-      ...(a.e_cmp ? [line(a.e_cmp, dt, "tvlqr", "TV-LQR, same weights, no bounds", {width: 1.1})] : []),
-      line(a.e, dt, "actual", r.label)],
-      hlines: [{y: r.settle_tol, ...bound, label: "settle_tol = " + r.settle_tol}]}]});
-    const bounds = r.bounds || r.config_bounds;
-    const label = r.bounds ? "bounds" : "MPC bounds (not applied)";
-    const active = r.active.map(([x0, x1], i) => ({a: x0, b: x1, label: i === 0 ? "bound active" : undefined}));
-    state.charts.torque.set({xrange, panels: [{bands: active, series: [
-      ...(a.u_cmp ? [line(a.u_cmp, dt, "tvlqr", "TV-LQR, no bounds", {width: 1.0})] : []),
-      line(n.a.u, dt, "nominal", "optimal", {dash: [6, 4], width: 1.2}),
-      line(a.u_cmd, dt, "actual", r.label + ", commanded")],
-      hlines: bounds.map((b, i) => ({y: b, ...bound, label: i === 0 ? label : undefined}))}]});
-  }
-
   function cursor(t) {
-    for (const spec of CHARTS) if (spec.time) state.charts[spec.id].cursor(t);
+    for (const id of window.FlexViews.TIME_PLOTS) if (state.plots[id]) state.plots[id].cursor(t);
   }
 
-  // ---- exports -------------------------------------------------------------------------------------
+  // ---- pin, reset, exports -------------------------------------------------------------------------
+
+  function pin() {
+    const v = state.view;
+    state.pinned = {task2: v.task2, tracking: v.tracking, settings: state.applied};
+    drawPinned();
+    drawPlots(["positions", "velocities", "cost", "error", "torque"]);
+  }
+
+  function unpin() {
+    state.pinned = null;
+    drawPinned();
+    drawPlots(["positions", "velocities", "cost", "error", "torque"]);
+  }
+
+  function reset() {
+    state.form.fill({}, {overlay: [], show: []});
+    apply({push: true});
+  }
 
   function download(url, name) {
     const link = document.createElement("a");
@@ -399,17 +447,31 @@
 
   function pngs() {
     const out = {arm: state.arm.png()};
-    for (const [id, chart] of Object.entries(state.charts)) out[id] = chart.png();
+    for (const [id, plot] of Object.entries(state.plots)) if (plot.panels.length) out[id] = plot.png();
     return out;
   }
 
   // ---- start ---------------------------------------------------------------------------------------
 
+  function intro() {
+    const panel = byTestId("intro");
+    const closed = () => { try { return localStorage.getItem("flexlink.intro") === "closed"; } catch (e) { return false; } };
+    const show = on => {
+      panel.hidden = !on;
+      try { localStorage.setItem("flexlink.intro", on ? "open" : "closed"); } catch (e) { /* private mode */ }
+    };
+    panel.hidden = closed();
+    byTestId("intro-close").addEventListener("click", () => show(false));
+    byTestId("help").addEventListener("click", () => show(panel.hidden));
+  }
+
   async function start() {
     const response = await fetch("/api/fields");
     state.meta = await response.json();
-    buildForm(state.meta);
-    buildCharts(state.meta);
+    state.form = new window.FlexForm.Form(state.meta, () => apply());
+    state.views = new window.FlexViews.Views(state);
+    const main = document.getElementById("plots");
+    for (const id of ["positions", "velocities", "error", "torque", "cost"]) makePlot(id, main);
     const controls = {play: byTestId("play"), scrubber: byTestId("scrubber"), speed: byTestId("speed"),
                       time: byTestId("time")};
     state.arm = new window.FlexArm(byTestId("arm"), controls, state.meta.styles, cursor);
@@ -417,12 +479,22 @@
     byTestId("export-png").addEventListener("click", () => {
       for (const [id, url] of Object.entries(pngs())) download(url, id + ".png");
     });
-    const settings = {};
-    for (const [key, value] of new URLSearchParams(location.search)) if (key in state.fields) settings[key] = value;
-    fill(settings);
-    apply(true);
+    byTestId("pin").addEventListener("click", pin);
+    byTestId("unpin").addEventListener("click", unpin);
+    byTestId("reset").addEventListener("click", reset);
+    byTestId("toggle-settings").addEventListener("click", () => document.body.classList.toggle("no-settings"));
+    intro();
+    window.addEventListener("popstate", () => {
+      const {settings, extras} = fromAddress();
+      state.form.fill(settings, extras);
+      apply({push: false});
+    });
+    const {settings, extras} = fromAddress();
+    state.form.fill(settings, extras);
+    apply({force: true, push: false});
   }
 
-  window.explorer = {state, pngs, apply, stats: () => state.arm.stats};
+  window.explorer = {state, pngs, apply, pin, unpin, reset, stats: () => state.arm.stats,
+                     plots: () => state.plots};
   start().catch(err => message("the page could not start: " + err.message, "error"));
 })();

@@ -1,4 +1,7 @@
-"""Headless Chromium on the explorer's page: for its browser tests, its benchmark and its screenshot.
+"""Headless Chromium on the explorer's page: for its browser tests, its benchmark and its screenshots.
+
+It lives beside the benchmarks, not in the ``flexlink`` package: nothing that runs the explorer imports
+Selenium.
 
 Debian's ``chromium`` and ``chromium-driver`` (``apt-get install chromium chromium-driver``), driven by
 Selenium (``pip install selenium``, in requirements.txt). ``find`` locates them (``FLEXLINK_CHROMIUM`` and
@@ -72,6 +75,13 @@ const c = s.changes[s.seq];
 return c.tracking ? [s.seq, "tracking"] : c.error ? [s.seq, "error"] : null;"""
 
 
+def viewport(driver, width, height):
+    """Make the page's viewport exactly ``width`` x ``height`` CSS pixels (``innerWidth``, ``innerHeight``),
+    whatever the window around it."""
+    driver.execute_cdp_cmd("Emulation.setDeviceMetricsOverride",
+                           dict(width=width, height=height, deviceScaleFactor=1, mobile=False))
+
+
 class Page:
     """The explorer's page at ``url`` in ``driver``."""
 
@@ -93,6 +103,16 @@ class Page:
                 return tuple(done)
             time.sleep(0.01)
         raise TimeoutError(f"the page drew no result within {timeout:g} s")
+
+    def wait_for(self, script, timeout=60.0):
+        """Wait until ``script`` (the body of a function) returns a true value; returns it."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            value = self.driver.execute_script(script)
+            if value:
+                return value
+            time.sleep(0.01)
+        raise TimeoutError(f"not true within {timeout:g} s: {script}")
 
     def seq(self):
         return int(self.driver.execute_script("return window.explorer.state.seq"))
