@@ -189,7 +189,7 @@ class Engine:
             new = self._use_model(cfg)
             t0 = time.perf_counter()
             try:
-                hit = self._compute(stage, cfg, tracker)
+                hit = self._compute(stage, cfg, tracker, warm)
             except NumericalError as err:
                 hit = Failure(err.status, err.detail)
             except NUMERICAL as err:
@@ -210,13 +210,13 @@ class Engine:
             raise NumericalError(hit.status, hit.message)
         return hit, cached
 
-    def _compute(self, stage, cfg, tracker):
+    def _compute(self, stage, cfg, tracker, warm):
         if stage == "task2":
             return results.trajectory_result(optimal_trajectory.solve(cfg, "task2"), cfg)
         if stage == "task1":
             main, compare = (optimal_trajectory.solve(cfg, task) for task in ("task1", "task1_compare"))
             return results.task1_result(main, compare, cfg)
-        solved, _ = self.solve("task2", cfg, tracker)
+        solved, _ = self.solve("task2", cfg, tracker, warm)
         if solved.nominal is None:  # the command line stops here too (pipeline.ensure_nominal)
             message = f"{pipeline.LABELS['task2']} did not converge: {solved['message']}"
             return results.Result(task=tracker.task, tracker=tracker.name, label=tracker.label, style=tracker.style,

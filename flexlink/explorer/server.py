@@ -39,7 +39,8 @@ import urllib.parse
 import webbrowser
 
 from flexlink import cli
-from flexlink.base.errors import InputError
+from flexlink.base.errors import InputError, NumericalError
+from flexlink.explorer.compute import NUMERICAL
 from flexlink.explorer.service import App, ClientError
 
 HOST, PORT = "127.0.0.1", 8050
@@ -117,6 +118,11 @@ class Handler(http.server.BaseHTTPRequestHandler):
             self._json(err.status, dict(error=error))
         except InputError as err:
             self._json(400, dict(error=dict(field=err.field, message=cli.message(err))))
+        except NumericalError as err:  # a check of the settings that computes (an equilibrium) and fails
+            self._json(422, dict(error=dict(field=None, message=str(err), status=err.status)))
+        except NUMERICAL as err:  # the same, raised by numpy or Python (a warning turned error included)
+            message = f"numerical_error: {type(err).__name__}: {err}"
+            self._json(422, dict(error=dict(field=None, message=message, status="numerical_error")))
         except (BrokenPipeError, ConnectionResetError, socket.timeout):
             self.close_connection = True
         except Exception as err:  # noqa: BLE001 (a bug: said on the server's output, and the server goes on)
