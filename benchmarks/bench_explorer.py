@@ -67,7 +67,8 @@ async function timed(act) {
   for (let i = 0; i < 60; i++) hover.push(await timed(() => at("mousemove", 0.05 + 0.9 * i / 59, {buttons: 0})));
   for (let i = 0; i < 10; i++) {
     const a = 0.1 + 0.03 * i;
-    zoom.push(await timed(() => { at("mousedown", a); at("mousemove", a + 0.4, {movementX: 5}); at("mouseup", a + 0.4); }));
+    const drag = () => { at("mousedown", a); at("mousemove", a + 0.4, {movementX: 5}); at("mouseup", a + 0.4); };
+    zoom.push(await timed(drag));
     zoomed.push(Number(document.querySelector('[data-testid="plot-error"]').dataset.xmax));
     reset.push(await timed(() => at("dblclick", 0.5, {detail: 2})));
   }

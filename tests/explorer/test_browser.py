@@ -10,8 +10,8 @@ import json
 
 import numpy as np
 import pytest
-from served import running
 from selenium.webdriver.common.action_chains import ActionChains
+from served import running
 
 import main_task2
 from benchmarks import headless
