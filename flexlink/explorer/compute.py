@@ -23,7 +23,6 @@ cached as a ``Failure`` and raised as a ``NumericalError``: the server answers i
 import collections
 import ctypes
 import ctypes.util
-import functools
 import gc
 import sys
 import threading
@@ -74,7 +73,7 @@ def release():
         if module is None or name.split(".")[0] not in ROOTS:
             continue
         for value in list(vars(module).values()):
-            if isinstance(value, functools._lru_cache_wrapper):
+            if callable(getattr(value, "cache_clear", None)) and hasattr(value, "cache_info"):  # an lru_cache
                 value.cache_clear()
                 count += 1
     gc.collect()

@@ -118,7 +118,7 @@ def test_the_page_loads_with_no_console_error_and_every_field_and_output(page, c
 def test_the_plots_are_uplots_that_read_out_zoom_together_and_hide_a_series(page):
     """One page: every plot is a uPlot with its time range; a hover over the middle of the positions reads
     out the values there; a drag across half the time axis narrows every time plot, a double-click restores
-    them; a click on a legend entry hides its series."""
+    them, a click moves the arm to its time; a click on a legend entry hides its series."""
     page.open(START)
     js = page.driver.execute_script
     panels = js(PANELS)
@@ -153,6 +153,8 @@ def test_the_plots_are_uplots_that_read_out_zoom_together_and_hide_a_series(page
     ActionChains(page.driver).double_click(target).perform()
     for xmin, xmax in js(RANGE, TIME_PLOTS):
         assert xmin == 0 and xmax == pytest.approx(T8)
+    ActionChains(page.driver).move_to_element_with_offset(target, width // 4, 0).click().perform()
+    assert float(page.value("time")) == pytest.approx(3 * T8 / 4, abs=3 * pixel)  # a click seeks the arm
 
     before = js("return window.explorer.plots().positions.png()")
     entry = page.driver.find_element("xpath", LEGEND_ENTRY.format(panel="positions-0", label="optimal"))

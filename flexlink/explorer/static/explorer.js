@@ -375,7 +375,8 @@
   };
 
   function makePlot(id, parent) {
-    const plot = new window.FlexPlots.Plot(parent, {id, ...PLOTS[id]});
+    const seek = PLOTS[id].group === "time" ? {onSeek: t => state.arm.seek(t)} : {};
+    const plot = new window.FlexPlots.Plot(parent, {id, ...PLOTS[id], ...seek});
     plot.button.addEventListener("click", () => download(plot.png(), id + ".png"));
     state.plots[id] = plot;
     if (["task1", "trials", "pulse"].includes(id)) {

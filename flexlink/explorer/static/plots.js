@@ -210,9 +210,23 @@
         cursor.className = "time-cursor";
         cursor.hidden = true;
         u.over.appendChild(cursor);
+        this.seekOnClick(u);
         return {u, spec, el, height, cursor, entries: this.entries(panel)};
       });
       if (this.time !== undefined) this.cursor(this.time);
+    }
+
+    // A click that is not a drag moves the animation to its time (spec.onSeek).
+    seekOnClick(u) {
+      if (!this.spec.onSeek) return;
+      let down = null;
+      u.over.addEventListener("mousedown", e => { down = e.clientX; });
+      u.over.addEventListener("click", e => {
+        if (down !== null && Math.abs(e.clientX - down) < 3) {
+          this.spec.onSeek(u.posToVal(e.clientX - u.over.getBoundingClientRect().left, "x"));
+        }
+        down = null;
+      });
     }
 
     // The legend's entries [{label, color}], in the order of the panel's uPlot series (after x).

@@ -82,8 +82,10 @@
       const n = this.state.view.task2, c = this.state.view.tracking, dt = n.r.dt;
       const name = i === "u" ? "u" : "x" + i, ref = i === "u" ? "u_ref" : "ref" + i;
       const cl = c && c.a ? c : null;
-      const series = [];
-      if (cl) series.push(this.line(cl.a[name], dt, g, "closed loop, " + cl.r.label, this.style("actual"), {width: 1.1}));
+      // the closed loop's series stays while its result is computed (empty), so that the plot keeps its shape
+      const label = cl ? cl.r.label : this.trackerLabel();
+      const series = [this.line(cl ? cl.a[name] : null, dt, g, "closed loop, " + label, this.style("actual"),
+                                {width: 1.1})];
       series.push(this.line(n.a[name], dt, g, "optimal", this.style("optimal"), {width: 1.6}));
       series.push(this.line(n.a[ref], dt, g, "reference", this.style("reference"), {dash: [6, 4], width: 1.2}));
       for (const o of this.overlays()) series.push(this.line(o.a[name], dt, g, o.r.label, o.color, {width: 1.1}));
@@ -93,6 +95,11 @@
       if (pc) series.push(this.line(pc.a[name], p ? p.r.dt : dt, g, "pinned: closed loop",
                                     faded(this.style("actual"), 0.4), {width: 2.4}));
       return {series};
+    }
+
+    trackerLabel() {
+      const name = this.state.form.settings().tracker || this.state.meta.default_tracker;
+      return this.state.meta.trackers.find(t => t.name === name).label;
     }
 
     positions() {
