@@ -168,7 +168,7 @@ def test_the_plots_are_uplots_that_read_out_zoom_together_and_hide_a_series(page
 
 def test_pin_a_run_change_R_then_back_and_forward(page, command_line):
     """Pin, then R = 10: every plot draws the pinned series and the header shows both J; Back restores the
-    previous J (from the cache), Forward the next, Reset the defaults."""
+    previous J (from the cache), Forward the next."""
     page.open(START)
     J0 = page.value("J")
     page.element("pin").click()
@@ -191,10 +191,17 @@ def test_pin_a_run_change_R_then_back_and_forward(page, command_line):
         page.wait(after=before)
         assert page.value("J") == J and page.element("task2.R").get_attribute("value") == R
         assert page.element("solve-ms").text.endswith("(cached)")  # from the server's cache
+
+
+@pytest.mark.slow
+def test_reset_returns_every_setting_to_its_default(page, command_line):
+    page.open(START + "&task2.R=2&overlay=tvlqr")
     before = page.seq()
     page.element("reset").click()
     page.wait(after=before)
     assert page.element("task2.T").get_attribute("value") == "" and "task2" not in page.driver.current_url
+    assert not page.element("overlay-tvlqr").is_selected()
+    assert float(page.value("J")) == pytest.approx(command_line(), rel=1e-9)
 
 
 def test_a_lost_loop_says_why_and_the_nmpc_has_its_own_legend_entry(page):
@@ -214,8 +221,10 @@ def test_a_lost_loop_says_why_and_the_nmpc_has_its_own_legend_entry(page):
 
 def test_the_layout_holds_at_every_size(page, browser):
     """At each size: no horizontal scroll and no title or label cut; from 1280 px the header in one row and a
-    plot above the fold; below 1000 px the settings beside the results, each scrolling on its own."""
+    plot above the fold; below 1000 px the settings beside the results, each scrolling on its own. A run is
+    pinned: its numbers are in the header too."""
     page.open(START)
+    page.element("pin").click()
     js = page.driver.execute_script
     try:
         for width, height in SIZES:

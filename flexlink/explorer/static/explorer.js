@@ -257,8 +257,8 @@
       el.dataset.value = value === null || value === undefined ? "" : String(value);
       const delta = typeof value === "number" && now[id] && typeof now[id][0] === "number" ? now[id][0] - value : null;
       el.dataset.delta = delta === null ? "" : String(delta);
-      el.textContent = !p ? "" : "pinned " + text + (delta !== null && delta !== 0 ? " (Δ " + (delta > 0 ? "+" : "") +
-        number(delta) + ")" : "");
+      el.textContent = !p ? "" : "pin " + text + (delta !== null && delta !== 0 ? "\nΔ " + (delta > 0 ? "+" : "") +
+        number(delta) : "");
     }
   }
 
@@ -368,7 +368,7 @@
     task1: {title: "Task 1: the step reference, main case and comparison", group: "task1", xlabel: X,
             panels: [{ylabel: "θ₁ [rad]"}, {ylabel: "θ₂ [rad]"}, {ylabel: "τ [N m]"}]},
     trials: {title: "Robustness: each trial's largest error over the last window", group: null,
-             xlabel: "error [rad, rad/s]", xvalues: (u, vals) => vals.map(v => "1e" + (+v.toFixed(2))),
+             xlabel: "error [rad, rad/s]", xvalues: (u, vals) => vals.map(v => Number.isInteger(v) ? "1e" + v : ""),
              panels: [{ylabel: "trials", height: 200}]},
     pulse: {title: "The pulse scenario: error (log) and torque of each controller", group: "time", xlabel: X,
             panels: [{ylabel: "‖e‖∞ [rad, rad/s]", log: true}, {ylabel: "τ [N m]"}]},

@@ -32,6 +32,12 @@
     return a >= 1e5 || a < 1e-3 ? v.toExponential(0) : String(parseFloat(v.toPrecision(4)));
   }
 
+  // On a log axis: label (and grid) every `step`-th power of ten, so that labels are 15 px apart at least.
+  function decadeStep(u, splits) {
+    const decades = splits.filter(v => tick(v, true) !== "").length;
+    return Math.max(1, Math.ceil(decades * 15 / Math.max(1, u.bbox.height / devicePixelRatio)));
+  }
+
   // A series' values for uPlot: the typed array itself when every value can be drawn, else an Array with
   // null where a value is not finite (or not positive on a log axis), which uPlot leaves as a gap.
   function clean(values, log) {
@@ -254,11 +260,9 @@
         axes: [{font: AXIS_FONT, label: last ? this.spec.xlabel : null, labelFont: FONT, size: last ? 40 : 24,
                 values: this.spec.xvalues || ((u, vals) => vals.map(v => tick(v, false)))},
                {font: AXIS_FONT, label: spec.ylabel, labelFont: FONT, size: axisSize,
-                values: (u, vals) => {
-                  const decades = log ? vals.filter(v => tick(v, true) !== "").length : 0;
-                  const step = log ? Math.max(1, Math.ceil(decades * 15 / Math.max(1, u.bbox.height / devicePixelRatio))) : 1;
-                  return vals.map(v => tick(v, log, step));
-                }}],
+                values: (u, vals) => vals.map(v => tick(v, log, log ? decadeStep(u, vals) : 1)),
+                filter: log ? (u, splits) => splits.map(v => tick(v, true, decadeStep(u, splits)) ? v : null)
+                  : undefined}],
         cursor: {sync: this.spec.group ? {key: this.spec.group, setSeries: false} : undefined,
                  drag: {x: true, y: false, setScale: true}, points: {size: 6}},
         hooks: {drawClear: [drawBands], setScale: [(u, key) => { if (key === "x") this.mark(); }]},
