@@ -81,7 +81,6 @@ GROUPS = (
                               "tracking.pulse_duration")),
     ("Task 1: step reference", ("task1.T", "task1_compare.T", "task1.Q", "task1.R", "task1.QT")),
 )
-EXTRAS = {"task1": "task1.", "trials": "tracking.trials", "pulse": "tracking.pulse"}  # a view's own fields
 
 
 WHOSE = {"mpc": "MPC", "tracking": "TV-LQR"}  # whose weights a section's Q, R, QT are
@@ -218,7 +217,7 @@ def configure(raw, available=None):
     if tracker.task != "task4":
         limits.check(cfg, tasks, available)  # what the scripts check before computing
     else:
-        _one_horizon_limit(settings, cfg, tasks, available)
+        _one_horizon_limit(cfg, tasks, available)
     return cfg, tracker
 
 
@@ -241,7 +240,7 @@ def _refusals(cfg, checks):
     return refused
 
 
-def _one_horizon_limit(settings, cfg, tasks, available):
+def _one_horizon_limit(cfg, tasks, available):
     """Refuse a horizon with the one limit that applies, time or memory: the one whose largest passing
     horizon is the smaller, so that the largest value its message names passes both. Each limit is a
     function of ``app.limits`` (monotone in H); the largest horizon that passes both is found by bisection."""

@@ -71,7 +71,7 @@ def _meta():
     defaults = fields.values(config.DEFAULT, tracker)
     return dict(
         fields=[dict(f, default=defaults[f["key"]]) for f in fields.describe()],
-        groups=[name for name, _ in fields.GROUPS], extras=fields.EXTRAS, stages=list(compute.STAGES),
+        groups=[name for name, _ in fields.GROUPS], stages=list(compute.STAGES),
         trackers=[dict(name=t.name, label=t.label, task=t.task, style=t.style) for t in fields.TRACKERS],
         default_tracker=fields.DEFAULT_TRACKER, colors=style.PALETTE,
         styles={k: v["color"] for k, v in style.STYLE.items()}, max_text=fields.MAX_TEXT,

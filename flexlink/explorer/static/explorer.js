@@ -304,6 +304,8 @@
 
   function drawOverlay(name, answer) {
     state.view.overlays[name] = answer.status === 200 ? {r: answer.data.result, a: answer.data.arrays} : null;
+    const error = answer.status === 200 ? "" : (answer.data && answer.data.error && answer.data.error.message) || "";
+    message(error ? "overlay " + name + " not drawn: " + error : "", "overlay-" + name);
     drawPlots(["positions", "velocities", "error", "torque"]);
   }
 
