@@ -94,8 +94,18 @@
     document.body.dataset.busy = kind === "working" ? "true" : "false";
   }
 
+  // What a change will compute, said while it is computed: the server's plan when the change may build a
+  // new model's kernels (a parameter, dt, the method, the set; or the first load), else the stages' names.
+  const MODEL = key => key === "set" || key === "dt" || key === "method" || key.startsWith("params.");
+  const WORDS = {task2: "Task 2 (Newton)", tracking: "the tracker", task1: "Task 1", trials: "the trials",
+                 pulse: "the pulse scenario"};
+
   function announce(seq, settings, stages, first) {
-    progress(first ? "computing the default results…" : "computing…", "working");
+    const keys = new Set([...Object.keys(settings), ...Object.keys(state.applied)]);
+    const model = first || [...keys].some(k => MODEL(k) && settings[k] !== state.applied[k]);
+    progress((first ? "computing the default results: " : "computing ") + stages.map(s => WORDS[s]).join(", ") + "…",
+             "working");
+    if (!model) return;
     post("/api/plan", {settings, stages}).then(answer => {
       if (seq !== state.seq || answer.status !== 200 || state.changes[seq].done) return;
       const steps = answer.data.steps;
