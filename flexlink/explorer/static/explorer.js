@@ -100,14 +100,16 @@
   const WORDS = {task2: "Task 2 (Newton)", tracking: "the tracker", task1: "Task 1", trials: "the trials",
                  pulse: "the pulse scenario"};
 
+  // Returns a promise that the solves wait for: the plan is asked before them, so that it says what they
+  // will do (a model that a solve has started to build is no longer new).
   function announce(seq, settings, stages, first) {
     const keys = new Set([...Object.keys(settings), ...Object.keys(state.applied)]);
     const model = first || [...keys].some(k => MODEL(k) && settings[k] !== state.applied[k]);
     progress((first ? "computing the default results: " : "computing ") + stages.map(s => WORDS[s]).join(", ") + "…",
              "working");
-    if (!model) return;
-    post("/api/plan", {settings, stages}).then(answer => {
-      if (seq !== state.seq || answer.status !== 200 || state.changes[seq].done) return;
+    if (!model) return Promise.resolve();
+    return post("/api/plan", {settings, stages}).then(answer => {
+      if (seq !== state.seq || answer.status !== 200) return;
       const steps = answer.data.steps;
       if (steps.length) progress((first ? "computing the default results: " : "") + steps.join(", then ") + "…", "working");
     }).catch(() => {});
@@ -152,7 +154,7 @@
     document.body.dataset.seq = String(seq);
     const task2 = opts.force || touchesTask2(settings);
     const extra = stagesOf(settings, extras);
-    announce(seq, settings, [...(task2 ? ["task2"] : []), "tracking", ...extra], !state.view.task2);
+    const planned = announce(seq, settings, [...(task2 ? ["task2"] : []), "tracking", ...extra], !state.view.task2);
     for (const [id, plot] of Object.entries(state.plots)) {
       if (task2 || !["cost"].includes(id)) plot.setPending(true);
     }
@@ -176,11 +178,11 @@
       clearUnused(extras, extra);
       return rest();
     });
-    const work = task2 ? ask("task2").then(answer => {
+    const work = planned.then(() => !current() ? null : task2 ? ask("task2").then(answer => {
       if (!current() || !accepted(answer, settings, extras, seq, opts.push, "task2")) return null;
       drawTask2(answer.data, seq);
       return tracking();
-    }) : tracking();
+    }) : tracking());
     work.catch(err => {
       if (!current()) return;
       message("the explorer's server does not answer (" + err.message + ")", "error");
@@ -285,7 +287,7 @@
     if (previous && previous.r.nominal !== r.fingerprint) state.view.tracking = null;
     const good = r.status === "converged";
     for (const [id, [value, text]] of Object.entries(numbers(r, null))) output(id, value, text, seq, !good);
-    output("solve-ms", r.solve_ms, number(r.solve_ms, 3) + " ms" + (data.cached ? " (cached)" : ""), seq);
+    output("solve-ms", r.solve_ms, number(r.solve_ms, 3) + " ms" + (data.cached ? "\n(cached)" : ""), seq);
     byTestId("J-samples").textContent = "Σ over " + r.N + " samples";
     reason("status-reason", good ? "" : "Task 2: " + r.status + ": " + r.reason);
     state.form.placeholders(data.values, data.tracker);
