@@ -54,16 +54,6 @@ CHOICES = {
 }
 PARAM_UNITS = dict(m1="kg", m2="kg", l1="m", l2="m", lc1="m", lc2="m", I1="kg m²", I2="kg m²", f1="N m s/rad",
                    f2="N m s/rad", k="N m/rad", g="m/s²")
-HELP = {  # keys without a flag of their own
-    "tracker": "the closed loop shown and animated: " + ", ".join(t.label for t in TRACKERS),
-    "task2.reference": "reference of Task 2: step, or smooth (trapezoidal velocity)",
-    "tracking.perturbation_high": "random perturbation: U[0, high]^4",
-    "tracking.settle_window": "settled: the largest |e| over this last window [s] is below settle_tol",
-    "tracking.pulse_amplitude": "the torque pulse's amplitude [N m]",
-    "tracking.pulse_duration": "the torque pulse's duration [s]",
-    **{f"params.{name}": f"{name} of the parameter set [{unit}] (empty: the set's value)"
-       for name, unit in PARAM_UNITS.items()},
-}
 GROUPS = (
     ("Model", ("set",) + tuple(f"params.{name}" for name in PARAM_NAMES) + ("dt", "method")),
     ("Reference", ("task2.reference", "task2.T", "task2.window")),
@@ -129,7 +119,7 @@ def _field(group, key):
         label += f" ({WHOSE[section]})"
     heading, anchor = words.section(key)
     return Field(key, group, LABELS.get(key, label), CHOICES.get(key, ()),
-                 words.help_text(key, flag.help if flag else HELP.get(key, "")),
+                 words.help_text(key),
                  flag.name if flag else ("--params" if key.startswith("params.") else ""), _tasks(key), heading,
                  anchor)
 

@@ -59,7 +59,8 @@ HELP = {
     "newton.tol": ("Newton stops when the step ||du||_2 is at most tol", "N m", "fewer iterations, a less "
                    "accurate optimum", "Stopping and statuses"),
     "newton.max_iter": ("the most iterations Newton takes before it says max_iter", "", "", "Stopping and statuses"),
-    "tracker": ("the closed loop shown and animated", "", "", _STATUS),
+    "tracker": ("the closed loop shown and animated: the LTV MPC, the TV-LQR or the non-linear MPC", "", "",
+                _STATUS),
     "mpc.sqp_iterations": ("the non-linear MPC's QPs per step at most (1: the real-time iteration)", "",
                            "each step converges further, and costs more", "Converged SQP (`--sqp-iterations N`)"),
     "mpc.horizon": ("the MPC's prediction horizon H", "steps of dt", "the MPC sees further ahead; a step with a "
@@ -81,8 +82,8 @@ HELP = {
     "tracking.R": ("the TV-LQR's torque weight R", "per (N m)²", "a gentler correction", _LQR),
     "tracking.QT": ("the diagonal of the TV-LQR's terminal weight", "per rad², per (rad/s)²", "", _LQR),
     "tracking.perturbation": ("the initial perturbation delta = x_0 - x_opt_0: report, random or four numbers",
-                              "rad, rad, rad/s, rad/s", "a harder start; past about 2x the report's the LTV MPC "
-                              "can be lost", _LQR),
+                              "rad, rad, rad/s, rad/s", "a harder start; at 4 times the report's the LTV MPC is "
+                              "lost", _LQR),
     "tracking.seed": ("the seed of the random perturbation, the trials and the noise", "", "", _LQR),
     "tracking.perturbation_high": ("the random perturbation and the trials draw delta from U[0, high]^4",
                                    "rad, rad/s", "harder trials", _LQR),
@@ -128,15 +129,11 @@ def anchor(heading):
     return text.replace(" ", "-")
 
 
-def help_text(key, flag_help=""):
+def help_text(key):
     """One paragraph of the field ``key``'s help: what it is, its unit, what raising it does."""
     what, unit, raising, _ = HELP[key]
     text = what[0].upper() + what[1:] + (f" [{unit}]" if unit else "") + "."
-    if raising:
-        text += f" Raising it: {raising}."
-    if flag_help and flag_help.lower() not in text.lower():
-        text += f" ({flag_help})"
-    return text
+    return text + (f" Raising it: {raising}." if raising else "")
 
 
 def section(key):

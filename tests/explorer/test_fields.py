@@ -12,7 +12,7 @@ from conftest import cli_error
 from flexlink import cli
 from flexlink.app import config, limits
 from flexlink.base.errors import InputError
-from flexlink.explorer import fields
+from flexlink.explorer import fields, words
 
 SCRIPTS = {"task2": main_task2.main, "task3": main_task3.main, "task4": main_task4.main}
 
@@ -126,7 +126,7 @@ def test_every_field_is_a_configuration_key_that_takes_its_own_default_text():
     for task in ("task2", "task3", "task4"):
         assert cfg.fingerprint(task) == config.DEFAULT.fingerprint(task), task
     assert tracker == fields.TRACKERS[0]
-    assert all(f.flag or f.key in fields.HELP for f in fields.FIELDS.values())
+    assert all(f.key in words.HELP and f.help for f in fields.FIELDS.values())
     assert len({t.name for t in fields.TRACKERS}) == len(fields.TRACKERS)
     assert {t.task for t in fields.TRACKERS} <= {"task3", "task4"}
 
