@@ -11,9 +11,10 @@ Run: python -m benchmarks.bench_explorer [--repeat 15] [--screenshots docs] [--m
    the page (the animation frame after their drawing, timed in the page with ``performance.now``).
 4. ``--repeat`` changes of ``mpc.horizon`` (LTV MPC, 6,100 steps): until the new closed loop is drawn.
 5. With a pinned run and the TV-LQR overlaid (6 series of 6,100 points in each positions panel): 60 hover
-   positions across the positions plot and 10 drags that zoom every time plot (and a double-click each),
-   each timed in the page from its mouse events until uPlot's redraw is done (its microtask), layout
-   included.
+   positions across the positions plot, 10 drags that zoom every time plot (7 uPlots: the positions, the
+   velocities, the error and the torque) and a double-click after each, each timed in the page from its
+   mouse events until uPlot's redraw is done (its microtask), layout included; and 20 zooms in and out of
+   one plot alone (uPlot's ``batch``).
 6. The animation for 3 s at speed 1: frames drawn per second, and simulated seconds per wall second.
 7. ``--screenshots DIR``: the page at 800x900, 1280x800, 1400x1000 and 1920x1080 (DIR/explorer-WxH.png)
    and DIR/explorer.png (1600x1000), the arm 2 s into the transition.
@@ -72,7 +73,17 @@ async function timed(act) {
     zoomed.push(Number(document.querySelector('[data-testid="plot-error"]').dataset.xmax));
     reset.push(await timed(() => at("dblclick", 0.5, {detail: 2})));
   }
-  done({hover, zoom, reset, zoomed, series: u.series.length - 1, points: u.data[0].length});
+  const one = [], x = u.data[0], T = x[x.length - 1];  // one plot alone: its redraw, zoomed in and out
+  for (let i = 0; i < 20; i++) {
+    await frame();
+    const t0 = performance.now();
+    u.batch(() => u.setScale("x", {min: (0.1 + 0.01 * i) * T, max: 0.6 * T}));
+    const t1 = performance.now();
+    u.batch(() => u.setScale("x", {min: x[0], max: T}));
+    one.push(t1 - t0, performance.now() - t1);
+  }
+  const plots = Object.values(window.explorer.plots()).reduce((n, p) => n + p.panels.length, 0);
+  done({hover, zoom, reset, zoomed, one, plots, series: u.series.length - 1, points: u.data[0].length});
 })();"""
 
 
@@ -243,8 +254,10 @@ def report(args, task2, task4, m, load0, load1):
     print(f"| a change of `mpc.horizon`, until the closed loop is drawn ({args.repeat}, 6,100 steps) | {H4:.0f} ms "
           f"(range {min(h[1] for h in m['H']):.0f}-{max(h[1] for h in m['H']):.0f}) | "
           f"at most {TARGETS['mpc.horizon']:.0f} ms | `main_task4.py --no-plots` {1e3 * task4:.0f} ms |")
-    for name, what in (("hover", "a hover read-out (60 positions)"), ("zoom", "a zoom of every time plot (10 drags)"),
-                       ("reset", "a double-click reset (10)")):
+    for name, what in (("hover", "a hover read-out (60 positions), every time plot"),
+                       ("one", "a zoom in or out of one plot (20 each)"),
+                       ("zoom", "a zoom of every time plot by a drag (10)"),
+                       ("reset", "a double-click reset of every time plot (10)")):
         values = mouse[name]
         print(f"| {what}, {mouse['series']} series of {mouse['points']} points | {statistics.median(values):.1f} ms "
               f"(max {max(values):.1f}) | at most {TARGETS['frame']:.0f} ms a frame | |")
