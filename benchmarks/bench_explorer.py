@@ -12,9 +12,10 @@ Run: python -m benchmarks.bench_explorer [--repeat 15] [--screenshots docs] [--m
 4. ``--repeat`` changes of ``mpc.horizon`` (LTV MPC, 6,100 steps): until the new closed loop is drawn.
 5. With a pinned run and the TV-LQR overlaid (6 series of 6,100 points in each positions panel): 60 hover
    positions across the positions plot, 10 drags that zoom every time plot (7 uPlots: the positions, the
-   velocities, the error and the torque) and a double-click after each, each timed in the page from its
-   mouse events until uPlot's redraw is done (its microtask), layout included; and 20 zooms in and out of
-   one plot alone (uPlot's ``batch``).
+   velocities, the error and the torque) and a double-click after each: the longest frame of each, from
+   its mouse events until uPlot's redraw of the plot that took it is done (its microtask, layout included),
+   and each following frame's redraw of another plot of the group; and 20 zooms in and out of one plot
+   alone (uPlot's ``batch``).
 6. The animation for 3 s at speed 1: frames drawn per second, and simulated seconds per wall second.
 7. ``--screenshots DIR``: the page at 800x900, 1280x800, 1400x1000 and 1920x1080 (DIR/explorer-WxH.png)
    and DIR/explorer.png (1600x1000), the arm 2 s into the transition.
@@ -50,7 +51,8 @@ field.value = arguments[1]; field.dispatchEvent(new Event("change")); return win
 # Mouse events on a panel of the positions plot, each timed until uPlot's redraw (a microtask) is done.
 INTERACT = """const done = arguments[arguments.length - 1];
 const u = window.explorer.plots().positions.panels[0].u, over = u.over, box = over.getBoundingClientRect();
-const at = (type, f, more) => over.dispatchEvent(new MouseEvent(type, {bubbles: true, clientX: box.left + f * box.width,
+const at = (type, f, more) => over.dispatchEvent(new MouseEvent(type, {bubbles: true, composed: true,
+  clientX: box.left + f * box.width,
   clientY: box.top + box.height / 2, button: 0, buttons: type === "mouseup" ? 0 : 1, ...(more || {})}));
 const frame = () => new Promise(r => requestAnimationFrame(r));
 const settle = () => new Promise(r => queueMicrotask(r));
@@ -66,12 +68,19 @@ async function timed(act) {
   at("mouseenter", 0.5, {buttons: 0});
   const hover = [], zoom = [], reset = [], zoomed = [];
   for (let i = 0; i < 60; i++) hover.push(await timed(() => at("mousemove", 0.05 + 0.9 * i / 59, {buttons: 0})));
+  const frames = window.FlexPlots.frames;
+  async function longest(act) {  // the longest frame of a zoom: its own, and those of the plots that follow it
+    frames.length = 0;
+    const own = await timed(act);
+    for (let i = 0; i < 12; i++) await frame();
+    return Math.max(own, ...frames);
+  }
   for (let i = 0; i < 10; i++) {
     const a = 0.1 + 0.03 * i;
     const drag = () => { at("mousedown", a); at("mousemove", a + 0.4, {movementX: 5}); at("mouseup", a + 0.4); };
-    zoom.push(await timed(drag));
+    zoom.push(await longest(drag));
     zoomed.push(Number(document.querySelector('[data-testid="plot-error"]').dataset.xmax));
-    reset.push(await timed(() => at("dblclick", 0.5, {detail: 2})));
+    reset.push(await longest(() => at("dblclick", 0.5, {detail: 2})));
   }
   const one = [], x = u.data[0], T = x[x.length - 1];  // one plot alone: its redraw, zoomed in and out
   for (let i = 0; i < 20; i++) {
@@ -117,7 +126,9 @@ def changes(page, key, values):
         seq = page.driver.execute_script(CHANGE, key, value)
         page.wait(after=seq - 1)
         c = page.driver.execute_script(f"return window.explorer.state.changes[{seq}]")
-        out.append((c.get("task2", float("nan")) - c["start"], c["tracking"] - c["start"]))
+        nan = float("nan")
+        out.append((c.get("task2", nan) - c["start"], c["tracking"] - c["start"], c.get("task2_in", nan) - c["start"],
+                    c["tracking_in"] - c["start"]))
     return out
 
 
@@ -248,11 +259,13 @@ def report(args, task2, task4, m, load0, load1):
     print("| measure | explorer (median) | target | baseline, same run |")
     print("|---|---|---|---|")
     print(f"| a change of `task2.R`, until J and the Task 2 plots are drawn ({args.repeat}) | {R2:.0f} ms "
-          f"(range {min(r[0] for r in m['R']):.0f}-{max(r[0] for r in m['R']):.0f}; the MPC after it "
+          f"(range {min(r[0] for r in m['R']):.0f}-{max(r[0] for r in m['R']):.0f}; the answer in at "
+          f"{statistics.median(r[2] for r in m['R']):.0f} ms; the MPC drawn at "
           f"{statistics.median(r[1] for r in m['R']):.0f} ms) | at most {TARGETS['task2.R']:.0f} ms | "
           f"`main_task2.py --no-plots` {1e3 * task2:.0f} ms |")
     print(f"| a change of `mpc.horizon`, until the closed loop is drawn ({args.repeat}, 6,100 steps) | {H4:.0f} ms "
-          f"(range {min(h[1] for h in m['H']):.0f}-{max(h[1] for h in m['H']):.0f}) | "
+          f"(range {min(h[1] for h in m['H']):.0f}-{max(h[1] for h in m['H']):.0f}; the answer in at "
+          f"{statistics.median(h[3] for h in m['H']):.0f} ms) | "
           f"at most {TARGETS['mpc.horizon']:.0f} ms | `main_task4.py --no-plots` {1e3 * task4:.0f} ms |")
     for name, what in (("hover", "a hover read-out (60 positions), every time plot"),
                        ("one", "a zoom in or out of one plot (20 each)"),

@@ -37,6 +37,8 @@ return out;"""
 READOUT = """const u = window.explorer.plots().positions.panels[0].u;
 return [u.cursor.idx, u.data[0][u.cursor.idx], [...u.root.querySelectorAll('.u-legend .u-series')]
   .map(r => [r.querySelector('.u-label').textContent, r.querySelector('.u-value').textContent])];"""
+SHOWN = """return [...arguments[0]].map(id => { const p = window.explorer.plots()[id];
+  return [id, p.visible, p.panels.map(q => [q.u.scales.x.min, q.u.scales.x.max])]; });"""
 LEGEND_ENTRY = '//*[@data-testid="panel-{panel}"]//tr[contains(@class, "u-series")][.//div[text()="{label}"]]/th'
 ONE_ROW = """const boxes = [...document.querySelectorAll('header > *')].filter(e => e.offsetParent !== null)
   .map(e => e.getBoundingClientRect());
@@ -149,6 +151,9 @@ def test_the_plots_are_uplots_that_read_out_zoom_together_and_hide_a_series(page
     pixel = T8 / width
     for xmin, xmax in js(RANGE, TIME_PLOTS):
         assert xmin == pytest.approx(T8 / 4, abs=3 * pixel) and xmax == pytest.approx(3 * T8 / 4, abs=3 * pixel)
+    js("return new Promise(r => { let n = 10; const f = () => --n ? requestAnimationFrame(f) : r(); f(); })")
+    for plot, visible, scales in js(SHOWN, TIME_PLOTS):  # those on screen have redrawn to that range
+        assert not visible or all(s == pytest.approx(js(RANGE, [plot])[0]) for s in scales), plot
     assert js(RANGE, ["cost"])[0][0] == 0  # the iterations are not time
     ActionChains(page.driver).double_click(target).perform()
     for xmin, xmax in js(RANGE, TIME_PLOTS):

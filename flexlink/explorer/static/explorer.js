@@ -116,6 +116,7 @@
   }
 
   function finished(seq, cached) {
+    if (!state.changes[seq]) return;
     const c = state.changes[seq];
     c.done = performance.now();
     const ms = c.done - c.start;
@@ -163,6 +164,7 @@
     let cached = true;
     const ask = (stage, more) => post("/api/solve", {...body, ...(more || {}), stage}).then(answer => {
       if (answer.status === 200) cached = cached && answer.data.cached;
+      if (!more && state.changes[seq]) state.changes[seq][stage + "_in"] = performance.now();  // answered
       return answer;
     });
     const rest = () => Promise.all([
@@ -178,10 +180,13 @@
       clearUnused(extras, extra);
       return rest();
     });
+    // the tracker is asked for once Task 2's plots are on screen: its solve then does not take the cores from
+    // the page's drawing (a frame later, after the frame that drew them)
+    const afterFrame = () => new Promise(r => requestAnimationFrame(() => setTimeout(r, 0)));
     const work = planned.then(() => !current() ? null : task2 ? ask("task2").then(answer => {
       if (!current() || !accepted(answer, settings, extras, seq, opts.push, "task2")) return null;
       drawTask2(answer.data, seq);
-      return tracking();
+      return afterFrame().then(() => current() ? tracking() : null);
     }) : tracking());
     work.catch(err => {
       if (!current()) return;

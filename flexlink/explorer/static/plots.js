@@ -1,11 +1,16 @@
 // The explorer's plots, drawn by uPlot (static/uPlot.iife.min.js, vendored: static/VENDOR.txt).
 //
 // A Plot is a figure: a title with its PNG button, one or more panels (a uPlot each) that share the x
-// axis, and a note. Every panel has drag to zoom and double-click to reset (synchronized over the plots of
-// one `group`: the time plots share one), a legend that reads out every series at the cursor and hides or
-// shows one on a click, log axes where asked, bands (intervals shaded under the series, each a legend
-// entry of its own) and a time cursor that the animation moves without redrawing the data. The
-// container carries data-testid "plot-NAME" and its current x range in data-xmin and data-xmax.
+// axis, and a note. Every panel has drag to zoom and double-click to reset, a legend that reads out every
+// series at the cursor and hides or shows one on a click, log axes where asked, bands (intervals shaded
+// under the series, each a legend entry of its own) and a time cursor that the animation moves without
+// redrawing the data. The container carries data-testid "plot-NAME" and its current x range in data-xmin
+// and data-xmax.
+//
+// The plots of one `group` (the time plots share one) move their cursors together (uPlot's sync) and zoom
+// together: a zoom redraws the plot that took it at once, the other plots of the group on screen one a
+// frame after it, and those off screen when they come into view, so that no frame redraws them all
+// (Plot.onScale).
 "use strict";
 
 (function () {
@@ -40,7 +45,16 @@
 
   // A series' values for uPlot: the typed array itself when every value can be drawn, else an Array with
   // null where a value is not finite (or not positive on a log axis), which uPlot leaves as a gap.
+  const cleaned = [new WeakMap(), new WeakMap()];  // by array: a series is drawn again on a pin, an overlay...
   function clean(values, log) {
+    const memo = cleaned[log ? 1 : 0];
+    if (typeof values === "object" && memo.has(values)) return memo.get(values);
+    const out = clean1(values, log);
+    if (typeof values === "object") memo.set(values, out);
+    return out;
+  }
+
+  function clean1(values, log) {
     const n = values.length;
     let ok = true;
     for (let i = 0; i < n; i++) {
@@ -78,6 +92,9 @@
     return Math.max(60, Math.ceil(width) + 10 + 8 + (axis.label ? 18 : 0));
   }
 
+  // The group's plots share the cursor, not the drag: a zoom is passed on by Plot.onScale.
+  const onlyCursor = type => type !== "mousedown" && type !== "mouseup" && type !== "dblclick";
+
   // Bands under the series: `u.flexBands` [{series index, color, intervals: [[a, b], ...], line}].
   function drawBands(u) {
     const {ctx, bbox} = u;
@@ -103,6 +120,18 @@
       }
     }
     ctx.restore();
+  }
+
+  const groups = {};  // group -> the Plots in it
+  const queue = [];  // plots of a group waiting to follow a zoom, one redrawn a frame
+  const frames = [];  // ms of each zoom's work in one frame (benchmarks/bench_explorer.py reads them)
+  let pumping = false;
+
+  function pump() {
+    const plot = queue.shift();
+    if (plot) plot.follow();
+    pumping = queue.length > 0;
+    if (pumping) requestAnimationFrame(pump);
   }
 
   class Plot {
@@ -135,6 +164,13 @@
       parent.appendChild(this.root);
       this.waiting("computing…");
       new ResizeObserver(() => this.resize()).observe(this.body);
+      this.visible = true;
+      this.pending = null;  // the x range to show when it comes into view
+      new IntersectionObserver(entries => {
+        this.visible = entries[entries.length - 1].isIntersecting;
+        if (this.visible && this.pending) this.follow();
+      }).observe(this.root);
+      if (spec.group) (groups[spec.group] = groups[spec.group] || new Set()).add(this);
     }
 
     waiting(text) {
@@ -169,7 +205,7 @@
       } else {
         this.panels.forEach((p, i) => this.update(p, data.panels[i], data.x));
       }
-      if (zoom && this.panels.length) this.panels[0].u.setScale("x", zoom);
+      if (zoom) for (const p of this.panels) p.u.setScale("x", zoom);
       this.setPending(false);
       this.mark();
     }
@@ -217,6 +253,7 @@
         cursor.hidden = true;
         u.over.appendChild(cursor);
         this.seekOnClick(u);
+        this.zoomOnUse(u, el);
         return {u, spec, el, height, cursor, entries: this.entries(panel)};
       });
       if (this.time !== undefined) this.cursor(this.time);
@@ -263,10 +300,51 @@
                 values: (u, vals) => vals.map(v => tick(v, log, log ? decadeStep(u, vals) : 1)),
                 filter: log ? (u, splits) => splits.map(v => tick(v, true, decadeStep(u, splits)) ? v : null)
                   : undefined}],
-        cursor: {sync: this.spec.group ? {key: this.spec.group, setSeries: false} : undefined,
+        cursor: {sync: this.spec.group ? {key: this.spec.group, setSeries: false, filters: {pub: onlyCursor, sub: () => true}}
+                 : undefined,
                  drag: {x: true, y: false, setScale: true}, points: {size: 6}},
-        hooks: {drawClear: [drawBands], setScale: [(u, key) => { if (key === "x") this.mark(); }]},
+        hooks: {drawClear: [drawBands], setScale: [(u, key) => { if (key === "x") this.onScale(u); }]},
       };
+    }
+
+    // A zoom that the user makes on the panel `u` (a drag, or a double-click) marks it, before uPlot acts
+    // (capture listeners on its element), so that the scale it then sets is passed on to the others.
+    zoomOnUse(u, el) {
+      const mark = () => { u.flexUser = performance.now(); };
+      el.addEventListener("mousedown", mark, true);
+      el.addEventListener("dblclick", mark, true);
+      el.addEventListener("click", () => { u.flexUser = 0; });
+      el.addEventListener("dblclick", () => { u.flexUser = 0; });
+    }
+
+    onScale(u) {
+      this.mark();
+      if (!u.flexUser) return;
+      u.flexUser = 0;
+      const t0 = performance.now(), range = {min: u.scales.x.min, max: u.scales.x.max};
+      for (const p of this.panels) if (p.u !== u) p.u.batch(() => p.u.setScale("x", range));
+      frames.push(performance.now() - t0);
+      for (const other of this.spec.group ? groups[this.spec.group] : []) {
+        if (other === this || !other.panels.length) continue;
+        other.pending = range;
+        other.root.dataset.xmin = String(range.min);
+        other.root.dataset.xmax = String(range.max);
+        if (other.visible && !queue.includes(other)) queue.push(other);
+      }
+      if (!pumping && queue.length) {
+        pumping = true;
+        requestAnimationFrame(pump);
+      }
+    }
+
+    // Show the x range a zoom of the group left for it.
+    follow() {
+      const range = this.pending;
+      this.pending = null;
+      if (!range) return;
+      const t0 = performance.now();
+      for (const p of this.panels) p.u.batch(() => p.u.setScale("x", range));
+      frames.push(performance.now() - t0);
     }
 
     // The container's data-xmin and data-xmax: the x range now shown.
@@ -325,5 +403,5 @@
     }
   }
 
-  window.FlexPlots = {Plot, fmt, clean};
+  window.FlexPlots = {Plot, fmt, clean, frames};
 })();

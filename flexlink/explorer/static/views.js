@@ -24,9 +24,10 @@
 
   // `values` (sampled every `dt`) on the grid `g` ({x, dt}): itself when it already is, else at the
   // nearest sample, NaN outside its span.
+  const missing = {};  // n -> a series of n NaN, shared (a series not computed yet)
   function on(values, dt, g) {
     const n = g.x.length;
-    if (!values) return new Float32Array(n).fill(NaN);
+    if (!values) return missing[n] || (missing[n] = new Float32Array(n).fill(NaN));
     if (values.length === n && Math.abs(dt - g.dt) < 1e-15) return values;
     const out = new Float32Array(n).fill(NaN);
     const ratio = g.dt / dt;
