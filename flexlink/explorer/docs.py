@@ -63,5 +63,6 @@ def page(source=SOURCE):
     except OSError:
         body = f"<p>{html.escape(words.MODEL_DOC)} is not installed with this copy of flexlink.</p>"
     return ('<!doctype html><html lang="en"><head><meta charset="utf-8"><title>Model and methods</title>'
-            '<link rel="icon" href="data:,"><link rel="stylesheet" href="/static/explorer.css"></head><body class="doc">'
+            '<link rel="icon" href="data:,"><link rel="stylesheet" href="/static/explorer.css"></head>'
+            '<body class="doc">'
             '<p><a href="/">back to the explorer</a></p>' + body + "</body></html>").encode()
