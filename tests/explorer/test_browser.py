@@ -7,6 +7,7 @@ each test opens the page afresh."""
 
 import base64
 import json
+import threading
 
 import numpy as np
 import pytest
@@ -293,8 +294,8 @@ def test_changing_T_to_10_shows_the_command_lines_J(page, command_line):
 
 
 def test_a_new_k_re_solves_and_says_what_is_being_done(page, command_line):
-    """A new parameter value: the progress line says that the model's kernels are built, the stale plots
-    are dimmed meanwhile, and the new J is the command line's."""
+    """A new parameter value: the progress line says that the model's kernels are built, and the new J is
+    the command line's."""
     page.open("?task2.T=10")
     before = page.value("J")
     page.driver.execute_script(WATCH)
@@ -305,8 +306,26 @@ def test_a_new_k_re_solves_and_says_what_is_being_done(page, command_line):
     page.wait_for("return !!window.explorer.state.changes[window.explorer.state.seq].done")
     seen = page.driver.execute_script("return window.seen")
     assert any("building the model's kernels for k = 0.8" in text for text in seen["progress"]), seen
-    assert seen["dimmed"] and page.element("progress").text.startswith("done in ")
+    assert page.element("progress").text.startswith("done in ")
+
+
+def test_a_slow_change_dims_the_stale_plots_until_it_is_drawn(page, explorer):
+    page.open(START)
+    gate = threading.Event()
+    blocker = explorer.app.worker.submit(None, 0, gate.wait)  # the solves wait behind it
+    try:
+        page.element("task2.R").send_keys(headless.CONTROL + "a" + headless.RELEASE + headless.BACKSPACE + "3"
+                                          + headless.ENTER)
+        page.wait_for("return document.querySelectorAll('.plot.pending').length >= 5")
+        assert page.element("progress").get_attribute("data-state") == "working"
+        assert page.element("progress").text.startswith("computing")
+    finally:
+        gate.set()
+    blocker.result(10)
+    page.wait_for("return !!window.explorer.state.changes[window.explorer.state.seq].done")
     assert not page.driver.find_elements("css selector", ".plot.pending")
+    assert page.element("progress").text.startswith("done in ") and page.element("J").get_attribute("data-seq") == \
+        str(page.seq())
 
 
 def test_an_invalid_value_shows_its_message_and_keeps_the_last_good_result(page):
@@ -351,7 +370,7 @@ def test_an_answer_to_a_superseded_change_is_never_drawn(page, command_line):
         for (const T of ["12", "11"]) { field.value = T; field.dispatchEvent(new Event("change")); }
         return window.explorer.state.seq;""")
     assert page.wait(after=seq - 1) == (seq, "tracking")
-    assert set(page.driver.execute_script(f"return window.explorer.state.changes[{seq - 1}]")) <= {"start"}
+    assert set(page.driver.execute_script(f"return window.explorer.state.changes[{seq - 1}]")) <= {"start", "drawn"}
     assert float(page.value("J")) == pytest.approx(command_line("--T", "11"), rel=1e-9)
     assert page.element("J").get_attribute("data-seq") == str(seq)
 

@@ -10,6 +10,7 @@
 
 (function () {
   const byTestId = id => document.querySelector(`[data-testid="${CSS.escape(id)}"]`);
+  const DIM_MS = 120;  // a change still computing after this long dims the plots it will redraw
   const OUTPUTS = ["J", "iterations", "status", "tracking-status", "max-error", "tail-error", "violation"];
   const state = {
     meta: null, form: null, client: randomId(), seq: 0, requested: null, applied: {}, extras: {overlay: [], show: []},
@@ -117,6 +118,7 @@
 
   function finished(seq, cached) {
     if (!state.changes[seq]) return;
+    for (const plot of Object.values(state.plots)) plot.setPending(false);
     const c = state.changes[seq];
     c.done = performance.now();
     const ms = c.done - c.start;
@@ -156,9 +158,15 @@
     const task2 = opts.force || touchesTask2(settings);
     const extra = stagesOf(settings, extras);
     const planned = announce(seq, settings, [...(task2 ? ["task2"] : []), "tracking", ...extra], !state.view.task2);
-    for (const [id, plot] of Object.entries(state.plots)) {
-      if (task2 || !["cost"].includes(id)) plot.setPending(true);
-    }
+    // the stale plots are dimmed when the change takes longer than DIM_MS: a quick one redraws them without
+    // a repaint of the whole page between (which, in software, takes the cores from the solve)
+    setTimeout(() => {
+      if (seq !== state.seq || state.changes[seq].done) return;
+      for (const [id, plot] of Object.entries(state.plots)) {
+        if (task2 || id !== "cost") plot.setPending(!(id in drawn));
+      }
+    }, DIM_MS);
+    const drawn = state.changes[seq].drawn = {};
     const body = {settings, client: state.client, seq};
     const current = () => seq === state.seq;
     let cached = true;
@@ -413,7 +421,11 @@
 
   function drawPlots(ids) {
     if (!state.view.task2) return;
-    for (const id of ids) state.plots[id].set(state.views[id]());
+    const change = state.changes[state.seq];
+    for (const id of ids) {
+      state.plots[id].set(state.views[id]());
+      if (change && change.drawn) change.drawn[id] = true;
+    }
     for (const stage of ["pulse"]) if (state.plots[stage] && state.view[stage]) state.plots[stage].set(state.views[stage]());
     const n = state.view.task2, c = state.view.tracking, cl = c && c.a;
     state.arm.set({dt: n.r.dt, N: n.r.N, reach: n.r.reach, label: c ? c.r.label : "",
