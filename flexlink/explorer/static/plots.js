@@ -8,9 +8,9 @@
 // and data-xmax.
 //
 // The plots of one `group` (the time plots share one) move their cursors together (uPlot's sync) and zoom
-// together: a zoom redraws the plot that took it at once, the other plots of the group on screen one a
-// frame after it, and those off screen when they come into view, so that no frame redraws them all
-// (Plot.onScale).
+// together: a zoom redraws the panel that took it at once, then the other panels of the group on screen,
+// as many a frame as fit in BUDGET_MS, and those off screen when they come into view (Plot.onScale), so
+// that no frame redraws them all.
 "use strict";
 
 (function () {
@@ -123,15 +123,33 @@
   }
 
   const groups = {};  // group -> the Plots in it
-  const queue = [];  // plots of a group waiting to follow a zoom, one redrawn a frame
-  const frames = [];  // ms of each zoom's work in one frame (benchmarks/bench_explorer.py reads them)
+  const queue = [];  // panels waiting to follow a zoom: [plot, panel, range]
+  const frames = [];  // ms of the zooms' work in each frame (benchmarks/bench_explorer.py reads them)
+  const BUDGET_MS = 8;  // of a frame's time that the panels following a zoom may take
   let pumping = false;
 
   function pump() {
-    const plot = queue.shift();
-    if (plot) plot.follow();
+    const t0 = performance.now();
+    while (queue.length && performance.now() - t0 < BUDGET_MS) {
+      const [plot, panel, range] = queue.shift();
+      panel.u.batch(() => panel.u.setScale("x", range));
+      if (panel === plot.panels[0]) plot.mark();
+    }
+    frames.push(performance.now() - t0);
     pumping = queue.length > 0;
     if (pumping) requestAnimationFrame(pump);
+  }
+
+  function follow(plot, panels, range) {
+    for (const panel of panels) {
+      const i = queue.findIndex(([, p]) => p === panel);
+      if (i >= 0) queue.splice(i, 1);  // the newest zoom wins
+      queue.push([plot, panel, range]);
+    }
+    if (!pumping) {
+      pumping = true;
+      requestAnimationFrame(pump);
+    }
   }
 
   class Plot {
@@ -168,7 +186,7 @@
       this.pending = null;  // the x range to show when it comes into view
       new IntersectionObserver(entries => {
         this.visible = entries[entries.length - 1].isIntersecting;
-        if (this.visible && this.pending) this.follow();
+        if (this.visible && this.pending) this.catchUp();
       }).observe(this.root);
       if (spec.group) (groups[spec.group] = groups[spec.group] || new Set()).add(this);
     }
@@ -321,30 +339,22 @@
       this.mark();
       if (!u.flexUser) return;
       u.flexUser = 0;
-      const t0 = performance.now(), range = {min: u.scales.x.min, max: u.scales.x.max};
-      for (const p of this.panels) if (p.u !== u) p.u.batch(() => p.u.setScale("x", range));
-      frames.push(performance.now() - t0);
+      const range = {min: u.scales.x.min, max: u.scales.x.max};
+      follow(this, this.panels.filter(p => p.u !== u), range);
       for (const other of this.spec.group ? groups[this.spec.group] : []) {
         if (other === this || !other.panels.length) continue;
-        other.pending = range;
         other.root.dataset.xmin = String(range.min);
         other.root.dataset.xmax = String(range.max);
-        if (other.visible && !queue.includes(other)) queue.push(other);
-      }
-      if (!pumping && queue.length) {
-        pumping = true;
-        requestAnimationFrame(pump);
+        if (other.visible) follow(other, other.panels, range);
+        else other.pending = range;
       }
     }
 
-    // Show the x range a zoom of the group left for it.
-    follow() {
+    // Show the x range that a zoom of the group left while the plot was off screen.
+    catchUp() {
       const range = this.pending;
       this.pending = null;
-      if (!range) return;
-      const t0 = performance.now();
-      for (const p of this.panels) p.u.batch(() => p.u.setScale("x", range));
-      frames.push(performance.now() - t0);
+      if (range) follow(this, this.panels, range);
     }
 
     // The container's data-xmin and data-xmax: the x range now shown.
