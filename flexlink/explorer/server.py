@@ -248,6 +248,7 @@ class Server(http.server.ThreadingHTTPServer):
         self.request_s = request_s
         self._slots = threading.BoundedSemaphore(max_connections)
         self._deadlines = {}  # connection -> when its request must be in
+        self._holding = set()  # connections that hold a slot
         self._lock = threading.Lock()
 
     def awaiting(self, connection, waiting):
@@ -281,10 +282,12 @@ class Server(http.server.ThreadingHTTPServer):
                 pass
             self.shutdown_request(request)
             return
+        with self._lock:
+            self._holding.add(request)
         try:
             super().process_request(request, client_address)
-        except BaseException:
-            self._slots.release()
+        except BaseException:  # no thread took it (or Ctrl-C came first): its slot is free again
+            self._free(request)
             raise
 
     def process_request_thread(self, request, client_address):
@@ -292,6 +295,14 @@ class Server(http.server.ThreadingHTTPServer):
             super().process_request_thread(request, client_address)
         finally:
             self.awaiting(request, False)
+            self._free(request)
+
+    def _free(self, request):
+        """Give back ``request``'s slot, once (the thread and a Ctrl-C may both try)."""
+        with self._lock:
+            held = request in self._holding
+            self._holding.discard(request)
+        if held:
             self._slots.release()
 
     def handle_error(self, request, client_address):  # a connection's failure ends that connection only

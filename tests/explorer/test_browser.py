@@ -44,11 +44,6 @@ LEGEND_ENTRY = '//*[@data-testid="panel-{panel}"]//tr[contains(@class, "u-series
 ONE_ROW = """const boxes = [...document.querySelectorAll('header > *')].filter(e => e.offsetParent !== null)
   .map(e => e.getBoundingClientRect());
 return Math.max(...boxes.map(b => b.top)) < Math.min(...boxes.map(b => b.bottom));"""
-WATCH = """window.seen = {progress: [], dimmed: false};
-new MutationObserver(() => {
-  window.seen.progress.push(document.querySelector('#progress').textContent);
-  if (document.querySelector('.plot.pending')) window.seen.dimmed = true;
-}).observe(document.body, {subtree: true, childList: true, attributes: true, characterData: true});"""
 RANGE = """return [...arguments[0]].map(id => { const el = document.querySelector(`[data-testid="plot-${id}"]`);
   return [Number(el.dataset.xmin), Number(el.dataset.xmax)]; });"""
 # The elements whose text must never be cut: titles, labels, legend entries, header labels, buttons.
@@ -228,7 +223,7 @@ def test_a_lost_loop_says_why_and_the_nmpc_has_its_own_legend_entry(page):
 def test_the_layout_holds_at_every_size(page, browser):
     """At each size: no horizontal scroll and no title or label cut; from 1280 px the header in one row and a
     plot above the fold; below 1000 px the settings beside the results, each scrolling on its own. A run is
-    pinned: its numbers are in the header too."""
+    pinned: its numbers are in the header too. Then the introduction closes and a field's help opens."""
     page.open(START)
     page.element("pin").click()
     js = page.driver.execute_script
@@ -249,10 +244,7 @@ def test_the_layout_holds_at_every_size(page, browser):
                 assert settings["bottom"] <= height + 1 and results["bottom"] <= height + 1
     finally:
         browser.execute_cdp_cmd("Emulation.clearDeviceMetricsOverride", {})
-
-
-def test_the_introduction_can_be_closed_and_a_field_says_what_it_is(page):
-    page.open(START)
+    # the introduction can be closed (and is remembered), and a field says what it is
     if not page.element("intro").is_displayed():
         page.element("help").click()
     assert page.element("intro").is_displayed()
@@ -293,39 +285,30 @@ def test_changing_T_to_10_shows_the_command_lines_J(page, command_line):
     assert page.console_errors() == []
 
 
-def test_a_new_k_re_solves_and_says_what_is_being_done(page, command_line):
-    """A new parameter value: the progress line says that the model's kernels are built, and the new J is
-    the command line's."""
+def test_a_new_k_says_what_is_being_done_dims_the_stale_plots_and_re_solves(page, explorer, command_line):
+    """A new parameter value while the solves wait (a job holds the worker): the progress line says that the
+    model's kernels will be built, and the stale plots are dimmed; then the new J is the command line's, the
+    plots are bright again and the line says how long it took."""
     page.open("?task2.T=10")
     before = page.value("J")
-    page.driver.execute_script(WATCH)
-    seq, _ = page.type("params.k", "0.8")
-    assert page.value("J") != before
-    assert float(page.value("J")) == pytest.approx(command_line("--T", "10", "--params", "k=0.8"), rel=1e-9)
-    assert page.element("tracking-status").get_attribute("data-seq") == str(seq)
-    page.wait_for("return !!window.explorer.state.changes[window.explorer.state.seq].done")
-    seen = page.driver.execute_script("return window.seen")
-    assert any("building the model's kernels for k = 0.8" in text for text in seen["progress"]), seen
-    assert page.element("progress").text.startswith("done in ")
-
-
-def test_a_slow_change_dims_the_stale_plots_until_it_is_drawn(page, explorer):
-    page.open(START)
     gate = threading.Event()
-    blocker = explorer.app.worker.submit(None, 0, gate.wait)  # the solves wait behind it
+    blocker = explorer.app.worker.submit(None, 0, gate.wait)
     try:
-        page.element("task2.R").send_keys(headless.CONTROL + "a" + headless.RELEASE + headless.BACKSPACE + "3"
-                                          + headless.ENTER)
+        page.element("params.k").send_keys(headless.CONTROL + "a" + headless.RELEASE + headless.BACKSPACE + "0.8"
+                                           + headless.ENTER)
         page.wait_for("return document.querySelectorAll('.plot.pending').length >= 5")
+        page.wait_for("return document.querySelector('#progress').textContent.includes('building')")
+        assert page.element("progress").text.startswith("building the model's kernels for k = 0.8, about ")
         assert page.element("progress").get_attribute("data-state") == "working"
-        assert page.element("progress").text.startswith("computing")
     finally:
         gate.set()
     blocker.result(10)
     page.wait_for("return !!window.explorer.state.changes[window.explorer.state.seq].done")
+    assert page.value("J") != before
+    assert float(page.value("J")) == pytest.approx(command_line("--T", "10", "--params", "k=0.8"), rel=1e-9)
+    assert page.element("tracking-status").get_attribute("data-seq") == str(page.seq())
     assert not page.driver.find_elements("css selector", ".plot.pending")
-    assert page.element("progress").text.startswith("done in ") and page.element("J").get_attribute("data-seq") == \
-        str(page.seq())
+    assert page.element("progress").text.startswith("done in ")
 
 
 def test_an_invalid_value_shows_its_message_and_keeps_the_last_good_result(page):

@@ -2,7 +2,6 @@
 bounded caches, Task 1 and the extra views against the command line, the vendored uPlot, the docs page, and
 no Selenium in the package (the references: the scripts, the npm package's sums, docs/model.md)."""
 
-import ast
 import hashlib
 import json
 import pathlib
@@ -63,12 +62,12 @@ def _closed(sock, timeout):
 
 
 def test_the_server_caps_its_connections_and_closes_one_that_does_not_send_its_request():
-    gen = running(max_connections=3, request_s=0.6)
+    gen = running(max_connections=3, request_s=0.3)
     srv = next(gen)
     try:
         threads = threading.active_count()
         silent = [socket.create_connection(srv.server_address[:2]) for _ in range(3)]
-        time.sleep(0.2)
+        time.sleep(0.1)
         assert threading.active_count() <= threads + 3
         with socket.create_connection(srv.server_address[:2]) as extra:  # a fourth: refused at once
             extra.settimeout(5)
@@ -81,8 +80,8 @@ def test_the_server_caps_its_connections_and_closes_one_that_does_not_send_its_r
                 trickle.sendall(bytes([byte]))
             except OSError:
                 break
-            time.sleep(0.05)
-        assert _closed(trickle, 3) and time.monotonic() - t0 < 2.5
+            time.sleep(0.03)
+        assert _closed(trickle, 3) and time.monotonic() - t0 < 1.5
         assert request(srv, "GET", "/api/fields")[0] == 200  # the slots came back
         for s in silent + [trickle]:
             s.close()
@@ -217,11 +216,10 @@ def test_any_json_body_gets_an_answer_that_is_not_a_500(explorer):
 
 
 def test_nothing_under_flexlink_imports_selenium():
-    for path in (ROOT / "flexlink").rglob("*.py"):
-        tree = ast.parse(path.read_text())
-        names = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
-        names += [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
-        assert not any(name.split(".")[0] == "selenium" for name in names), path
+    pattern = re.compile(r"^\s*(import|from)\s+selenium\b|import_module\(.selenium|__import__\(.selenium", re.M)
+    files = list((ROOT / "flexlink").rglob("*.py"))
+    assert len(files) > 30 and pattern.search("    from selenium import webdriver")  # the pattern can find one
+    assert [p for p in files if pattern.search(p.read_text())] == []
 
 
 def test_a_first_answer_computed_before_the_page_asked_is_not_said_to_be_cached():
