@@ -121,6 +121,7 @@
     for (const plot of Object.values(state.plots)) plot.setPending(false);
     const c = state.changes[seq];
     c.done = performance.now();
+    if (c.error) return progress("", "done");  // refused: the message says why
     const ms = c.done - c.start;
     const took = ms >= 1000 ? (ms / 1000).toFixed(2) + " s" : Math.round(ms) + " ms";
     progress(cached ? "from the cache in " + took : "done in " + took, "done");
@@ -212,7 +213,7 @@
       state.form.clearErrors(message);
       state.applied = settings;
       const url = query(settings, extras);
-      if (url !== location.search && !(url === location.pathname && !location.search)) {
+      if (url !== (location.search || location.pathname)) {
         if (push) history.pushState(null, "", url); else history.replaceState(null, "", url);
       }
       if (answer.status === 422) answer.data = failure(answer.data.error, settings);
