@@ -106,13 +106,12 @@
   function announce(seq, settings, stages, first) {
     const keys = new Set([...Object.keys(settings), ...Object.keys(state.applied)]);
     const model = first || [...keys].some(k => MODEL(k) && settings[k] !== state.applied[k]);
-    progress((first ? "computing the default results: " : "computing ") + stages.map(s => WORDS[s]).join(", ") + "…",
-             "working");
+    progress("computing " + stages.map(s => WORDS[s]).join(", ") + "…", "working");
     if (!model) return Promise.resolve();
     return post("/api/plan", {settings, stages}).then(answer => {
       if (seq !== state.seq || answer.status !== 200) return;
       const steps = answer.data.steps;
-      if (steps.length) progress((first ? "computing the default results: " : "") + steps.join(", then ") + "…", "working");
+      if (steps.length) progress((first ? "computing: " : "") + steps.join(", then ") + "…", "working");
     }).catch(() => {});
   }
 
