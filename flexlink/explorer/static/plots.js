@@ -187,6 +187,7 @@
       new IntersectionObserver(entries => {
         this.visible = entries[entries.length - 1].isIntersecting;
         if (this.visible && this.pending) this.catchUp();
+        if (this.visible && this.time !== undefined) this.cursor(this.time);
       }).observe(this.root);
       if (spec.group) (groups[spec.group] = groups[spec.group] || new Set()).add(this);
     }
@@ -368,11 +369,12 @@
     // The animation's time: a line on every panel, moved without redrawing the data.
     cursor(t) {
       this.time = t;
+      if (!this.visible) return;  // moved when it comes into view (catchUp) or at the next frame after
       for (const p of this.panels) {
         const {min, max} = p.u.scales.x;
         const inside = t !== null && t >= min && t <= max;
-        p.cursor.hidden = !inside;
-        if (inside) p.cursor.style.transform = "translateX(" + p.u.valToPos(t, "x") + "px)";
+        if (p.cursor.hidden === inside) p.cursor.hidden = !inside;
+        if (inside) p.cursor.style.transform = "translateX(" + Math.round(p.u.valToPos(t, "x")) + "px)";
       }
     }
 
