@@ -43,6 +43,9 @@
     return Math.max(1, Math.ceil(decades * 15 / Math.max(1, u.bbox.height / devicePixelRatio)));
   }
 
+  // The splits of a log axis kept for its labels, ticks and grid lines (the others null).
+  const decades = (u, splits) => splits.map(v => tick(v, true, decadeStep(u, splits)) ? v : null);
+
   // A series' values for uPlot: the typed array itself when every value can be drawn, else an Array with
   // null where a value is not finite (or not positive on a log axis), which uPlot leaves as a gap.
   const cleaned = [new WeakMap(), new WeakMap()];  // by array: a series is drawn again on a pin, an overlay...
@@ -317,8 +320,8 @@
                 values: this.spec.xvalues || ((u, vals) => vals.map(v => tick(v, false)))},
                {font: AXIS_FONT, label: spec.ylabel, labelFont: FONT, size: axisSize,
                 values: (u, vals) => vals.map(v => tick(v, log, log ? decadeStep(u, vals) : 1)),
-                filter: log ? (u, splits) => splits.map(v => tick(v, true, decadeStep(u, splits)) ? v : null)
-                  : undefined}],
+                filter: log ? decades : undefined, grid: log ? {filter: decades} : {},
+                ticks: log ? {filter: decades} : {}}],
         cursor: {sync: this.spec.group ? {key: this.spec.group, setSeries: false, filters: {pub: onlyCursor, sub: () => true}}
                  : undefined,
                  drag: {x: true, y: false, setScale: true}, points: {size: 6}},
