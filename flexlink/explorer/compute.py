@@ -225,7 +225,7 @@ class Engine:
             run = runs.run_task3 if tracker.task == "task3" else runs.run_task4
             return results.tracking_result(run(main, solved.nominal, solved.lin), main, tracker, solved.lin)
         if stage == "trials":
-            summaries = results.trials_of(cfg, tracker.task, solved.nominal, solved.lin)
-            return results.trials_result(summaries, cfg, tracker)
+            summaries, styles = results.trials_of(cfg, tracker.task, solved.nominal, solved.lin)
+            return results.trials_result(summaries, cfg, tracker, styles)
         scenario = results.pulse_of(cfg, tracker.task, solved.nominal, solved.lin)
         return results.pulse_result(scenario, cfg, tracker, solved.nominal)

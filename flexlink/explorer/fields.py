@@ -35,9 +35,12 @@ class Tracker(NamedTuple):
     task: str  # "task3" (app.runs.run_task3) or "task4" (app.runs.run_task4)
     style: str  # its colour when it is overlaid on another (present.style.STYLE)
     settings: tuple = ()  # ((dotted.key, value), ...) applied on top of the page's fields
+    part: str = "closed"  # the closed loop of the task's TrackingRun it is (another one has its "_metrics")
 
 
-# One line per tracker: the page offers each as the tracker shown and as an overlay of the others.
+# One line per tracker: the page offers each as the tracker shown and as an overlay of the others. A loop that
+# a task's run computes beside its controller is a line with its ``part`` (the clipped TV-LQR of Task 4:
+# Tracker("clipped", "TV-LQR clipped to the MPC's bounds (Task 4)", "task4", "clipped", part="clipped")).
 TRACKERS = (
     Tracker("ltv-mpc", "LTV MPC (Task 4)", "task4", "mpc"),
     Tracker("tvlqr", "TV-LQR (Task 3)", "task3", "tvlqr"),

@@ -118,11 +118,13 @@ def _metrics(m, cfg):
 
 
 def tracking_result(run, cfg, tracker, lin):
-    """The page's view of a ``TrackingRun`` along ``lin``: its metrics and the reason of its status, its
-    closed loop, its errors, its torque with the bounds and the intervals where one is active, and (Task 4)
-    the TV-LQR with the same weights and the warning ``main_task4`` prints when the bounds cannot hold the
-    nominal torque, with that warning in a sentence."""
-    nominal, closed = run.nominal, run.closed
+    """The page's view of a ``TrackingRun`` along ``lin``: the closed loop that the tracker names
+    (``tracker.part``: ``closed``, the task's controller, or another loop of the run with its ``_metrics``),
+    its metrics and the reason of its status, its states, errors and torque with the bounds and the
+    intervals where one is active, and (Task 4) the TV-LQR with the same weights and the warning
+    ``main_task4`` prints when the bounds cannot hold the nominal torque, with that warning in a sentence."""
+    nominal, closed = run.nominal, getattr(run, tracker.part)
+    metrics = run.metrics if tracker.part == "closed" else getattr(run, tracker.part + "_metrics")
     bounds = run.bounds if run.bounds[0] is not None else None
     out = Result(task=run.task, tracker=tracker.name, label=tracker.label, style=tracker.style,
                  fingerprint=cfg.fingerprint(run.task), nominal=nominal.fingerprint, delta=_list(run.delta),
@@ -131,7 +133,7 @@ def tracking_result(run, cfg, tracker, lin):
                  config_bounds=_list(cfg.torque_bounds()), conditions=runs.conditions(cfg),
                  active=[] if bounds is None else
                  [[scalar(a), scalar(b)] for a, b in active_intervals(nominal.t[:-1], closed.bound_active(*bounds))],
-                 **_metrics(run.metrics, cfg))
+                 **_metrics(metrics, cfg))
     columns = dict(**_states("x", closed.x), u=closed.u, u_cmd=closed.commanded, e=error_norms(nominal, closed),
                    **_arm("cl_", closed.x, nominal.params))
     if run.comparison is not None:
@@ -146,9 +148,10 @@ def tracking_result(run, cfg, tracker, lin):
     return _pack(out, **columns)
 
 
-def trials_result(summaries, cfg, tracker):
-    """The robustness trials (``[TrialSummary]``, one per controller of the tracker's task): each one's
-    success rate, counts and line, and the largest error of each trial over the last settle window."""
+def trials_result(summaries, cfg, tracker, styles):
+    """The robustness trials (``[TrialSummary]``, one per controller of the tracker's task, drawn in
+    ``styles``): each one's success rate, counts and line, and the largest error of each trial over the last
+    settle window."""
     s = cfg.tracking
     out = Result(task="trials", tracker=tracker.name, trials=s.trials, high=s.perturbation_high, seed=s.seed,
                  settle_tol=s.settle_tol, settle_window=s.settle_window, controllers=[])
@@ -159,7 +162,7 @@ def trials_result(summaries, cfg, tracker):
         with np.errstate(invalid="ignore"):
             tail = np.where(np.isfinite(e).all(axis=1), np.nanmax(e[:, window], axis=1), np.inf)
         columns[f"tail{i}"] = tail
-        out["controllers"].append(dict(name=summary.name, success_rate=scalar(summary.success_rate),
+        out["controllers"].append(dict(name=summary.name, style=styles[i], success_rate=scalar(summary.success_rate),
                                        settled=int(np.sum(tail <= s.settle_tol)), lost=int(summary.lost),
                                        diverged=int(summary.diverged), line=summary.line()))
     return _pack(out, **columns)
@@ -178,10 +181,10 @@ def pulse_result(scenario, cfg, tracker, nominal):
 
 
 def trials_of(cfg, task, nominal, lin):
-    """``[TrialSummary]`` of ``cfg``'s trials for every controller of ``task``, in this process (the
-    explorer's one worker thread forks nothing)."""
+    """``([TrialSummary], [style])`` of ``cfg``'s trials for every controller of ``task``, in this process
+    (the explorer's one worker thread forks nothing)."""
     items = trials_mod.controllers(cfg, task, nominal, lin)
-    return trials_mod.trials(cfg, nominal, items, log=lambda line: None, jobs=1)
+    return trials_mod.trials(cfg, nominal, items, log=lambda line: None, jobs=1), [c.style for c in items]
 
 
 def pulse_of(cfg, task, nominal, lin):

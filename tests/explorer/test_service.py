@@ -236,3 +236,16 @@ def test_a_first_answer_computed_before_the_page_asked_is_not_said_to_be_cached(
     with pytest.raises(NumericalError):
         compute.Engine().solve("tracking", *fields.configure({"task2.T": "3.5", "mpc.R": "1e-100"}))
     assert server_mod.MAX_CONNECTIONS >= 8 and server_mod.REQUEST_S == 10.0
+
+
+def test_a_tracker_can_be_another_loop_of_its_tasks_run():
+    """``Tracker.part``: a loop that the task's run computes beside its controller is one more line of
+    ``fields.TRACKERS`` (the TV-LQR with the MPC's weights here, the clipped TV-LQR once Task 4 has it)."""
+    engine = compute.Engine()
+    cfg, tracker = fields.configure({"task2.T": "3.5"})
+    main, _ = engine.solve("tracking", cfg, tracker)
+    other = fields.Tracker("cmp", "TV-LQR, the MPC's weights (Task 4)", "task4", "tvlqr", part="comparison")
+    shown, _ = engine.solve("tracking", cfg, other)
+    for key in ("status", "max_error", "tail_error", "line"):
+        assert shown[key] == main["comparison"][key], key
+    assert shown["label"] == other.label and shown.blob != main.blob

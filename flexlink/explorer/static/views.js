@@ -195,7 +195,7 @@
       const hi = Math.ceil(Math.log10(Math.max(v.r.settle_tol * 10, ...all)) * 2) / 2 + 0.5;
       const bins = Math.max(1, Math.round((hi - lo) * 4));
       const x = Float64Array.from({length: bins + 1}, (_, i) => lo + i * (hi - lo) / bins);
-      const colors = v.r.controllers.map(c => this.style(c.name.startsWith("TV-LQR") ? "tvlqr" : "mpc"));
+      const colors = v.r.controllers.map(c => this.style(c.style) || "#777");
       const series = v.r.controllers.map((c, i) => {
         const counts = new Float64Array(bins + 1);
         for (const e of tails[i]) counts[Math.min(bins - 1, Math.floor((Math.log10(e) - lo) / (hi - lo) * bins))] += 1;
