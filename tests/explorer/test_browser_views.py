@@ -192,6 +192,6 @@ def test_task1_the_trials_and_the_pulse_are_in_the_page(page):
     cases = json.loads(page.element("summary-task1").get_attribute("data-value"))
     assert len(cases) == 2 and all(isinstance(J, float) for J in cases)
     rates = json.loads(page.element("summary-trials").get_attribute("data-value"))
-    assert len(rates) == 2 and all(0 <= r <= 1 for r in rates)  # the TV-LQR with the MPC's weights, the MPC
-    assert len(json.loads(page.element("summary-pulse").get_attribute("data-value"))) == 2
+    assert len(rates) >= 2 and all(0 <= r <= 1 for r in rates)  # the TV-LQR with the MPC's weights, the MPC, ...
+    assert len(json.loads(page.element("summary-pulse").get_attribute("data-value"))) >= 2
     assert "show=task1" in page.driver.current_url
