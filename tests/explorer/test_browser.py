@@ -1,60 +1,30 @@
 """The explorer in a real headless Chromium (Debian's chromium and chromium-driver, through Selenium): it
 loads without a console error, a change of a field re-solves and shows the command line's numbers, a bad
-value shows the command line's message and keeps the last good result, the arm plays. One browser and one
-server per module, in one worker process (xdist group); each test opens the page afresh."""
+value shows the command line's message and keeps the last good result, a new model says what is being done,
+the arm plays, an old answer is never drawn, the exports. One browser and one server per module, in one
+worker process (xdist group; test_browser_views.py is another, so that two workers share them); each test
+opens the page afresh."""
 
 import base64
+import threading
 
-import numpy as np
 import pytest
-from served import running
+from browsing import (
+    OUTPUTS,
+    PLOTS,
+    START,
+    browser,
+    command_line,
+    explorer,
+    page,
+)
 
-import main_task2
+from benchmarks import headless
 from flexlink.app import config
-from flexlink.explorer import fields, headless
+from flexlink.explorer import fields
 
 pytestmark = pytest.mark.xdist_group("explorer-browser")
-START = "?task2.T=8"  # a short horizon (1,600 steps) keeps the tests quick; the others are the defaults
-OUTPUTS = ("J", "iterations", "status", "solve-ms", "tracking-status", "max-error", "tail-error", "violation")
-
-
-@pytest.fixture(scope="module")
-def browser():
-    try:
-        headless.find()
-    except LookupError as err:
-        pytest.skip(f"no browser for the explorer's browser tests: {err}")
-    with headless.chromium() as driver:
-        yield driver
-
-
-@pytest.fixture(scope="module")
-def explorer():
-    yield from running()
-
-
-@pytest.fixture
-def page(browser, explorer):
-    page = headless.Page(browser, explorer.url)
-    browser.get("about:blank")
-    page.console_errors()  # what an earlier test left
-    return page
-
-
-@pytest.fixture(scope="module")
-def command_line(tmp_path_factory):
-    """``J*`` of ``main_task2.py`` for some arguments (each run once)."""
-    cache = {}
-
-    def J(*args):
-        if args not in cache:
-            results = tmp_path_factory.mktemp("results")
-            assert main_task2.main([*args, "--no-plots", "--results", str(results)]) == 0
-            (path,) = results.rglob("task2.npz")
-            cache[args] = float(np.load(path)["cost_history"][-1])
-        return cache[args]
-
-    return J
+__all__ = ["browser", "command_line", "explorer", "page"]  # the fixtures, imported
 
 
 def test_the_page_loads_with_no_console_error_and_every_field_and_output(page, command_line, tmp_path,
@@ -68,6 +38,7 @@ def test_the_page_loads_with_no_console_error_and_every_field_and_output(page, c
     assert all(page.value(name) != "" for name in OUTPUTS)
     assert float(page.value("J")) == pytest.approx(command_line("--T", "8"), rel=1e-9)
     assert page.value("status") == "converged" and page.value("tracking-status") != ""
+    assert page.element("J-samples").text == "Σ over 1600 samples"  # J is a sum over the samples
     path = page.screenshot(tmp_path / "explorer.png")
     record_property("screenshot", str(path))
     assert path.stat().st_size > 20_000
@@ -83,24 +54,41 @@ def test_changing_T_to_10_shows_the_command_lines_J(page, command_line):
     assert page.console_errors() == []
 
 
-def test_changing_k_re_solves(page, command_line):
+def test_a_new_k_says_what_is_being_done_dims_the_stale_plots_and_re_solves(page, explorer, command_line):
+    """A new parameter value while the solves wait (a job holds the worker): the progress line says that the
+    model's kernels will be built, and the stale plots are dimmed; then the new J is the command line's, the
+    plots are bright again and the line says how long it took."""
     page.open("?task2.T=10")
     before = page.value("J")
-    seq, _ = page.type("params.k", "0.8")
+    gate = threading.Event()
+    blocker = explorer.app.worker.submit(None, 0, gate.wait)
+    try:
+        page.element("params.k").send_keys(headless.CONTROL + "a" + headless.RELEASE + headless.BACKSPACE + "0.8"
+                                           + headless.ENTER)
+        page.wait_for("return document.querySelectorAll('.plot.pending').length >= 5")
+        page.wait_for("return document.querySelector('#progress').textContent.includes('building')")
+        assert page.element("progress").text.startswith("building the model's kernels for k = 0.8, about ")
+        assert page.element("progress").get_attribute("data-state") == "working"
+    finally:
+        gate.set()
+    blocker.result(10)
+    page.wait_for("return !!window.explorer.state.changes[window.explorer.state.seq].done")
     assert page.value("J") != before
     assert float(page.value("J")) == pytest.approx(command_line("--T", "10", "--params", "k=0.8"), rel=1e-9)
-    assert page.element("tracking-status").get_attribute("data-seq") == str(seq)
+    assert page.element("tracking-status").get_attribute("data-seq") == str(page.seq())
+    assert not page.driver.find_elements("css selector", ".plot.pending")
+    assert page.element("progress").text.startswith("done in ")
 
 
 def test_an_invalid_value_shows_its_message_and_keeps_the_last_good_result(page):
     page.open("?task2.T=10")
-    good = {name: page.value(name) for name in OUTPUTS}
+    good = {name: page.value(name) for name in OUTPUTS if name != "solve-ms"}
     plot = page.driver.execute_script("return window.explorer.pngs().positions")
     _, what = page.type("task2.T", "-1")
     assert what == "error"
     error = page.element("error:task2.T")
     assert error.is_displayed() and error.text == "--T: task2.T must be > 0, got -1.0"
-    assert {name: page.value(name) for name in OUTPUTS} == good
+    assert {name: page.value(name) for name in OUTPUTS if name != "solve-ms"} == good
     assert page.driver.execute_script("return window.explorer.pngs().positions") == plot
     assert "task2.T=10" in page.driver.current_url  # the link still gives the last good result
     _, what = page.type("mpc.horizon", "many")
@@ -114,7 +102,7 @@ def test_the_arm_plays_and_the_cursor_moves_on_the_plots(page):
     page.open("?task2.T=10")
     js = page.driver.execute_script
     arm = js("return window.explorer.pngs().arm")
-    cursor = "return document.querySelector('[data-testid=\"chart-positions\"] canvas.overlay').toDataURL()"
+    cursor = "return document.querySelector('[data-testid=\"panel-positions-0\"] .time-cursor').style.transform"
     blank = js(cursor)
     page.element("play").click()
     js("return new Promise(r => setTimeout(r, 600))")
@@ -134,7 +122,7 @@ def test_an_answer_to_a_superseded_change_is_never_drawn(page, command_line):
         for (const T of ["12", "11"]) { field.value = T; field.dispatchEvent(new Event("change")); }
         return window.explorer.state.seq;""")
     assert page.wait(after=seq - 1) == (seq, "tracking")
-    assert page.driver.execute_script(f"return window.explorer.state.changes[{seq - 1}]").keys() == {"start"}
+    assert set(page.driver.execute_script(f"return window.explorer.state.changes[{seq - 1}]")) <= {"start", "drawn"}
     assert float(page.value("J")) == pytest.approx(command_line("--T", "11"), rel=1e-9)
     assert page.element("J").get_attribute("data-seq") == str(seq)
 
@@ -159,7 +147,7 @@ def test_a_link_reproduces_the_view_in_a_second_tab(page, browser):
 def test_export_gives_pngs_and_a_toml_file_for_config(page, tmp_path):
     page.open("?task2.T=10&mpc.terminal=dare")
     pngs = page.driver.execute_script("return window.explorer.pngs()")
-    assert set(pngs) == {"arm", "positions", "velocities", "cost", "errors", "torque"}
+    assert set(pngs) == {"arm", *PLOTS}
     for url in pngs.values():
         assert base64.b64decode(url.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
     text = page.driver.execute_async_script("""
