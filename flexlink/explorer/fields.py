@@ -39,12 +39,12 @@ class Tracker(NamedTuple):
 
 
 # One line per tracker: the page offers each as the tracker shown and as an overlay of the others. A loop that
-# a task's run computes beside its controller is a line with its ``part`` (the clipped TV-LQR of Task 4:
-# Tracker("clipped", "TV-LQR clipped to the MPC's bounds (Task 4)", "task4", "clipped", part="clipped")).
+# a task's run computes beside its controller is a line with its ``part``.
 TRACKERS = (
     Tracker("ltv-mpc", "LTV MPC (Task 4)", "task4", "mpc"),
     Tracker("tvlqr", "TV-LQR (Task 3)", "task3", "tvlqr"),
     Tracker("nmpc", "non-linear MPC, RTI (Task 4, --mpc nonlinear)", "task4", "nmpc", (("mpc.kind", "nonlinear"),)),
+    Tracker("clipped", "TV-LQR clipped to the MPC's bounds (Task 4)", "task4", "clipped", part="clipped"),
 )
 DEFAULT_TRACKER = TRACKERS[0].name
 SWITCH = ("false", "true")

@@ -116,8 +116,9 @@ class Handler(http.server.BaseHTTPRequestHandler):
         except ClientError as err:
             error = dict(field=None, message=str(err), **({"status": err.failure} if err.failure else {}))
             self._json(err.status, dict(error=error))
-        except InputError as err:
-            self._json(400, dict(error=dict(field=err.field, message=cli.message(err))))
+        except InputError as err:  # a check across fields names several: the page marks the first
+            field = err.field[0] if isinstance(err.field, (tuple, list)) else err.field
+            self._json(400, dict(error=dict(field=field, message=cli.message(err))))
         except NumericalError as err:  # a check of the settings that computes (an equilibrium) and fails
             self._json(422, dict(error=dict(field=None, message=str(err), status=err.status)))
         except NUMERICAL as err:  # the same, raised by numpy or Python (a warning turned error included)

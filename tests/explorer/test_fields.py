@@ -51,7 +51,7 @@ def command_line_message(script, args, tmp_path, capsys):
 ])
 def test_a_bad_value_gets_the_command_line_message(script, args, key, text, tmp_path, capsys):
     field, message = explorer_message({key: text})
-    assert field == key
+    assert field == key or key in field  # T's samples name both T and dt
     assert message == command_line_message(script, args, tmp_path, capsys)
 
 

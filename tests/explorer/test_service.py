@@ -90,7 +90,7 @@ def test_the_server_caps_its_connections_and_closes_one_that_does_not_send_its_r
 
 
 def test_a_numerical_failure_is_a_422_with_its_line_and_is_not_computed_twice(explorer):
-    settings = {"task2.T": "3.5", "mpc.Q": "1e20,1e20,1e20,1e20"}  # the DARE of the MPC's weights fails
+    settings = {"task2.T": "3.5", "mpc.R": "1e-100"}  # the DARE of the MPC's weights fails
     status, body = solve(explorer, settings, "tracking")
     assert status == 422, body
     error = body["error"]
@@ -99,8 +99,8 @@ def test_a_numerical_failure_is_a_422_with_its_line_and_is_not_computed_twice(ex
     start = len(explorer.app.engine.computed)
     assert solve(explorer, settings, "tracking") == (status, body)  # the failure is cached
     assert len(explorer.app.engine.computed) == start
-    status, body = solve(explorer, {"task2.T": "3.5", "params.k": "1e308"}, "task2")  # an equilibrium fails
-    assert status == 422 and body["error"]["status"]
+    status, body = solve(explorer, {"task2.T": "3.5", "params.k": "1e308"}, "task2")  # it could only overflow
+    assert status == 400 and body["error"]["field"] == "params.k" and "<= 1e+06" in body["error"]["message"]
 
 
 def test_the_engine_keeps_a_bounded_number_of_results_and_models(monkeypatch):
@@ -249,3 +249,14 @@ def test_a_tracker_can_be_another_loop_of_its_tasks_run():
     for key in ("status", "max_error", "tail_error", "line"):
         assert shown[key] == main["comparison"][key], key
     assert shown["label"] == other.label and shown.blob != main.blob
+
+
+def test_the_clipped_tv_lqr_is_a_tracker_with_the_numbers_of_task4s_run(tmp_path):
+    from flexlink.app import pipeline, runs
+
+    cfg, _ = fields.configure({"task2.T": "3.5"})
+    clipped = next(t for t in fields.TRACKERS if t.name == "clipped")
+    shown, _ = compute.Engine().solve("tracking", cfg, clipped)
+    m = runs.run_task4(cfg, pipeline.ensure_nominal(cfg, tmp_path, log=lambda line: None)).clipped_metrics
+    assert (shown["status"], shown["max_error"], shown["tail_error"]) == (m.status, m.max_error,
+                                                                          m.last_window_error)
