@@ -124,3 +124,21 @@ def test_the_core_files_import_only_the_base_and_each_other(core):
     for name, line in imports(path):
         if layer(name) is not None:
             assert layer(name) in ("core", "flexlink.base"), f"{core}.py:{line} imports {name}"
+
+
+LIBRARY_TESTS = ("base", "core", "solvers", "loop", "app", "present")  # the tests of the layers below the front ends
+
+
+@pytest.mark.parametrize("folder", LIBRARY_TESTS)
+def test_no_test_of_a_library_layer_imports_a_script(folder):
+    # (the explorer's tests may: they check that the page's numbers equal the command line's; tests/e2e runs them)
+    found = [f"{path.relative_to(ROOT)}:{line} imports {name}"
+             for path in sorted((ROOT / "tests" / folder).rglob("*.py")) for name, line in imports(path)
+             if layer(name) == "script"]
+    assert found == []
+
+
+def test_no_module_is_longer_than_500_lines():
+    long = sorted((len(p.read_text().splitlines()), str(p.relative_to(ROOT))) for p in project_files()
+                  if len(p.read_text().splitlines()) > 500)
+    assert long == []

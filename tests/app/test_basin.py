@@ -4,7 +4,6 @@ reused only when it fits, and each cell's status that of the task script run fro
 
 import os
 import pathlib
-import re
 import signal
 import subprocess
 import sys
@@ -172,53 +171,6 @@ def test_the_basin_caption_counts_what_the_map_shows():
                     "from which one of them settles")
 
 
-@pytest.mark.slow  # about 6 s: the connection is tried for CONNECT_S seconds
-def test_an_unreachable_scheduler_is_one_line_and_exit_1_before_any_work(tmp_path):
-    import socket
-
-    with socket.socket() as s:  # a port on loopback that nothing listens on
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    out = subprocess.run([sys.executable, "main_studies.py", "--only", "basin", "--executor", "dask", "--scheduler",
-                          f"tcp://127.0.0.1:{port}", "--results", str(tmp_path), "--no-plots"], cwd=ROOT,
-                         capture_output=True, text=True, timeout=10)
-    assert out.returncode == 1
-    assert out.stderr.splitlines() == [f"main_studies.py: failed: cannot reach the dask scheduler at "
-                                       f"tcp://127.0.0.1:{port} " + out.stderr.split(f"{port} ", 1)[1].strip()]
-    assert "Traceback" not in out.stderr and "computing" not in out.stdout and not any(tmp_path.iterdir())
-
-
-def _started(proc, pattern, limit=60):
-    """Read ``proc``'s output until a line matches ``pattern`` (at most ``limit`` s); the lines read."""
-    lines, t0 = [], time.monotonic()
-    while time.monotonic() - t0 < limit:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        lines.append(line)
-        if re.search(pattern, line):
-            return lines
-    raise AssertionError(f"no line matching {pattern!r} within {limit} s: {''.join(lines)}")
-
-
-def test_ctrl_c_on_a_running_study_exits_130_with_no_traceback(tmp_path):
-    """Issue 28: SIGINT to the whole process group while forked children compute."""
-    proc = subprocess.Popen([sys.executable, "main_studies.py", "--only", "basin", "--grid", "4", "--T", "6",
-                             "--results", str(tmp_path), "--no-plots", "--jobs", "2"], cwd=ROOT, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
-    try:
-        lines = _started(proc, r"^basin: \d+/48")  # the first chunks are back, the others computing
-        os.killpg(proc.pid, signal.SIGINT)
-        rest, _ = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-    text = "".join(lines) + rest
-    assert proc.returncode == 130 and "Traceback" not in text, text
-    assert text.rstrip().endswith("main_studies.py: interrupted")
-    assert not list(tmp_path.rglob("*.tmp*")) and not list(tmp_path.rglob("basin*.npz"))
-
-
 # --------------------------------------------------------------------------
 # The longer ones.
 # --------------------------------------------------------------------------
@@ -324,27 +276,3 @@ def test_a_cells_status_is_that_of_main_task4_from_its_perturbation(tmp_path):
         assert _script_status(tmp_path, ["--mpc", "nonlinear"], deltas[i * 5 + j]) == want, (what, i, j)
 
 
-def test_main_studies_draws_saves_and_reuses_the_basin_with_progress_lines(tmp_path, capsys):
-    import main_studies
-
-    args = ["--only", "basin", "--grid", "2", "--T", str(T_TINY), "--out", str(tmp_path / "img"), "--results",
-            str(tmp_path / "res"), "--jobs", "2"]
-    assert main_studies.main(args) == 0
-    first = capsys.readouterr()
-    cfg = short_config(T=T_TINY)
-    name = regions.basin_name(2, regions.BASIN_PLANE)
-    assert name == "basin_N-2" and (cfg.folder(tmp_path / "img", "all", "Studies") / f"{name}.png").is_file()
-    lines = [line for line in first.err.splitlines() if line.startswith("basin: ")]
-    assert lines and all(re.match(r"basin: \d+/12 \(\d+ %\) after [\d.]+ s, [\d.]+ cells/s, \d+ (min \d+ )?s left$",
-                                  line) for line in lines), first.err
-    assert lines[-1].startswith("basin: 12/12 (100 %)")
-    assert main_studies.main(args) == 0  # the second run reads the file back
-    second = capsys.readouterr()
-    assert "basin: reused" in second.err and not any(line.startswith("basin: 12/12") for line in
-                                                       second.err.splitlines())
-    table = lambda out: out[out.index("Basin of attraction"):].split("\n\nstudies:")[0]  # noqa: E731
-    assert table(first.out).splitlines()[1:] == table(second.out).splitlines()[1:]
-    from flexlink import cli
-
-    assert cli.run(main_studies.main, args[:2] + ["--grid", "1"] + args[4:]) == 2  # refused, naming the flag
-    assert "--grid must be between 2 and 1001, got 1" in capsys.readouterr().err
