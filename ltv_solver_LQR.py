@@ -33,7 +33,8 @@ import casadi as ca
 import numpy as np
 
 from flexlink.base.errors import InputError, NumericalError
-from flexlink.base.fastcall import Sweep, flat, mat
+from flexlink.base.fastcall import Buffered, Sweep, compiled, flat, mat
+from flexlink.base.layout import Layout
 
 
 class LQRSolution(NamedTuple):
@@ -53,14 +54,18 @@ class LQRTrajectory(NamedTuple):
     u: np.ndarray  # (steps, m)
 
 
-def riccati_stage(P, p, A, B, Q, R, S, q, r, c):
+def riccati_stage(P, p, A, B, Q, R, S, q, r, c, fixed=None, value=None):
     """One backward step of the affine LQR, ``(P, p)_{t+1} -> (P, p)_t``, on CasADi matrices.
 
     The formulas of the module docstring: ``P (n, n)``, ``p (n, 1)``, ``A (n, n)``, ``B (n, m)``,
     ``Q (n, n)``, ``R (m, m)``, ``S (m, n)``, ``q (n, 1)``, ``r (m, 1)``, ``c (n, 1)``. Returns
     ``(K (m, n), sigma (m, 1), Huu (m, m), P_t, p_t)``; ``P_t`` is symmetric up to rounding, and the
     caller chooses how to carry it. The one definition of the step: the TV-LQR sweep below, Newton's
-    backward kernel and the MPC's window gains all build on it.
+    backward kernel, the MPC's window gains and the box-constrained passes all build on it.
+
+    With ``fixed`` (a scalar, 0 or 1; one input): where it is 1 the input is not a decision but fixed at
+    ``value`` (a bound active), so ``K = 0``, ``sigma = value`` and ``(P, p)_t`` is the cost-to-go of that
+    input (the same formulas with that policy); where it is 0 the step is the free one, bit for bit.
     """
     PB = P @ B
     Huu = R + B.T @ PB
@@ -72,35 +77,38 @@ def riccati_stage(P, p, A, B, Q, R, S, q, r, c):
     else:
         Huu_inv = ca.inv(Huu)
         K, sigma = -Huu_inv @ Hux, -Huu_inv @ hu
+    if fixed is not None:  # exact: x * 1 = x and x * 0 + 0 = 0 for finite x
+        K, sigma = (1 - fixed) * K, (1 - fixed) * sigma + fixed * value
     P_new = Q + A.T @ P @ A + Hux.T @ K
     p_new = q + A.T @ Pc_p + Hux.T @ sigma
     return K, sigma, Huu, P_new, p_new
 
 
-STAGE_SIZES = ("A", "B", "Q", "R", "S", "q", "r", "c")  # the order of a stage's data in the sweeps
+class StageLayouts(NamedTuple):
+    """The flat vectors of the sweeps (``Layout``, matrices row-major) for ``n`` states and ``m`` inputs."""
+
+    stage: Layout  # a stage's data: A (n, n), B (n, m), Q (n, n), R (m, m), S (m, n), q (n,), r (m,), c (n,)
+    value: Layout  # a value function: P (n, n), p (n,)
+    policy: Layout  # K (m, n), sigma (m,), Huu (m, m)
 
 
-def _stage_sizes(n, m):
-    return {"A": n * n, "B": n * m, "Q": n * n, "R": m * m, "S": m * n, "q": n, "r": m, "c": n}
+@functools.lru_cache(maxsize=16)
+def stage_layouts(n, m):
+    return StageLayouts(Layout(A=(n, n), B=(n, m), Q=(n, n), R=(m, m), S=(m, n), q=(n,), r=(m,), c=(n,)),
+                        Layout(P=(n, n), p=(n,)), Layout(K=(m, n), sigma=(m,), Huu=(m, m)))
 
 
 @functools.lru_cache(maxsize=16)
 def riccati_step(n, m):
-    """``riccati_stage`` as a CasADi function ``(Pp, data) -> (Pp_t, policy)`` on flat row-major vectors.
-
-    ``Pp = [P, p]`` (``n n + n``), ``data`` the stage's ``A, B, Q, R, S, q, r, c`` in that order;
-    ``Pp_t`` holds the symmetrized ``P_t`` and ``p_t``, ``policy = [K, sigma, Huu]``.
-    """
-    sizes = _stage_sizes(n, m)
-    Pp = ca.SX.sym("Pp", n * n + n)
-    data = ca.SX.sym("data", sum(sizes.values()))
-    parts = dict(zip(STAGE_SIZES, ca.vertsplit(data, list(np.cumsum([0] + [sizes[k] for k in STAGE_SIZES])))))
-    shapes = {"A": (n, n), "B": (n, m), "Q": (n, n), "R": (m, m), "S": (m, n)}
-    mats = {k: mat(parts[k], *shapes[k]) if k in shapes else parts[k] for k in STAGE_SIZES}
-    K, sigma, Huu, P_new, p_new = riccati_stage(mat(Pp[: n * n], n, n), Pp[n * n :], **mats)
-    P_new = (P_new + P_new.T) / 2
-    return ca.Function("riccati_step", [Pp, data], [ca.vertcat(flat(P_new), p_new),
-                                                    ca.vertcat(flat(K), sigma, flat(Huu))])
+    """``riccati_stage`` as a CasADi function ``(Pp, data) -> (Pp_t, policy)`` on flat vectors
+    (``stage_layouts``): ``Pp = [P, p]`` and ``Pp_t`` (``P_t`` symmetrized) the values, ``data`` the stage,
+    ``policy = [K, sigma, Huu]``."""
+    L = stage_layouts(n, m)
+    Pp, data = ca.SX.sym("Pp", L.value.size), ca.SX.sym("data", L.stage.size)
+    v = L.value.split(Pp)
+    K, sigma, Huu, P_new, p_new = riccati_stage(v["P"], v["p"], **L.stage.split(data))
+    return ca.Function("riccati_step", [Pp, data], [L.value.join(P=(P_new + P_new.T) / 2, p=p_new),
+                                                    L.policy.join(K=K, sigma=sigma, Huu=Huu)])
 
 
 @functools.lru_cache(maxsize=16)
@@ -110,12 +118,11 @@ def _riccati_sweep(n, m):
 
 def _forward_step(n, m):
     x = ca.SX.sym("x", n)
-    data = ca.SX.sym("data", n * n + n * m + m * n + m + n)
-    sizes = [n * n, n * m, m * n, m, n]
-    parts = ca.vertsplit(data, list(np.cumsum([0] + sizes)))
-    A, B, K, sigma, c = mat(parts[0], n, n), mat(parts[1], n, m), mat(parts[2], m, n), parts[3], parts[4]
-    u = K @ x + sigma
-    return ca.Function("lqr_forward_step", [x, data], [A @ x + B @ u + c, u])
+    layout = Layout(A=(n, n), B=(n, m), K=(m, n), sigma=(m,), c=(n,))
+    data = ca.SX.sym("data", layout.size)
+    d = layout.split(data)
+    u = d["K"] @ x + d["sigma"]
+    return ca.Function("lqr_forward_step", [x, data], [d["A"] @ x + d["B"] @ u + d["c"], u])
 
 
 @functools.lru_cache(maxsize=16)
@@ -172,18 +179,13 @@ def solve_lqr(A, B, Q, R, QT, q=None, r=None, S=None, qT=None, c=None):
     _check_finite(A=A, B=B, Q=Q, R=R, S=S, q=q, r=r, c=c, QT=QT, qT=qT)
 
     # The sweep runs backward: stage steps-1 first.
-    data = np.concatenate(
-        [arr[::-1].reshape(steps, -1) for arr in (A, B, Q, R, S, q, r, c)], axis=1
-    )
-    terminal = np.concatenate([QT.ravel(), qT])
-    Pp, policy = _riccati_sweep(n, m)(terminal, data)
-    Pp = Pp.reshape(steps, n * n + n)[::-1]
-    policy = policy.reshape(steps, m * n + m + m * m)[::-1]
-    P = np.concatenate([Pp[:, : n * n].reshape(steps, n, n), QT[None]], axis=0)
-    p = np.concatenate([Pp[:, n * n :], qT[None]], axis=0)
-    K = policy[:, : m * n].reshape(steps, m, n)
-    sigma = policy[:, m * n : m * n + m].copy()
-    Huu = policy[:, m * n + m :].reshape(steps, m, m)
+    L = stage_layouts(n, m)
+    data = L.stage.pack((steps,), **{k: v[::-1] for k, v in dict(A=A, B=B, Q=Q, R=R, S=S, q=q, r=r, c=c).items()})
+    Pp, policy = _riccati_sweep(n, m)(L.value.pack(P=QT, p=qT), data)
+    values, policy = L.value.view(Pp[::-1]), L.policy.view(policy[::-1])
+    P = np.concatenate([values["P"], QT[None]], axis=0)
+    p = np.concatenate([values["p"], qT[None]], axis=0)
+    K, sigma, Huu = policy["K"], policy["sigma"].copy(), policy["Huu"]
     min_eig = float(Huu[:, 0, 0].min()) if m == 1 else float(np.linalg.eigvalsh(Huu).min())
     if not min_eig > 0:
         raise NumericalError("not_well_posed", f"LQR not well posed: R + B' P B has eigenvalue {min_eig:.3e} <= 0")
@@ -239,3 +241,227 @@ def dare(A, B, Q, R, tol=1e-13, max_iter=100):
             BtP = B.T @ Hk
             return Hk, -np.linalg.solve(R + BtP @ B, BtP @ A)
     raise NumericalError("not_converged", f"dare: doubling did not converge in {max_iter} iterations")
+
+
+# --------------------------------------------------------------------------
+# Box bounds on a single input: active sets of Riccati passes.
+# --------------------------------------------------------------------------
+#
+# The affine LQR of the module docstring with one input (m = 1) and bounds ``lo_t <= u_t <= hi_t``, over
+# ``H`` stages with the terminal value ``1/2 x' P_H x + p_H' x``: a strictly convex QP (where ``R + B' P B``
+# stays positive) whose solution is one Riccati pass with the inputs of its active set fixed at their bounds
+# (``riccati_stage(fixed=...)``). The multiplier of a fixed input is the gradient of the cost in it,
+# ``mu_t = R_t u_t + S_t x_t + r_t + B_t' lam_{t+1}`` with the costate ``lam_t = P_t x_t + p_t``; the solution
+# is optimal when the free inputs hold their bounds and ``mu_t >= 0`` at a lower bound, ``<= 0`` at an upper.
+#
+# A pass (``box_lqr_pass``: a backward and a forward ``mapaccum`` over one stage function each, so its code
+# does not grow with H) solves the stages with a given active set and returns the next one of the
+# primal-dual active-set method: ``y_t = u_t - mu_t / Huu_t`` below ``lo_t``, at the lower bound; above
+# ``hi_t``, at the upper; else free. The set that a pass returns unchanged is the solution (then every
+# ``y_t`` is in its bounds, and the natural residual ``|u - clip(y, lo, hi)|`` is zero). From a good guess
+# (the unconstrained solution's violations) that takes two or three passes, each ``O(H)``. It may cycle on
+# some problems: after ``PDAS_PASSES`` the primal active-set method takes over from there (``BoxLQR``), one
+# constraint in or out per pass, which terminates because every step lowers the cost.
+
+PDAS_PASSES = 12  # primal-dual passes before the primal active-set method takes over
+ACTIVE = ("active_lo", "active_hi")  # the pass's inputs that hold the active set (0/1 per stage)
+
+
+class BoxLayouts(NamedTuple):
+    """The flat per-stage vectors of the box-constrained passes (``n`` states, one input)."""
+
+    lin: Layout  # the dynamics: A (n, n), B (n,), c (n,)
+    weights: Layout  # the Hessian: Q (n, n), S (n,), R
+    grad: Layout  # the gradient: q (n,), r
+    value: Layout  # a value function: P (n, n), p (n,)
+    policy: Layout  # K (n,), sigma, Huu
+
+
+@functools.lru_cache(maxsize=4)
+def box_layouts(n):
+    return BoxLayouts(Layout(A=(n, n), B=(n,), c=(n,)), Layout(Q=(n, n), S=(n,), R=()), Layout(q=(n,), r=()),
+                      Layout(P=(n, n), p=(n,)), Layout(K=(n,), sigma=(), Huu=()))
+
+
+def _box_backward(n):
+    """``(V_next, lin, W, g, fixed, value) -> (V, policy)``: ``riccati_stage`` with the input fixed or free."""
+    L = box_layouts(n)
+    V, lin, W, g = (ca.SX.sym(k, getattr(L, f).size) for k, f in (("V_next", "value"), ("lin", "lin"),
+                                                                  ("W", "weights"), ("g", "grad")))
+    fixed, value = ca.SX.sym("fixed"), ca.SX.sym("value")
+    v, d, w, gr = L.value.split(V), L.lin.split(lin), L.weights.split(W), L.grad.split(g)
+    K, sigma, Huu, P, p = riccati_stage(v["P"], v["p"], d["A"], d["B"], w["Q"], w["R"], w["S"].T, gr["q"], gr["r"],
+                                        d["c"], fixed, value)
+    return ca.Function("box_backward", [V, lin, W, g, fixed, value],
+                       [L.value.join(P=(P + P.T) / 2, p=p), L.policy.join(K=K.T, sigma=sigma, Huu=Huu)],
+                       ["V_next", "lin", "W", "g", "fixed", "value"], ["V", "policy"])
+
+
+def _box_forward(n):
+    """``(x, lin, W, g, policy, V_next, lo, hi, active_lo, active_hi) -> (x_next, u, mu, lam_next, next_lo,
+    next_hi, changed, residual)`` of one stage (module comment above)."""
+    L = box_layouts(n)
+    x, lin, W, g = ca.SX.sym("x", n), ca.SX.sym("lin", L.lin.size), ca.SX.sym("W", L.weights.size), \
+        ca.SX.sym("g", L.grad.size)
+    pol, Vn = ca.SX.sym("policy", L.policy.size), ca.SX.sym("V_next", L.value.size)
+    lo, hi, alo, ahi = (ca.SX.sym(k) for k in ("lo", "hi", "active_lo", "active_hi"))
+    d, w, gr, k, v = L.lin.split(lin), L.weights.split(W), L.grad.split(g), L.policy.split(pol), L.value.split(Vn)
+    u = k["K"].T @ x + k["sigma"]
+    x_next = d["A"] @ x + d["B"] * u + d["c"]
+    lam = v["P"] @ x_next + v["p"]
+    mu = (alo + ahi) * (w["R"] * u + w["S"].T @ x + gr["r"] + d["B"].T @ lam)
+    y = u - mu / k["Huu"]
+    nlo, nhi = y < lo, y > hi
+    outputs = [x_next, u, mu, lam, nlo, nhi, ca.fabs(nlo - alo) + ca.fabs(nhi - ahi),
+               ca.fabs(u - ca.fmin(ca.fmax(y, lo), hi))]
+    return ca.Function("box_forward", [x, lin, W, g, pol, Vn, lo, hi, alo, ahi], outputs,
+                       ["x", "lin", "W", "g", "policy", "V_next", "lo", "hi", "active_lo", "active_hi"],
+                       ["x_next", "u", "mu", "lam", "next_lo", "next_hi", "changed", "residual"])
+
+
+@functools.lru_cache(maxsize=16)
+def box_lqr_pass(n, horizon):
+    """One pass of the box-constrained LQR over ``horizon`` stages, as a CasADi function (module comment).
+
+    Inputs (CasADi column-major, so that a numpy array of one row per stage is its buffer): ``lin (24, H)``,
+    ``W (21, H)``, ``g (5, H)`` the stages (``box_layouts``, shown for ``n = 4``), ``V_end (20)`` the terminal
+    value ``[P_H, p_H]``, ``x0 (n)``, ``lo``, ``hi``, ``active_lo``, ``active_hi`` ``(1, H)``. Outputs ``x (n,
+    H+1)``, ``u (1, H)``, ``mu (1, H)`` (zero where free), ``lam (n, H)`` the costates ``lam_1 .. lam_H``, the
+    next active set ``next_lo``, ``next_hi``, ``changed`` (how many stages it changed) and ``kkt``, the
+    largest natural residual.
+    """
+    H, L = horizon, box_layouts(n)
+    lin, W, g = ca.MX.sym("lin", L.lin.size, H), ca.MX.sym("W", L.weights.size, H), ca.MX.sym("g", L.grad.size, H)
+    V_end, x0 = ca.MX.sym("V_end", L.value.size), ca.MX.sym("x0", n)
+    lo, hi, alo, ahi = (ca.MX.sym(k, 1, H) for k in ("lo", "hi", "active_lo", "active_hi"))
+    rev = list(range(H - 1, -1, -1))
+    fixed, value = alo + ahi, alo * lo + ahi * hi
+    Vs, policy = _box_backward(n).mapaccum(H)(V_end, lin[:, rev], W[:, rev], g[:, rev], fixed[:, rev], value[:, rev])
+    V_next = ca.horzcat(Vs[:, rev[1:]], V_end)  # V_1 .. V_H (Vs holds V_{H-1} .. V_0)
+    X, u, mu, lam, nlo, nhi, changed, res = _box_forward(n).mapaccum(H)(x0, lin, W, g, policy[:, rev], V_next, lo,
+                                                                        hi, alo, ahi)
+    names = ["lin", "W", "g", "V_end", "x0", "lo", "hi", "active_lo", "active_hi"]
+    return ca.Function(f"box_lqr_pass_{n}_{H}", [lin, W, g, V_end, x0, lo, hi, alo, ahi],
+                       [ca.horzcat(x0, X), u, mu, lam, nlo, nhi, ca.sum2(changed), ca.mmax(res)], names,
+                       ["x", "u", "mu", "lam", "next_lo", "next_hi", "changed", "kkt"])
+
+
+class BoxSolution(NamedTuple):
+    """A solve of ``BoxLQR``: views of the buffers of the pass that holds it (valid until the next solve)."""
+
+    x: np.ndarray  # (H+1, n) flat
+    u: np.ndarray  # (H,)
+    mu: np.ndarray  # (H,) the bounds' multipliers as the gradient in u: >= 0 at a lower bound, <= 0 at an upper
+    lam: np.ndarray  # (H, n) flat: the costates lam_1 .. lam_H
+    active_lo: np.ndarray  # (H,) 1 where the lower bound is active
+    active_hi: np.ndarray  # (H,)
+    kkt: float  # the largest natural residual |u - clip(u - mu / Huu, lo, hi)| (0 at the solution)
+    passes: int  # Riccati passes spent
+    converged: bool  # whether the active set settled (else: the primal method's budget ran out)
+
+
+class BoxLQR:
+    """The box-constrained LQR on a compiled pass ``kernel`` (``box_lqr_pass``, or a function that wraps it
+    with the same ``ACTIVE`` inputs and outputs), on preallocated buffers.
+
+    Two bound copies of the kernel alternate, each reading the active set that the other returned, and share
+    every other input: write them through ``input(name)`` (or ``bind(name, array)``), then ``solve``.
+    """
+
+    def __init__(self, kernel, pdas_passes=PDAS_PASSES):
+        self._a, self._b = Buffered(kernel), Buffered(kernel)
+        self.pdas_passes = pdas_passes
+        for i in range(kernel.n_in()):
+            name = kernel.name_in(i)
+            if name not in ACTIVE:
+                self._b.bind_input(name, self._a.input(name))
+        for name, out in zip(ACTIVE, ("next_lo", "next_hi")):
+            self._a.bind_input(name, self._b.output(out))
+            self._b.bind_input(name, self._a.output(out))
+        # each copy's solution as views of its buffers, and its count of changes (asked once: a step is short)
+        self._views = {k: BoxSolution(*(k.output(name) for name in ("x", "u", "mu", "lam")),
+                                      *(k.input(name) for name in ACTIVE), 0.0, 0, True) for k in (self._a, self._b)}
+        self._changed = {k: k.output("changed") for k in (self._a, self._b)}
+        self._kkt = {k: k.output("kkt") for k in (self._a, self._b)}
+        self._start = (self._b.output("next_lo"), self._b.output("next_hi"))  # what the first pass reads
+
+    def input(self, name):
+        """The shared buffer of the data input ``name``."""
+        return self._a.input(name)
+
+    def bind(self, name, array):
+        """Let the data input ``name`` read ``array`` (C-contiguous float64, no copy) in both copies."""
+        self._a.bind_input(name, array)
+        self._b.bind_input(name, array)
+
+    def solve(self, start_lo, start_hi):
+        """Solve from the guess of the active set ``start_lo``, ``start_hi`` ``(H,)`` (0/1): primal-dual passes,
+        then the primal active-set method if they did not settle. Returns ``BoxSolution``."""
+        a, b = self._a, self._b
+        self._start[0][:], self._start[1][:] = start_lo, start_hi
+        k = a
+        for passes in range(1, self.pdas_passes + 1):
+            k.evaluate()
+            if self._changed[k][0] == 0:
+                return self._views[k]._replace(kkt=float(self._kkt[k][0]), passes=passes)
+            k = b if k is a else a
+        return self._primal(b if k is a else a, self.pdas_passes)
+
+    def _primal(self, last, passes):
+        """The primal active-set method from ``last``'s solution clipped to the bounds: each pass solves the
+        stages with the working set fixed; a step that leaves the bounds stops at the first and adds it, a
+        feasible one drops the bound whose multiplier has the wrong sign the most. At most ``3 H + 50``
+        passes."""
+        a, b = self._a, self._b
+        lo, hi = a.input("lo"), a.input("hi")
+        W_lo, W_hi = b.output("next_lo"), b.output("next_hi")  # what a reads as its active set
+        u = np.clip(last.output("u"), lo, hi)
+        W_lo[:], W_hi[:] = u <= lo, u >= hi
+        for _ in range(3 * len(u) + 50):
+            a.evaluate()
+            passes += 1
+            target, free = a.output("u"), (W_lo + W_hi) == 0
+            out_lo, out_hi = free & (target < lo), free & (target > hi)
+            if out_lo.any() or out_hi.any():  # stop at the first bound on the way and add it
+                step = target - u
+                ratio = np.full(len(u), np.inf)
+                ratio[out_lo] = (lo - u)[out_lo] / step[out_lo]
+                ratio[out_hi] = (hi - u)[out_hi] / step[out_hi]
+                j = int(np.argmin(ratio))
+                u += ratio[j] * np.where(free, step, 0.0)
+                (W_lo if out_lo[j] else W_hi)[j] = 1.0
+                u[j] = lo[j] if out_lo[j] else hi[j]
+                continue
+            u[:] = target
+            mu = a.output("mu")
+            wrong = np.where(W_lo > 0, -mu, np.where(W_hi > 0, mu, 0.0))
+            j = int(np.argmax(wrong))
+            if wrong[j] <= 1e-13 * max(1.0, np.abs(mu).max()):
+                break
+            W_lo[j] = W_hi[j] = 0.0
+        else:
+            return self._views[a]._replace(kkt=float(self._kkt[a][0]), passes=passes, converged=False)
+        return self._views[a]._replace(kkt=float(self._kkt[a][0]), passes=passes)
+
+
+@functools.lru_cache(maxsize=16)
+def box_solver(n, horizon):
+    """A ``BoxLQR`` on the compiled ``box_lqr_pass(n, horizon)``, built once (its buffers are shared)."""
+    return BoxLQR(compiled(box_lqr_pass(n, horizon)))
+
+
+def solve_box_lqr(A, B, W, g, P, p, x0, lo, hi, c=None):
+    """The box-constrained LQR of one input: ``A (H, n, n)``, ``B (H, n)``, ``W (H, n n + n + 1)`` the stages'
+    ``[Q, S, R]``, ``g (H, n + 1)`` their ``[q, r]``, ``P (n, n)``, ``p (n,)`` the terminal value, ``x0 (n,)``,
+    ``lo``, ``hi`` ``(H,)``, ``c (H, n)`` the drifts (default 0). Starts from the empty active set (its first
+    pass is the unconstrained solution). Returns ``BoxSolution`` with copies of the arrays."""
+    A = np.asarray(A, dtype=float)
+    H, n = A.shape[0], A.shape[1]
+    L = box_layouts(n)
+    solver = box_solver(n, H)
+    lin = L.lin.pack((H,), A=A, B=B, c=0.0 if c is None else c)
+    for name, value in (("lin", lin), ("W", W), ("g", g), ("V_end", L.value.pack(P=P, p=p)), ("x0", x0),
+                        ("lo", lo), ("hi", hi)):
+        solver.input(name)[:] = np.ravel(value)
+    sol = solver.solve(np.zeros(H), np.zeros(H))  # the first pass: the unconstrained solution's violations
+    return sol._replace(**{k: getattr(sol, k).copy() for k in ("x", "u", "mu", "lam", "active_lo", "active_hi")})
