@@ -17,37 +17,37 @@ Terminal weight ``P_t`` (``terminal``):
   Riccati recursion backward from the DARE solution at the final
   equilibrium (the DARE solution for windows that end past the
   trajectory). By the principle of optimality the MPC's first move then
-  equals the TV-LQR with the same weights wherever no bound is active, and
-  the window sees the slow elastic mode through its cost-to-go.
+  equals the TV-LQR with the same weights wherever no bound is active.
 - ``"Q"``: ``QT`` (default ``Q``), the report's code. The 0.125 s window
   cannot see the slow elastic mode: on Set 1 the MPC settles in 24 s, and it
   diverges on Sets 2 and 3.
 - ``"dare"``: the DARE solution at the final equilibrium for every window.
 
-Form: condensed. Eliminating the states, ``dx_i = Phi_i dx0 + S_i dU``, leaves
-a box-constrained QP in ``dU (H,)``::
+Fast path: the window's unconstrained minimizer ``dU = G_t dx0`` is its
+finite-horizon LQR policy rolled out over the window. Before the loop,
+``window_gains`` computes ``G_t`` of every window at once by the Riccati
+recursion over the window, vectorized over ``t`` (``O(steps H)``). The QP is
+convex, so when ``G_t dx0`` satisfies every bound of the window it *is* the
+QP's solution, and the step costs a small matrix-vector product.
 
-    minimize 1/2 dU' Hq_t dU + (F_t dx0)' dU   s.t.  lb_t <= dU <= ub_t
+Otherwise the window's QP is solved by one of two paths (``solver``):
 
-Its unconstrained minimizer ``dU = G_t dx0``, ``G_t = -Hq_t^{-1} F_t``, is the
-window's finite-horizon LQR policy rolled out over the window. Before the
-loop, ``window_gains`` computes ``G_t`` of every window at once by the
-Riccati recursion over the window, vectorized over ``t`` (``O(steps H)`` time and
-memory, where forming every ``Hq_t`` would take ``O(steps H^2)`` memory and
-``O(steps H^3)`` time), together with the bounds ``lb_t``, ``ub_t``.
+- ``"riccati"``: the stage-wise QP by active sets of Riccati passes
+  (``ltv_solver_LQR.BoxLQR``), each ``O(H)``, from the unconstrained
+  solution's violations; its solution is checked by its natural residual.
+- a CasADi conic plugin (``CONIC``, DAQP first) on the condensed QP in
+  ``dU (H,)``, ``min 1/2 dU' Hq_t dU + (F_t dx0)' dU, lb_t <= dU <= ub_t``
+  (``condense``, formed where a bound is first active, a block of windows at
+  a time: ``O(H^3)``), checked by its status and bounds.
 
-Fast path: the QP is convex, so when ``G_t dx0`` satisfies every bound of the
-window it *is* the QP's solution, and the step costs a small matrix-vector
-product. Only when a bound would be active does the step condense that
-window (``Hq_t``, ``F_t``, kept for later steps at the same ``t``), copy it and
-``g = F_t dx0`` into the CasADi QP solver (``casadi.conic``, DAQP by
-default), built once, and check its status. On a failure (status,
-or a solution that is not finite or not within the bounds) the step applies
-the fallback TV-LQR correction clipped to the bounds and counts a fallback.
+``"auto"`` (the default) takes the Riccati passes from ``RICCATI_FROM_H`` on
+and DAQP below (the crossover of ``benchmarks/bench_mpc_scaling.py``). On a
+failure the step applies the fallback TV-LQR correction clipped to the bounds
+and counts a fallback.
 
 The controller acts on a batch of ``n`` errors at once (``dx (n, 4)``), so
 that many closed loops (the robustness trials) advance together and the QP
-solver runs only for those whose window has an active bound.
+runs only for those whose window has an active bound.
 """
 
 import functools
@@ -59,11 +59,15 @@ import numpy as np
 
 from dynamics import NX
 from flexlink.base.errors import InputError
-from flexlink.base.fastcall import Buffered, Sweep
-from ltv_solver_LQR import dare, riccati_step, solve_lqr
+from flexlink.base.fastcall import Buffered, Sweep, compiled
+from ltv_solver_LQR import BoxLQR, box_layouts, box_lqr_pass, dare, riccati_step, solve_lqr, stage_layouts
 
 TERMINALS = ("cost-to-go", "Q", "dare")  # the terminal weights of the module docstring
-QP_SOLVERS = ("daqp", "qpoases", "osqp", "proxqp")  # CasADi conic plugins
+CONIC = ("daqp", "qpoases", "osqp", "proxqp")  # CasADi conic plugins on the condensed QP
+RICCATI = "riccati"  # the window's QP by active sets of Riccati passes (ltv_solver_LQR.BoxLQR)
+AUTO = "auto"  # RICCATI from RICCATI_FROM_H on, DAQP on the condensed QP below
+QP_SOLVERS = (AUTO, RICCATI) + CONIC
+RICCATI_FROM_H = 1  # the crossover of the two paths (benchmarks/bench_mpc_scaling.py)
 QP_OPTIONS = {
     "daqp": {"daqp": {"primal_tol": 1e-10}},
     "qpoases": {"printLevel": "none"},
@@ -76,7 +80,6 @@ PATH_UNCONSTRAINED, PATH_QP = 0, 1  # how a step was solved
 CONDENSE_BLOCK = 64  # windows condensed together when a bound is first active (fewer for long horizons)
 CONDENSE_BYTES = 2**28  # the largest condensed block kept [bytes]: its Hessians are H x H each
 CONDENSE_FLOPS = 2e8  # the most work of one block: condensing a window takes about 4 H^3 operations
-QP_BATCH = 64  # QPs of one step solved in one call of the solver (batches of loops)
 BYTES_PER_DOUBLE = 8
 
 
@@ -98,16 +101,21 @@ class Condensed(NamedTuple):
     G: np.ndarray  # (steps, H, 4) the unconstrained minimizer dU = G dx0 (None unless asked for)
 
 
-def memory_estimate(steps, horizon):
+def memory_estimate(steps, horizon, solver=AUTO):
     """An upper bound of the bytes that the MPC of ``steps`` windows of ``horizon`` allocates: per window
     the unconstrained gains ``G``, ``[G; -G]``, the bounds, the window Riccati's gains and temporaries
-    (``26 H`` doubles), plus one condensed block (``condense_block(H)`` windows of a few ``H x H``
-    matrices each) and the QP solver's dense ``H x H`` data (tests/core/test_mpc.py measures the peak)."""
+    (``26 H`` doubles), and the QP's data: the stages of the Riccati passes (``64`` doubles a step of the
+    extended trajectory and of each window's buffers), or for a conic plugin one condensed block
+    (``condense_block(H)`` windows of a few ``H x H`` matrices each) and the solver's dense ``H x H`` data
+    (tests/app/test_limits.py measures the peak)."""
     H = horizon
     per_window = 26 * H + 4 * NX * NX
-    block = condense_block(H) * (5 * H * H + 24 * NX * H)
+    if qp_path(solver, H) == RICCATI:
+        qp = 64 * (steps + 3 * H)
+    else:
+        qp = condense_block(H) * (5 * H * H + 24 * NX * H) + 12 * H * H + 64 * NX * H
     # (the gains of earlier MPCs of the run, kept for the next ones: at most GAINS_CACHE_BYTES)
-    return BYTES_PER_DOUBLE * (steps * per_window + block + 12 * H * H + 64 * NX * H) + GAINS_CACHE_BYTES
+    return BYTES_PER_DOUBLE * (steps * per_window + qp) + GAINS_CACHE_BYTES
 
 
 def terminal_weights(A, B, Q, R, horizon, terminal, A_pad, B_pad, QT=None, P=None):
@@ -152,21 +160,20 @@ def window_gains(A_ext, B_ext, Q, R, QT, horizon, steps):
     ``du_i = K_{t,i} dx_i`` (the backward Riccati step ``riccati_step``, all
     windows at once), rolled out from ``dx0``, gives ``dU``.
     """
-    H = horizon
-    Pp = np.zeros((steps, NX * NX + NX))
-    Pp[:, : NX * NX] = np.broadcast_to(QT, (steps, NX, NX)).reshape(steps, -1)
-    data = np.zeros((steps, 2 * NX * NX + 2 * NX + 1 + 2 * NX + 1))  # A, B, Q, R, S, q, r, c
-    data[:, NX * NX + NX : 2 * NX * NX + NX] = np.ravel(Q)
-    data[:, 2 * NX * NX + NX] = R
+    H, L = horizon, stage_layouts(NX, 1)
+    Pp = L.value.pack((steps,), P=QT)
+    data = L.stage.pack((steps,), Q=Q, R=R)
+    stage = L.stage.view(data)
     K = np.empty((H, steps, NX))
     sweep = _window_sweep()
-    Pp_next, policy = np.empty_like(Pp), np.empty((steps, NX + 2))  # written in place by each sweep
+    Pp_next, policy = np.empty_like(Pp), np.empty((steps, L.policy.size))  # written in place by each sweep
+    gain = L.policy.view(policy)["K"][:, 0]
     for i in reversed(range(H)):
-        data[:, : NX * NX] = A_ext[i : i + steps].reshape(steps, -1)
-        data[:, NX * NX : NX * NX + NX] = B_ext[i : i + steps]
+        stage["A"][:] = A_ext[i : i + steps]
+        stage["B"][:, :, 0] = B_ext[i : i + steps]
         sweep(Pp, data, out=[Pp_next, policy])
         Pp, Pp_next = Pp_next, Pp
-        K[i] = policy[:, :NX]
+        K[i] = gain
     G = np.empty((steps, H, NX))
     Phi = np.broadcast_to(np.eye(NX), (steps, NX, NX)).copy()  # dx_i = Phi_i dx0 in closed loop
     BK, Acl, Phi_next = np.empty_like(Phi), np.empty_like(Phi), np.empty_like(Phi)  # the same operations, in place
@@ -252,6 +259,20 @@ def condense(A, B, u_nom, Q, R, QT, horizon, u_min, u_max, A_pad, B_pad, u_pad, 
     return Condensed(Hq=Hq, F=F, lb=u_min - u_ext[rows], ub=u_max - u_ext[rows], G=G)
 
 
+def qp_path(solver, horizon):
+    """The path of ``solver`` at ``horizon``: ``RICCATI`` or a conic plugin (``"auto"`` resolved by H)."""
+    if solver == AUTO:
+        return RICCATI if horizon >= RICCATI_FROM_H else CONIC[0]
+    return solver
+
+
+@functools.lru_cache(maxsize=16)
+def box_kernel(horizon):
+    """The compiled pass of the box-constrained LQR for windows of ``horizon`` stages (cached: each
+    controller binds its own buffers to it)."""
+    return compiled(box_lqr_pass(NX, horizon))
+
+
 class LTVMPC:
     """Receding-horizon controller on the error dynamics: ``mpc(t, dx) -> (u_t, status)``.
 
@@ -267,8 +288,8 @@ class LTVMPC:
     QT : (4, 4) terminal weight of ``terminal="Q"`` (default ``Q``).
     cost_to_go : (steps+1, 4, 4) the Riccati matrices of the TV-LQR whose gains are ``fallback_K``,
         when the caller has them (``terminal_weights``' ``P``); computed when not given.
-    solver : a CasADi conic plugin of ``QP_SOLVERS``.
-    solver_options : extra options for the plugin.
+    solver : one of ``QP_SOLVERS`` (module docstring); ``solver_name`` is the path it takes.
+    solver_options : extra options for a conic plugin.
 
     Calling it with ``dx (4,)`` returns a float torque and an int status;
     with ``dx (n, 4)``, arrays ``(n,)``. The counters ``steps_unconstrained``,
@@ -276,17 +297,8 @@ class LTVMPC:
     """
 
     def __init__(self, A, B, u_nom, Q, R, horizon, u_min, u_max, A_pad, B_pad, u_pad, fallback_K,
-                 terminal="cost-to-go", QT=None, solver="daqp", solver_options=None, cost_to_go=None):
-        if isinstance(horizon, bool) or int(horizon) != horizon or horizon < 1:
-            raise InputError(f"horizon must be an integer >= 1, got {horizon!r}")
-        if not (np.isfinite(u_min) and np.isfinite(u_max)) or not u_min < u_max:
-            raise InputError(f"u_min must be below u_max (both finite), got u_min = {u_min!r}, u_max = {u_max!r}")
-        if terminal not in TERMINALS:
-            raise InputError(f"terminal must be one of {', '.join(TERMINALS)}, got {terminal!r}")
-        if solver not in QP_SOLVERS:
-            raise InputError(f"solver must be one of {QP_SOLVERS}, got {solver!r}")
-        if not (np.isfinite(R) and R > 0):
-            raise InputError(f"R must be positive, got {R!r}")
+                 terminal="cost-to-go", QT=None, solver=AUTO, solver_options=None, cost_to_go=None):
+        _check_arguments(horizon, u_min, u_max, terminal, solver, R)
         Q = np.asarray(Q, dtype=float)
         self.horizon, self.u_min, self.u_max, self.terminal = int(horizon), float(u_min), float(u_max), terminal
         self.A_pad, self.B_pad = np.asarray(A_pad, dtype=float), np.asarray(B_pad, dtype=float)
@@ -307,20 +319,31 @@ class LTVMPC:
         self.fallback_K = np.asarray(fallback_K, dtype=float).reshape(-1, NX)
         self.u_nom = np.concatenate([u_nom, [u_pad]])
         self.reset()
-        H = self.horizon
+        self.solver_name = qp_path(solver, H)
+        if self.solver_name == RICCATI:
+            self._build_riccati(A_ext, B_ext, Q, float(R))
+        else:
+            self._build_conic(solver_options)
+
+    def _build_riccati(self, A_ext, B_ext, Q, R):
+        """The box-constrained LQR on its buffers: the window's stages are rows of ``_lin`` (zero drifts)."""
+        L, H = box_layouts(NX), self.horizon
+        self._lin = L.lin.pack((len(A_ext),), A=A_ext, B=B_ext)
+        self._box = BoxLQR(box_kernel(H))
+        self._box.input("W")[:] = np.tile(L.weights.pack(Q=Q, R=R), H)
+        self._box.input("g")[:] = 0.0
+        self._box_in = tuple(self._box.input(k) for k in ("lin", "V_end", "x0", "lo", "hi"))
+
+    def _build_conic(self, solver_options):
+        """The conic plugin on the condensed QP, built once on its buffers."""
+        H, solver = self.horizon, self.solver_name
         opts = dict(QP_OPTIONS[solver], error_on_fail=False)
         opts.update(solver_options or {})
-        self.solver_name = solver
-        sparsity = {"h": ca.Sparsity.dense(H, H), "a": ca.Sparsity(0, H)}
-        self.solver = ca.conic("mpc_qp", solver, sparsity, opts)
+        self.solver = ca.conic("mpc_qp", solver, {"h": ca.Sparsity.dense(H, H), "a": ca.Sparsity(0, H)}, opts)
         self._qp = Buffered(self.solver)
         self._h, self._g = self._qp.input("h"), self._qp.input("g")
         self._lbx, self._ubx, self._x0 = self._qp.input("lbx"), self._qp.input("ubx"), self._qp.input("x0")
         self._dU = self._qp.output("x")
-        # the same solver raising on a failure: a success needs no look at its statistics, and several QPs
-        # of one step are solved in one call (its maps, by powers of two up to QP_BATCH)
-        self._strict = ca.conic("mpc_qp_strict", solver, sparsity, dict(opts, error_on_fail=True))
-        self._batches = {}
 
     def reset(self):
         """Zero the counters (before a new closed loop)."""
@@ -344,36 +367,16 @@ class LTVMPC:
             self._windows = {int(s): (qp.Hq[i], qp.F[i]) for i, s in enumerate(block)}
         return self._windows[t]
 
-    def _checked(self, dU, lbx, ubx):
-        """The status of a solution the solver reported as solved (rows of ``dU (k, H)``)."""
-        valid = np.all(np.isfinite(dU) & (dU >= lbx - BOUND_TOL) & (dU <= ubx + BOUND_TOL), axis=-1)
-        return np.where(valid, STATUS_OK, STATUS_INVALID)
-
     def solve_qp(self, t, dx, shift=0.0, warm=None):
         """The QP of step ``t`` for the error ``dx (4,)``: ``dU (H,)`` and the status (0 = solved).
 
-        ``shift`` moves both bounds (the offset-free controller's disturbance estimate); ``warm`` is the
+        ``shift`` moves both bounds (the offset-free controller's disturbance estimate); ``warm`` is a conic
         solver's initial guess (default 0).
         """
-        if warm is not None:
-            return self._reported(t, dx, shift, warm)
+        if self.solver_name == RICCATI:
+            return self._riccati(t, dx, shift, self.G[t] @ dx)
         Hq, F = self.window(t)
-        qp, (h, g, lbx, ubx), x = self._batch(1)
-        h[:] = Hq.ravel()  # symmetric: row- and column-major agree
-        g[:] = F @ dx
-        lbx[:] = self.lb[t] + shift
-        ubx[:] = self.ub[t] + shift
-        try:
-            qp.evaluate()
-        except RuntimeError:  # failed: solved again by the solver that reports its status
-            return self._reported(t, dx, shift)
-        dU = x.copy()
-        return dU, int(self._checked(dU, lbx, ubx))
-
-    def _reported(self, t, dx, shift=0.0, warm=None):
-        """``solve_qp`` by the solver that does not raise, whose statistics say whether it succeeded."""
-        Hq, F = self.window(t)
-        self._h[:] = Hq.ravel()
+        self._h[:] = Hq.ravel()  # symmetric: row- and column-major agree
         self._g[:] = F @ dx
         self._lbx[:] = self.lb[t] + shift
         self._ubx[:] = self.ub[t] + shift
@@ -382,41 +385,30 @@ class LTVMPC:
         dU = self._dU.copy()
         if code != 0 or not self._qp.stats()["success"]:
             return dU, STATUS_SOLVER
-        return dU, int(self._checked(dU, self._lbx, self._ubx))
+        valid = np.all(np.isfinite(dU) & (dU >= self._lbx - BOUND_TOL) & (dU <= self._ubx + BOUND_TOL))
+        return dU, STATUS_OK if valid else STATUS_INVALID
 
-    def _batch(self, k):
-        """The strict solver mapped over ``k`` QPs, bound to buffers (built once per ``k``)."""
-        if k not in self._batches:
-            qp = Buffered(self._strict if k == 1 else self._strict.map(f"mpc_qp_{k}", "serial", k, [], []))
-            self._batches[k] = qp, [qp.input(name) for name in ("h", "g", "lbx", "ubx")], qp.output("x")
-        return self._batches[k]
+    def _riccati(self, t, dx, shift, free):
+        """``solve_qp`` by the Riccati passes, from the violations of the unconstrained ``free (H,)``."""
+        lin, V, x0, lo, hi = self._box_in
+        H = self.horizon
+        lin[:] = self._lin[t : t + H].ravel()
+        V[: NX * NX], V[NX * NX :] = self.QT[t].ravel(), 0.0
+        x0[:] = dx
+        np.add(self.lb[t], shift, out=lo)
+        np.add(self.ub[t], shift, out=hi)
+        sol = self._box.solve(free < lo, free > hi)
+        dU = sol.u.copy()
+        if not (sol.converged and np.isfinite(sol.kkt)):
+            return dU, STATUS_SOLVER
+        return dU, STATUS_OK if sol.kkt <= BOUND_TOL else STATUS_INVALID
 
     def solve_qps(self, t, dx, shift):
-        """The QPs of step ``t`` for the errors ``dx (k, 4)`` and shifts ``shift (k,)``: ``dU (k, H)`` and
-        the statuses ``(k,)``, the same numbers as ``solve_qp`` one by one, in calls of up to ``QP_BATCH``
-        QPs (a call with a failure is solved again one by one, for its statuses)."""
-        Hq, F = self.window(t)
-        k, H = len(dx), self.horizon
-        g = np.empty((k, H))
-        for i in range(k):
-            g[i] = F @ dx[i]  # as solve_qp computes it
-        lbx, ubx = self.lb[t] + shift[:, None], self.ub[t] + shift[:, None]
-        dU, status = np.empty((k, H)), np.empty(k, dtype=int)
-        start = 0
-        while start < k:
-            size = min(QP_BATCH, 1 << ((k - start).bit_length() - 1))
-            rows = slice(start, start + size)
-            qp, (h, g_in, lb_in, ub_in), x = self._batch(size)
-            h.reshape(size, -1)[:] = Hq.ravel()
-            g_in[:], lb_in[:], ub_in[:] = g[rows].ravel(), lbx[rows].ravel(), ubx[rows].ravel()
-            try:
-                qp.evaluate()
-                dU[rows] = x.reshape(size, H)
-                status[rows] = self._checked(dU[rows], lbx[rows], ubx[rows])
-            except RuntimeError:  # a QP failed: each one alone, with its status
-                for i in range(start, start + size):
-                    dU[i], status[i] = self._reported(t, dx[i], shift[i])
-            start += size
+        """The QPs of step ``t`` for the errors ``dx (k, 4)`` and shifts ``shift (k,)``: ``dU (k, H)`` and the
+        statuses ``(k,)``, one by one."""
+        dU, status = np.empty((len(dx), self.horizon)), np.empty(len(dx), dtype=int)
+        for i in range(len(dx)):
+            dU[i], status[i] = self.solve_qp(t, dx[i], shift[i])
         return dU, status
 
     def __call__(self, t, dx, shift=None):
@@ -444,17 +436,20 @@ class LTVMPC:
         status = np.zeros(n, dtype=int)
         n_inside = int(np.count_nonzero(inside))
         self.steps_unconstrained += n_inside
-        if n_inside < n:
-            rows = np.flatnonzero(~inside)
-            sol, status[rows] = self.solve_qps(t, dx[rows], shift[rows])
-            for j, i in enumerate(rows):
-                if status[i] == STATUS_OK:
-                    du[i] = sol[j, 0]
-                else:
-                    self.fallbacks += 1
-                    du[i] = self.fallback_K[t] @ dx[i]
-            self.steps_qp += n - n_inside
+        for i in np.flatnonzero(~inside):
+            du[i], status[i] = self._constrained(t, dx[i], shift[i], dU[i])
+        self.steps_qp += n - n_inside
         return np.clip(self.u_nom[t] - shift + du, self.u_min, self.u_max), status
+
+    def _constrained(self, t, dx, shift, free):
+        """The first move of a step whose window needs its QP (``free``: its unconstrained minimizer), and
+        the status; the clipped fallback correction on a failure."""
+        sol, status = self._riccati(t, dx, shift, free) if self.solver_name == RICCATI else self.solve_qp(t, dx,
+                                                                                                          shift)
+        if status == STATUS_OK:
+            return float(sol[0]), status
+        self.fallbacks += 1
+        return float(self.fallback_K[t] @ dx), status
 
     def _single_test(self):
         """The window's bounds as one test for one loop: ``[G; -G] dx <= [ub; -lb] (+ BOUND_TOL)``, shifted by
@@ -480,11 +475,19 @@ class LTVMPC:
         else:
             self.steps_qp += 1
             self.paths[t] = PATH_QP
-            sol, status = self.solve_qp(t, dx, s)
-            if status == STATUS_OK:
-                du = float(sol[0])
-            else:
-                self.fallbacks += 1
-                du = float(self.fallback_K[t] @ dx)
+            du, status = self._constrained(t, dx, s, v[: self.horizon])
         u = self.u_nom[t] - s + du
         return min(max(u, self.u_min), self.u_max), status
+
+
+def _check_arguments(horizon, u_min, u_max, terminal, solver, R):
+    if isinstance(horizon, bool) or int(horizon) != horizon or horizon < 1:
+        raise InputError(f"horizon must be an integer >= 1, got {horizon!r}")
+    if not (np.isfinite(u_min) and np.isfinite(u_max)) or not u_min < u_max:
+        raise InputError(f"u_min must be below u_max (both finite), got u_min = {u_min!r}, u_max = {u_max!r}")
+    if terminal not in TERMINALS:
+        raise InputError(f"terminal must be one of {', '.join(TERMINALS)}, got {terminal!r}")
+    if solver not in QP_SOLVERS:
+        raise InputError(f"solver must be one of {QP_SOLVERS}, got {solver!r}")
+    if not (np.isfinite(R) and R > 0):
+        raise InputError(f"R must be positive, got {R!r}")

@@ -143,7 +143,7 @@ def test_active_bounds_are_respected_and_match_second_solvers(t):
 def test_solver_failure_falls_back_to_clipped_tvlqr():
     A, B, u_nom, A_pad, B_pad, u_pad = random_ltv()
     K = np.tile([[[-2.0, 1.0, -0.5, 0.3]]], (A.shape[0], 1, 1))
-    mpc = LTVMPC(A, B, u_nom, Q, R, H, 0.5, 4.0, A_pad, B_pad, u_pad, K,
+    mpc = LTVMPC(A, B, u_nom, Q, R, H, 0.5, 4.0, A_pad, B_pad, u_pad, K, solver="daqp",
                  solver_options={"daqp": {"iter_limit": 1}})  # far too few iterations: the QP fails
     dx = np.array([3.0, -2.0, 4.0, 1.0])
     u, status = mpc(10, dx)
@@ -151,6 +151,23 @@ def test_solver_failure_falls_back_to_clipped_tvlqr():
     assert u == pytest.approx(np.clip(u_nom[10] + K[10, 0] @ dx, 0.5, 4.0))
     u, status = mpc(11, np.zeros(4))  # the unconstrained optimum at dx = 0 is du = 0: one iteration may do
     assert mpc.fallbacks == 1 + (status != STATUS_OK)
+
+
+def test_riccati_passes_that_do_not_settle_fall_back_to_clipped_tvlqr(monkeypatch):
+    A, B, u_nom, A_pad, B_pad, u_pad = random_ltv()
+    K = np.tile([[[-2.0, 1.0, -0.5, 0.3]]], (A.shape[0], 1, 1))
+    mpc = LTVMPC(A, B, u_nom, Q, R, H, -6.0, 6.0, A_pad, B_pad, u_pad, K, solver="riccati")
+    assert mpc.solver_name == "riccati"
+    solve = mpc._box.solve
+    monkeypatch.setattr(mpc._box, "solve", lambda lo, hi: solve(lo, hi)._replace(converged=False))
+    dx = 10 * np.array([3.0, -2.0, 4.0, 1.0])
+    assert np.any(np.abs(mpc.G[10] @ dx) > 6.0), "the test needs an active bound"
+    u, status = mpc(10, dx)
+    assert status == STATUS_SOLVER and mpc.fallbacks == 1
+    assert u == pytest.approx(np.clip(u_nom[10] + K[10, 0] @ dx, -6.0, 6.0))
+    us, statuses = mpc(10, np.stack([dx, np.zeros(4), dx]))  # a batch: the QP loops fall back, the other not
+    assert list(statuses) == [STATUS_SOLVER, STATUS_OK, STATUS_SOLVER] and mpc.fallbacks == 3
+    assert us[1] == pytest.approx(u_nom[10]) and us[2] == u
 
 
 def test_mpc_closed_loop_converges_within_bounds(short_nominal):
@@ -308,34 +325,19 @@ def _qp_cases(mpc, t, n, seed=0):
     return np.array(outside[:n]), rng.uniform(-0.2, 0.2, n)
 
 
-def test_qps_of_one_step_solved_together_equal_them_one_by_one():
+@pytest.mark.parametrize("horizon", [5, 25, 60])
+def test_the_riccati_passes_and_the_condensed_qp_solve_the_same_windows(horizon):
     A, B, u_nom, A_pad, B_pad, u_pad = random_ltv()
-    mpc = make_mpc(A, B, u_nom, A_pad, B_pad, u_pad, u_min=0.5, u_max=4.5)
-    for t, n in ((3, 1), (20, 7), (41, 70)):  # several calls of the batched solver for 7 and 70 QPs
-        dx, shift = _qp_cases(mpc, t, n, seed=t)
-        together, statuses = mpc.solve_qps(t, dx, shift)
-        for i in range(n):
-            alone, status = mpc._reported(t, dx[i], shift[i])  # the solver that reports its status
-            np.testing.assert_array_equal(together[i], alone)
-            assert statuses[i] == status == STATUS_OK
-
-
-def test_a_failed_qp_among_several_gets_its_status_and_the_others_theirs(monkeypatch):
-    A, B, u_nom, A_pad, B_pad, u_pad = random_ltv()
-    mpc = make_mpc(A, B, u_nom, A_pad, B_pad, u_pad, u_min=0.5, u_max=4.5)
-    t = 20
-    dx, shift = _qp_cases(mpc, t, 5)
-    reported = mpc._reported
-
-    def third_fails(step, d, s=0.0, warm=None):
-        dU, status = reported(step, d, s, warm)
-        return dU, STATUS_SOLVER if np.array_equal(d, dx[2]) else status
-
-    qp = mpc._batch(4)[0]
-    monkeypatch.setattr(qp, "evaluate", lambda: (_ for _ in ()).throw(RuntimeError("conic process failed")))
-    monkeypatch.setattr(mpc, "_reported", third_fails)
-    _, statuses = mpc.solve_qps(t, dx, shift)  # 4 together (made to fail: each one alone), then 1
-    assert list(statuses) == [STATUS_OK, STATUS_OK, STATUS_SOLVER, STATUS_OK, STATUS_OK]
+    K = np.zeros((A.shape[0], 1, 4))
+    args = (A, B, u_nom, Q, R, horizon, 0.5, 4.5, A_pad, B_pad, u_pad, K)
+    riccati, daqp = LTVMPC(*args, solver="riccati"), LTVMPC(*args, solver="daqp")
+    for t, n in ((3, 1), (20, 7), (41, 12)):
+        dx, shift = _qp_cases(riccati, t, n, seed=t)
+        one, statuses = riccati.solve_qps(t, dx, shift)
+        other, statuses_daqp = daqp.solve_qps(t, dx, shift)
+        assert np.all(statuses == STATUS_OK) and np.all(statuses_daqp == STATUS_OK)
+        np.testing.assert_allclose(one, other, rtol=0, atol=1e-9)
+        assert np.any(np.isclose(one, riccati.lb[t] + shift[:, None], rtol=0, atol=1e-12)), "no bound active"
 
 
 def test_loops_of_several_controllers_stepped_together_equal_each_alone(short_nominal):
