@@ -33,7 +33,7 @@ import casadi as ca
 import numpy as np
 
 from flexlink.base.errors import InputError, NumericalError
-from flexlink.base.fastcall import Buffered, Sweep, compiled, flat, mat
+from flexlink.base.fastcall import Buffered, Sweep, compiled
 from flexlink.base.layout import Layout
 
 
@@ -320,6 +320,17 @@ def _box_forward(n):
 
 
 @functools.lru_cache(maxsize=16)
+def _exchange(H):
+    return ca.DM(ca.Sparsity.triplet(H, H, list(range(H)), list(range(H - 1, -1, -1))), 1.0)
+
+
+def reversed_columns(M):
+    """The columns of the CasADi matrix ``M`` (stages) in reverse order, for a backward sweep: a product with
+    the exchange matrix (exact), whose code is one loop, where indexing would write every index into it."""
+    return M @ _exchange(M.shape[1])
+
+
+@functools.lru_cache(maxsize=16)
 def box_lqr_pass(n, horizon):
     """One pass of the box-constrained LQR over ``horizon`` stages, as a CasADi function (module comment).
 
@@ -334,12 +345,11 @@ def box_lqr_pass(n, horizon):
     lin, W, g = ca.MX.sym("lin", L.lin.size, H), ca.MX.sym("W", L.weights.size, H), ca.MX.sym("g", L.grad.size, H)
     V_end, x0 = ca.MX.sym("V_end", L.value.size), ca.MX.sym("x0", n)
     lo, hi, alo, ahi = (ca.MX.sym(k, 1, H) for k in ("lo", "hi", "active_lo", "active_hi"))
-    rev = list(range(H - 1, -1, -1))
     fixed, value = alo + ahi, alo * lo + ahi * hi
-    Vs, policy = _box_backward(n).mapaccum(H)(V_end, lin[:, rev], W[:, rev], g[:, rev], fixed[:, rev], value[:, rev])
-    V_next = ca.horzcat(Vs[:, rev[1:]], V_end)  # V_1 .. V_H (Vs holds V_{H-1} .. V_0)
-    X, u, mu, lam, nlo, nhi, changed, res = _box_forward(n).mapaccum(H)(x0, lin, W, g, policy[:, rev], V_next, lo,
-                                                                        hi, alo, ahi)
+    Vs, policy = _box_backward(n).mapaccum(H)(V_end, *(reversed_columns(a) for a in (lin, W, g, fixed, value)))
+    V_next = ca.horzcat(reversed_columns(Vs)[:, 1:], V_end)  # V_1 .. V_H (Vs holds V_{H-1} .. V_0)
+    X, u, mu, lam, nlo, nhi, changed, res = _box_forward(n).mapaccum(H)(x0, lin, W, g, reversed_columns(policy),
+                                                                        V_next, lo, hi, alo, ahi)
     names = ["lin", "W", "g", "V_end", "x0", "lo", "hi", "active_lo", "active_hi"]
     return ca.Function(f"box_lqr_pass_{n}_{H}", [lin, W, g, V_end, x0, lo, hi, alo, ahi],
                        [ca.horzcat(x0, X), u, mu, lam, nlo, nhi, ca.sum2(changed), ca.mmax(res)], names,
@@ -394,6 +404,15 @@ class BoxLQR:
         self._a.bind_input(name, array)
         self._b.bind_input(name, array)
 
+    def solve_from(self, free, previous=None):
+        """``solve`` from the bounds that the unconstrained inputs ``free (H,)`` pass (the written ``lo``, ``hi``),
+        together with ``previous (2, H)``, an active set ``[lo; hi]`` known to be close (the last step's,
+        shifted: ``shifted_active``); where the two disagree, ``free``'s violation wins."""
+        lo, hi = free < self._a.input("lo"), free > self._a.input("hi")
+        if previous is not None:
+            lo, hi = lo | ((previous[0] > 0) & ~hi), hi | ((previous[1] > 0) & ~lo)
+        return self.solve(lo, hi)
+
     def solve(self, start_lo, start_hi):
         """Solve from the guess of the active set ``start_lo``, ``start_hi`` ``(H,)`` (0/1): primal-dual passes,
         then the primal active-set method if they did not settle. Returns ``BoxSolution``."""
@@ -444,10 +463,20 @@ class BoxLQR:
         return self._views[a]._replace(kkt=float(self._kkt[a][0]), passes=passes)
 
 
-@functools.lru_cache(maxsize=16)
-def box_solver(n, horizon):
-    """A ``BoxLQR`` on the compiled ``box_lqr_pass(n, horizon)``, built once (its buffers are shared)."""
-    return BoxLQR(compiled(box_lqr_pass(n, horizon)))
+def shifted_active(active):
+    """Active sets ``(..., 2, H)`` (``[lo; hi]`` per stage) one stage on, the last stage free: the guess for the
+    next step's window; ``None`` stays ``None``."""
+    if active is None:
+        return None
+    out = np.zeros_like(active)
+    out[..., :-1] = active[..., 1:]
+    return out
+
+
+def box_kernel(n, horizon):
+    """``box_lqr_pass(n, horizon)`` compiled (the compile cache; not kept here, so that ``FLEXLINK_JIT`` is
+    read at each call): the kernel of a ``BoxLQR``, whose buffers belong to its caller."""
+    return compiled(box_lqr_pass(n, horizon))
 
 
 def solve_box_lqr(A, B, W, g, P, p, x0, lo, hi, c=None):
@@ -458,7 +487,7 @@ def solve_box_lqr(A, B, W, g, P, p, x0, lo, hi, c=None):
     A = np.asarray(A, dtype=float)
     H, n = A.shape[0], A.shape[1]
     L = box_layouts(n)
-    solver = box_solver(n, H)
+    solver = BoxLQR(box_kernel(n, H))
     lin = L.lin.pack((H,), A=A, B=B, c=0.0 if c is None else c)
     for name, value in (("lin", lin), ("W", W), ("g", g), ("V_end", L.value.pack(P=P, p=p)), ("x0", x0),
                         ("lo", lo), ("hi", hi)):

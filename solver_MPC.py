@@ -10,44 +10,35 @@ At step ``t`` with the measured error ``dx0 = x_t - x_opt_t``, over the window
 and only ``du_0`` is applied. Past the end of the trajectory the window is
 padded with the final equilibrium: its Jacobians and torque.
 
-Terminal weight ``P_t`` (``terminal``):
-
-- ``"cost-to-go"`` (default): ``P_{t+H}`` of the unconstrained tracking
-  problem with the MPC's own ``Q`` and ``R`` along the nominal, by the
-  Riccati recursion backward from the DARE solution at the final
-  equilibrium (the DARE solution for windows that end past the
-  trajectory). By the principle of optimality the MPC's first move then
-  equals the TV-LQR with the same weights wherever no bound is active.
-- ``"Q"``: ``QT`` (default ``Q``), the report's code. The 0.125 s window
-  cannot see the slow elastic mode: on Set 1 the MPC settles in 24 s, and it
-  diverges on Sets 2 and 3.
-- ``"dare"``: the DARE solution at the final equilibrium for every window.
+Terminal weight ``P_t`` (``terminal``): ``"cost-to-go"`` (default), ``P_{t+H}``
+of the unconstrained tracking problem with the MPC's own ``Q`` and ``R`` along
+the nominal (the Riccati recursion backward from the DARE solution at the final
+equilibrium), so that the first move equals the TV-LQR with the same weights
+wherever no bound is active; ``"Q"``, ``QT`` (default ``Q``), the report's code,
+whose 0.125 s window cannot see the slow elastic mode (Set 1 settles in 24 s,
+Sets 2 and 3 diverge); ``"dare"``, the DARE solution for every window.
 
 Fast path: the window's unconstrained minimizer ``dU = G_t dx0`` is its
-finite-horizon LQR policy rolled out over the window. Before the loop,
-``window_gains`` computes ``G_t`` of every window at once by the Riccati
-recursion over the window, vectorized over ``t`` (``O(steps H)``). The QP is
-convex, so when ``G_t dx0`` satisfies every bound of the window it *is* the
-QP's solution, and the step costs a small matrix-vector product.
-
+finite-horizon LQR policy rolled out over the window; ``window_gains`` computes
+``G_t`` of every window before the loop (``O(steps H)``). The QP is convex, so
+when ``G_t dx0`` satisfies every bound of the window it *is* the solution.
 Otherwise the window's QP is solved by one of two paths (``solver``):
 
 - ``"riccati"``: the stage-wise QP by active sets of Riccati passes
-  (``ltv_solver_LQR.BoxLQR``), each ``O(H)``, from the unconstrained
-  solution's violations; its solution is checked by its natural residual.
+  (``ltv_solver_LQR.BoxLQR``, each pass ``O(H)``), from the violations of
+  ``G_t dx0`` and the loop's last active set, shifted; checked by its natural
+  residual.
 - a CasADi conic plugin (``CONIC``, DAQP first) on the condensed QP in
   ``dU (H,)``, ``min 1/2 dU' Hq_t dU + (F_t dx0)' dU, lb_t <= dU <= ub_t``
-  (``condense``, formed where a bound is first active, a block of windows at
-  a time: ``O(H^3)``), checked by its status and bounds.
+  (``condense``, a block of windows where a bound is first active: ``O(H^3)``),
+  checked by its status and bounds.
 
 ``"auto"`` (the default) takes the Riccati passes from ``RICCATI_FROM_H`` on
-and DAQP below (the crossover of ``benchmarks/bench_mpc_scaling.py``). On a
+and DAQP below (``benchmarks/bench_mpc_scaling.py`` measures both). On a
 failure the step applies the fallback TV-LQR correction clipped to the bounds
-and counts a fallback.
-
-The controller acts on a batch of ``n`` errors at once (``dx (n, 4)``), so
-that many closed loops (the robustness trials) advance together and the QP
-runs only for those whose window has an active bound.
+and counts a fallback. The controller acts on a batch of ``n`` errors at once
+(``dx (n, 4)``), so that many closed loops (the robustness trials) advance
+together and the QP runs only for those whose window has an active bound.
 """
 
 import functools
@@ -59,8 +50,8 @@ import numpy as np
 
 from dynamics import NX
 from flexlink.base.errors import InputError
-from flexlink.base.fastcall import Buffered, Sweep, compiled
-from ltv_solver_LQR import BoxLQR, box_layouts, box_lqr_pass, dare, riccati_step, solve_lqr, stage_layouts
+from flexlink.base.fastcall import Buffered, Sweep
+from ltv_solver_LQR import BoxLQR, box_kernel, box_layouts, dare, riccati_step, shifted_active, solve_lqr, stage_layouts
 
 TERMINALS = ("cost-to-go", "Q", "dare")  # the terminal weights of the module docstring
 CONIC = ("daqp", "qpoases", "osqp", "proxqp")  # CasADi conic plugins on the condensed QP
@@ -102,12 +93,10 @@ class Condensed(NamedTuple):
 
 
 def memory_estimate(steps, horizon, solver=AUTO):
-    """An upper bound of the bytes that the MPC of ``steps`` windows of ``horizon`` allocates: per window
-    the unconstrained gains ``G``, ``[G; -G]``, the bounds, the window Riccati's gains and temporaries
-    (``26 H`` doubles), and the QP's data: the stages of the Riccati passes (``64`` doubles a step of the
-    extended trajectory and of each window's buffers), or for a conic plugin one condensed block
-    (``condense_block(H)`` windows of a few ``H x H`` matrices each) and the solver's dense ``H x H`` data
-    (tests/app/test_limits.py measures the peak)."""
+    """An upper bound of the bytes that the MPC of ``steps`` windows of ``horizon`` allocates: per window the
+    unconstrained gains ``G``, ``[G; -G]``, the bounds, the window Riccati's gains and temporaries (``26 H``
+    doubles), and the QP's data: the Riccati passes' stages (``64`` doubles a step), or a conic plugin's
+    condensed block (``condense_block(H)`` windows of a few ``H x H`` matrices) and dense ``H x H`` data."""
     H = horizon
     per_window = 26 * H + 4 * NX * NX
     if qp_path(solver, H) == RICCATI:
@@ -266,13 +255,6 @@ def qp_path(solver, horizon):
     return solver
 
 
-@functools.lru_cache(maxsize=16)
-def box_kernel(horizon):
-    """The compiled pass of the box-constrained LQR for windows of ``horizon`` stages (cached: each
-    controller binds its own buffers to it)."""
-    return compiled(box_lqr_pass(NX, horizon))
-
-
 class LTVMPC:
     """Receding-horizon controller on the error dynamics: ``mpc(t, dx) -> (u_t, status)``.
 
@@ -329,7 +311,7 @@ class LTVMPC:
         """The box-constrained LQR on its buffers: the window's stages are rows of ``_lin`` (zero drifts)."""
         L, H = box_layouts(NX), self.horizon
         self._lin = L.lin.pack((len(A_ext),), A=A_ext, B=B_ext)
-        self._box = BoxLQR(box_kernel(H))
+        self._box = BoxLQR(box_kernel(NX, H))
         self._box.input("W")[:] = np.tile(L.weights.pack(Q=Q, R=R), H)
         self._box.input("g")[:] = 0.0
         self._box_in = tuple(self._box.input(k) for k in ("lin", "V_end", "x0", "lo", "hi"))
@@ -346,11 +328,23 @@ class LTVMPC:
         self._dU = self._qp.output("x")
 
     def reset(self):
-        """Zero the counters (before a new closed loop)."""
+        """Zero the counters and forget the loops' last active sets (before a new closed loop)."""
         self.fallbacks = 0
         self.steps_unconstrained = 0
         self.steps_qp = 0
         self.paths = np.zeros(self.lb.shape[0], dtype=int)  # one loop's path per step (PATH_UNCONSTRAINED, PATH_QP)
+        self._warm = None  # (t, active (n, 2, H)): the active sets of the loops' QPs at step t - 1 (or zeros)
+
+    def keep(self, mask):
+        """Keep only the loops ``mask`` of a batch (``loop.simulate`` drops the diverged ones)."""
+        if self._warm is not None:
+            self._warm = (self._warm[0], self._warm[1][mask])
+
+    def _previous(self, t, n):
+        """The loops' active sets of step ``t - 1`` shifted to step ``t`` (the Riccati passes' guess), or None."""
+        if self._warm is None or self._warm[0] != t or len(self._warm[1]) != n:
+            return None
+        return shifted_active(self._warm[1])
 
     def window(self, t):
         """The condensed QP of the window at step ``t``: ``(Hq (H, H), F (H, 4))``.
@@ -388,8 +382,9 @@ class LTVMPC:
         valid = np.all(np.isfinite(dU) & (dU >= self._lbx - BOUND_TOL) & (dU <= self._ubx + BOUND_TOL))
         return dU, STATUS_OK if valid else STATUS_INVALID
 
-    def _riccati(self, t, dx, shift, free):
-        """``solve_qp`` by the Riccati passes, from the violations of the unconstrained ``free (H,)``."""
+    def _riccati(self, t, dx, shift, free, previous=None, active=None):
+        """``solve_qp`` by the Riccati passes, from the violations of the unconstrained ``free (H,)`` and the
+        active set ``previous (2, H)``; writes the solution's active set into ``active (2, H)``."""
         lin, V, x0, lo, hi = self._box_in
         H = self.horizon
         lin[:] = self._lin[t : t + H].ravel()
@@ -397,8 +392,10 @@ class LTVMPC:
         x0[:] = dx
         np.add(self.lb[t], shift, out=lo)
         np.add(self.ub[t], shift, out=hi)
-        sol = self._box.solve(free < lo, free > hi)
+        sol = self._box.solve_from(free, previous)
         dU = sol.u.copy()
+        if active is not None:
+            active[0], active[1] = sol.active_lo, sol.active_hi
         if not (sol.converged and np.isfinite(sol.kkt)):
             return dU, STATUS_SOLVER
         return dU, STATUS_OK if sol.kkt <= BOUND_TOL else STATUS_INVALID
@@ -436,16 +433,21 @@ class LTVMPC:
         status = np.zeros(n, dtype=int)
         n_inside = int(np.count_nonzero(inside))
         self.steps_unconstrained += n_inside
+        previous, active = self._previous(t, n), np.zeros((n, 2, self.horizon)) if n_inside < n else None
         for i in np.flatnonzero(~inside):
-            du[i], status[i] = self._constrained(t, dx[i], shift[i], dU[i])
+            du[i], status[i] = self._constrained(t, dx[i], shift[i], dU[i], None if previous is None else previous[i],
+                                                 active[i])
         self.steps_qp += n - n_inside
+        self._warm = None if active is None else (t + 1, active)
         return np.clip(self.u_nom[t] - shift + du, self.u_min, self.u_max), status
 
-    def _constrained(self, t, dx, shift, free):
-        """The first move of a step whose window needs its QP (``free``: its unconstrained minimizer), and
-        the status; the clipped fallback correction on a failure."""
-        sol, status = self._riccati(t, dx, shift, free) if self.solver_name == RICCATI else self.solve_qp(t, dx,
-                                                                                                          shift)
+    def _constrained(self, t, dx, shift, free, previous=None, active=None):
+        """The first move of a step whose window needs its QP (``free``: its unconstrained minimizer; ``previous``,
+        ``active``: ``_riccati``'s), and the status; the clipped fallback correction on a failure."""
+        if self.solver_name == RICCATI:
+            sol, status = self._riccati(t, dx, shift, free, previous, active)
+        else:
+            sol, status = self.solve_qp(t, dx, shift)
         if status == STATUS_OK:
             return float(sol[0]), status
         self.fallbacks += 1
@@ -472,10 +474,14 @@ class LTVMPC:
         if inside:
             self.steps_unconstrained += 1
             du, status = float(v[0]), STATUS_OK
+            self._warm = None
         else:
             self.steps_qp += 1
             self.paths[t] = PATH_QP
-            du, status = self._constrained(t, dx, s, v[: self.horizon])
+            previous, active = self._previous(t, 1), np.zeros((1, 2, self.horizon))
+            du, status = self._constrained(t, dx, s, v[: self.horizon], None if previous is None else previous[0],
+                                           active[0])
+            self._warm = (t + 1, active)
         u = self.u_nom[t] - s + du
         return min(max(u, self.u_min), self.u_max), status
 

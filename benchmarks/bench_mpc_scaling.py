@@ -36,7 +36,7 @@ from solver_MPC import PATH_QP, QP_SOLVERS, _extended
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BASELINE = "daqp"  # today's path: the condensed QP by DAQP
-PATHS = tuple(p for p in ("riccati", BASELINE) if p in QP_SOLVERS)
+PATHS = tuple(p for p in (BASELINE, "riccati") if p in QP_SOLVERS)  # the baseline first: the others' ratios
 KINDS = ("ltv", "nonlinear")
 DELTA = np.array(config.REPORT_PERTURBATIONS["task4"])
 HPIPM = {"mode": "speed_abs"}  # its fastest mode here (tolerance about 1e-8)
@@ -126,7 +126,7 @@ def horizon_case(base, nominal, lin, H, args):
                 diff = np.abs(closed.u[:n] - ref[0].u[:n]).max()
                 line += f"; {medians[kind, BASELINE] / medians[kind, path]:6.1f}x the baseline, |du| {diff:.1e} N m"
             print(line, flush=True)
-            if kind == "ltv" and path == PATHS[0] and not args.no_hpipm:
+            if kind == "ltv" and path == PATHS[-1] and not args.no_hpipm:
                 hp_us, worst, statuses = hpipm_case(mpc, closed, qp, nominal)
                 medians[kind, "hpipm"] = hp_us
                 print(f"  H = {H:5d} {'':9s} {'hpipm':8s} the same windows' QP: median {hp_us:10.1f} us, first move "

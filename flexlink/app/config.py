@@ -273,7 +273,7 @@ class MPCSettings(_WeightsMixin):
     terminal: str = "cost-to-go"  # "cost-to-go" (Riccati P_{t+H}), "Q" (the report's code) or "dare"
     u_min: float = None  # [N m]; None: U_BOUNDS_SET1 scaled with u_eq2
     u_max: float = None
-    solver: str = "daqp"
+    solver: str = QP_SOLVERS[0]  # "auto": solver_MPC picks the window QP's path by the horizon
     kind: str = KINDS[0]  # "ltv" (solver_MPC) or "nonlinear" (solvers.nmpc, the same window problem)
     sqp_iterations: int = SQP_ITERATIONS  # nonlinear only: QPs per step at most (1: the real-time iteration)
 

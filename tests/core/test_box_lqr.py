@@ -50,7 +50,8 @@ def kkt_solve(w, lo, hi, active_lo, active_hi):
     C[:4, :4], d[:4] = np.eye(4), w["x0"]
     for i in range(H):
         rows = slice(4 * (i + 1), 4 * (i + 2))
-        C[rows, 4 * (i + 1) : 4 * (i + 2)], C[rows, 4 * i : 4 * i + 4], C[rows, nx + i] = np.eye(4), -A[i], -B[i, :, None]
+        C[rows, 4 * (i + 1) : 4 * (i + 2)], C[rows, 4 * i : 4 * i + 4] = np.eye(4), -A[i]
+        C[rows, nx + i] = -B[i, :, None]
         d[rows] = c[i]
     fixed = np.flatnonzero(active_lo + active_hi)
     E = scipy.sparse.csr_matrix((np.ones(len(fixed)), (np.arange(len(fixed)), nx + fixed)), shape=(len(fixed), n))

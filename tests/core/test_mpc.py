@@ -358,3 +358,20 @@ def test_loops_of_several_controllers_stepped_together_equal_each_alone(short_no
             np.testing.assert_array_equal(getattr(loop, name), getattr(alone, name), err_msg=name)
         assert mpc.steps_qp == count and loop.step_time_s.shape == alone.step_time_s.shape
     assert int(together[0].diverged_at) > 0 > int(together[1].diverged_at)  # one of them diverges
+
+
+def test_the_riccati_passes_and_the_condensed_qp_give_the_same_closed_loop(short_nominal):
+    """Each path of the window QP where it applies: the same loop (bounds active at many steps), and the batch
+    of loops with warm-started active sets the same as without."""
+    nom = short_nominal
+    lin = nominal_mod.linearize(nom)
+    K = nominal_mod.tvlqr(lin, Q, [[R]], Q).K
+    args = (lin.A, lin.B, nom.u, Q, R, H, -1.5, 15.0, lin.A_end, lin.B_end, lin.u_end, K)
+    x0 = nom.x[0] + np.array([[0.3, 0.2, 0.3, 0.2], [0.5, -0.3, 0.2, 0.1]])
+    loops = {}
+    for solver in ("riccati", "daqp"):
+        mpc = LTVMPC(*args, solver=solver)
+        loops[solver] = simulate_mod.simulate(nom, mpc, x0), mpc.steps_qp
+    (riccati, qp_r), (daqp, qp_d) = loops["riccati"], loops["daqp"]
+    assert qp_r == qp_d > 50
+    np.testing.assert_allclose(riccati.u, daqp.u, rtol=0, atol=1e-8)

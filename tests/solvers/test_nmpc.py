@@ -115,7 +115,7 @@ def stagewise_qp(win, dx0, Q, R, u_min, u_max):
     return np.asarray(sol.value(DX)).T, np.asarray(sol.value(DU)).ravel()
 
 
-@pytest.mark.parametrize("solver", ["daqp", "qpoases", "osqp", "proxqp"])
+@pytest.mark.parametrize("solver", ["riccati", "daqp", "qpoases", "osqp", "proxqp"])
 def test_with_active_bounds_the_window_qp_equals_a_stagewise_qp(full_nominal, solver):
     nom = full_nominal
     mpc, cfg = build(nom, ("mpc.kind", "nonlinear"), ("mpc.solver", solver))
@@ -133,7 +133,8 @@ def test_with_active_bounds_the_window_qp_equals_a_stagewise_qp(full_nominal, so
     np.testing.assert_allclose(move.dx, dX, atol=1e-6)
 
 
-def test_a_failed_qp_applies_the_clipped_unconstrained_move_and_counts_a_fallback(full_nominal):
+@pytest.mark.parametrize("solver", ["daqp", "riccati"])
+def test_a_failed_qp_applies_the_clipped_unconstrained_move_and_counts_a_fallback(full_nominal, solver, monkeypatch):
     nom = full_nominal
     cfg = config.build([("mpc.kind", "nonlinear", "test")])
     lin = linearize(nom)
@@ -142,7 +143,10 @@ def test_a_failed_qp_applies_the_clipped_unconstrained_move_and_counts_a_fallbac
     lqr = solve_lqr(lin.A, lin.B, Q, R, P_end)
     W = terminal_weights(lin.A, lin.B, Q, float(R[0, 0]), 25, "cost-to-go", lin.A_end, lin.B_end, None, lqr.P)
     mpc = NonlinearMPC(nom.model, nom.x, nom.u, Q, float(R[0, 0]), 25, *cfg.torque_bounds(), W, lqr.K, K_end,
-                       lin.u_end, solver_options={"daqp": {"iter_limit": 1}})  # far too few: the QP fails
+                       lin.u_end, solver=solver, solver_options={"daqp": {"iter_limit": 1}})  # far too few: it fails
+    if solver == "riccati":  # passes that do not settle
+        solve = mpc._qp.solve
+        monkeypatch.setattr(mpc._qp, "solve", lambda lo, hi: solve(lo, hi)._replace(converged=False))
     win = mpc.prepare_window(0)
     move = mpc.solve_window(3 * DELTA)
     assert move.path == PATH_QP and move.status != STATUS_OK and mpc.fallbacks == 1
@@ -249,3 +253,21 @@ def test_on_every_set_the_nmpc_tracks_about_as_well_as_the_ltv_mpc_at_a_lower_co
     assert closed_loop_cost(nmpc, cfg) < closed_loop_cost(ltv, cfg)  # what both minimize
     # the slow modes keep 1.5 to 3 % more of the start after the NMPC's transient (converged SQP too)
     assert m.last_window_error <= 1.05 * ltv.metrics.last_window_error
+
+
+@pytest.mark.parametrize("iterations", [1, 5])
+def test_the_riccati_passes_and_the_condensed_qp_give_the_same_closed_loop(full_nominal, iterations):
+    """The NMPC with each path of its window QP (real-time iteration and SQP), over a transient with bounds
+    active: the same torques to 1e-8 N m, one loop and a batch."""
+    nom = full_nominal.head(400)
+    loops = {}
+    for solver in ("riccati", "daqp"):
+        mpc, _ = build(nom, ("mpc.kind", "nonlinear"), ("mpc.sqp_iterations", iterations), ("mpc.solver", solver))
+        assert mpc.solver_name == solver
+        one = simulate(nom, mpc, nom.x[0] + 3 * DELTA)
+        qp = mpc.steps_qp
+        loops[solver] = one, qp, simulate(nom, mpc, nom.x[0] + np.stack([3 * DELTA, -2 * DELTA]))
+    assert loops["riccati"][1] == loops["daqp"][1] > 30
+    np.testing.assert_allclose(loops["riccati"][0].u, loops["daqp"][0].u, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(loops["riccati"][2].u, loops["daqp"][2].u, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(loops["riccati"][2].u[0], loops["riccati"][0].u, rtol=0, atol=1e-12)
