@@ -372,43 +372,35 @@ class BoxSolution(NamedTuple):
 
 class BoxLQR:
     """The box-constrained LQR on a compiled pass ``kernel`` (``box_lqr_pass``, or a function that wraps it
-    with the same ``ACTIVE`` inputs and outputs), on preallocated buffers.
-
-    Two bound copies of the kernel alternate, each reading the active set that the other returned, and share
-    every other input: write them through ``input(name)`` (or ``bind(name, array)``), then ``solve``.
+    with the same ``ACTIVE`` inputs and outputs), on preallocated buffers: write the data through
+    ``input(name)`` (or ``bind(name, array)``), then ``solve``. One kernel and its work memory serve every pass
+    (a long window's passes are bound by memory traffic), the next active set copied into its inputs.
     """
 
     def __init__(self, kernel, pdas_passes=PDAS_PASSES):
-        self._a, self._b = Buffered(kernel), Buffered(kernel)
+        self._k = Buffered(kernel)
         self.pdas_passes = pdas_passes
-        for i in range(kernel.n_in()):
-            name = kernel.name_in(i)
-            if name not in ACTIVE:
-                self._b.bind_input(name, self._a.input(name))
-        for name, out in zip(ACTIVE, ("next_lo", "next_hi")):
-            self._a.bind_input(name, self._b.output(out))
-            self._b.bind_input(name, self._a.output(out))
-        # each copy's solution as views of its buffers, and its count of changes (asked once: a step is short)
-        self._views = {k: BoxSolution(*(k.output(name) for name in ("x", "u", "mu", "lam")),
-                                      *(k.input(name) for name in ACTIVE), 0.0, 0, True) for k in (self._a, self._b)}
-        self._changed = {k: k.output("changed") for k in (self._a, self._b)}
-        self._kkt = {k: k.output("kkt") for k in (self._a, self._b)}
-        self._start = (self._b.output("next_lo"), self._b.output("next_hi"))  # what the first pass reads
+        k = self._k
+        # its buffers asked of CasADi once (a step is short); the solution is a view of the output buffers
+        self._active = tuple(k.input(name) for name in ACTIVE)
+        self._next = (k.output("next_lo"), k.output("next_hi"))
+        self._changed, self._kkt = k.output("changed"), k.output("kkt")
+        self._view = BoxSolution(*(k.output(name) for name in ("x", "u", "mu", "lam")), *self._active, 0.0, 0, True)
+        self._lo, self._hi = k.input("lo"), k.input("hi")
 
     def input(self, name):
-        """The shared buffer of the data input ``name``."""
-        return self._a.input(name)
+        """The buffer of the data input ``name``."""
+        return self._k.input(name)
 
     def bind(self, name, array):
-        """Let the data input ``name`` read ``array`` (C-contiguous float64, no copy) in both copies."""
-        self._a.bind_input(name, array)
-        self._b.bind_input(name, array)
+        """Let the data input ``name`` read ``array`` (C-contiguous float64, no copy)."""
+        self._k.bind_input(name, array)
 
     def solve_from(self, free, previous=None):
         """``solve`` from the bounds that the unconstrained inputs ``free (H,)`` pass (the written ``lo``, ``hi``),
         together with ``previous (2, H)``, an active set ``[lo; hi]`` known to be close (the last step's,
         shifted: ``shifted_active``); where the two disagree, ``free``'s violation wins."""
-        lo, hi = free < self._a.input("lo"), free > self._a.input("hi")
+        lo, hi = free < self._lo, free > self._hi
         if previous is not None:
             lo, hi = lo | ((previous[0] > 0) & ~hi), hi | ((previous[1] > 0) & ~lo)
         return self.solve(lo, hi)
@@ -416,30 +408,30 @@ class BoxLQR:
     def solve(self, start_lo, start_hi):
         """Solve from the guess of the active set ``start_lo``, ``start_hi`` ``(H,)`` (0/1): primal-dual passes,
         then the primal active-set method if they did not settle. Returns ``BoxSolution``."""
-        a, b = self._a, self._b
-        self._start[0][:], self._start[1][:] = start_lo, start_hi
-        k = a
+        (alo, ahi), (nlo, nhi) = self._active, self._next
+        alo[:], ahi[:] = start_lo, start_hi
         for passes in range(1, self.pdas_passes + 1):
-            k.evaluate()
-            if self._changed[k][0] == 0:
-                return self._views[k]._replace(kkt=float(self._kkt[k][0]), passes=passes)
-            k = b if k is a else a
-        return self._primal(b if k is a else a, self.pdas_passes)
+            self._k.evaluate()
+            if self._changed[0] == 0:
+                return self._view._replace(kkt=float(self._kkt[0]), passes=passes)
+            if passes < self.pdas_passes:
+                np.copyto(alo, nlo)
+                np.copyto(ahi, nhi)
+        return self._primal(self.pdas_passes)
 
-    def _primal(self, last, passes):
-        """The primal active-set method from ``last``'s solution clipped to the bounds: each pass solves the
-        stages with the working set fixed; a step that leaves the bounds stops at the first and adds it, a
+    def _primal(self, passes):
+        """The primal active-set method from the last pass's solution clipped to the bounds: each pass solves
+        the stages with the working set fixed; a step that leaves the bounds stops at the first and adds it, a
         feasible one drops the bound whose multiplier has the wrong sign the most. At most ``3 H + 50``
         passes."""
-        a, b = self._a, self._b
-        lo, hi = a.input("lo"), a.input("hi")
-        W_lo, W_hi = b.output("next_lo"), b.output("next_hi")  # what a reads as its active set
-        u = np.clip(last.output("u"), lo, hi)
+        lo, hi = self._lo, self._hi
+        W_lo, W_hi = self._active  # the working set, as the kernel's active set
+        u = np.clip(self._view.u, lo, hi)
         W_lo[:], W_hi[:] = u <= lo, u >= hi
         for _ in range(3 * len(u) + 50):
-            a.evaluate()
+            self._k.evaluate()
             passes += 1
-            target, free = a.output("u"), (W_lo + W_hi) == 0
+            target, free = self._view.u, (W_lo + W_hi) == 0
             out_lo, out_hi = free & (target < lo), free & (target > hi)
             if out_lo.any() or out_hi.any():  # stop at the first bound on the way and add it
                 step = target - u
@@ -452,15 +444,15 @@ class BoxLQR:
                 u[j] = lo[j] if out_lo[j] else hi[j]
                 continue
             u[:] = target
-            mu = a.output("mu")
+            mu = self._view.mu
             wrong = np.where(W_lo > 0, -mu, np.where(W_hi > 0, mu, 0.0))
             j = int(np.argmax(wrong))
             if wrong[j] <= 1e-13 * max(1.0, np.abs(mu).max()):
                 break
             W_lo[j] = W_hi[j] = 0.0
         else:
-            return self._views[a]._replace(kkt=float(self._kkt[a][0]), passes=passes, converged=False)
-        return self._views[a]._replace(kkt=float(self._kkt[a][0]), passes=passes)
+            return self._view._replace(kkt=float(self._kkt[0]), passes=passes, converged=False)
+        return self._view._replace(kkt=float(self._kkt[0]), passes=passes)
 
 
 def shifted_active(active):

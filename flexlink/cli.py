@@ -203,7 +203,8 @@ MPC = [
          f"{config.U_BOUNDS_SET1[0]:g} for Set 1, scaled with u_eq2 for the other sets)"),
     Flag("--u-max", "mpc.u_max", number("--u-max"), f"upper torque bound [N m] (default "
          f"{config.U_BOUNDS_SET1[1]:g} for Set 1, scaled)"),
-    Flag("--solver", "mpc.solver", str, "CasADi QP plugin: daqp, qpoases, osqp or proxqp"),
+    Flag("--solver", "mpc.solver", str, "window QP: auto (default), riccati, or a CasADi conic plugin on the "
+         "condensed QP: daqp, qpoases, osqp, proxqp"),
 ]
 MPC_KIND = [
     Flag("--mpc", "mpc.kind", str, "the MPC: ltv (on the error dynamics along the nominal) or nonlinear "
@@ -417,10 +418,29 @@ def run(main, argv=None):
         return 1
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the files being written were removed on the way out
         print(f"{program()}: interrupted", file=sys.stderr)
+        if getattr(main, "__module__", None) == "__main__":  # a script: end now (see _end_now)
+            _end_now(130)
         return 130
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+def _end_now(status, wait_s=0.5):
+    """End the process with ``status`` at once, after an interruption. Its files were removed on the way out,
+    but the interpreter's own teardown (every compiled kernel and array) can take more than a second; so the
+    forked workers get SIGTERM and at most ``wait_s`` to remove theirs, as the normal exit would do, and the
+    process ends without the teardown."""
+    import multiprocessing
+
+    children = multiprocessing.active_children()
+    for child in children:
+        child.terminate()
+    for child in children:
+        child.join(wait_s / max(1, len(children)))
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)
 
 
 def _main_thread():

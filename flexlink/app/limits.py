@@ -17,7 +17,7 @@ import os
 from dynamics import DT
 from flexlink.base.errors import InputError
 from flexlink.solvers import nmpc
-from solver_MPC import memory_estimate
+from solver_MPC import AUTO, RICCATI, memory_estimate, qp_path
 
 GIF_MAX_FPS = 100  # a GIF's delays are whole centiseconds: at most one frame per 0.01 s
 GIF_MAX_DELAY_S = 655.35  # and at most 65535 cs
@@ -33,8 +33,13 @@ TRACKING_FIXED = 400  # linearization, TV-LQR, closed loops, filter, result arra
 PER_TRIAL = 24  # a trial's states, torques, noises, estimates and error norms
 GIF_BYTES_PER_PIXEL = 120  # the palette's 16 sample frames, their mosaic, the canvas
 FIXED = 2**23  # the compiled kernels' buffers (chunks of 1024 stages) and the like, whatever the horizon
-# time, as an estimate: a step of the MPC whose window needs the QP (condensing, then the dense QP) costs about
-# QP_STEP_S at H = QP_STEP_H and grows as H^3 (measured here: 30 us at H = 25, 0.20 s at H = 500)
+# time, as an estimate: a step of the MPC whose window needs the QP. By the Riccati passes (solver_MPC's default
+# path) it costs about RICCATI_STEP_S + RICCATI_STAGE_S H, linear in H (benchmarks/bench_mpc_scaling.py, the
+# median processor time of the bound-active steps on a loaded 2-core machine, rounded up: LTV 57 us at H = 25,
+# 1.1 ms at 1600, 10 ms at 4000; NMPC 91 us, 1.8 ms and 23 ms); by a conic plugin on the condensed QP, about
+# QP_STEP_S at H = QP_STEP_H, growing as H^3 (30 us at H = 25, 0.20 s at H = 500)
+RICCATI_STEP_S = {"ltv": 6e-5, "nonlinear": 1e-4}
+RICCATI_STAGE_S = {"ltv": 2.5e-6, "nonlinear": 6e-6}
 QP_STEP_S, QP_STEP_H = 3e-5, 25
 SLOW_RUN_S = 60.0  # a Task 4 that may take longer than this is said so before it starts
 
@@ -82,10 +87,11 @@ def newton_bytes(N, max_iter):
     return BYTES * N * (NEWTON_PER_ITERATION * (max_iter + 2) + NEWTON_FIXED) + FIXED
 
 
-def tracking_bytes(N, horizon=None, kind="ltv"):
-    """A task's closed loops on ``N`` samples (Task 3; with ``horizon``, Task 4 and its MPC of ``kind``)."""
+def tracking_bytes(N, horizon=None, kind="ltv", solver=AUTO):
+    """A task's closed loops on ``N`` samples (Task 3; with ``horizon``, Task 4 and its MPC of ``kind``, its window
+    QP by ``solver``)."""
     estimate = nmpc.memory_estimate if kind == "nonlinear" else memory_estimate
-    mpc = 0 if horizon is None else estimate(N - 1, horizon)
+    mpc = 0 if horizon is None else estimate(N - 1, horizon, solver)
     return BYTES * N * TRACKING_FIXED + mpc + FIXED
 
 
@@ -137,16 +143,16 @@ def _check_newton(config, task, budget):
                   f"{max_iter})", need, _horizon_field(config, task), f"the largest T that fits is {T_max:g} s")
 
 
-def _check_tracking(config, task, budget, trials):
+def _check_tracking(config, task, budget, trials, max_mpc_seconds=None):
     N = samples(config, task)
-    H, kind = (config.mpc.horizon if task == "task4" else None), config.mpc.kind
-    need = tracking_bytes(N, H, kind)
+    H, kind, solver = (config.mpc.horizon if task == "task4" else None), config.mpc.kind, config.mpc.solver
+    need = tracking_bytes(N, H, kind, solver)
     if need > budget.bytes:
-        if H is not None and tracking_bytes(N, 1, kind) <= budget.bytes:
-            fits = _largest(lambda h: tracking_bytes(N, h, kind) <= budget.bytes)
+        if H is not None and tracking_bytes(N, 1, kind, solver) <= budget.bytes:
+            fits = largest_horizon(config, max_mpc_seconds, budget.available)  # the time bound's too, if any
             budget.refuse(f"the MPC's {N - 1} windows of H = {H} steps", need, "mpc.horizon",
                           f"the largest horizon that fits is H = {fits}")
-        T_max = _largest(lambda n: tracking_bytes(n, H, kind) <= budget.bytes, 2) * config.dt
+        T_max = _largest(lambda n: tracking_bytes(n, H, kind, solver) <= budget.bytes, 2) * config.dt
         budget.refuse(f"the closed loops of {N} samples", need, _horizon_field(config, task),
                       f"the largest T that fits is {T_max:g} s")
     if trials_bytes(N, trials) > budget.bytes - need:
@@ -169,61 +175,85 @@ def _check_gif(config, budget):
                       f"the largest dpi that fits is {fits}")
 
 
-def check(config, tasks, available=None, trials=0):
+def check(config, tasks, available=None, trials=0, mpc_time=None):
     """Raise ``InputError`` when a task of ``tasks`` ("task1", ..., "task5") would need more than half of the
     ``available`` memory (default: what the system says; nothing is checked when it cannot say). ``trials``:
-    the trials a study runs besides the configuration's own.
+    the trials a study runs besides the configuration's own. ``mpc_time = (max_seconds, what)``: a front end's
+    bound on Task 4's MPC time too (``check_mpc_time``); then either refusal names the largest horizon that
+    both allow, never one that the other refuses.
     """
     if "task5" in tasks:
         _check_gif(config, _Budget(None))  # the frame count does not depend on the memory
     budget = _Budget(available_memory() if available is None else available)
-    if budget.bytes is None:
-        return
-    for task in tasks:
+    max_seconds = None if mpc_time is None else mpc_time[0]
+    for task in tasks if budget.bytes is not None else ():
         if task in ("task1", "task1_compare", "task2"):
             _check_newton(config, task, budget)
         elif task in ("task3", "task4"):
             _check_newton(config, "task2", budget)
-            _check_tracking(config, task, budget, max(config.tracking.trials, trials))
+            _check_tracking(config, task, budget, max(config.tracking.trials, trials),
+                            max_seconds if task == "task4" else None)
         elif task == "task5":
             _check_gif(config, budget)
+    if mpc_time is not None and "task4" in tasks:
+        check_mpc_time(config, max_seconds, mpc_time[1], budget.available)
 
 
 def _duration(seconds):
     return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.0f} min"
 
 
-def qp_step_seconds(horizon):
-    """The estimated time of one MPC step that needs its window's QP at ``horizon`` steps [s]."""
+def qp_step_seconds(horizon, kind="ltv", solver=AUTO):
+    """The estimated time of one step of the MPC of ``kind`` whose window needs the QP at ``horizon`` steps, on
+    the path that ``solver`` takes there (``solver_MPC.qp_path``) [s]."""
+    if qp_path(solver, horizon) == RICCATI:
+        return RICCATI_STEP_S[kind] + RICCATI_STAGE_S[kind] * horizon
     return QP_STEP_S * (horizon / QP_STEP_H) ** 3
 
 
 def worst_mpc_seconds(config, horizon=None):
     """The estimated longest time of Task 4's MPC (``horizon``: the configuration's): every step needing the
     QP, as a step with a bound active does [s]."""
-    steps = samples(config, "task2") - 1
-    return steps * qp_step_seconds(config.mpc.horizon if horizon is None else horizon)
+    steps, s = samples(config, "task2") - 1, config.mpc
+    return steps * qp_step_seconds(s.horizon if horizon is None else horizon, s.kind, s.solver)
 
 
 def mpc_time_warning(config):
     """A warning line when Task 4's MPC may take longer than ``SLOW_RUN_S`` (``worst_mpc_seconds``), else
     ``None``: the memory check lets a long horizon through that takes minutes."""
-    worst, H = worst_mpc_seconds(config), config.mpc.horizon
+    worst, s = worst_mpc_seconds(config), config.mpc
     if worst <= SLOW_RUN_S:
         return None
-    return (f"warning: with H = {H} a step with a bound active takes about {qp_step_seconds(H):.2g} s: "
-            f"Task 4 may take up to {_duration(worst)}")  # within 100 columns
+    return (f"warning: with H = {s.horizon} a step with a bound active takes about "
+            f"{qp_step_seconds(s.horizon, s.kind, s.solver):.2g} s: Task 4 may take up to {_duration(worst)}")
 
 
-def check_mpc_time(config, max_seconds, what):
+def largest_horizon(config, max_seconds=None, available=None):
+    """The largest MPC horizon of ``config`` (its other settings kept) whose windows fit half of the
+    ``available`` memory (default: what the system says; unbounded when it cannot say) and, with
+    ``max_seconds``, whose MPC is estimated to take at most that long (``worst_mpc_seconds``)."""
+    available = available_memory() if available is None else available
+    N, kind, solver = samples(config, "task4"), config.mpc.kind, config.mpc.solver
+
+    def fits(h):
+        if available is not None and tracking_bytes(N, h, kind, solver) > FRACTION * available:
+            return False
+        return max_seconds is None or worst_mpc_seconds(config, h) <= max_seconds
+
+    return _largest(fits)
+
+
+def check_mpc_time(config, max_seconds, what, available=None):
     """Raise ``InputError`` (field ``mpc.horizon``) when Task 4's MPC may take longer than ``max_seconds``
-    (``worst_mpc_seconds``); ``what`` names the front end that sets the bound (the explorer bounds each request)."""
+    (``worst_mpc_seconds``); ``what`` names the front end that sets the bound (the explorer bounds each request).
+    The largest horizon it names is also one that fits the memory (``largest_horizon``)."""
     H = config.mpc.horizon
     if worst_mpc_seconds(config) <= max_seconds:
         return
-    fits = _largest(lambda h: worst_mpc_seconds(config, h) <= max_seconds)
+    fits = largest_horizon(config, max_seconds, available)
+    cost = "about H" if qp_path(config.mpc.solver, H) == RICCATI else "about H^3"
     raise InputError(f"{what} solves MPC windows of at most H = {fits} steps at T = {config.task2.T:g} s "
-                     f"(a step with a bound active costs about H^3: up to {_duration(worst_mpc_seconds(config))} "
+                     f"(a step with a bound active costs {cost}: up to {_duration(worst_mpc_seconds(config))} "
                      f"at H = {H}), got {H}", field="mpc.horizon")
 
 

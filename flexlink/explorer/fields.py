@@ -22,7 +22,7 @@ from solver_MPC import QP_SOLVERS, TERMINALS
 
 MAX_TEXT = 200  # characters in one field
 MAX_STEPS = 200_000  # steps of Task 2 one request may ask for (1000 s at dt = 5 ms); the scripts have no bound
-MAX_MPC_SECONDS = 30.0  # the longest an MPC of one request may take (estimated: H = 136 at the default T)
+MAX_MPC_SECONDS = 30.0  # the longest an MPC of one request may take (limits.worst_mpc_seconds)
 
 
 class Tracker(NamedTuple):
@@ -185,9 +185,8 @@ def configure(raw, available=None):
     settings, tracker = read(raw)
     cfg = config.build(settings)
     limits.check_steps(cfg, MAX_STEPS, what="the explorer")
-    limits.check(cfg, ("task2", tracker.task), available)  # what the scripts check before computing
-    if tracker.task == "task4":  # and a bound of the explorer's own, after the scripts' checks
-        limits.check_mpc_time(cfg, MAX_MPC_SECONDS, what="the explorer")
+    # what the scripts check before computing, and a bound of the explorer's own on the MPC's time
+    limits.check(cfg, ("task2", tracker.task), available, mpc_time=(MAX_MPC_SECONDS, "the explorer"))
     return cfg, tracker
 
 

@@ -41,10 +41,11 @@ def test_the_estimate_bounds_the_peak_of_task_4(short_nominal):
     assert used <= limits.tracking_bytes(short_nominal.t.size, 25)
 
 
+@pytest.mark.parametrize("solver", ["daqp", "auto"])
 @pytest.mark.parametrize("H", [100, 300])
-def test_the_mpcs_estimate_bounds_its_peak_on_long_horizons(H, short_nominal):
-    """The MPC's set-up, a condensed block and a QP: what ``solver_MPC.memory_estimate`` bounds."""
-    cfg = short_config(("mpc.horizon", H))
+def test_the_mpcs_estimate_bounds_its_peak_on_long_horizons(H, solver, short_nominal):
+    """The MPC's set-up and a QP (for DAQP a condensed block): what ``solver_MPC.memory_estimate`` bounds."""
+    cfg = short_config(("mpc.horizon", H), ("mpc.solver", solver))
     lin = linearize(short_nominal)
 
     def build_and_solve():
@@ -53,8 +54,10 @@ def test_the_mpcs_estimate_bounds_its_peak_on_long_horizons(H, short_nominal):
         return mpc
 
     used, mpc = peak(build_and_solve)
-    assert len(mpc._windows) == condense_block(H)  # one block was condensed
-    assert used <= memory_estimate(short_nominal.steps, H)
+    assert len(mpc._windows) == (condense_block(H) if solver == "daqp" else 0)  # one block was condensed, or none
+    assert used <= memory_estimate(short_nominal.steps, H, solver)
+    if solver == "auto":  # the Riccati passes need no H x H matrix
+        assert memory_estimate(short_nominal.steps, H, solver) < memory_estimate(short_nominal.steps, H, "daqp")
 
 
 def test_the_trials_estimate_bounds_their_peak(short_nominal):
@@ -68,7 +71,7 @@ def test_the_trials_estimate_bounds_their_peak(short_nominal):
 def test_the_largest_horizon_that_fits_is_exact():
     cfg = config.build([("mpc.horizon", 200_000, "--horizon")])
     budget = 24 * 2**30
-    with pytest.raises(InputError, match=r"the MPC's 6099 windows of H = 200000 steps needs about .* TiB") as raised:
+    with pytest.raises(InputError, match=r"the MPC's 6099 windows of H = 200000 steps needs about .* [GT]iB") as raised:
         limits.check(cfg, ("task4",), available=budget)
     assert raised.value.field == "mpc.horizon" and cli.message(raised.value).startswith("--horizon: the MPC's")
     H = int(str(raised.value).rsplit("H = ", 1)[1])
@@ -103,13 +106,39 @@ def test_the_gif_frame_count_and_pixels_are_bounded():
 def test_a_long_mpc_horizon_is_said_to_take_minutes_before_it_starts():
     assert limits.mpc_time_warning(config.DEFAULT) is None  # 6099 steps at H = 25: well under a second
     assert limits.mpc_time_warning(config.build([("mpc.horizon", 100, "t")])) is None  # the studies' longest
-    slow = config.build([("mpc.horizon", 500, "t"), ("task2.T", 5.0, "t")])
-    # measured here: 885 of those 999 steps needed the QP, at a median of 0.20 s each (185 s in all)
-    assert 0.15 < limits.qp_step_seconds(500) < 0.35
-    assert limits.worst_mpc_seconds(slow) == pytest.approx(999 * limits.qp_step_seconds(500))
+    # the Riccati passes: linear in H (measured: 10 ms a step at H = 4000 for the LTV MPC, 23 ms for the NMPC)
+    long = config.build([("mpc.horizon", 4000, "t"), ("task2.T", 5.0, "t")])
+    assert limits.qp_step_seconds(4000) == pytest.approx(10 * limits.qp_step_seconds(400), rel=0.1)
+    assert limits.mpc_time_warning(long) is None  # at most 10 s
+    assert limits.mpc_time_warning(config.build([("mpc.kind", "nonlinear", "t")], base=long)) is None  # 24 s
+    # the condensed QP by DAQP: H^3 (measured here: 885 of the 999 steps needed the QP, 0.20 s each, 185 s)
+    slow = config.build([("mpc.horizon", 500, "t"), ("task2.T", 5.0, "t"), ("mpc.solver", "daqp", "t")])
+    assert 0.15 < limits.qp_step_seconds(500, solver="daqp") < 0.35
+    assert limits.worst_mpc_seconds(slow) == pytest.approx(999 * limits.qp_step_seconds(500, solver="daqp"))
     assert limits.mpc_time_warning(slow) == ("warning: with H = 500 a step with a bound active takes about 0.24 s: "
                                              "Task 4 may take up to 4 min")
     limits.check_mpc_time(slow, 300.0, "a front end")
     with pytest.raises(InputError) as raised:
         limits.check_mpc_time(slow, 60.0, "a front end")
     assert raised.value.field == "mpc.horizon" and "at most H = 315 steps at T = 5 s" in str(raised.value)
+
+
+@pytest.mark.parametrize("kind", ["ltv", "nonlinear"])
+def test_a_time_bound_and_the_memory_name_the_same_largest_horizon(kind):
+    """With a front end's bound on the MPC's time, the memory's refusal and the time's name the same horizon,
+    and that horizon passes both: never 'the largest that fits is 5525', then a refusal of 5525 for time."""
+    budget, seconds = 8 * 2**30, 30.0
+    base = config.build([("mpc.kind", kind, "t")])
+    memory, both = limits.largest_horizon(base, None, budget), limits.largest_horizon(base, seconds, budget)
+    assert 25 < both < memory  # the time is the tighter bound here
+    named = []
+    for H in (memory + 1, both + 1):  # refused for memory, then for time
+        cfg = config.build([("mpc.horizon", H, "t")], base=base)
+        with pytest.raises(InputError) as raised:
+            limits.check(cfg, ("task4",), available=budget, mpc_time=(seconds, "the explorer"))
+        assert raised.value.field == "mpc.horizon"
+        named.append(int(str(raised.value).split("H = ")[-1 if H == memory + 1 else 1].split()[0].rstrip(",")))
+    assert named == [both, both]
+    limits.check(config.build([("mpc.horizon", both, "t")], base=base), ("task4",), available=budget,
+                 mpc_time=(seconds, "the explorer"))
+    assert limits.worst_mpc_seconds(config.build([("mpc.horizon", both, "t")], base=base)) <= seconds

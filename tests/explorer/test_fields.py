@@ -62,16 +62,23 @@ def test_a_check_across_fields_names_the_field_and_words_it_as_the_command_line(
 
 
 def test_the_horizon_memory_check_is_the_command_lines(monkeypatch, tmp_path, capsys):
+    """The command line's words, with the largest horizon that the explorer's time bound allows too (issue 24:
+    never a largest horizon that the next check refuses)."""
     monkeypatch.setattr(limits, "available_memory", lambda: 8 * 2**30)
     field, message = explorer_message({"mpc.horizon": "100000"})
-    assert field == "mpc.horizon" and "the largest horizon that fits" in message
-    assert message == command_line_message("task4", ["--horizon", "100000"], tmp_path, capsys)
+    both = limits.largest_horizon(config.DEFAULT, fields.MAX_MPC_SECONDS, 8 * 2**30)
+    memory = limits.largest_horizon(config.DEFAULT, None, 8 * 2**30)
+    assert field == "mpc.horizon" and message.endswith(f"the largest horizon that fits is H = {both}")
+    line = command_line_message("task4", ["--horizon", "100000"], tmp_path, capsys)
+    assert line.endswith(f"the largest horizon that fits is H = {memory}") and both < memory
+    assert message.rsplit(";", 1)[0] == line.rsplit(";", 1)[0]  # the same words up to the horizon named
+    fields.configure({"mpc.horizon": str(both)})  # which the explorer then accepts
     fields.configure({"mpc.horizon": "100000", "tracker": "tvlqr"})  # Task 3 has no MPC, as main_task3
 
 
 def test_an_mpc_that_could_take_minutes_is_refused_by_the_explorer_alone():
     largest = limits._largest(lambda h: limits.worst_mpc_seconds(config.DEFAULT, h) <= fields.MAX_MPC_SECONDS)
-    assert 25 < largest < 1000  # the default and the studies' horizons pass, a 5 s window does not
+    assert 400 < largest < 4000  # the default and the studies' horizons pass, a 20 s window does not
     fields.configure({"mpc.horizon": str(largest)})
     field, message = explorer_message({"mpc.horizon": str(largest + 1)})
     assert field == "mpc.horizon" and message.startswith("--horizon: ")
