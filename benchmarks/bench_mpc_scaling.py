@@ -160,26 +160,29 @@ def horizon_case(base, nominal, lin, H, args):
 
 
 COMPILE = """
-import time, sys
-from flexlink.app import config, pipeline, runs
-from flexlink.loop.nominal import linearize
-base = config.build([("task2.T", 5.0, "bench")])
-nominal = pipeline.ensure_nominal(base, sys.argv[2], log=lambda line: None)
-lin = linearize(nominal)
-cfg = config.build([("mpc.horizon", int(sys.argv[1]), "bench"), ("mpc.kind", "nonlinear", "bench")], base=base)
+import sys, time
+import dynamics
+from flexlink.base.fastcall import Sweep
+from flexlink.solvers import nmpc, nmpc_kernels
+from ltv_solver_LQR import box_kernel
+H, model = int(sys.argv[1]), dynamics.model(dynamics.PARAMETER_SETS[1], dynamics.DT, "euler")
 t0 = time.perf_counter()
-runs.build_mpc(cfg, nominal, lin)[0].prepare_batch()
+nmpc_kernels.compiled_kernels(model, H)
+box_kernel(dynamics.NX, H)
+for chunk in nmpc.BATCH_CHUNKS:
+    Sweep(nmpc_kernels.kernels(model, H).prepare, constant=(1, 2), chunks=(chunk,)).prepare(chunk)
 print(time.perf_counter() - t0)
 """
 
 
 def first_compile(H):
-    """The NMPC's set-up at ``H`` with an empty compile cache (a fresh process and cache folder): building its
-    CasADi functions, generating their C code and compiling it (the single-loop and batch kernels) [s]."""
+    """The first compile of the NMPC's kernels at ``H`` (what ``NonlinearMPC`` builds: the single-loop kernels,
+    the Riccati pass and the batch kernels) from an empty cache, in a fresh process: building the CasADi
+    functions, generating their C code and compiling it [s]."""
     with tempfile.TemporaryDirectory() as folder:
         env = dict(os.environ, FLEXLINK_CACHE=os.path.join(folder, "cache"))
-        done = subprocess.run([sys.executable, "-c", COMPILE, str(H), folder], cwd=ROOT, env=env,
-                              capture_output=True, text=True, check=True)
+        done = subprocess.run([sys.executable, "-c", COMPILE, str(H)], cwd=ROOT, env=env, capture_output=True,
+                              text=True, check=True)
         return float(done.stdout.split()[-1])
 
 

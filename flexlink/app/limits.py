@@ -35,11 +35,12 @@ GIF_BYTES_PER_PIXEL = 120  # the palette's 16 sample frames, their mosaic, the c
 FIXED = 2**23  # the compiled kernels' buffers (chunks of 1024 stages) and the like, whatever the horizon
 # time, as an estimate: a step of the MPC whose window needs the QP. By the Riccati passes (solver_MPC's default
 # path) it costs about RICCATI_STEP_S + RICCATI_STAGE_S H, linear in H (benchmarks/bench_mpc_scaling.py, the
-# median processor time of the bound-active steps on a loaded 2-core machine, rounded up: LTV 57 us at H = 25,
-# 1.1 ms at 1600, 10 ms at 4000; NMPC 91 us, 1.8 ms and 23 ms); by a conic plugin on the condensed QP, about
-# QP_STEP_S at H = QP_STEP_H, growing as H^3 (30 us at H = 25, 0.20 s at H = 500)
-RICCATI_STEP_S = {"ltv": 6e-5, "nonlinear": 1e-4}
-RICCATI_STAGE_S = {"ltv": 2.5e-6, "nonlinear": 6e-6}
+# median processor time of the bound-active steps on a loaded 2-core machine: LTV MPC 63 us at H = 25, 0.22 ms
+# at 400, 2.1 ms at 4000; NMPC 61 us, 0.51 ms and 4.5 ms; wall times up to twice that, hence the margin); by a
+# conic plugin on the condensed QP, about QP_STEP_S at H = QP_STEP_H, growing as H^3 (30 us at H = 25, 0.20 s
+# at H = 500)
+RICCATI_STEP_S = {"ltv": 1e-4, "nonlinear": 1e-4}
+RICCATI_STAGE_S = {"ltv": 1e-6, "nonlinear": 2.5e-6}
 QP_STEP_S, QP_STEP_H = 3e-5, 25
 SLOW_RUN_S = 60.0  # a Task 4 that may take longer than this is said so before it starts
 

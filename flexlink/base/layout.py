@@ -43,12 +43,8 @@ class Layout:
 
     def view(self, a):
         """Views of the numpy array ``a (..., size)`` by name, each ``(..., *shape)``."""
-        lead, views = a.shape[:-1], {}
-        for name, s in self.slices.items():
-            views[name] = a[..., s].reshape(lead + self.shapes[name])
-            if not np.may_share_memory(views[name], a):  # reshape copied: writes would be lost
-                raise ValueError(f"part {name} of an array {a.shape} is not a view; pass a C-contiguous array")
-        return views
+        lead = a.shape[:-1]  # splitting the last axis only: always a view, so writes reach ``a``
+        return {name: a[..., s].reshape(lead + self.shapes[name]) for name, s in self.slices.items()}
 
     def pack(self, lead=(), **parts):
         """A new numpy array ``lead + (size,)`` holding ``parts`` (broadcast to ``lead``; missing ones zero)."""

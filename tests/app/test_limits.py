@@ -106,11 +106,14 @@ def test_the_gif_frame_count_and_pixels_are_bounded():
 def test_a_long_mpc_horizon_is_said_to_take_minutes_before_it_starts():
     assert limits.mpc_time_warning(config.DEFAULT) is None  # 6099 steps at H = 25: well under a second
     assert limits.mpc_time_warning(config.build([("mpc.horizon", 100, "t")])) is None  # the studies' longest
-    # the Riccati passes: linear in H (measured: 10 ms a step at H = 4000 for the LTV MPC, 23 ms for the NMPC)
+    # the Riccati passes: linear in H (measured: 2.1 ms a step at H = 4000 for the LTV MPC, 4.5 ms for the NMPC)
     long = config.build([("mpc.horizon", 4000, "t"), ("task2.T", 5.0, "t")])
-    assert limits.qp_step_seconds(4000) == pytest.approx(10 * limits.qp_step_seconds(400), rel=0.1)
-    assert limits.mpc_time_warning(long) is None  # at most 10 s
-    assert limits.mpc_time_warning(config.build([("mpc.kind", "nonlinear", "t")], base=long)) is None  # 24 s
+    for kind in ("ltv", "nonlinear"):
+        per_stage = (limits.qp_step_seconds(4000, kind) - limits.qp_step_seconds(400, kind)) / 3600
+        assert per_stage == pytest.approx(limits.qp_step_seconds(1600, kind) - limits.qp_step_seconds(1599, kind))
+        assert 2e-3 < limits.qp_step_seconds(4000, kind) < 2e-2  # the measured step, with a margin for the load
+    assert limits.mpc_time_warning(long) is None  # at most 4 s
+    assert limits.mpc_time_warning(config.build([("mpc.kind", "nonlinear", "t")], base=long)) is None  # 10 s
     # the condensed QP by DAQP: H^3 (measured here: 885 of the 999 steps needed the QP, 0.20 s each, 185 s)
     slow = config.build([("mpc.horizon", 500, "t"), ("task2.T", 5.0, "t"), ("mpc.solver", "daqp", "t")])
     assert 0.15 < limits.qp_step_seconds(500, solver="daqp") < 0.35
@@ -127,7 +130,7 @@ def test_a_long_mpc_horizon_is_said_to_take_minutes_before_it_starts():
 def test_a_time_bound_and_the_memory_name_the_same_largest_horizon(kind):
     """With a front end's bound on the MPC's time, the memory's refusal and the time's name the same horizon,
     and that horizon passes both: never 'the largest that fits is 5525', then a refusal of 5525 for time."""
-    budget, seconds = 8 * 2**30, 30.0
+    budget, seconds = 24 * 2**30, 30.0
     base = config.build([("mpc.kind", kind, "t")])
     memory, both = limits.largest_horizon(base, None, budget), limits.largest_horizon(base, seconds, budget)
     assert 25 < both < memory  # the time is the tighter bound here

@@ -68,7 +68,8 @@ def test_smoke_main_task4(results, tmp_path, capsys, monkeypatch):
     assert data["u"].min() >= -1.5 and data["u"].max() <= 15.0
     out = capsys.readouterr().out
     assert "MPC steps:" in out and "MPC (cost-to-go): success" in out and "TV-LQR, MPC weights: success" in out
-    assert "warning: with H = 25 a step with a bound active takes about 0.00012 s: Task 4 may take up to 0 s" in out
+    assert (f"warning: with H = 25 a step with a bound active takes about {limits.qp_step_seconds(25):.2g} s: Task 4 "
+            "may take up to 0 s") in out
     assert all(len(line) <= 100 for line in out.splitlines() if not line.startswith("  /")), \
         [line for line in out.splitlines() if len(line) > 100 and not line.startswith("  /")]
 

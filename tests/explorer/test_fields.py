@@ -64,10 +64,10 @@ def test_a_check_across_fields_names_the_field_and_words_it_as_the_command_line(
 def test_the_horizon_memory_check_is_the_command_lines(monkeypatch, tmp_path, capsys):
     """The command line's words, with the largest horizon that the explorer's time bound allows too (issue 24:
     never a largest horizon that the next check refuses)."""
-    monkeypatch.setattr(limits, "available_memory", lambda: 8 * 2**30)
+    monkeypatch.setattr(limits, "available_memory", lambda: 24 * 2**30)
     field, message = explorer_message({"mpc.horizon": "100000"})
-    both = limits.largest_horizon(config.DEFAULT, fields.MAX_MPC_SECONDS, 8 * 2**30)
-    memory = limits.largest_horizon(config.DEFAULT, None, 8 * 2**30)
+    both = limits.largest_horizon(config.DEFAULT, fields.MAX_MPC_SECONDS, 24 * 2**30)
+    memory = limits.largest_horizon(config.DEFAULT, None, 24 * 2**30)
     assert field == "mpc.horizon" and message.endswith(f"the largest horizon that fits is H = {both}")
     line = command_line_message("task4", ["--horizon", "100000"], tmp_path, capsys)
     assert line.endswith(f"the largest horizon that fits is H = {memory}") and both < memory
@@ -78,7 +78,7 @@ def test_the_horizon_memory_check_is_the_command_lines(monkeypatch, tmp_path, ca
 
 def test_an_mpc_that_could_take_minutes_is_refused_by_the_explorer_alone():
     largest = limits._largest(lambda h: limits.worst_mpc_seconds(config.DEFAULT, h) <= fields.MAX_MPC_SECONDS)
-    assert 400 < largest < 4000  # the default and the studies' horizons pass, a 20 s window does not
+    assert 400 < largest < 20000  # the default and the studies' horizons pass, a 100 s window does not
     fields.configure({"mpc.horizon": str(largest)})
     field, message = explorer_message({"mpc.horizon": str(largest + 1)})
     assert field == "mpc.horizon" and message.startswith("--horizon: ")
