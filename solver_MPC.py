@@ -95,12 +95,12 @@ class Condensed(NamedTuple):
 def memory_estimate(steps, horizon, solver=AUTO):
     """An upper bound of the bytes that the MPC of ``steps`` windows of ``horizon`` allocates: per window the
     unconstrained gains ``G``, ``[G; -G]``, the bounds, the window Riccati's gains and temporaries (``26 H``
-    doubles), and the QP's data: the Riccati passes' stages (``64`` doubles a step), or a conic plugin's
-    condensed block (``condense_block(H)`` windows of a few ``H x H`` matrices) and dense ``H x H`` data."""
+    doubles), and the QP's data: the Riccati passes' stages and buffers (``24`` doubles a step, ``350`` a
+    stage), or a conic plugin's condensed block (``condense_block(H)`` windows of ``H x H`` matrices) and data."""
     H = horizon
     per_window = 26 * H + 4 * NX * NX
-    if qp_path(solver, H) == RICCATI:
-        qp = 64 * (steps + 3 * H)
+    if qp_path(solver, H) == RICCATI:  # the stages of the extended trajectory, a pass's buffers and work memory
+        qp = 24 * (steps + H) + 350 * H
     else:
         qp = condense_block(H) * (5 * H * H + 24 * NX * H) + 12 * H * H + 64 * NX * H
     # (the gains of earlier MPCs of the run, kept for the next ones: at most GAINS_CACHE_BYTES)
