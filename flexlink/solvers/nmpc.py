@@ -47,11 +47,14 @@ from flexlink.base.fastcall import Buffered, Sweep, compiled
 from flexlink.solvers.nmpc_kernels import (
     STAGE,
     WEIGHTS,
+    Feed,
     compiled_kernels,
     condense_function,
+    extended_nominal,
     kernels,
     qp_path_function,
     ref_layout,
+    reference_rows,
 )
 from ltv_solver_LQR import BoxLQR, box_kernel, shifted_active
 from solver_MPC import (
@@ -85,28 +88,6 @@ def memory_estimate(steps, horizon, solver=AUTO):
     H = horizon
     qp = 0 if qp_path(solver, H) == RICCATI else 12 * H * H
     return BYTES_PER_DOUBLE * (steps * (ref_layout(H).size + NX * NX) + H * (NX + 1) + qp)
-
-
-def extended_nominal(model, x_nom, u_nom, u_pad, horizon):
-    """The nominal ``x (steps+1+H, 4)``, ``u (steps+H,)`` continued past its end by ``H`` steps of the
-    final equilibrium's torque ``u_pad`` from its last state (a rollout, so the nominal stays a solution)."""
-    x = [np.asarray(x_nom, dtype=float)]
-    last = x[0][-1]
-    step = Buffered(model.step)
-    for _ in range(horizon):
-        (last,) = step(last, u_pad)
-        x.append(last[None])
-    return np.concatenate(x), np.concatenate([np.asarray(u_nom, dtype=float), np.full(horizon, float(u_pad))])
-
-
-def reference_rows(x_ext, u_ext, terminal_weights, tail_gains, horizon):
-    """One reference row per window ``t`` (``nmpc_kernels.ref_layout``): ``x_ext[t:t+H+1]``, ``u_ext[t:t+H]``,
-    ``P_t``, the tail gain of step ``t+H-1`` and the shift flag 1."""
-    H, steps = horizon, terminal_weights.shape[0]
-    win_x = np.lib.stride_tricks.sliding_window_view(x_ext[: steps + H], H + 1, axis=0)[:steps]  # (steps, 4, H+1)
-    win_u = np.lib.stride_tricks.sliding_window_view(u_ext[: steps + H - 1], H)[:steps]
-    return ref_layout(H).pack((steps,), Xr=win_x.transpose(0, 2, 1), Ur=win_u, P=terminal_weights,
-                              K=tail_gains[H - 1 : H - 1 + steps], flag=1.0)
 
 
 class WindowQP(NamedTuple):
@@ -220,9 +201,13 @@ class NonlinearMPC:
             self._qp = Buffered(qp_path_function(compiled(condense_function(H)), fns.rollout, self.solver, H))
             self._qp_data, names = ("lin", "W", "V_end"), ("lin", "W", "V_end", "lo", "hi", "dU_free", "dx0")
         self._qp_in = {name: self._qp.input(name) for name in names}  # asked of CasADi once
-        # one loop's Gauss-Newton preparation as rows: the Riccati passes read its buffers in place (bound while
-        # the QPs come from it, the real-time iteration of one loop), other preparations are copied
-        self._prep_rows, self._qp_bound = {k: a[0] for k, a in self._prep_out.items()}, False
+        # one loop's preparations as rows: the QP and the costates read their buffers in place, a batch's are copied
+        self._prep_rows, self._exact_rows = ({k: a[0] for k, a in out.items()} for out in (self._prep_out,
+                                                                                          self._exact_out))
+        in_place = (self._prep_rows, self._exact_rows)
+        self._feed_qp = Feed(self._qp.bind if self.solver_name == RICCATI else self._qp.bind_input, self._qp_in,
+                              self._qp_data, in_place)
+        self._feed_lam = Feed(self._lam.bind_input, self._lam_in, QP_DATA, in_place)
 
     def prepare_batch(self):
         """Build (compile, or load) the batch kernels now: before forking workers, so that they share them."""
@@ -308,7 +293,7 @@ class NonlinearMPC:
         status, active = np.zeros(n, dtype=int), None
         for i in outside.nonzero()[0]:
             active = np.zeros((n, 2, self.horizon)) if active is None else active
-            rows = self._prep_rows if prep is self._prep_out else {k: a[i] for k, a in prep.items()}
+            rows = self._rows(prep, i)
             status[i] = self._solve_qp(rows, dZ[i], dx1[i, :NX, 0],
                                        0.0 if s is None else s[i], None if previous is None else previous[i],
                                        active[i])
@@ -325,14 +310,7 @@ class NonlinearMPC:
         np.add(prep["lo"], s, out=lo)
         np.add(prep["hi"], s, out=hi)
         free = dz[nx : nx + H]
-        in_place = prep is self._prep_rows and self.solver_name == RICCATI
-        if in_place != self._qp_bound:
-            for name in self._qp_data:
-                qp.bind(name, prep[name] if in_place else inputs[name])
-            self._qp_bound = in_place
-        if not in_place:
-            for name in self._qp_data:
-                inputs[name][:] = prep[name]
+        self._feed_qp(prep)
         if self.solver_name == RICCATI:
             inputs["x0"][:] = dx0
             sol = qp.solve_from(free, previous)
@@ -353,11 +331,18 @@ class NonlinearMPC:
         dz[:nx], dz[nx : nx + H] = roll.output("dX"), roll.input("dU")
         return STATUS_INVALID if solved and np.isfinite(kkt) else STATUS_SOLVER
 
+    def _rows(self, prep, i=0):
+        """Loop ``i``'s rows of the preparation ``prep`` (one loop's: its fixed rows, which kernels bind in place)."""
+        if prep is self._prep_out:
+            return self._prep_rows
+        if prep is self._exact_out:
+            return self._exact_rows
+        return {k: a[i] for k, a in prep.items()}
+
     def _costates(self, prep, dz):
         """The multipliers of the dynamics ``lam_1 .. lam_H`` ``(4 H)`` at the QP's solution ``dz`` of ``prep``."""
         inputs = self._lam_in
-        for name in QP_DATA:
-            inputs[name][:] = prep[name]
+        self._feed_lam(self._rows(prep))
         inputs["dX"][:], inputs["dU"][:] = dz[: self.nx], dz[self.nx : self.nz]
         self._lam.evaluate()
         return self._lam_out
@@ -495,7 +480,7 @@ class NonlinearMPC:
         prep = self._window[0]
         dZ, qp, status, _ = self._feedback(prep, np.atleast_2d(dx), np.atleast_1d(float(shift)))
         H, nx, dz = self.horizon, self.nx, dZ[0]
-        lam = self._costates({k: v[0] for k, v in prep.items()}, dz)
+        lam = self._costates(prep, dz)
         return WindowMove(dz[:nx].reshape(H + 1, NX).copy(), dz[nx : self.nz].copy(), lam.reshape(H, NX).copy(),
                           PATH_QP if qp[0] else PATH_UNCONSTRAINED, int(status[0]))
 

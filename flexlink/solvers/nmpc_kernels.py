@@ -16,15 +16,19 @@ with one row per stage (numpy, C order) is the buffer of a CasADi ``(k, H)`` inp
   plugins only (its code holds an ``H x H`` identity).
 - ``rollout``: the states of the linearized dynamics for given inputs.
 - ``costates``: the QP's multipliers of the dynamics, for the next SQP iteration's Hessian.
+
+And their inputs: the reference rows of every window (``extended_nominal``, ``reference_rows``) and a ``Feed``
+of a preparation's outputs into the next kernel's inputs.
 """
 
 import functools
 from typing import NamedTuple
 
 import casadi as ca
+import numpy as np
 
 from dynamics import NX
-from flexlink.base.fastcall import compiled, mat
+from flexlink.base.fastcall import Buffered, compiled, mat
 from flexlink.base.layout import Layout
 from ltv_solver_LQR import box_layouts, reversed_columns, riccati_stage
 from solver_MPC import BOUND_TOL
@@ -297,3 +301,53 @@ def condense_function(horizon):
 def compiled_kernels(model, horizon):
     """``kernels`` compiled to C (each once per machine: the compile cache)."""
     return Kernels(*(compiled(f) for f in kernels(model, horizon)))
+
+
+# --------------------------------------------------------------------------
+# The kernels' inputs: the windows' reference rows, and a feed of their data.
+# --------------------------------------------------------------------------
+
+
+def extended_nominal(model, x_nom, u_nom, u_pad, horizon):
+    """The nominal ``x (steps+1+H, 4)``, ``u (steps+H,)`` continued past its end by ``H`` steps of the
+    final equilibrium's torque ``u_pad`` from its last state (a rollout, so the nominal stays a solution)."""
+    x = [np.asarray(x_nom, dtype=float)]
+    last = x[0][-1]
+    step = Buffered(model.step)
+    for _ in range(horizon):
+        (last,) = step(last, u_pad)
+        x.append(last[None])
+    return np.concatenate(x), np.concatenate([np.asarray(u_nom, dtype=float), np.full(horizon, float(u_pad))])
+
+
+def reference_rows(x_ext, u_ext, terminal_weights, tail_gains, horizon):
+    """One reference row per window ``t`` (``nmpc_kernels.ref_layout``): ``x_ext[t:t+H+1]``, ``u_ext[t:t+H]``,
+    ``P_t``, the tail gain of step ``t+H-1`` and the shift flag 1."""
+    H, steps = horizon, terminal_weights.shape[0]
+    win_x = np.lib.stride_tricks.sliding_window_view(x_ext[: steps + H], H + 1, axis=0)[:steps]  # (steps, 4, H+1)
+    win_u = np.lib.stride_tricks.sliding_window_view(u_ext[: steps + H - 1], H)[:steps]
+    return ref_layout(H).pack((steps,), Xr=win_x.transpose(0, 2, 1), Ur=win_u, P=terminal_weights,
+                              K=tail_gains[H - 1 : H - 1 + steps], flag=1.0)
+
+
+class Feed:
+    """Feeds a kernel's data inputs ``names`` from a preparation's rows: bound in place to the buffers of the
+    single-loop preparations ``in_place`` (no copy; rebound when the rows come from the other), copied into its
+    own ``buffers`` for a batch's rows. ``bind(name, array)`` rebinds one input."""
+
+    def __init__(self, bind, buffers, names, in_place):
+        self.bind, self.buffers, self.names, self.in_place, self.bound = bind, buffers, names, in_place, None
+
+    def __call__(self, rows):
+        if any(rows is r for r in self.in_place):
+            if self.bound is not rows:
+                for name in self.names:
+                    self.bind(name, rows[name])
+                self.bound = rows
+            return
+        if self.bound is not None:
+            for name in self.names:
+                self.bind(name, self.buffers[name])
+            self.bound = None
+        for name in self.names:
+            self.buffers[name][:] = rows[name]
