@@ -169,7 +169,8 @@ class MPCSettings(_Weights, Settings):
     u_min: float = setting(None, Optional(Real()), "N m", "the lower torque bound (default: Set 1's -1.5, scaled "
                                                           "with u_eq2)")
     u_max: float = setting(None, Optional(Real()), "N m", "the upper torque bound (default: Set 1's 15, scaled)")
-    solver: str = setting("daqp", Choice(QP_SOLVERS), "", "the QP solver (a CasADi conic plugin)")
+    solver: str = setting(QP_SOLVERS[0], Choice(QP_SOLVERS), "",
+                          "the window QP's solver: auto (the Riccati passes), riccati, or a CasADi conic plugin")
     kind: str = setting(KINDS[0], Choice(KINDS), "",
                         "ltv (the linear MPC on the error dynamics) or nonlinear (the real-time iteration)")
     sqp_iterations: int = setting(SQP_ITERATIONS, Integer(1), "",

@@ -23,7 +23,7 @@ from solver_MPC import QP_SOLVERS, TERMINALS
 
 MAX_TEXT = 200  # characters in one field
 MAX_STEPS = 200_000  # steps of Task 2 one request may ask for (1000 s at dt = 5 ms); the scripts have no bound
-MAX_MPC_SECONDS = 30.0  # the longest an MPC of one request may take (limits.check_mpc_time)
+MAX_MPC_SECONDS = 30.0  # the longest an MPC of one request may take (limits.check's mpc_time)
 MAX_TRIALS = {"task3": 200, "task4": 20}  # trials one request may ask for, of the TV-LQR and of an MPC
 
 
@@ -206,50 +206,11 @@ def configure(raw, available=None):
     if trials > MAX_TRIALS[tracker.task]:
         raise InputError(f"the explorer runs at most {MAX_TRIALS[tracker.task]} trials of {tracker.label} "
                          f"(the scripts run any number), got {trials}", field="tracking.trials")
-    tasks = ("task1", "task1_compare", "task2", tracker.task)
-    if tracker.task != "task4":
-        limits.check(cfg, tasks, available)  # what the scripts check before computing
-    else:
-        _one_horizon_limit(cfg, tasks, available)
+    # what the scripts check before computing, and a bound of the explorer's own on the MPC's time: a refused
+    # horizon names the one limit that applies, with the largest horizon that passes both (limits.check)
+    limits.check(cfg, ("task1", "task1_compare", "task2", tracker.task), available,
+                 mpc_time=(MAX_MPC_SECONDS, "the explorer"))
     return cfg, tracker
-
-
-def _horizon_checks(tasks, available):
-    """The two limits of an MPC's horizon: the memory (the scripts' check) and the explorer's time."""
-    return (("memory", lambda c: limits.check(c, tasks, available)),
-            ("time", lambda c: limits.check_mpc_time(c, MAX_MPC_SECONDS, what="the explorer")))
-
-
-def _refusals(cfg, checks):
-    """``{name: InputError}`` of the ``checks`` that refuse ``cfg``; an error of another field is raised."""
-    refused = {}
-    for name, check in checks:
-        try:
-            check(cfg)
-        except InputError as err:
-            if err.field != "mpc.horizon":
-                raise
-            refused[name] = err
-    return refused
-
-
-def _one_horizon_limit(cfg, tasks, available):
-    """Refuse a horizon with the one limit that applies, time or memory: the one whose largest passing
-    horizon is the smaller, so that the largest value its message names passes both. Each limit is a
-    function of ``app.limits`` (monotone in H); the largest horizon that passes both is found by bisection."""
-    checks = _horizon_checks(tasks, available)
-    refused = _refusals(cfg, checks)
-    if len(refused) < 2:
-        if refused:
-            raise next(iter(refused.values()))
-        return
-    with_horizon = lambda h: config.build([("mpc.horizon", h, "explorer")], base=cfg)  # noqa: E731
-    lo, hi = 0, cfg.mpc.horizon  # _refusals(lo) is empty (H = 0 stands for "none passes"), hi refused
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        lo, hi = (mid, hi) if not _refusals(with_horizon(mid), checks) else (lo, mid)
-    binding = _refusals(with_horizon(hi), checks)
-    raise refused["time" if "time" in binding else "memory"]
 
 
 def _text(value):

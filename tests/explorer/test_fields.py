@@ -1,7 +1,6 @@
 """The explorer's fields: each is a configuration key, parsed by its flag's parser, and a bad value is refused
 in the command line's words (the reference: the scripts run on the same text)."""
 
-import re
 
 import pytest
 
@@ -63,30 +62,24 @@ def test_a_check_across_fields_names_the_field_and_words_it_as_the_command_line(
                                            capsys)
 
 
-def test_a_refused_horizon_names_the_one_limit_that_applies_with_the_largest_value_that_passes(
-        monkeypatch, tmp_path, capsys):
-    """H = 100000 passes neither the memory nor the time limit: the message is the time's, whose largest
-    horizon is the smaller and passes both. With little memory, the memory's: the command line's words."""
-    monkeypatch.setattr(limits, "available_memory", lambda: 8 * 2**30)
+def test_the_horizon_memory_check_is_the_command_lines(monkeypatch, tmp_path, capsys):
+    """The command line's words, with the largest horizon that the explorer's time bound allows too (issue 24:
+    never a largest horizon that the next check refuses)."""
+    monkeypatch.setattr(limits, "available_memory", lambda: 24 * 2**30)
     field, message = explorer_message({"mpc.horizon": "100000"})
-    largest = int(re.search(r"at most H = (\d+) steps", message).group(1))
-    assert field == "mpc.horizon" and "the largest horizon that fits" not in message
-    fields.configure({"mpc.horizon": str(largest)})  # passes both
-    assert f"at most H = {largest} steps" in explorer_message({"mpc.horizon": str(largest + 1)})[1]
-    small = 2**28  # 256 MiB: memory is the limit now
-    monkeypatch.setattr(limits, "available_memory", lambda: small)
-    field, message = explorer_message({"mpc.horizon": "100000"})
-    assert field == "mpc.horizon" and "the largest horizon that fits is H = " in message
-    fits = int(re.search(r"fits is H = (\d+)", message).group(1))
-    assert fits < largest
-    fields.configure({"mpc.horizon": str(fits)})  # its largest value passes both
-    assert message == command_line_message("task4", ["--horizon", "100000"], tmp_path, capsys)
+    both = limits.largest_horizon(config.DEFAULT, fields.MAX_MPC_SECONDS, 24 * 2**30)
+    memory = limits.largest_horizon(config.DEFAULT, None, 24 * 2**30)
+    assert field == "mpc.horizon" and message.endswith(f"the largest horizon that fits is H = {both}")
+    line = command_line_message("task4", ["--horizon", "100000"], tmp_path, capsys)
+    assert line.endswith(f"the largest horizon that fits is H = {memory}") and both < memory
+    assert message.rsplit(";", 1)[0] == line.rsplit(";", 1)[0]  # the same words up to the horizon named
+    fields.configure({"mpc.horizon": str(both)})  # which the explorer then accepts
     fields.configure({"mpc.horizon": "100000", "tracker": "tvlqr"})  # Task 3 has no MPC, as main_task3
 
 
 def test_an_mpc_that_could_take_minutes_is_refused_by_the_explorer_alone():
     largest = limits._largest(lambda h: limits.worst_mpc_seconds(config.DEFAULT, h) <= fields.MAX_MPC_SECONDS)
-    assert 25 < largest < 1000  # the default and the studies' horizons pass, a 5 s window does not
+    assert 400 < largest < 20000  # the default and the studies' horizons pass, a 100 s window does not
     fields.configure({"mpc.horizon": str(largest)})
     field, message = explorer_message({"mpc.horizon": str(largest + 1)})
     assert field == "mpc.horizon" and message.startswith("--horizon: ")
