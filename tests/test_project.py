@@ -69,7 +69,7 @@ def test_requirements_have_lower_bounds_and_cover_every_third_party_import():
 
 def _third_party_imports():
     local = {p.stem for p in ROOT.glob("*.py")} | {"flexlink", "tests", "benchmarks", "conftest", "reference",
-                                                   "served", "headless"}
+                                                   "served", "headless", "browsing"}
     found = set()
     for path in [*ROOT.glob("*.py"), *ROOT.glob("flexlink/**/*.py"), *ROOT.glob("tests/**/*.py")]:
         for node in ast.walk(ast.parse(path.read_text())):

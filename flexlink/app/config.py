@@ -165,12 +165,13 @@ class Config:
                              f"{int(GIF_MAX_DELAY_S / self.dt)}", field="animation.skip")
 
     def named(self, err):
-        """``err`` (an ``InputError`` of a check) starting with where its field's value came from: the flag or
-        the file and key (``sources``); unchanged when it names its source already or the field is a default."""
+        """``err`` (an ``InputError`` of a check) starting with the file and key its field's value came from
+        (``sources``); unchanged when it names its source already, or its fields are defaults or flags (the
+        command line names every flag of its fields, ``cli.message``)."""
         fields = (err.field,) if isinstance(err.field, str) else (err.field or ())
         for field in fields:
-            if err.source is None and field in self.sources:
-                source = self.sources[field]
+            source = self.sources.get(field, "-")
+            if err.source is None and not source.startswith("-"):  # a file's key (a flag: cli.message names it)
                 return InputError(f"{source}: {err}", field=err.field, source=source)
         return err
 

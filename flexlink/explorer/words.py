@@ -71,7 +71,8 @@ HELP = {
                   "Window problem"),
     "mpc.u_max": ("the upper bound of the torque the MPC may apply", "N m", "a looser bound, active less often",
                   "Window problem"),
-    "mpc.solver": ("the QP solver of the MPC (through CasADi)", "", "", "Condensed QP and fast path"),
+    "mpc.solver": ("the solver of the MPC's window QP: auto (the Riccati passes), or a CasADi conic plugin", "", "",
+                   "Fast path and the window's QP"),
     "mpc.Q": ("the diagonal of the MPC's state weight Q", "per rad², per (rad/s)²", "a stiffer correction of the "
               "error, with more torque", "Window problem"),
     "mpc.R": ("the MPC's torque weight R", "per (N m)²", "a gentler correction", "Window problem"),

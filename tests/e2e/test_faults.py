@@ -111,10 +111,10 @@ def test_a_toml_file_is_checked_like_the_flags(tmp_path, capsys, no_solver, monk
     monkeypatch.setattr(limits, "available_memory", lambda: 24 * 2**30)
     for text, message in (("set = true", "set must be an integer, one of 1, 2, 3, got True"),
                           ("set = 2.0", "set must be an integer, one of 1, 2, 3, got 2.0"),
-                          ("[tracking]\ntrials = 1000000000", "--trials: 1000000000 trials"),
+                          ("[tracking]\ntrials = 1000000000", "run.toml: [tracking] trials: 1000000000 trials"),
                           ("[tracking]\nnoise = true",
                            "run.toml: [tracking] noise: tracking.noise[0] must be a number, got True"),
-                          ("[mpc]\nhorizon = 100000000", "--horizon: the MPC's"),
+                          ("[mpc]\nhorizon = 100000000", "run.toml: [mpc] horizon: the MPC's"),
                           ("[mpc]\nu_min = 20.0", "u_min must be below u_max, got 20 >= 15")):
         toml = tmp_path / "run.toml"
         toml.write_text(text + "\n")
