@@ -165,15 +165,15 @@ class Config:
                              f"{int(GIF_MAX_DELAY_S / self.dt)}", field="animation.skip")
 
     def named(self, err):
-        """``err`` (an ``InputError`` of a check) starting with the file and key its field's value came from
-        (``sources``); unchanged when it names its source already, or its fields are defaults or flags (the
-        command line names every flag of its fields, ``cli.message``)."""
+        """``err`` (an ``InputError`` of a check) starting with where the values of its fields that were given
+        came from, the flags or the files and keys (``sources``: ``--T`` when only T was given, though dt
+        matters too); unchanged when it names its source already or every field is a default (then the command
+        line names every flag of its fields, ``cli.message``)."""
         fields = (err.field,) if isinstance(err.field, str) else (err.field or ())
-        for field in fields:
-            source = self.sources.get(field, "-")
-            if err.source is None and not source.startswith("-"):  # a file's key (a flag: cli.message names it)
-                return InputError(f"{source}: {err}", field=err.field, source=source)
-        return err
+        given = list(dict.fromkeys(self.sources[f] for f in fields if f in self.sources))
+        if err.source is not None or not given:
+            return err
+        return InputError(f"{', '.join(given)}: {err}", field=err.field, source=given[0])
 
     def torque_bounds(self):
         """Task 4's torque bounds ``(u_min, u_max)`` [N m]: the configured ones, or the report's Set 1

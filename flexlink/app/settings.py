@@ -38,7 +38,7 @@ WEIGHT = Vector(4, low=0.0, high=WEIGHT_MAX, why=_SINGULAR)
 TORQUE_WEIGHT = Real(0.0, low_open=True, high=WEIGHT_MAX, why=_SINGULAR)
 POSITIVE = Real(0.0, low_open=True)
 SIGMA = Real(0.0, low_open=True, high=SIGMA_MAX, why=_OVERFLOW)
-FRACTION = Optional(Real(-1.0, low_open=True))
+FRACTION = Optional(Real(-1.0, low_open=True, high=1e3, why="a larger one overflows the model's terms"))
 
 
 class _Weights:

@@ -70,7 +70,7 @@ def test_every_bad_value_of_every_flag_is_one_line_and_exit_2_before_computing(s
 LIMITS = [  # (script, args, what the line says)
     ("main_task1", ["--T", "1e9"], r"--T: task1.T = 1e\+09 s \(200000000000 samples .* needs about .* TiB, more than "
                                    r"half of the .* available; the largest T that fits is \d+"),
-    ("main_task1", ["--dt", "1e-9"], r"--T, --dt: task1.T = 30.5 s \(30500000000 samples of dt = 1e-09 s"),
+    ("main_task1", ["--dt", "1e-9"], r"error: --dt: task1.T = 30.5 s \(30500000000 samples of dt = 1e-09 s"),
     ("main_task2", ["--max-iter", "1000000000"], r"--max-iter: Newton's method with max_iter = 1000000000 on 6100 "
                                                  r"samples needs about .* the largest max_iter that fits is \d+"),
     ("main_task3", ["--T", "100000"], r"--T: task2.T = 100000 s .* the largest T that fits is"),
@@ -88,7 +88,7 @@ LIMITS = [  # (script, args, what the line says)
     ("main_task5", ["--gif-dpi", "100000"], r"--gif-dpi: animation.size x dpi = 5 x 5 in at 100000 dpi"),
     ("main_task4", ["--u-min", "20"], r"--u-min: u_min must be below u_max, got 20 >= 15 \(the default u_max"),
     ("run_all", ["--u-min", "20"], r"unrecognized arguments: --u-min 20"),
-    ("main_task2", ["--T", "0.01"], r"--T, --window: T = 0.01 s ends at t = 0.005 s, before the end of the "
+    ("main_task2", ["--T", "0.01"], r"error: --T: T = 0.01 s ends at t = 0.005 s, before the end of the "
                                     r"transition window"),
     ("main_task2", ["--tol", "-1e-6"], r"--tol: newton.tol must be > 0, got -1e-06"),
     ("main_task2", ["--results", ""], r"--results: the folder name is empty"),

@@ -16,9 +16,9 @@ EXTREME = st.sampled_from(["0", "-1", "1e-300", "1e300", "nan", "inf", "-inf", "
 CHOICES = {"--terminal": ["Q", "dare", "cost-to-go", "nope"], "--mpc": ["ltv", "nonlinear", "nope"],
            "--measure": ["full", "positions", "x"], "--estimator": ["on", "off", "auto", "x"],
            "--solver": ["daqp", "qpoases", "osqp", "x"]}
+# (the plant's mismatches are drawn by tests/app/test_input_properties.py: each value here would compile a model)
 NUMERIC = ["--horizon", "--u-min", "--u-max", "--R", "--settle-tol", "--torque-noise", "--kf-process",
-           "--kf-disturbance", "--mass-mismatch", "--stiffness-mismatch", "--friction-mismatch", "--seed",
-           "--sqp-iterations"]
+           "--kf-disturbance", "--seed", "--sqp-iterations"]
 LISTS = ["--Q", "--QT", "--perturbation", "--noise", "--kf-noise"]
 ARGS = st.one_of(
     st.tuples(st.sampled_from(sorted(CHOICES)), st.data()).map(lambda p: p),
