@@ -16,7 +16,8 @@ the nominal (the Riccati recursion backward from the DARE solution at the final
 equilibrium), so that the first move equals the TV-LQR with the same weights
 wherever no bound is active; ``"Q"``, ``QT`` (default ``Q``), the report's code,
 whose 0.125 s window cannot see the slow elastic mode (Set 1 settles in 24 s,
-Sets 2 and 3 diverge); ``"dare"``, the DARE solution for every window.
+Sets 2 and 3 do not settle with their own weights and diverge with Set 1's); ``"dare"``, the DARE
+solution for every window.
 
 Fast path: the window's unconstrained minimizer ``dU = G_t dx0`` is its
 finite-horizon LQR policy rolled out over the window; ``window_gains`` computes
