@@ -159,8 +159,8 @@ def main():
         for _ in range(max(1, args.repeat)):
             with DrawCounter() as new_draws:
                 t_call = time.perf_counter()
-                r = animation.animate(t, x, x_opt, params, dt, TITLE, folder / "new", actual_label=LABEL,
-                                      log=lambda line: None)
+                r = animation.animate(t, x, x_opt, params, dt, TITLE, folder / "new", dpi=GIF_DPI, size=GIF_SIZE,
+                                      actual_label=LABEL, log=lambda line: None)
                 runs.append((r.render_time_s, time.perf_counter() - t_call, new_draws.count))
         new_render, new_call, new_count = min(runs)
         new_gif = folder / "new.gif"

@@ -79,8 +79,11 @@ def _load():
 
 
 def stamp():
-    """The machine, the date and the code of a run."""
-    dirty = " (with uncommitted changes)" if _git("status", "--porcelain") else ""
+    """The machine, the date and the code of a run (uncommitted changes of the code said; the page itself, the
+    results and the figures are not code)."""
+    changed = [line for line in _git("status", "--porcelain", "--untracked-files=no").splitlines()
+               if line[3:].endswith(".py")]
+    dirty = " (with uncommitted changes of the code)" if changed else ""
     return (f"{datetime.datetime.now().astimezone():%Y-%m-%d %H:%M %Z}, {_cpu()}, {os.cpu_count()} cores, "
             f"Python {platform.python_version()}, commit {_git('rev-parse', '--short', 'HEAD')}{dirty}")
 
