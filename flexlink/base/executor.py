@@ -56,6 +56,7 @@ def cores():
 
 
 STOPS = (signal.SIGINT, signal.SIGTERM)  # a child exits quietly on either
+END_S = 2.0  # seconds a child ended by SIGTERM has to exit before SIGKILL
 
 
 def _stop(signum, frame):
@@ -129,9 +130,15 @@ class _Child:
                 return "killed", value
         return "error", value
 
-    def end(self):
+    def end(self, wait_s=END_S):
+        """End the child: SIGTERM (it removes its temporary files and exits quietly), then SIGKILL when it is
+        still there after ``wait_s`` (a child forked from a process with other threads can hang before its
+        handlers are installed, with SIGTERM held)."""
         if self.process.is_alive():
             self.process.terminate()
+            self.process.join(wait_s)
+            if self.process.is_alive():
+                self.process.kill()
         self.process.join()
         self.receive.close()
 
