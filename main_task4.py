@@ -94,12 +94,8 @@ def main(argv=None):
     cli.check_limits(config, ("task4",))
     style.setup(out.show, out.plots)
     print(console.config_line(config, "task4"))
-    pool = cli.open_pool(out) if out.executor == "dask" and config.tracking.trials else None  # before any work
-    try:
+    with cli.trials_pool(out, config) as pool:
         result, written = run(config, out, pool=pool)
-    finally:
-        if pool is not None:
-            pool.close()
     style.show()
     console.files_written(map(pipeline.relative, written))
     s = config.tracking

@@ -18,6 +18,7 @@ Exit statuses (``run``):
 """
 
 import argparse
+import contextlib
 import os
 import pathlib
 import signal
@@ -54,15 +55,15 @@ from flexlink.cli.flags import (  # the flags' table and its parsers, used by ev
     sigmas,
     weight_flags,
 )
+from flexlink.present.style import DPI
+from flexlink.present.style import FIGURE_FORMATS as FORMATS
 
 __all__ = [  # the flags' names (flags) and the command line's own
     "ALL", "ANIMATION", "ArgumentParser", "build_parser", "check_folder", "check_limits", "COMMON", "configuration",
     "default_text", "exit_status", "Flag", "flag_of", "message", "metavar", "MPC", "MPC_KIND", "NEWTON", "NOMINAL",
     "number", "numbers", "open_pool", "Outputs", "outputs", "param_setting", "params_settings", "perturbation",
-    "program", "run", "sigmas", "TASK1", "TASK2", "TRACKING", "weight_flags", "WEIGHTS",
+    "program", "run", "sigmas", "trials_pool", "TASK1", "TASK2", "TRACKING", "weight_flags", "WEIGHTS",
 ]
-from flexlink.present.style import DPI
-from flexlink.present.style import FIGURE_FORMATS as FORMATS
 
 
 def build_parser(doc, flags, *, outputs=True, plots=True):
@@ -180,6 +181,18 @@ def open_pool(out):
     """The pool of the ``Outputs``' ``--executor``, ``--jobs`` and ``--scheduler``; a scheduler that cannot
     be reached is a ``WorkerError`` (one line, exit 1), before any computing."""
     return open_executor(out.executor, out.jobs, out.scheduler)
+
+
+@contextlib.contextmanager
+def trials_pool(out, cfg):
+    """A script's pool for its trials: the dask cluster of ``--executor dask`` when ``cfg`` asks for trials
+    (connected now, before any work), else ``None`` (the trials fork as they always do); closed afterwards."""
+    pool = open_pool(out) if out.executor == "dask" and cfg.tracking.trials else None
+    try:
+        yield pool
+    finally:
+        if pool is not None:
+            pool.close()
 
 
 def program():
