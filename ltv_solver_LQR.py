@@ -33,8 +33,9 @@ import casadi as ca
 import numpy as np
 
 from flexlink.base.errors import InputError, NumericalError
-from flexlink.base.fastcall import Buffered, Sweep, compiled
+from flexlink.base.fastcall import Sweep
 from flexlink.base.layout import Layout
+from flexlink.base.scan import Scan
 
 
 class LQRSolution(NamedTuple):
@@ -264,8 +265,8 @@ def _doubling(A, B, Q, R, tol, max_iter):
 # ``mu_t = R_t u_t + S_t x_t + r_t + B_t' lam_{t+1}`` with the costate ``lam_t = P_t x_t + p_t``; the solution
 # is optimal when the free inputs hold their bounds and ``mu_t >= 0`` at a lower bound, ``<= 0`` at an upper.
 #
-# A pass (``box_lqr_pass``: a backward and a forward ``mapaccum`` over one stage function each, so its code
-# does not grow with H) solves the stages with a given active set and returns the next one of the
+# A pass (``BoxPass``: a backward and a forward scan of one stage function each, so that no horizon compiles
+# a kernel of its own) solves the stages with a given active set and returns the next one of the
 # primal-dual active-set method: ``y_t = u_t - mu_t / Huu_t`` below ``lo_t``, at the lower bound; above
 # ``hi_t``, at the upper; else free. The set that a pass returns unchanged is the solution (then every
 # ``y_t`` is in its bounds, and the natural residual ``|u - clip(y, lo, hi)|`` is zero). From a good guess
@@ -293,20 +294,22 @@ def box_layouts(n):
                       Layout(P=(n, n), p=(n,)), Layout(K=(n,), sigma=(), Huu=()))
 
 
+@functools.lru_cache(maxsize=4)
 def _box_backward(n):
-    """``(V_next, lin, W, g, fixed, value) -> (V, policy)``: ``riccati_stage`` with the input fixed or free."""
+    """``(V_next, lin, W, g, lo, hi, active_lo, active_hi) -> (V, policy)``: ``riccati_stage``, fixed or free."""
     L = box_layouts(n)
     V, lin, W, g = (ca.SX.sym(k, getattr(L, f).size) for k, f in (("V_next", "value"), ("lin", "lin"),
                                                                   ("W", "weights"), ("g", "grad")))
-    fixed, value = ca.SX.sym("fixed"), ca.SX.sym("value")
+    lo, hi, alo, ahi = (ca.SX.sym(k) for k in ("lo", "hi", "active_lo", "active_hi"))
     v, d, w, gr = L.value.split(V), L.lin.split(lin), L.weights.split(W), L.grad.split(g)
     K, sigma, Huu, P, p = riccati_stage(v["P"], v["p"], d["A"], d["B"], w["Q"], w["R"], w["S"].T, gr["q"], gr["r"],
-                                        d["c"], fixed, value)
-    return ca.Function("box_backward", [V, lin, W, g, fixed, value],
+                                        d["c"], alo + ahi, alo * lo + ahi * hi)
+    return ca.Function("box_backward", [V, lin, W, g, lo, hi, alo, ahi],
                        [L.value.join(P=(P + P.T) / 2, p=p), L.policy.join(K=K.T, sigma=sigma, Huu=Huu)],
-                       ["V_next", "lin", "W", "g", "fixed", "value"], ["V", "policy"])
+                       ["V_next", "lin", "W", "g", "lo", "hi", "active_lo", "active_hi"], ["V", "policy"])
 
 
+@functools.lru_cache(maxsize=4)
 def _box_forward(n):
     """``(x, lin, W, g, policy, V_next, lo, hi, active_lo, active_hi) -> (x_next, u, mu, lam_next, next_lo,
     next_hi, changed, residual)`` of one stage (module comment above)."""
@@ -329,41 +332,49 @@ def _box_forward(n):
                        ["x_next", "u", "mu", "lam", "next_lo", "next_hi", "changed", "residual"])
 
 
-@functools.lru_cache(maxsize=16)
-def _exchange(H):
-    return ca.DM(ca.Sparsity.triplet(H, H, list(range(H)), list(range(H - 1, -1, -1))), 1.0)
+class BoxPass:
+    """One pass of the box-constrained LQR over ``horizon`` stages (module comment) on flat buffers by name, one
+    row per stage: inputs ``lin (H, 24)``, ``W (H, 21)``, ``g (H, 5)`` (``box_layouts``, for ``n = 4``), ``V_end
+    (20)`` the terminal ``[P_H, p_H]``, ``x0 (n)``, ``lo``, ``hi``, ``active_lo``, ``active_hi`` ``(H,)``; outputs
+    ``x (H+1, n)``, ``u``, ``mu`` (zero where free), ``lam (H, n)`` (``lam_1 .. lam_H``), ``next_lo``, ``next_hi``,
+    ``changed (1)`` (stages changed) and ``kkt (1)`` (the largest natural residual). A backward scan of
+    ``_box_backward`` and a forward one of ``_box_forward`` (``flexlink.base.scan``, compiled once for every H)
+    share them."""
 
+    def __init__(self, n, horizon):
+        self.horizon = horizon
+        self._back = back = Scan(_box_backward(n), horizon, backward=True)
+        self._fwd = fwd = Scan(_box_forward(n), horizon)
+        for name in ("lin", "W", "g", "lo", "hi") + ACTIVE:  # the stage data that both scans read
+            fwd.bind(name, back.input(name))
+        fwd.bind("policy", back.output("policy"))
+        fwd.bind("V_next", back.carry, offset=1)  # stage t's V_{t+1}; row H is V_end
+        self._changed, self._kkt = np.zeros(1), np.zeros(1)
+        self._stage_changed, self._residual = fwd.output("changed"), fwd.output("residual")
+        self._out = dict(x=fwd.carry, changed=self._changed, kkt=self._kkt,
+                         **{k: fwd.output(k) for k in ("u", "mu", "lam", "next_lo", "next_hi")})
 
-def reversed_columns(M):
-    """The columns of the CasADi matrix ``M`` (stages) in reverse order, for a backward sweep: a product with
-    the exchange matrix (exact), whose code is one loop, where indexing would write every index into it."""
-    return M @ _exchange(M.shape[1])
+    def input(self, name):
+        """The flat buffer of the input ``name`` (write into it)."""
+        edge = {"V_end": self._back, "x0": self._fwd}.get(name)  # the scans' initial carries
+        return self._back.input(name) if edge is None else edge.initial
 
+    def output(self, name):
+        """The flat buffer of the output ``name`` (overwritten by each pass)."""
+        return self._out[name]
 
-@functools.lru_cache(maxsize=16)
-def box_lqr_pass(n, horizon):
-    """One pass of the box-constrained LQR over ``horizon`` stages, as a CasADi function (module comment).
+    def bind_input(self, name, array):
+        """Let the input ``name`` read ``array`` (flat, C-contiguous float64, no copy); returns it."""
+        if name in ("V_end", "x0"):
+            return (self._back if name == "V_end" else self._fwd).bind_initial(array)
+        return self._fwd.bind(name, self._back.bind(name, array))
 
-    Inputs (CasADi column-major, so that a numpy array of one row per stage is its buffer): ``lin (24, H)``,
-    ``W (21, H)``, ``g (5, H)`` the stages (``box_layouts``, shown for ``n = 4``), ``V_end (20)`` the terminal
-    value ``[P_H, p_H]``, ``x0 (n)``, ``lo``, ``hi``, ``active_lo``, ``active_hi`` ``(1, H)``. Outputs ``x (n,
-    H+1)``, ``u (1, H)``, ``mu (1, H)`` (zero where free), ``lam (n, H)`` the costates ``lam_1 .. lam_H``, the
-    next active set ``next_lo``, ``next_hi``, ``changed`` (how many stages it changed) and ``kkt``, the
-    largest natural residual.
-    """
-    H, L = horizon, box_layouts(n)
-    lin, W, g = ca.MX.sym("lin", L.lin.size, H), ca.MX.sym("W", L.weights.size, H), ca.MX.sym("g", L.grad.size, H)
-    V_end, x0 = ca.MX.sym("V_end", L.value.size), ca.MX.sym("x0", n)
-    lo, hi, alo, ahi = (ca.MX.sym(k, 1, H) for k in ("lo", "hi", "active_lo", "active_hi"))
-    fixed, value = alo + ahi, alo * lo + ahi * hi
-    Vs, policy = _box_backward(n).mapaccum(H)(V_end, *(reversed_columns(a) for a in (lin, W, g, fixed, value)))
-    V_next = ca.horzcat(reversed_columns(Vs)[:, 1:], V_end)  # V_1 .. V_H (Vs holds V_{H-1} .. V_0)
-    X, u, mu, lam, nlo, nhi, changed, res = _box_forward(n).mapaccum(H)(x0, lin, W, g, reversed_columns(policy),
-                                                                        V_next, lo, hi, alo, ahi)
-    names = ["lin", "W", "g", "V_end", "x0", "lo", "hi", "active_lo", "active_hi"]
-    return ca.Function(f"box_lqr_pass_{n}_{H}", [lin, W, g, V_end, x0, lo, hi, alo, ahi],
-                       [ca.horzcat(x0, X), u, mu, lam, nlo, nhi, ca.sum2(changed), ca.mmax(res)], names,
-                       ["x", "u", "mu", "lam", "next_lo", "next_hi", "changed", "kkt"])
+    def evaluate(self):
+        """One pass on the bound buffers; returns 0, or CasADi's nonzero return code."""
+        code = self._back.evaluate() or self._fwd.evaluate()
+        self._changed[0] = self._stage_changed.sum()
+        self._kkt[0] = self._residual.max()
+        return code
 
 
 class BoxSolution(NamedTuple):
@@ -381,17 +392,13 @@ class BoxSolution(NamedTuple):
 
 
 class BoxLQR:
-    """The box-constrained LQR on a compiled pass ``kernel`` (``box_lqr_pass``, or a function that wraps it
-    with the same ``ACTIVE`` inputs and outputs), on preallocated buffers: write the data through
-    ``input(name)`` (or ``bind(name, array)``), then ``solve``. One kernel and its work memory serve every pass
-    (a long window's passes are bound by memory traffic), the next active set copied into its inputs.
-    """
+    """The box-constrained LQR on a ``BoxPass`` ``kernel``: write the data through ``input(name)`` (or ``bind(name,
+    array)``), then ``solve``. One pass's buffers serve every pass, the next active set copied into its inputs."""
 
     def __init__(self, kernel, pdas_passes=PDAS_PASSES):
-        self._k = Buffered(kernel)
+        self._k = k = kernel
         self.pdas_passes = pdas_passes
-        k = self._k
-        # its buffers asked of CasADi once (a step is short); the solution is a view of the output buffers
+        # its buffers asked for once (a step is short); the solution is a view of the output buffers
         self._active = tuple(k.input(name) for name in ACTIVE)
         self._next = (k.output("next_lo"), k.output("next_hi"))
         self._changed, self._kkt = k.output("changed"), k.output("kkt")
@@ -475,12 +482,6 @@ def shifted_active(active):
     return out
 
 
-def box_kernel(n, horizon):
-    """``box_lqr_pass(n, horizon)`` compiled (the compile cache; not kept here, so that ``FLEXLINK_JIT`` is
-    read at each call): the kernel of a ``BoxLQR``, whose buffers belong to its caller."""
-    return compiled(box_lqr_pass(n, horizon))
-
-
 def solve_box_lqr(A, B, W, g, P, p, x0, lo, hi, c=None):
     """The box-constrained LQR of one input: ``A (H, n, n)``, ``B (H, n)``, ``W (H, n n + n + 1)`` the stages'
     ``[Q, S, R]``, ``g (H, n + 1)`` their ``[q, r]``, ``P (n, n)``, ``p (n,)`` the terminal value, ``x0 (n,)``,
@@ -489,7 +490,7 @@ def solve_box_lqr(A, B, W, g, P, p, x0, lo, hi, c=None):
     A = np.asarray(A, dtype=float)
     H, n = A.shape[0], A.shape[1]
     L = box_layouts(n)
-    solver = BoxLQR(box_kernel(n, H))
+    solver = BoxLQR(BoxPass(n, H))
     lin = L.lin.pack((H,), A=A, B=B, c=0.0 if c is None else c)
     for name, value in (("lin", lin), ("W", W), ("g", g), ("V_end", L.value.pack(P=P, p=p)), ("x0", x0),
                         ("lo", lo), ("hi", hi)):

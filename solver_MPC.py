@@ -52,7 +52,7 @@ import numpy as np
 from dynamics import NX
 from flexlink.base.errors import InputError
 from flexlink.base.fastcall import Buffered, Sweep
-from ltv_solver_LQR import BoxLQR, box_kernel, box_layouts, dare, riccati_step, shifted_active, solve_lqr, stage_layouts
+from ltv_solver_LQR import BoxLQR, BoxPass, box_layouts, dare, riccati_step, shifted_active, solve_lqr, stage_layouts
 
 TERMINALS = ("cost-to-go", "Q", "dare")  # the terminal weights of the module docstring
 CONIC = ("daqp", "qpoases", "osqp", "proxqp")  # CasADi conic plugins on the condensed QP
@@ -312,7 +312,7 @@ class LTVMPC:
         """The box-constrained LQR on its buffers: the window's stages are rows of ``_lin`` (zero drifts)."""
         L, H = box_layouts(NX), self.horizon
         self._lin = L.lin.pack((len(A_ext),), A=A_ext, B=B_ext)
-        self._box = BoxLQR(box_kernel(NX, H))
+        self._box = BoxLQR(BoxPass(NX, H))
         self._box.input("W")[:] = np.tile(L.weights.pack(Q=Q, R=R), H)
         self._box.input("g")[:] = 0.0
         self._box_in = tuple(self._box.input(k) for k in ("lin", "V_end", "x0", "lo", "hi"))

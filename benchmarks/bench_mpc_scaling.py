@@ -164,11 +164,11 @@ import sys, time
 import dynamics
 from flexlink.base.fastcall import Sweep
 from flexlink.solvers import nmpc, nmpc_kernels
-from ltv_solver_LQR import box_kernel
+from ltv_solver_LQR import BoxPass
 H, model = int(sys.argv[1]), dynamics.model(dynamics.PARAMETER_SETS[1], dynamics.DT, "euler")
 t0 = time.perf_counter()
 nmpc_kernels.compiled_kernels(model, H)
-box_kernel(dynamics.NX, H)
+BoxPass(dynamics.NX, H)
 for chunk in nmpc.BATCH_CHUNKS:
     Sweep(nmpc_kernels.kernels(model, H).prepare, constant=(1, 2), chunks=(chunk,)).prepare(chunk)
 print(time.perf_counter() - t0)

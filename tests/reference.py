@@ -92,3 +92,24 @@ def window_kkt(A, B, c, W, P, x_bar, u_bar, x_ref, u_ref, Q, R, dx0):
     G = np.linalg.solve(C[:, :nx], -C[:, nx:])
     T = np.vstack([G, np.eye(H)])
     return DenseWindow(sol[:nx].reshape(H + 1, NX), sol[nx:n], -sol[n + NX :].reshape(H, NX), T.T @ Hd @ T)
+
+
+def box_lqr_pass(n, horizon):
+    """One pass of the box-constrained LQR as one CasADi function of the whole window (a ``mapaccum`` of
+    ``horizon`` stages each way, as the pass was first written): the reference of ``ltv_solver_LQR.BoxPass``'s
+    chunked scans, with its inputs and outputs."""
+    from flexlink.base.scan import reversed_columns
+    from ltv_solver_LQR import _box_backward, _box_forward, box_layouts
+
+    H, L = horizon, box_layouts(n)
+    lin, W, g = ca.MX.sym("lin", L.lin.size, H), ca.MX.sym("W", L.weights.size, H), ca.MX.sym("g", L.grad.size, H)
+    V_end, x0 = ca.MX.sym("V_end", L.value.size), ca.MX.sym("x0", n)
+    lo, hi, alo, ahi = (ca.MX.sym(k, 1, H) for k in ("lo", "hi", "active_lo", "active_hi"))
+    Vs, policy = _box_backward(n).mapaccum(H)(V_end, *(reversed_columns(a) for a in (lin, W, g, lo, hi, alo, ahi)))
+    V_next = ca.horzcat(reversed_columns(Vs)[:, 1:], V_end)  # V_1 .. V_H (Vs holds V_{H-1} .. V_0)
+    X, u, mu, lam, nlo, nhi, changed, res = _box_forward(n).mapaccum(H)(x0, lin, W, g, reversed_columns(policy),
+                                                                        V_next, lo, hi, alo, ahi)
+    names = ["lin", "W", "g", "V_end", "x0", "lo", "hi", "active_lo", "active_hi"]
+    return ca.Function(f"box_lqr_pass_{n}_{H}", [lin, W, g, V_end, x0, lo, hi, alo, ahi],
+                       [ca.horzcat(x0, X), u, mu, lam, nlo, nhi, ca.sum2(changed), ca.mmax(res)], names,
+                       ["x", "u", "mu", "lam", "next_lo", "next_hi", "changed", "kkt"])

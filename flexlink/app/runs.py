@@ -14,7 +14,7 @@ from flexlink.loop.nominal import Nominal, linearize, tvlqr
 from flexlink.loop.simulate import Closed, Sensing, gain_loop, simulate
 from flexlink.solvers.estimator import KF_NOISE_FLOOR, kalman_gains, output_matrix
 from flexlink.solvers.nmpc import NonlinearMPC
-from ltv_solver_LQR import dare, solve_lqr
+from ltv_solver_LQR import LQRSolution, dare, solve_lqr
 from solver_MPC import LTVMPC, terminal_weights
 
 
@@ -161,19 +161,38 @@ def run_task3(config, nominal, lin=None):
     return TrackingRun("task3", nominal, delta, closed, m, K, (None, None), wall_time_s=time.perf_counter() - t0)
 
 
-def run_task4(config, nominal, lin=None):
+class Baselines(NamedTuple):
+    """What Task 4's MPC is compared with: the TV-LQR with its weights (``mpc_lqr``) and that TV-LQR's loops
+    from the perturbed state, unbounded and clipped to the bounds. They depend on the MPC's weights and bounds,
+    and not on its horizon, terminal weight, solver or kind: a caller that varies only those (the explorer)
+    computes them once."""
+
+    lqr: LQRSolution
+    unbounded: Closed
+    clipped: Closed
+    sensing: Sensing  # the loops' (sensing_of), which the MPC's loop shares
+
+
+def baselines(config, nominal, lin):
+    """Task 4's ``Baselines`` along ``nominal`` (``lin``: its linearization)."""
+    lqr = mpc_lqr(config, lin)
+    x0 = nominal.x[0] + config.tracking.delta("task4")
+    plant, sensing = plant_of(config, nominal.params), sensing_of(config, nominal, lin)
+    return Baselines(lqr, gain_loop(nominal, lqr.K, x0, plant, sensing),
+                     gain_loop(nominal, lqr.K, x0, plant, sensing, bounds=config.torque_bounds()), sensing)
+
+
+def run_task4(config, nominal, lin=None, compared=None):
     """Task 4: the MPC from ``x_opt_0 + delta``, and from the same state the TV-LQR with the MPC's weights,
-    unbounded and clipped to the MPC's bounds."""
+    unbounded and clipped to the MPC's bounds (``compared``: those ``Baselines``, when the caller has them)."""
     t0 = time.perf_counter()
     lin = linearize(nominal) if lin is None else lin
-    mpc, K = build_mpc(config, nominal, lin)
+    compared = baselines(config, nominal, lin) if compared is None else compared
+    mpc, K = build_mpc(config, nominal, lin, compared.lqr)
     delta = config.tracking.delta("task4")
-    x0 = nominal.x[0] + delta
-    plant, sensing = plant_of(config, nominal.params), sensing_of(config, nominal, lin)
-    closed = simulate(nominal, mpc, x0, plant, sensing=sensing)
+    closed = simulate(nominal, mpc, nominal.x[0] + delta, plant_of(config, nominal.params), sensing=compared.sensing)
     bounds = (mpc.u_min, mpc.u_max)
-    lqr = gain_loop(nominal, K, x0, plant, sensing)
-    clipped = gain_loop(nominal, K, x0, plant, sensing, bounds=bounds)
+    lqr, clipped = compared.unbounded, compared.clipped
     return TrackingRun("task4", nominal, delta, closed, metrics_of(config, nominal, closed, bounds), K, bounds, lqr,
                        metrics_of(config, nominal, lqr, bounds), mpc, time.perf_counter() - t0, clipped,
                        metrics_of(config, nominal, clipped, bounds))

@@ -247,9 +247,9 @@ def _set_loops(c, results_root, nominal, lin):
     TV-LQR with the MPC's weights. With the exact state, the loops of Tasks 3 and 4 come from their result
     files (when they fit) and the other MPCs are stepped together; otherwise each is run as its task runs it."""
     if runs.sensing_of(c, nominal, lin) is not None:
-        loops = {"task3": runs.run_task3(c, nominal, lin).closed}
-        for term in TERMINALS:
-            t4 = runs.run_task4(_set(c, ("mpc.terminal", term)), nominal, lin)
+        loops, compared = {"task3": runs.run_task3(c, nominal, lin).closed}, runs.baselines(c, nominal, lin)
+        for term in TERMINALS:  # the terminal weight leaves the TV-LQR baselines alone
+            t4 = runs.run_task4(_set(c, ("mpc.terminal", term)), nominal, lin, compared)
             loops[term], loops["comparison"] = t4.closed, t4.comparison
         return loops
     loops = _saved_loops(c, results_root, nominal)

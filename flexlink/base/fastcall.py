@@ -97,6 +97,17 @@ class Buffered:
         self.inputs[i] = array
         return array
 
+    def bind_output(self, name, array):
+        """Let the output ``name`` be written into ``array`` (C-contiguous float64 of its size, kept alive
+        here) instead of its own buffer; returns it."""
+        j = self.fn.index_out(name)
+        if array.dtype != np.float64 or not array.flags.c_contiguous or array.size != self.outputs[j].size:
+            raise ValueError(f"output {name} of {self.fn.name()} needs a C-contiguous float64 array of "
+                             f"{self.outputs[j].size} numbers, got {array.dtype} {array.shape}")
+        self._buffer.set_res(j, memoryview(array).cast("B"))
+        self.outputs[j] = array
+        return array
+
     def evaluate(self):
         """Run the function on the bound buffers; returns CasADi's return code (0 = success)."""
         self._evaluate()
@@ -176,6 +187,29 @@ def compiled(fn):
     except compile_cache.Fallback as reason:
         compile_cache.print_once("warning", f"{reason}; using CasADi's virtual machine")
         return fn
+
+
+def compiled_set(name, functions):
+    """``functions`` compiled into one library named ``name`` (one compiler run for all of them), each loaded
+    as a CasADi ``external``: a tuple in their order. None where ``compiled`` would fall back to the virtual
+    machine (with its one warning line; silently for ``FLEXLINK_JIT=0``): the caller has a path without it."""
+    if not jit_enabled():
+        return None
+    try:
+        try:
+            code = c_code(name, functions)
+        except RuntimeError as err:
+            raise compile_cache.Fallback(f"CasADi cannot generate C code for {name} "
+                                         f"({compile_cache.short_line(str(err))})") from None
+        return compile_cache.cached(name, code, lambda library: _load_all(functions, library))
+    except compile_cache.Fallback as reason:
+        compile_cache.print_once("warning", f"{reason}; using CasADi's virtual machine")
+        return None
+
+
+def _load_all(functions, library):
+    loaded = tuple(_load(fn, library) for fn in functions)
+    return None if any(ext is None for ext in loaded) else loaded
 
 
 def c_code(name, functions):

@@ -38,6 +38,7 @@ from flexlink.explorer import results
 MAX_RESULTS = 64  # results kept
 MAX_BYTES = 256 * 2**20  # and their bytes (a Task 2 entry at 6,100 steps holds about 1.5 MB)
 MAX_MODELS = 8  # models whose compiled kernels are kept
+MAX_BASELINES = 4  # Task 4's baselines kept (runs.Baselines: about 2 MB each at 6,100 steps)
 MAX_COMPUTED = 10_000  # keys of the latest computations kept in Engine.computed (a list of small tuples)
 BUILD_S = 3.0  # seconds a new model's kernels take to compile, until one is measured
 STAGES = ("task2", "tracking", "task1", "trials", "pulse")
@@ -105,6 +106,13 @@ def stage_key(stage, cfg, tracker):
     return (stage, config.build([other], base=cfg).fingerprint(tracker.task), tracker.name)
 
 
+def baseline_key(cfg):
+    """What Task 4's baselines depend on (``runs.Baselines``): the nominal, the tracking settings and the plant
+    (Task 3's slice), and the MPC's weights and bounds; not its horizon, terminal weight, solver or kind."""
+    Q, R, _ = cfg.mpc.matrices()
+    return cfg.fingerprint("task3"), Q.tobytes(), R.tobytes(), cfg.torque_bounds()
+
+
 class Engine:
     """Results by fingerprint: ``solve(stage, cfg, tracker)``, each computed at most once while it stays
     among the kept ones. ``computed`` lists the keys of the latest computations, in order (what a change
@@ -116,6 +124,7 @@ class Engine:
         self._models = collections.OrderedDict()  # model key -> None, least recently used first
         self._lock = threading.Lock()
         self._warm = set()  # keys computed before any page asked for them
+        self._baselines = collections.OrderedDict()  # baseline_key -> runs.Baselines, least recently used first
         self.computed = []
         self.released = 0
         self.build_s = BUILD_S
@@ -209,6 +218,22 @@ class Engine:
             raise NumericalError(hit.status, hit.message)
         return hit, cached
 
+    def _baselines_of(self, cfg, solved):
+        """Task 4's baselines for ``cfg``, kept for the last ``MAX_BASELINES`` keys: a change of the MPC's
+        horizon, terminal weight, solver or kind runs only the MPC's loop."""
+        key = baseline_key(cfg)
+        with self._lock:
+            kept = self._baselines.get(key)
+            if kept is not None:
+                self._baselines.move_to_end(key)
+                return kept
+        kept = runs.baselines(cfg, solved.nominal, solved.lin)
+        with self._lock:
+            self._baselines[key] = kept
+            while len(self._baselines) > MAX_BASELINES:
+                self._baselines.popitem(last=False)
+        return kept
+
     def _compute(self, stage, cfg, tracker, warm):
         if stage == "task2":
             return results.trajectory_result(optimal_trajectory.solve(cfg, "task2"), cfg)
@@ -222,8 +247,11 @@ class Engine:
                                   status="not_run", message=f"{solved['status']}: {message}", reason=message)
         if stage == "tracking":
             main = main_config(cfg)
-            run = runs.run_task3 if tracker.task == "task3" else runs.run_task4
-            return results.tracking_result(run(main, solved.nominal, solved.lin), main, tracker, solved.lin)
+            if tracker.task == "task3":
+                run = runs.run_task3(main, solved.nominal, solved.lin)
+            else:
+                run = runs.run_task4(main, solved.nominal, solved.lin, self._baselines_of(main, solved))
+            return results.tracking_result(run, main, tracker, solved.lin)
         if stage == "trials":
             summaries, styles = results.trials_of(cfg, tracker.task, solved.nominal, solved.lin)
             return results.trials_result(summaries, cfg, tracker, styles)

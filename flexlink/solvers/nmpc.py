@@ -56,7 +56,7 @@ from flexlink.solvers.nmpc_kernels import (
     ref_layout,
     reference_rows,
 )
-from ltv_solver_LQR import BoxLQR, box_kernel, shifted_active
+from ltv_solver_LQR import BoxLQR, BoxPass, shifted_active
 from solver_MPC import (
     AUTO,
     BYTES_PER_DOUBLE,
@@ -190,7 +190,7 @@ class NonlinearMPC:
         for sweep in self._batch:
             sweep.set_constant(2, self.weights)
         if self.solver_name == RICCATI:
-            self._qp, self._qp_data = BoxLQR(box_kernel(NX, H)), QP_DATA
+            self._qp, self._qp_data = BoxLQR(BoxPass(NX, H)), QP_DATA
             names = QP_DATA + ("lo", "hi", "x0")
         else:
             opts = dict(QP_OPTIONS[self.solver_name], error_on_fail=False)

@@ -30,7 +30,8 @@ import numpy as np
 from dynamics import NX
 from flexlink.base.fastcall import Buffered, compiled, mat
 from flexlink.base.layout import Layout
-from ltv_solver_LQR import box_layouts, reversed_columns, riccati_stage
+from flexlink.base.scan import reversed_columns
+from ltv_solver_LQR import box_layouts, riccati_stage
 from solver_MPC import BOUND_TOL
 
 STAGE = box_layouts(NX)  # per stage: lin (A, B, c), weights (Q, S, R), grad (q, r), value (P, p)

@@ -8,7 +8,8 @@ import scipy.sparse.linalg
 
 from flexlink.base.fastcall import compiled
 from flexlink.loop.nominal import linearize
-from ltv_solver_LQR import BoxLQR, box_layouts, box_lqr_pass, dare, solve_box_lqr
+from ltv_solver_LQR import BoxLQR, BoxPass, box_layouts, dare, solve_box_lqr
+from reference import box_lqr_pass
 
 Q = np.diag([200.0, 200.0, 1.0, 1.0])
 R = 0.1
@@ -106,7 +107,7 @@ def test_the_primal_active_set_method_alone_reaches_the_same_solution(short_nomi
     lo, hi = bounds(free, "both")
     fast = solve(w, lo, hi)
     L = box_layouts(4)
-    box = BoxLQR(compiled(box_lqr_pass(4, H)), pdas_passes=1)
+    box = BoxLQR(BoxPass(4, H), pdas_passes=1)
     for name, value in (("lin", L.lin.pack((H,), A=w["A"], B=w["B"], c=w["c"])), ("W", w["W"]), ("g", w["g"]),
                         ("V_end", L.value.pack(P=w["P"], p=w["p"])), ("x0", w["x0"]), ("lo", lo), ("hi", hi)):
         box.input(name)[:] = np.ravel(value)
@@ -143,3 +144,25 @@ def test_a_fixed_input_leaves_the_free_riccati_step_bit_for_bit():
     value0 = 0.5 * 0.5 * u**2 + r * u + 0.5 * (B[:, 0] * u + c[:, 0]) @ P @ (B[:, 0] * u + c[:, 0]) + p[:, 0] @ (
         B[:, 0] * u + c[:, 0])
     assert 0.5 * x @ P_t @ x + p_t[:, 0] @ x + value0 == pytest.approx(value, rel=1e-12)
+
+
+@pytest.mark.parametrize("H", [1, 25, 257, 700])
+def test_the_chunked_pass_equals_one_function_of_the_whole_window(short_nominal, H):
+    """``BoxPass`` (a backward and a forward scan in chunks of 256, 128, ..., 1 stages) against the pass written
+    as one ``mapaccum`` of the whole window (``reference.box_lqr_pass``), from a guessed active set with both
+    bounds in it: the same numbers, bit for bit."""
+    from flexlink.base.fastcall import Buffered
+
+    w = window(short_nominal, H, seed=3)
+    L = box_layouts(4)
+    data = dict(lin=L.lin.pack((H,), A=w["A"], B=w["B"], c=w["c"]), W=w["W"], g=w["g"],
+                V_end=L.value.pack(P=w["P"], p=w["p"]), x0=w["x0"], lo=np.full(H, -0.5), hi=np.full(H, 0.5),
+                active_lo=(np.arange(H) % 3 == 0).astype(float), active_hi=(np.arange(H) % 5 == 1).astype(float))
+    chunked, whole = BoxPass(4, H), Buffered(compiled(box_lqr_pass(4, H)))
+    for kernel in (chunked, whole):
+        for name, value in data.items():
+            kernel.input(name)[:] = np.ravel(value)
+        assert kernel.evaluate() == 0
+    for name in ("x", "u", "mu", "lam", "next_lo", "next_hi", "changed", "kkt"):
+        np.testing.assert_array_equal(chunked.output(name), whole.output(name), err_msg=name)
+    assert chunked.output("changed")[0] > 0 and chunked.output("kkt")[0] > 0  # the guess was not the solution

@@ -260,3 +260,24 @@ def test_the_clipped_tv_lqr_is_a_tracker_with_the_numbers_of_task4s_run(tmp_path
     m = runs.run_task4(cfg, pipeline.ensure_nominal(cfg, tmp_path, log=lambda line: None)).clipped_metrics
     assert (shown["status"], shown["max_error"], shown["tail_error"]) == (m.status, m.max_error,
                                                                           m.last_window_error)
+
+
+def test_a_new_horizon_runs_only_the_mpcs_loop_and_gives_the_command_lines_numbers(monkeypatch, tmp_path):
+    """The TV-LQR baselines of Task 4 (``runs.Baselines``) are kept across changes of the MPC's horizon and
+    terminal weight, and recomputed for a new weight; each answer equals a ``run_task4`` of its own."""
+    from flexlink.app import pipeline, runs
+
+    made = []
+    original = runs.baselines
+    monkeypatch.setattr(runs, "baselines", lambda *a: made.append(1) or original(*a))
+    engine = compute.Engine()
+    for settings, new in (({}, 1), ({"mpc.horizon": "31"}, 0), ({"mpc.terminal": "Q"}, 0), ({"mpc.R": "0.2"}, 1)):
+        cfg, tracker = fields.configure({"task2.T": "3.5", **settings})
+        before = len(made)
+        shown, _ = engine.solve("tracking", cfg, tracker)
+        assert len(made) - before == new, settings
+        run = runs.run_task4(cfg, pipeline.ensure_nominal(cfg, tmp_path, log=lambda line: None))
+        assert (shown["status"], shown["max_error"], shown["tail_error"]) == (
+            run.metrics.status, run.metrics.max_error, run.metrics.last_window_error), settings
+        assert shown["comparison"]["max_error"] == run.comparison_metrics.max_error, settings
+        assert (shown["horizon"], shown["terminal"]) == (cfg.mpc.horizon, cfg.mpc.terminal)
