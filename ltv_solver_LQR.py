@@ -337,7 +337,7 @@ class BoxPass:
     row per stage: inputs ``lin (H, 24)``, ``W (H, 21)``, ``g (H, 5)`` (``box_layouts``, for ``n = 4``), ``V_end
     (20)`` the terminal ``[P_H, p_H]``, ``x0 (n)``, ``lo``, ``hi``, ``active_lo``, ``active_hi`` ``(H,)``; outputs
     ``x (H+1, n)``, ``u``, ``mu`` (zero where free), ``lam (H, n)`` (``lam_1 .. lam_H``), ``next_lo``, ``next_hi``,
-    ``changed (1)`` (stages changed) and ``kkt (1)`` (the largest natural residual). A backward scan of
+    ``changed`` (nonzero where the set changed) and ``residual`` (the natural residuals). A backward scan of
     ``_box_backward`` and a forward one of ``_box_forward`` (``flexlink.base.scan``, compiled once for every H)
     share them."""
 
@@ -349,10 +349,8 @@ class BoxPass:
             fwd.bind(name, back.input(name))
         fwd.bind("policy", back.output("policy"))
         fwd.bind("V_next", back.carry, offset=1)  # stage t's V_{t+1}; row H is V_end
-        self._changed, self._kkt = np.zeros(1), np.zeros(1)
-        self._stage_changed, self._residual = fwd.output("changed"), fwd.output("residual")
-        self._out = dict(x=fwd.carry, changed=self._changed, kkt=self._kkt,
-                         **{k: fwd.output(k) for k in ("u", "mu", "lam", "next_lo", "next_hi")})
+        self._out = dict(x=fwd.carry, **{k: fwd.output(k) for k in ("u", "mu", "lam", "next_lo", "next_hi",
+                                                                     "changed", "residual")})
 
     def input(self, name):
         """The flat buffer of the input ``name`` (write into it)."""
@@ -370,11 +368,12 @@ class BoxPass:
         return self._fwd.bind(name, self._back.bind(name, array))
 
     def evaluate(self):
-        """One pass on the bound buffers; returns 0, or CasADi's nonzero return code."""
-        code = self._back.evaluate() or self._fwd.evaluate()
-        self._changed[0] = self._stage_changed.sum()
-        self._kkt[0] = self._residual.max()
-        return code
+        """One pass on the bound buffers (``status``: CasADi's return code of it)."""
+        self._back.evaluate()
+        self._fwd.evaluate()
+
+    def status(self):
+        return self._back.status() or self._fwd.status()
 
 
 class BoxSolution(NamedTuple):
@@ -401,7 +400,7 @@ class BoxLQR:
         # its buffers asked for once (a step is short); the solution is a view of the output buffers
         self._active = tuple(k.input(name) for name in ACTIVE)
         self._next = (k.output("next_lo"), k.output("next_hi"))
-        self._changed, self._kkt = k.output("changed"), k.output("kkt")
+        self._changed, self._residual = k.output("changed"), k.output("residual")
         self._view = BoxSolution(*(k.output(name) for name in ("x", "u", "mu", "lam")), *self._active, 0.0, 0, True)
         self._lo, self._hi = k.input("lo"), k.input("hi")
 
@@ -429,8 +428,8 @@ class BoxLQR:
         alo[:], ahi[:] = start_lo, start_hi
         for passes in range(1, self.pdas_passes + 1):
             self._k.evaluate()
-            if self._changed[0] == 0:
-                return self._view._replace(kkt=float(self._kkt[0]), passes=passes)
+            if not np.count_nonzero(self._changed):
+                return self._view._replace(kkt=float(self._residual.max()), passes=passes)
             if passes < self.pdas_passes:
                 np.copyto(alo, nlo)
                 np.copyto(ahi, nhi)
@@ -468,8 +467,8 @@ class BoxLQR:
                 break
             W_lo[j] = W_hi[j] = 0.0
         else:
-            return self._view._replace(kkt=float(self._kkt[0]), passes=passes, converged=False)
-        return self._view._replace(kkt=float(self._kkt[0]), passes=passes)
+            return self._view._replace(kkt=float(self._residual.max()), passes=passes, converged=False)
+        return self._view._replace(kkt=float(self._residual.max()), passes=passes)
 
 
 def shifted_active(active):

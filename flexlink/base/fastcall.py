@@ -113,6 +113,15 @@ class Buffered:
         self._evaluate()
         return self._buffer.ret()
 
+    @property
+    def run(self):
+        """The bare call of ``evaluate``, which does not ask for the return code (``stats_code`` does)."""
+        return self._evaluate
+
+    def stats_code(self):
+        """CasADi's return code of the last evaluation (0 = success)."""
+        return self._buffer.ret()
+
     def stats(self):
         """The statistics of the last evaluation (a solver's ``success``, ``return_status``, ...)."""
         return self._buffer.stats()

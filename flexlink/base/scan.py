@@ -103,6 +103,7 @@ class Scan:
         kernels = chunk_kernels(fn, horizon, backward)
         chunks = pieces(horizon, tuple(sorted(kernels)))
         self._chunks = [(a, c, Buffered(kernels[c])) for a, c in (reversed(chunks) if backward else chunks)]
+        self._runs = [kernel.run for _, _, kernel in self._chunks]
         self._width = {fn.name_in(i): fn.nnz_in(i) for i in range(fn.n_in())}
         self._width.update({fn.name_out(j): fn.nnz_out(j) for j in range(fn.n_out())})
         self._carry_in, self._carry_out = fn.name_in(0), fn.name_out(0)
@@ -157,10 +158,13 @@ class Scan:
         return array
 
     def evaluate(self):
-        """Run the chunks in order on the bound buffers; returns 0, or the first nonzero CasADi return code."""
+        """Run the chunks in order on the bound buffers. The return codes are not asked for (0.5 us a chunk,
+        against 0.1 to 2 us for the chunk itself): ``status`` gives them; a caller checks its results anyway
+        (the box-constrained LQR by its natural residual)."""
         self._edge[:] = self.initial
-        for _, _, kernel in self._chunks:
-            code = kernel.evaluate()
-            if code != 0:
-                return code
-        return 0
+        for run in self._runs:
+            run()
+
+    def status(self):
+        """0, or the first nonzero CasADi return code of the last evaluation's chunks."""
+        return next((code for code in (kernel.stats_code() for _, _, kernel in self._chunks) if code), 0)

@@ -35,7 +35,8 @@ def test_a_scan_equals_a_loop_over_the_stages(monkeypatch, jit, backward, H):
     a, b, x0 = rng.uniform(-1.1, 1.1, (H, 2)), rng.normal(size=(H, 1)), rng.normal(size=2)
     s = Scan(stage(), H, backward=backward)
     s.input("a")[:], s.input("b")[:], s.initial[:] = a.ravel(), b.ravel(), x0
-    assert s.evaluate() == 0
+    s.evaluate()
+    assert s.status() == 0
     carry, y = np.zeros((H + 1, 2)), np.zeros((H, 2))
     order = range(H - 1, -1, -1) if backward else range(H)
     x = x0

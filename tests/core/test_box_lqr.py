@@ -162,7 +162,10 @@ def test_the_chunked_pass_equals_one_function_of_the_whole_window(short_nominal,
     for kernel in (chunked, whole):
         for name, value in data.items():
             kernel.input(name)[:] = np.ravel(value)
-        assert kernel.evaluate() == 0
-    for name in ("x", "u", "mu", "lam", "next_lo", "next_hi", "changed", "kkt"):
+    assert whole.evaluate() == 0
+    chunked.evaluate()
+    assert chunked.status() == 0
+    for name in ("x", "u", "mu", "lam", "next_lo", "next_hi"):
         np.testing.assert_array_equal(chunked.output(name), whole.output(name), err_msg=name)
-    assert chunked.output("changed")[0] > 0 and chunked.output("kkt")[0] > 0  # the guess was not the solution
+    assert chunked.output("changed").sum() == whole.output("changed")[0] > 0  # the guess was not the solution
+    assert chunked.output("residual").max() == whole.output("kkt")[0] > 0
