@@ -35,7 +35,7 @@ import numpy as np
 from flexlink.base.errors import InputError, NumericalError
 from flexlink.base.fastcall import Sweep
 from flexlink.base.layout import Layout
-from flexlink.base.scan import Scan
+from flexlink.base.scan import LENGTHS, Scan
 
 
 class LQRSolution(NamedTuple):
@@ -341,10 +341,10 @@ class BoxPass:
     ``_box_backward`` and a forward one of ``_box_forward`` (``flexlink.base.scan``, compiled once for every H)
     share them."""
 
-    def __init__(self, n, horizon):
+    def __init__(self, n, horizon, lengths=LENGTHS):  # lengths: the scans' chunks (flexlink.base.scan)
         self.horizon = horizon
-        self._back = back = Scan(_box_backward(n), horizon, backward=True)
-        self._fwd = fwd = Scan(_box_forward(n), horizon)
+        self._back = back = Scan(_box_backward(n), horizon, True, lengths)
+        self._fwd = fwd = Scan(_box_forward(n), horizon, False, lengths)
         for name in ("lin", "W", "g", "lo", "hi") + ACTIVE:  # the stage data that both scans read
             fwd.bind(name, back.input(name))
         fwd.bind("policy", back.output("policy"))

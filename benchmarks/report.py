@@ -45,6 +45,7 @@ BENCHMARKS = (
     Benchmark("bench_nmpc", (), "the NMPC (RTI) per step against the LTV MPC and an IPOPT NMPC"),
     Benchmark("bench_mpc_scaling", (), "one bound-active step at H = 25 to 4000, both MPCs, against the "
                                        "condensed QP"),
+    Benchmark("bench_scan", (), "the window QP's Riccati pass as chunked scans against a kernel per horizon"),
     Benchmark("bench_acados", (), "the NMPC against acados SQP-RTI on the same window problem (acados optional)"),
     Benchmark("bench_trials", (), "the 200-trial robustness study against one trial at a time"),
     Benchmark("bench_basin", (), "basin maps: the dask executor against the fork executor, and its scaling"),

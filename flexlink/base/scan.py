@@ -68,18 +68,18 @@ def chunk_function(fn, length, backward):
                        [fn.name_in(i) for i in range(fn.n_in())], [fn.name_out(j) for j in range(fn.n_out())])
 
 
-def chunk_kernels(fn, horizon, backward):
-    """``{length: kernel}`` for a scan of ``fn`` over ``horizon`` stages: every length in ``LENGTHS`` compiled
+def chunk_kernels(fn, horizon, backward, lengths=LENGTHS):
+    """``{length: kernel}`` for a scan of ``fn`` over ``horizon`` stages: every one of ``lengths`` compiled
     together (one library for every horizon), or the virtual machine's one whole-window function."""
-    kernels = _compiled_chunks(fn, backward) if jit_enabled() else None
+    kernels = _compiled_chunks(fn, backward, tuple(lengths)) if jit_enabled() else None
     return kernels if kernels is not None else {horizon: _vm_chunk(fn, horizon, backward)}
 
 
 @functools.lru_cache(maxsize=16)  # by the stage function itself (its owner caches it): loaded once a process
-def _compiled_chunks(fn, backward):
-    functions = [chunk_function(fn, length, backward) for length in LENGTHS]
+def _compiled_chunks(fn, backward, lengths):
+    functions = [chunk_function(fn, length, backward) for length in lengths]
     kernels = compiled_set(f"{fn.name()}_{'backward' if backward else 'forward'}_scan", functions)
-    return None if kernels is None else dict(zip(LENGTHS, kernels))
+    return None if kernels is None else dict(zip(lengths, kernels))
 
 
 @functools.lru_cache(maxsize=32)  # bounded: the explorer may try many horizons
@@ -94,13 +94,15 @@ class Scan:
     gives ``carry`` rows ``x_0 .. x_H``; ``backward``, the stages run from the last and ``initial`` is row
     ``H``: row ``t`` is then the carry that stage ``t`` returns. ``input(name)`` and ``output(name)`` are the
     flat ``(H, width)`` buffers of the stage inputs and outputs; ``bind`` lets an input read another array.
+    ``lengths``: the chunk lengths, which must cover ``horizon`` (``(horizon,)``: one kernel of the whole
+    window, compiled for that horizon, what ``benchmarks.bench_scan`` compares with).
     """
 
-    def __init__(self, fn, horizon, backward=False):
+    def __init__(self, fn, horizon, backward=False, lengths=LENGTHS):
         if horizon < 1:
             raise ValueError(f"a scan needs at least one stage, got {horizon}")
         self.fn, self.horizon, self.backward = fn, horizon, backward
-        kernels = chunk_kernels(fn, horizon, backward)
+        kernels = chunk_kernels(fn, horizon, backward, lengths)
         chunks = pieces(horizon, tuple(sorted(kernels)))
         self._chunks = [(a, c, Buffered(kernels[c])) for a, c in (reversed(chunks) if backward else chunks)]
         self._runs = [kernel.run for _, _, kernel in self._chunks]
