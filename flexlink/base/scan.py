@@ -115,7 +115,7 @@ class Scan:
         self._edge = self.carry[edge * nc:(edge + 1) * nc]
         self.initial = np.zeros(nc)
         self._inputs, self._outputs = {}, {}
-        for k, (a, c, kernel) in enumerate(self._chunks):
+        for a, c, kernel in self._chunks:
             first = a + c if backward else a  # the carry row this chunk starts from
             kernel.bind_input(self._carry_in, self.carry[first * nc:(first + 1) * nc])
             rows = slice(a * nc, (a + c) * nc) if backward else slice((a + 1) * nc, (a + c + 1) * nc)
