@@ -7,10 +7,12 @@ Run: python -m benchmarks.bench_scan [--horizons 25,100,400,4000] [--repeat 25]
 Two measures:
 
 - a pass: the best of ``--repeat`` rounds of 1000 passes on one window (the report's Q and R, a stable
-  linearization), both kinds on the same data; their outputs are checked equal bit for bit;
-- a new horizon, in a fresh process on an empty compile cache after a first horizon of 25: the chunked
-  pass is built from the library its first horizon compiled; the whole-window pass compiles a kernel for
-  each horizon (the C compiler's run included).
+  linearization), the two kinds alternately on the same data; their outputs are checked equal bit for bit;
+- a new horizon, in a fresh process on an empty compile cache after a first horizon of 25 (whose build
+  compiles: the chunked pass its one library, the whole-window pass its kernel): the chunked pass is then
+  built from the loaded library, the whole-window pass compiles a kernel for each horizon (the C compiler's
+  run included); and, in a second fresh process on that cache, the first pass of the process at the new
+  horizon (the chunked pass generates its C code for the cache's key and loads the library).
 
 Prints the load average before and after, and the ratio of each pair.
 """
@@ -33,10 +35,12 @@ import sys, time
 from ltv_solver_LQR import BoxPass
 kind, H = sys.argv[1], int(sys.argv[2])
 build = (lambda h: BoxPass(4, h)) if kind == "chunked" else (lambda h: BoxPass(4, h, lengths=(h,)))
-build(25)
 t0 = time.perf_counter()
+if sys.argv[3] == "cold":
+    build(25)
+t1 = time.perf_counter()
 build(H)
-print(time.perf_counter() - t0)
+print(t1 - t0, time.perf_counter() - t1)
 """
 
 
@@ -59,17 +63,25 @@ def pass_times(H, repeat):
     chunked.evaluate()
     whole.evaluate()
     same = all(np.array_equal(chunked.output(k), whole.output(k)) for k in ("x", "u", "mu", "lam", "next_lo",
-                                                                             "residual"))
-    times = [min(timeit.repeat(k.evaluate, number=1000, repeat=repeat)) / 1000 * 1e6 for k in (chunked, whole)]
+                                                                             "next_hi", "changed", "residual"))
+    best = [np.inf, np.inf]
+    for _ in range(repeat):  # alternately, so that a slow spell of the machine slows both
+        for i, kernel in enumerate((chunked, whole)):
+            best[i] = min(best[i], timeit.timeit(kernel.evaluate, number=1000))
+    times = [1e3 * b for b in best]
     return times, same, len(chunked._back._chunks)
 
 
 def new_horizon(kind, H):
+    """``(first build at H = 25 on an empty cache, then H, H as a fresh process's first on that cache)`` [s]."""
+    times = []
     with tempfile.TemporaryDirectory() as folder:
         env = dict(os.environ, FLEXLINK_CACHE=os.path.join(folder, "cache"))
-        done = subprocess.run([sys.executable, "-c", NEW_HORIZON, kind, str(H)], cwd=ROOT, env=env,
-                              capture_output=True, text=True, check=True)
-    return float(done.stdout.split()[-1])
+        for cache in ("cold", "warm"):
+            done = subprocess.run([sys.executable, "-c", NEW_HORIZON, kind, str(H), cache], cwd=ROOT, env=env,
+                                  capture_output=True, text=True, check=True)
+            times.append([float(v) for v in done.stdout.split()[-2:]])
+    return times[0][0], times[0][1], times[1][1]
 
 
 def main(argv=None):
@@ -84,11 +96,13 @@ def main(argv=None):
         (c, w), same, chunks = pass_times(H, args.repeat)
         print(f"  H = {H:5d}: chunked {c:8.1f} us ({chunks} chunks a direction), whole window {w:8.1f} us; "
               f"ratio {w / c:4.2f}; outputs {'equal bit for bit' if same else 'DIFFERENT'}", flush=True)
-    print("a new horizon after H = 25, fresh process, empty compile cache:")
+    print("a new horizon: after H = 25 in a fresh process on an empty compile cache; then first in a fresh "
+          "process on that cache [ms]:")
     for H in horizons[1:]:
-        c, w = new_horizon("chunked", H), new_horizon("whole", H)
-        print(f"  H = {H:5d}: chunked pass ready in {1e3 * c:8.1f} ms, whole-window kernel compiled in "
-              f"{1e3 * w:8.1f} ms; ratio {w / c:6.0f}", flush=True)
+        (c0, c, cw), (w0, w, ww) = new_horizon("chunked", H), new_horizon("whole", H)
+        print(f"  H = {H:5d}: chunked {1e3 * c:7.1f} (first compile {1e3 * c0:6.0f}; fresh process {1e3 * cw:6.1f}), "
+              f"whole window {1e3 * w:7.1f} (first compile {1e3 * w0:6.0f}; fresh process {1e3 * ww:6.1f}); "
+              f"ratio {w / c:5.0f}", flush=True)
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 

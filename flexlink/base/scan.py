@@ -71,15 +71,25 @@ def chunk_function(fn, length, backward):
 def chunk_kernels(fn, horizon, backward, lengths=LENGTHS):
     """``{length: kernel}`` for a scan of ``fn`` over ``horizon`` stages: every one of ``lengths`` compiled
     together (one library for every horizon), or the virtual machine's one whole-window function."""
-    kernels = _compiled_chunks(fn, backward, tuple(lengths)) if jit_enabled() else None
-    return kernels if kernels is not None else {horizon: _vm_chunk(fn, horizon, backward)}
+    if jit_enabled():
+        try:
+            return _compiled_chunks(fn, backward, tuple(lengths))
+        except _NotCompiled:  # the fallback's warning is printed; not cached, so that a later scan tries again
+            pass
+    return {horizon: _vm_chunk(fn, horizon, backward)}
+
+
+class _NotCompiled(Exception):
+    pass
 
 
 @functools.lru_cache(maxsize=16)  # by the stage function itself (its owner caches it): loaded once a process
 def _compiled_chunks(fn, backward, lengths):
     functions = [chunk_function(fn, length, backward) for length in lengths]
     kernels = compiled_set(f"{fn.name()}_{'backward' if backward else 'forward'}_scan", functions)
-    return None if kernels is None else dict(zip(lengths, kernels))
+    if kernels is None:
+        raise _NotCompiled  # an exception is not kept by lru_cache
+    return dict(zip(lengths, kernels))
 
 
 @functools.lru_cache(maxsize=32)  # bounded: the explorer may try many horizons
@@ -101,6 +111,9 @@ class Scan:
     def __init__(self, fn, horizon, backward=False, lengths=LENGTHS):
         if horizon < 1:
             raise ValueError(f"a scan needs at least one stage, got {horizon}")
+        columns = [fn.sparsity_in(i) for i in range(fn.n_in())] + [fn.sparsity_out(j) for j in range(fn.n_out())]
+        if not all(sp.is_dense() and sp.size2() == 1 for sp in columns):
+            raise ValueError(f"the inputs and outputs of {fn.name()} must be dense column vectors for a scan")
         self.fn, self.horizon, self.backward = fn, horizon, backward
         kernels = chunk_kernels(fn, horizon, backward, lengths)
         chunks = pieces(horizon, tuple(sorted(kernels)))
@@ -153,9 +166,9 @@ class Scan:
 
     def bind_initial(self, array):
         """Let the scan start from ``array`` (copied into its carry at each evaluation); returns it."""
-        if array.shape != self.initial.shape:
-            raise ValueError(f"the initial carry of the scan of {self.fn.name()} has {self.initial.size} "
-                             f"numbers, got {array.shape}")
+        if array.shape != self.initial.shape or array.dtype != np.float64 or not array.flags.c_contiguous:
+            raise ValueError(f"the initial carry of the scan of {self.fn.name()} is {self.initial.size} contiguous "
+                             f"float64 numbers, got {array.dtype} {array.shape}")
         self.initial = array
         return array
 

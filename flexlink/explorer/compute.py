@@ -10,6 +10,8 @@ only the MPC; the number of trials re-runs only the trials.
 Memory stays bounded however many distinct values arrive:
 
 - at most ``MAX_RESULTS`` results and ``MAX_BYTES`` bytes of them, the least recently used dropped first;
+- at most ``MAX_BASELINES`` of Task 4's TV-LQR baselines (``runs.Baselines``, about 2 MB each at 6,100 steps,
+  outside ``MAX_BYTES``), which a change of the MPC's horizon, terminal weight, solver or kind reuses;
 - at most ``MAX_MODELS`` models ``(params, dt, method)``. The library keeps every model's compiled kernels
   in module-level ``functools.lru_cache``\\ s (``dynamics.model``, Newton's and the NMPC's kernels, the sweeps'
   chunks), which are bounded by their own sizes, or not at all. When a model beyond ``MAX_MODELS`` arrives,
@@ -124,7 +126,8 @@ class Engine:
         self._models = collections.OrderedDict()  # model key -> None, least recently used first
         self._lock = threading.Lock()
         self._warm = set()  # keys computed before any page asked for them
-        self._baselines = collections.OrderedDict()  # baseline_key -> runs.Baselines, least recently used first
+        self._baselines = collections.OrderedDict()  # baseline_key -> (runs.Baselines, model key), least recently
+        # used first: at most MAX_BASELINES, dropped with their model
         self.computed = []
         self.released = 0
         self.build_s = BUILD_S
@@ -183,6 +186,8 @@ class Engine:
                 dropped.append(self._models.popitem(last=False)[0])
             for k in [k for k, (_, model) in self._cache.items() if model in dropped]:
                 del self._cache[k]
+            for k in [k for k, (_, model) in self._baselines.items() if model in dropped]:
+                del self._baselines[k]  # they hold the model too (their Sensing's)
         if dropped:
             release()
             self.released += len(dropped)
@@ -223,13 +228,12 @@ class Engine:
         horizon, terminal weight, solver or kind runs only the MPC's loop."""
         key = baseline_key(cfg)
         with self._lock:
-            kept = self._baselines.get(key)
-            if kept is not None:
+            if key in self._baselines:
                 self._baselines.move_to_end(key)
-                return kept
+                return self._baselines[key][0]
         kept = runs.baselines(cfg, solved.nominal, solved.lin)
         with self._lock:
-            self._baselines[key] = kept
+            self._baselines[key] = (kept, model_key(cfg))
             while len(self._baselines) > MAX_BASELINES:
                 self._baselines.popitem(last=False)
         return kept

@@ -76,6 +76,14 @@ def test_no_horizon_compiles_after_the_first(monkeypatch, tmp_path):
     assert len(sorted(tmp_path.rglob("*.so"))) == 2  # the backward one, once
 
 
+def test_a_stage_function_with_a_matrix_input_is_refused_and_a_bad_initial_carry_too():
+    x, m = ca.SX.sym("x", 2), ca.SX.sym("m", 2, 2)
+    with pytest.raises(ValueError, match="dense column vectors"):
+        Scan(ca.Function("matrix_stage", [x, m], [m @ x]), 4)
+    with pytest.raises(ValueError, match="initial carry .* 2 contiguous float64"):
+        Scan(stage(), 4).bind_initial(np.zeros(2, dtype=np.float32))
+
+
 def test_without_a_compiler_one_chunk_covers_the_window(monkeypatch):
     monkeypatch.setenv("FLEXLINK_JIT", "0")
     assert [c for _, c, _ in Scan(stage(), 300)._chunks] == [300]

@@ -281,3 +281,7 @@ def test_a_new_horizon_runs_only_the_mpcs_loop_and_gives_the_command_lines_numbe
             run.metrics.status, run.metrics.max_error, run.metrics.last_window_error), settings
         assert shown["comparison"]["max_error"] == run.comparison_metrics.max_error, settings
         assert (shown["horizon"], shown["terminal"]) == (cfg.mpc.horizon, cfg.mpc.terminal)
+    assert len(engine._baselines) == 2
+    engine.max_models, before = 1, len(made)  # a new model drops the old one's baselines with its results
+    engine.solve("tracking", *fields.configure({"task2.T": "3.5", "params.k": "0.7"}))
+    assert len(engine._baselines) == 1 and len(made) - before == 1
