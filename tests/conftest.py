@@ -6,7 +6,13 @@ with compiled kernels and in CasADi's virtual machine (``FLEXLINK_JIT=0``); the 
 test marked ``vm_slow`` is also marked ``slow``. Tests under ``tests/e2e`` are marked ``e2e``.
 """
 
+import os
 import pathlib
+import re
+import signal
+import subprocess
+import sys
+import time
 
 import pytest
 
@@ -99,3 +105,27 @@ def full_results(tmp_path_factory):
 @pytest.fixture(scope="session")
 def full_nominal(full_results):
     return pipeline.ensure_nominal(config.DEFAULT, full_results, log=lambda line: None)
+
+
+def ctrl_c(args, pattern, settle=0.0, limit=60):
+    """Ctrl-C as a terminal sends it: run ``python *args`` from the repository's root in a session of its own,
+    read its output until a line matches ``pattern`` (at most ``limit`` s), wait ``settle`` s, then SIGINT its
+    whole process group (its workers too). Returns ``(exit status, everything it printed, whether the line
+    came)``; a process that outlives 30 s after the signal is killed."""
+    proc = subprocess.Popen([sys.executable, *args], cwd=HERE.parent, text=True, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, start_new_session=True)
+    lines, matched, t0 = [], False, time.monotonic()
+    try:
+        while not matched and time.monotonic() - t0 < limit:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            matched = re.search(pattern, line) is not None
+        time.sleep(settle)
+        os.killpg(proc.pid, signal.SIGINT)
+        rest, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    return proc.returncode, "".join(lines) + rest, matched

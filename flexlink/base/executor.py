@@ -59,9 +59,15 @@ STOPS = (signal.SIGINT, signal.SIGTERM)  # a child exits quietly on either
 END_S = 2.0  # seconds a child ended by SIGTERM has to exit before SIGKILL
 
 
+def _ignore(signum, frame):
+    """A stop after the first. Not ``SIG_IGN``: a second signal already caught by the interpreter (Ctrl-C to the
+    group, then the parent's SIGTERM) would then raise ``OSError: Signal 15 ignored due to race condition``
+    in the cleanup, with a traceback."""
+
+
 def _stop(signum, frame):
     for sig in STOPS:  # once: the cleanup on the way out is not interrupted again
-        signal.signal(sig, signal.SIG_IGN)
+        signal.signal(sig, _ignore)
     raise KeyboardInterrupt
 
 
@@ -90,7 +96,7 @@ def _child(fn, args, conn):
     except KeyboardInterrupt:  # the run was interrupted (files being written were removed): the parent says so
         os._exit(INTERRUPTED)
     for sig in STOPS:  # done: nothing may raise on the way out of multiprocessing
-        signal.signal(sig, signal.SIG_IGN)
+        signal.signal(sig, _ignore)
     conn.close()
 
 

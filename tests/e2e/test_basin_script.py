@@ -1,37 +1,20 @@
 """The basin maps through main_studies.py: drawn, saved and reused with progress lines; an unreachable
 scheduler; Ctrl-C."""
 
-import os
 import pathlib
 import re
-import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
 import main_studies
-from conftest import short_config
+from conftest import ctrl_c, short_config
 from flexlink import cli
 from flexlink.app import regions
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 T_TINY = 4.0  # shorter than the settle window: every loop is settled or not settled, and cheap
-
-
-def _started(proc, pattern, limit=60):
-    """Read ``proc``'s output until a line matches ``pattern`` (at most ``limit`` s); the lines read."""
-    lines, t0 = [], time.monotonic()
-    while time.monotonic() - t0 < limit:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        lines.append(line)
-        if re.search(pattern, line):
-            return lines
-    raise AssertionError(f"no line matching {pattern!r} within {limit} s: {''.join(lines)}")
-
 
 
 @pytest.mark.slow  # about 6 s: the connection is tried for CONNECT_S seconds
@@ -52,18 +35,11 @@ def test_an_unreachable_scheduler_is_one_line_and_exit_1_before_any_work(tmp_pat
 
 def test_ctrl_c_on_a_running_study_exits_130_with_no_traceback(tmp_path):
     """Issue 28: SIGINT to the whole process group while forked children compute."""
-    proc = subprocess.Popen([sys.executable, "main_studies.py", "--only", "basin", "--grid", "4", "--T", "6",
-                             "--results", str(tmp_path), "--no-plots", "--jobs", "2"], cwd=ROOT, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
-    try:
-        lines = _started(proc, r"^basin: \d+/48")  # the first chunks are back, the others computing
-        os.killpg(proc.pid, signal.SIGINT)
-        rest, _ = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-    text = "".join(lines) + rest
-    assert proc.returncode == 130 and "Traceback" not in text, text
+    status, text, started = ctrl_c(["main_studies.py", "--only", "basin", "--grid", "4", "--T", "6", "--results",
+                                    str(tmp_path), "--no-plots", "--jobs", "2"],
+                                   r"^basin: \d+/48")  # the first chunks are back, the others computing
+    assert started, text
+    assert status == 130 and "Traceback" not in text, text
     assert text.rstrip().endswith("main_studies.py: interrupted")
     assert not list(tmp_path.rglob("*.tmp*")) and not list(tmp_path.rglob("basin*.npz"))
 
