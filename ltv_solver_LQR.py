@@ -391,8 +391,8 @@ class BoxSolution(NamedTuple):
 
 
 class BoxLQR:
-    """The box-constrained LQR on a ``BoxPass`` ``kernel``: write the data through ``input(name)`` (or ``bind(name,
-    array)``), then ``solve``. One pass's buffers serve every pass, the next active set copied into its inputs."""
+    """The box-constrained LQR on a ``BoxPass`` ``kernel``: write the data through ``input(name)`` (or
+    ``bind_input(name, array)``), then ``solve``. One pass's buffers serve every pass."""
 
     def __init__(self, kernel, pdas_passes=PDAS_PASSES):
         self._k = k = kernel
@@ -408,9 +408,9 @@ class BoxLQR:
         """The buffer of the data input ``name``."""
         return self._k.input(name)
 
-    def bind(self, name, array):
-        """Let the data input ``name`` read ``array`` (C-contiguous float64, no copy)."""
-        self._k.bind_input(name, array)
+    def bind_input(self, name, array):
+        """Let the data input ``name`` read ``array`` (C-contiguous float64, no copy), as ``Buffered`` does."""
+        return self._k.bind_input(name, array)
 
     def solve_from(self, free, previous=None):
         """``solve`` from the bounds that the unconstrained inputs ``free (H,)`` pass (the written ``lo``, ``hi``),

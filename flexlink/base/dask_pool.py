@@ -19,11 +19,9 @@ import contextlib
 import logging
 import traceback
 
-from flexlink.base.errors import InputError, NumericalError, OutputError
-from flexlink.base.executor import WorkerError, cores
+from flexlink.base.executor import PROJECT_ERRORS, WorkerError, cores
 
 CONNECT_S = 5.0  # seconds to reach a scheduler before giving up
-PROJECT_ERRORS = (InputError, NumericalError, OutputError, WorkerError)
 
 
 def _quiet():

@@ -47,6 +47,9 @@ class WorkerError(RuntimeError):
     """A call in a worker failed, or no worker could be reached; the message is one line."""
 
 
+PROJECT_ERRORS = (InputError, NumericalError, OutputError, WorkerError)  # a worker's one-line errors
+
+
 def cores():
     """The number of cores this process may use."""
     try:
@@ -78,7 +81,7 @@ def _child(fn, args, conn):
         signal.pthread_sigmask(signal.SIG_UNBLOCK, STOPS)  # held by the parent around the fork: may raise here
         try:
             value = ("ok", fn(*args))
-        except (InputError, NumericalError, OutputError, WorkerError) as err:  # one line, raised in the parent
+        except PROJECT_ERRORS as err:  # one line, raised in the parent
             value = ("raise", err)
         except KeyboardInterrupt:
             raise

@@ -164,18 +164,6 @@ def _load(fn, library):
     return ext if _evaluates(ext, fn) else None
 
 
-def _c_source(fn):
-    try:
-        return c_code(fn.name(), [fn])
-    except RuntimeError as err:
-        raise compile_cache.Fallback(f"CasADi cannot generate C code for {fn.name()} "
-                                     f"({compile_cache.short_line(str(err))})") from None
-
-
-def _compiled(fn):
-    return compile_cache.cached(fn.name(), _c_source(fn), lambda library: _load(fn, library))
-
-
 def jit_enabled():
     """Whether kernels are compiled (``FLEXLINK_JIT`` is not ``0``), read now."""
     return os.environ.get(JIT_ENV, "1") != "0"
@@ -189,19 +177,14 @@ def compiled(fn):
     compiling fails or when the cache folder cannot be written. The cache is
     ``compile_cache``'s.
     """
-    if not jit_enabled():
-        return fn
-    try:
-        return _compiled(fn)
-    except compile_cache.Fallback as reason:
-        compile_cache.print_once("warning", f"{reason}; using CasADi's virtual machine")
-        return fn
+    loaded = compiled_set(fn.name(), [fn])
+    return fn if loaded is None else loaded[0]
 
 
 def compiled_set(name, functions):
     """``functions`` compiled into one library named ``name`` (one compiler run for all of them), each loaded
-    as a CasADi ``external``: a tuple in their order. None where ``compiled`` would fall back to the virtual
-    machine (with its one warning line; silently for ``FLEXLINK_JIT=0``): the caller has a path without it."""
+    as a CasADi ``external``: a tuple in their order. None where ``compiled`` falls back to the virtual machine
+    (with its one warning line; silently for ``FLEXLINK_JIT=0``): the caller has a path without it."""
     if not jit_enabled():
         return None
     try:

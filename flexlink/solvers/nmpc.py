@@ -43,13 +43,14 @@ import casadi as ca
 import numpy as np
 
 from dynamics import NX
-from flexlink.base.fastcall import Buffered, Sweep, compiled
+from flexlink.base.errors import NumericalError
+from flexlink.base.fastcall import Buffered, Sweep
 from flexlink.solvers.nmpc_kernels import (
     STAGE,
     WEIGHTS,
     Feed,
+    compiled_condense,
     compiled_kernels,
-    condense_function,
     extended_nominal,
     kernels,
     qp_path_function,
@@ -198,15 +199,14 @@ class NonlinearMPC:
             opts.update(solver_options or {})
             self.solver = ca.conic("nmpc_qp", self.solver_name, {"h": ca.Sparsity.dense(H, H),
                                                                  "a": ca.Sparsity(0, H)}, opts)
-            self._qp = Buffered(qp_path_function(compiled(condense_function(H)), fns.rollout, self.solver, H))
+            self._qp = Buffered(qp_path_function(compiled_condense(H), fns.rollout, self.solver, H))
             self._qp_data, names = ("lin", "W", "V_end"), ("lin", "W", "V_end", "lo", "hi", "dU_free", "dx0")
         self._qp_in = {name: self._qp.input(name) for name in names}  # asked of CasADi once
         # one loop's preparations as rows: the QP and the costates read their buffers in place, a batch's are copied
         self._prep_rows, self._exact_rows = ({k: a[0] for k, a in out.items()} for out in (self._prep_out,
                                                                                           self._exact_out))
         in_place = (self._prep_rows, self._exact_rows)
-        self._feed_qp = Feed(self._qp.bind if self.solver_name == RICCATI else self._qp.bind_input, self._qp_in,
-                              self._qp_data, in_place)
+        self._feed_qp = Feed(self._qp.bind_input, self._qp_in, self._qp_data, in_place)
         self._feed_lam = Feed(self._lam.bind_input, self._lam_in, QP_DATA, in_place)
 
     def prepare_batch(self):
@@ -405,9 +405,10 @@ class NonlinearMPC:
         zbar, dZ, lam_next = np.empty((n, nz)), np.empty((n, nz)), np.empty((n, NX * self.horizon))
         u, status, prep_s, iterations = np.empty(n), np.zeros(n, dtype=int), 0.0, 1
         active = np.zeros((n, 2, self.horizon))
+        cold = self._cold_row(t)  # the reference row without the shift, the same for every loop
         for i in range(n):
             step = self._sqp_step(t, dx[i : i + 1], None if s is None else s[i : i + 1], Z[i : i + 1], lam[i],
-                                  None if previous is None else previous[i : i + 1])
+                                  None if previous is None else previous[i : i + 1], cold)
             zbar[i], dZ[i], lam_next[i], status[i] = step.prep["Zbar"][0], step.dz[:nz], step.lam_next, step.status
             if step.active is not None:
                 active[i] = step.active[0]
@@ -424,20 +425,24 @@ class NonlinearMPC:
         self.feedback_time_s[t], self.prep_time_s[t] = time.perf_counter() - c0 - prep_s, prep_s
         return u, status
 
-    def _sqp_step(self, t, dx, s, Z, lam, previous):
+    def _prepared(self, Z, ref, lam):
+        """``_prepare`` with the exact Hessian and ``lam``, or Gauss-Newton where that QP would not be convex."""
+        prep = self._prepare(Z, ref, lam)
+        return self._prepare(Z, ref) if prep is None else prep
+
+    def _sqp_step(self, t, dx, s, Z, lam, previous, cold):
         """One loop's SQP step from its previous solution ``Z (1, nz)`` (to be shifted), the multipliers ``lam (4
         H)`` of its last QP, shifted, and its active set ``previous (1, 2, H)`` (or ``None``), shifted; ``lam =
         None`` starts a loop at ``Z``, the nominal's window. The first QP uses the exact Hessian too (Gauss-Newton
-        at a start, or where it would not be convex); the iterations follow (``_iterate``). Returns ``_Solved``."""
+        at a start, or where it would not be convex); the iterations follow (``_iterate``). ``cold``: the
+        reference row of step ``t`` without the shift (``_cold_row``). Returns ``_Solved``."""
         c0 = time.perf_counter()
-        ref = self.refs[t] if lam is not None else self._cold_row(t)
-        prep = None if lam is None else self._prepare(Z, ref, lam)
-        prep = self._prepare(Z, ref) if prep is None else prep
+        prep = self._prepare(Z, cold) if lam is None else self._prepared(Z, self.refs[t], lam)
         prep_s = time.perf_counter() - c0
         dZ, qp, status, active = self._feedback(prep, dx, s, previous)
         first = _Solved(prep, dZ[0], PATH_QP if qp[0] else PATH_UNCONSTRAINED, int(status[0]), 1, None, prep_s,
                         active)
-        done = self._iterate(dx, s, self._cold_row(t), first)
+        done = self._iterate(dx, s, cold, first)
         lam = self._costates(done.prep, done.dz).reshape(self.horizon, NX)
         return done._replace(prep={"Zbar": done.prep["Zbar"].copy()},
                              lam_next=np.concatenate([lam[1:], lam[-1:]]).ravel())
@@ -451,8 +456,7 @@ class NonlinearMPC:
         while step.iterations < self.sqp_iterations and abs(step.dz[self.nx]) > SQP_TOL:
             Z = (step.prep["Zbar"][0] + step.dz[:nz])[None]
             lam = self._costates(step.prep, step.dz)
-            prep = self._prepare(Z, ref, lam)
-            prep = self._prepare(Z, ref) if prep is None else prep
+            prep = self._prepared(Z, ref, lam)
             dZ, qp, st, active = self._feedback(prep, dx, s, step.active)
             step = step._replace(prep=prep, dz=dZ[0], path=max(step.path, int(qp[0])),
                                  status=max(step.status, int(st[0])), iterations=step.iterations + 1,
@@ -468,6 +472,9 @@ class NonlinearMPC:
         H, ref = self.horizon, self._cold_row(t)
         z = ref[: self.nz] if x_bar is None else np.concatenate([np.ravel(x_bar), u_bar])
         prep = self._prepare(z[None], ref, None if lam is None else np.ravel(lam))
+        if prep is None:
+            raise NumericalError("not_convex", f"the window of step {t} with these multipliers has a stage Hessian "
+                                 f"R + B' P B below {HUU_FLOOR:g}: its exact QP is not convex")
         self._window, self._next = (prep, ref), None
         lin, r = STAGE.lin.view(prep["lin"][0].reshape(H, -1)), self._ref.view(ref)
         x_bar, u_bar = prep["Zbar"][0, : self.nx].reshape(H + 1, NX), prep["Zbar"][0, self.nx :]

@@ -304,6 +304,12 @@ def compiled_kernels(model, horizon):
     return Kernels(*(compiled(f) for f in kernels(model, horizon)))
 
 
+@functools.lru_cache(maxsize=16)
+def compiled_condense(horizon):
+    """``condense_function`` compiled to C, loaded once a process (its C code grows as ``H^2``)."""
+    return compiled(condense_function(horizon))
+
+
 # --------------------------------------------------------------------------
 # The kernels' inputs: the windows' reference rows, and a feed of their data.
 # --------------------------------------------------------------------------
