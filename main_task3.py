@@ -37,7 +37,8 @@ def run(config, out, log=print, drawer=None, pool=None):
     log(f"  {result.metrics.line()}")
     if conditions:
         log(f"  {result.metrics.noise_line()}")
-    with console.Progress(f"{config.tracking.trials} trials", 1 if config.tracking.trials else 0) as bar:
+    groups = trials.COUNTS["task3"] if config.tracking.trials else 0  # one update per controller's trials
+    with console.Progress(f"{config.tracking.trials} trials", groups) as bar:
         scenario_runs, summaries = trials.task_studies(config, "task3", nominal, lin, log, out.jobs, bar.update,
                                                              pool)
     if out.plots:

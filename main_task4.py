@@ -71,7 +71,8 @@ def run(config, out, log=print, drawer=None, pool=None):
             log(warning)
     result, path = pipeline.compute_tracking(config, "task4", out.results, nominal, lin)
     _report(result, config, log)
-    with console.Progress(f"{config.tracking.trials} trials", 2 if config.tracking.trials else 0) as bar:
+    groups = trials.COUNTS["task4"] if config.tracking.trials else 0  # one update per controller's trials
+    with console.Progress(f"{config.tracking.trials} trials", groups) as bar:
         scenario_runs, summaries = trials.task_studies(config, "task4", nominal, lin, log, out.jobs, bar.update,
                                                        pool)
     written = upstream + [path]

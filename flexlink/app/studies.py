@@ -328,7 +328,7 @@ def _group(config, task, nominal, lin, jobs, pool, first=0, count=None):
     remote = pool is not None and not pool.local
     specs = [cells.Loops(config, task, first + i) for i in range(len(items))] if remote else None
     return trials_mod.trials(config, nominal, items, lambda line: None, jobs, pool=pool if remote else None,
-                             specs=specs)
+                             specs=specs, lin=lin)
 
 
 def _trial_summaries(base, nominal, lin, jobs, note, pool=None):

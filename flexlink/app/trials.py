@@ -63,6 +63,7 @@ def controllers(config, task, nominal, lin):
 
 
 CLIPPED = "TV-LQR, clipped"  # the TV-LQR with the MPC's weights, its torque saturated to the MPC's bounds
+COUNTS = {"task3": 1, "task4": 3}  # how many controllers ``controllers`` gives a task (a progress bar's total)
 
 
 class ScenarioRun(NamedTuple):
@@ -187,18 +188,19 @@ def trial_part(config, nominal, c, deltas, rows):
     return _Part(ms, e, *counters)
 
 
-def trials(config, nominal, items, log=print, jobs=None, progress=None, pool=None, specs=None):
+def trials(config, nominal, items, log=print, jobs=None, progress=None, pool=None, specs=None, lin=None):
     """The robustness study: ``config.tracking.trials`` seeded perturbations for every ``Controller``.
 
     Returns ``[TrialSummary]``. Each controller advances its trials together, split over ``jobs``
     processes (default: the cores); a process sends back only the trials' metrics and error norms. With a
     ``pool`` (``base.executor``) and ``specs`` (the ``cells.Loops`` that build ``items``), the parts run
     through the pool instead, one per worker (on a dask cluster too). ``progress()`` is called once per
-    controller done.
+    controller done. ``lin``: the nominal's linearization, when the caller has it (for the noise bar).
     """
     s = config.tracking
     deltas = trial_perturbations(s.trials, s.seed, s.perturbation_high)
-    bar = predicted_rms(config, nominal, linearize(nominal)) if s.noise is not None else math.nan
+    lin = linearize(nominal) if lin is None and s.noise is not None else lin
+    bar = predicted_rms(config, nominal, lin) if s.noise is not None else math.nan
     jobs = executor.cores() if jobs is None else jobs
     out = []
     for k, c in enumerate(items):
@@ -234,5 +236,5 @@ def task_studies(config, task, nominal, lin, log=print, jobs=None, progress=None
 
         specs = [Loops(config, task, i) for i in range(len(items))]
     summaries = trials(config, nominal, items, log, jobs, progress, pool if remote else None,
-                       specs if remote else None) if config.tracking.trials else []
+                       specs if remote else None, lin) if config.tracking.trials else []
     return scenarios, summaries

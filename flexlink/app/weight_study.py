@@ -101,9 +101,10 @@ def _with(cfg, weights):
 def _trackers(c, nominal, lin, kinds=("ltv", "nonlinear")):
     """``[(controller, Metrics)]``: Task 3's TV-LQR and Task 4's MPCs of ``kinds`` under ``c``."""
     out = [("TV-LQR (Task 3)", runs.run_task3(c, nominal, lin).metrics)]
+    compared = runs.baselines(c, nominal, lin)  # the same TV-LQR loops for every kind of MPC
     for kind in kinds:
         k = config_mod.build([("mpc.kind", kind, "weight study")], base=c)
-        out.append((k.mpc.label, runs.run_task4(k, nominal, lin).metrics))
+        out.append((k.mpc.label, runs.run_task4(k, nominal, lin, compared).metrics))
     return out
 
 

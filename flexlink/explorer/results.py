@@ -184,7 +184,7 @@ def trials_of(cfg, task, nominal, lin):
     """``([TrialSummary], [style])`` of ``cfg``'s trials for every controller of ``task``, in this process
     (the explorer's one worker thread forks nothing)."""
     items = trials_mod.controllers(cfg, task, nominal, lin)
-    return trials_mod.trials(cfg, nominal, items, log=lambda line: None, jobs=1), [c.style for c in items]
+    return trials_mod.trials(cfg, nominal, items, log=lambda line: None, jobs=1, lin=lin), [c.style for c in items]
 
 
 def pulse_of(cfg, task, nominal, lin):
