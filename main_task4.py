@@ -80,7 +80,7 @@ def run(config, out, log=print, drawer=None, pool=None):
         for part in (0, 1):
             drawer.submit(plotting.tracking_task_figures, result, config, out, scenario_runs, summaries, part)
         log("Task 4's cases (both bounds at work, the horizons, the non-linear MPC):")
-        found = cases.compute(config, nominal, lin, log)
+        found = cases.compute(config, nominal, lin, log, result)
         written.append(cases.save(config, out.results, nominal, found))
         result = result._replace(cases=found)
         drawer.submit(case_plots.case_figures, found, nominal, config.task2.transition[0],

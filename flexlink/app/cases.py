@@ -56,11 +56,12 @@ def _run(config, nominal, item, x0, w=None, name=None):
                               item.bounds)
 
 
-def push_case(config, nominal, lin):
-    """The ``push`` case: the MPC, the clipped TV-LQR and the unbounded TV-LQR (``trials.Scenario``)."""
+def push_case(config, nominal, lin, items=None):
+    """The ``push`` case: the MPC, the clipped TV-LQR and the unbounded TV-LQR (``trials.Scenario``);
+    ``items``: the run's ``trials.controllers``, when the caller has them."""
     w = push_torque(config, nominal)
     x0 = nominal.x[0] + config.tracking.delta("task4")
-    tvlqr, mpc, clipped = trials.controllers(config, "task4", nominal, lin)
+    tvlqr, mpc, clipped = trials.controllers(config, "task4", nominal, lin) if items is None else items
     runs = [_run(config, nominal, item, x0, w) for item in (mpc, clipped, tvlqr)]
     start = config.task2.transition[0]
     label = (f"the report's δ and a push of {PUSH[0]:g} N m on the plant on [{start:.2f}, {start + PUSH[1]:.2f}) s, "
@@ -91,27 +92,41 @@ def horizon_case(config, nominal, lin, push=None):
                            "horizons", runs)
 
 
-def nmpc_cases(config, nominal, lin, scales=NMPC_SCALES):
+def nmpc_cases(config, nominal, lin, scales=NMPC_SCALES, items=None, run=None):
     """The ``nmpc_<scale>`` cases: the NMPC, the LTV MPC and the clipped TV-LQR from ``scale`` times the
-    report's Task 4 perturbation."""
-    sqp = config.mpc.sqp_iterations if config.mpc.kind == "nonlinear" else 1
-    ltv = trials.controllers(_variant(config, ("mpc.kind", "ltv"), ("mpc.sqp_iterations", 1)), "task4", nominal, lin)
-    nmpc = trials.controllers(_variant(config, ("mpc.kind", "nonlinear"), ("mpc.sqp_iterations", sqp)), "task4",
-                              nominal, lin)[1]
+    report's Task 4 perturbation. ``items``: the run's ``trials.controllers`` (those of its own kind of MPC are
+    not built again); ``run``: Task 4's ``TrackingRun`` of ``config``, whose MPC and clipped loops are those
+    of the case at scale 1 (not run again)."""
+    kind, sqp = config.mpc.kind, config.mpc.sqp_iterations if config.mpc.kind == "nonlinear" else 1
+    own = items if items is not None and (kind == "nonlinear" or config.mpc.sqp_iterations == 1) else None
+    ltv = own if own is not None and kind == "ltv" else trials.controllers(
+        _variant(config, ("mpc.kind", "ltv"), ("mpc.sqp_iterations", 1)), "task4", nominal, lin)
+    nmpc = own[1] if own is not None and kind == "nonlinear" else trials.controllers(
+        _variant(config, ("mpc.kind", "nonlinear"), ("mpc.sqp_iterations", sqp)), "task4", nominal, lin)[1]
+    reused = {}
+    if run is not None:  # Task 4's own loops from the report's δ: its MPC's and the clipped TV-LQR's
+        mine = nmpc if kind == "nonlinear" else ltv[1]
+        reused = {kind: trials.ScenarioRun(mine.name, mine.style, run.closed, run.metrics, mine.bounds),
+                  "clipped": trials.ScenarioRun(ltv[2].name, ltv[2].style, run.clipped, run.clipped_metrics,
+                                                ltv[2].bounds)}
     out = []
     for scale in scales:
         x0 = nominal.x[0] + scale * config.tracking.delta("task4")
-        runs = [_run(config, nominal, nmpc, x0)._replace(style="nmpc")] + [_run(config, nominal, item, x0)
-                                                                           for item in (ltv[1], ltv[2])]
+        done = reused if scale == 1.0 else {}
+        runs = [(done.get("nonlinear") or _run(config, nominal, nmpc, x0))._replace(style="nmpc")]
+        runs += [done.get(key) or _run(config, nominal, item, x0) for key, item in (("ltv", ltv[1]),
+                                                                                   ("clipped", ltv[2]))]
         out.append(trials.Scenario(f"{scale:g} × the report's δ", f"nmpc_{scale:g}", runs))
     return out
 
 
-def compute(config, nominal, lin, log=print):
-    """Every case of Task 4 (``Cases``), one line each through ``log``."""
-    push = push_case(config, nominal, lin)
+def compute(config, nominal, lin, log=print, run=None):
+    """Every case of Task 4 (``Cases``), one line each through ``log``. ``run``: Task 4's ``TrackingRun`` of
+    ``config``, whose loops from the report's δ the ``nmpc_1`` case reuses."""
+    items = trials.controllers(config, "task4", nominal, lin)
+    push = push_case(config, nominal, lin, items)
     scenarios = [push, horizon_case(config, nominal, lin, push)]
-    scenarios += nmpc_cases(config, nominal, lin)
+    scenarios += nmpc_cases(config, nominal, lin, items=items, run=run)
     for s in scenarios:
         log(f"  {s.name}:")
         for r in s.runs:
