@@ -114,12 +114,11 @@ class Handler(http.server.BaseHTTPRequestHandler):
             self._check_origin()
             handle()
         except ClientError as err:
-            error = dict(field=None, message=str(err), **({"status": err.failure} if err.failure else {}))
-            self._json(err.status, dict(error=error))
+            self._json(err.status, dict(error=dict(field=None, message=str(err))))
         except InputError as err:  # a check across fields names several: the page marks the first
             field = err.field[0] if isinstance(err.field, (tuple, list)) else err.field
             self._json(400, dict(error=dict(field=field, message=cli.message(err))))
-        except NumericalError as err:  # a check of the settings that computes (an equilibrium) and fails
+        except NumericalError as err:  # a solve that fails, or a check of the settings that computes (an equilibrium)
             self._json(422, dict(error=dict(field=None, message=str(err), status=err.status)))
         except NUMERICAL as err:  # the same, raised by numpy or Python (a warning turned error included)
             message = f"numerical_error: {type(err).__name__}: {err}"

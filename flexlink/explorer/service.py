@@ -12,7 +12,6 @@ import threading
 
 from dynamics import PARAM_NAMES, PARAMETER_SETS
 from flexlink.app import config
-from flexlink.base.errors import NumericalError
 from flexlink.explorer import compute, docs, fields
 from flexlink.explorer.worker import Busy, Superseded, Worker
 from flexlink.present import style
@@ -36,12 +35,12 @@ NEEDS = {"trials": ("tracking.trials", "set tracking.trials to a number of trial
 
 
 class ClientError(Exception):
-    """A request the server refuses: an HTTP status, one line, and the failure's status when numerical."""
+    """A request the server refuses: an HTTP status and one line (a ``NumericalError`` of a solve reaches the
+    server as it is: its 422 and status)."""
 
-    def __init__(self, status, message, failure=None):
+    def __init__(self, status, message):
         super().__init__(message)
         self.status = status
-        self.failure = failure
 
 
 def _stage(request):
@@ -115,8 +114,6 @@ class App:
             raise ClientError(503, "the explorer is busy: too many requests are waiting") from None
         except concurrent.futures.TimeoutError:
             raise ClientError(503, f"no result within {JOB_TIMEOUT:g} s; it is still being computed") from None
-        except NumericalError as err:
-            raise ClientError(422, str(err), failure=err.status) from None
         body = dict(seq=seq, stage=stage, cached=cached, result=result, tracker=tracker.name,
                     values=fields.values(cfg, tracker))
         return 200, body, result.blob

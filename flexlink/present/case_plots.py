@@ -3,7 +3,7 @@ TV-LQR, the MPC's horizon where the bounds are active, and the non-linear MPC ag
 
 import numpy as np
 
-from flexlink.present.panels import active_intervals
+from flexlink.present.panels import active_intervals, bound_lines, shade
 from flexlink.present.style import (
     BAND,
     ENORM_UNITS,
@@ -37,16 +37,6 @@ def zoom(intervals, start, t_end, margin=0.6):
     return max(0.0, start - margin), min(t_end, last + margin)
 
 
-def _bounds(ax, bounds, labels=True):
-    for b, name in zip(bounds, ("u_min", "u_max")):
-        ax.axhline(b, label=f"{name} = {b:g} N m" if labels else None, **STYLE["bound"])
-
-
-def _shade(ax, intervals, label=None):
-    for k, (a, b) in enumerate(intervals):
-        ax.axvspan(a, b, label=label if k == 0 else None, **BAND)
-
-
 def push_figure(nominal, scenario, push, bounds, start):
     """The ``push`` case: the error norm and the torque of each loop over the whole horizon (left) and around
     the push (right), the intervals where the MPC has a bound active shaded."""
@@ -64,12 +54,12 @@ def push_figure(nominal, scenario, push, bounds, start):
     for ax in axes[2:]:
         ax.plot(t[:-1], nominal.u, label="u_opt", **STYLE["nominal"])
         ax.plot(t[:-1], nominal.u - push, color=PALETTE["grey"], linewidth=0.9, label="u_opt − push (cancels it)")
-        _bounds(ax, bounds)
+        bound_lines(ax, bounds)
         ax.set_ylabel(TORQUE_LABEL + " (commanded)")
     for ax in (axes[1], axes[3]):
         ax.set_xlim(*window)
-        _shade(ax, lower, f"MPC on u_min ({sum(b - a for a, b in lower):.2f} s)")
-        _shade(ax, upper, None)
+        shade(ax, lower, f"MPC on u_min ({sum(b - a for a, b in lower):.2f} s)")
+        shade(ax, upper, None)
         for a, b in upper:
             ax.axvspan(a, b, color=PALETTE["orange"], alpha=0.12, linewidth=0)
     axes[3].plot([], [], color=PALETTE["orange"], alpha=0.4, linewidth=6,
@@ -108,10 +98,10 @@ def horizons_figure(nominal, scenario, bounds, start):
                          label=f"{r.name} − {ref.name}")
             gap = np.maximum(np.abs(r.closed.x - ref.closed.x).max(axis=1), TINY)
             axes[2].semilogy(t, gap, color=color, linewidth=1.2, label=f"{r.name} against {ref.name}")
-    _bounds(axes[0], bounds)
+    bound_lines(axes[0], bounds)
     for ax in axes[:2]:
         ax.set_xlim(*window)
-        _shade(ax, lower + upper)
+        shade(ax, lower + upper)
     axes[0].set_ylabel(TORQUE_LABEL + " (commanded)")
     axes[1].set_ylabel("torque difference\n[N m]")
     axes[2].set_ylabel("‖x_H − x_100‖∞\n[rad, rad/s]")
@@ -140,7 +130,7 @@ def nmpc_figure(nominal, scenarios, bounds):
             label = f"{r.name}: {r.metrics.status}"
             axes[col].semilogy(t, np.where(np.isfinite(e), e, np.nan), label=label, **STYLE[r.style])
             axes[n + col].plot(t[:-1], r.closed.commanded, label=r.name, **STYLE[r.style])
-        _bounds(axes[n + col], bounds, labels=col == 0)
+        bound_lines(axes[n + col], bounds, labels=col == 0)
         axes[n + col].plot(t[:-1], nominal.u, label="u_opt" if col == 0 else None, **STYLE["nominal"])
         axes[col].set_title(f"from x_opt(0) + {s.label}", fontsize=FONT)
         axes[col].axvspan(t[-1] - 5.0, t[-1], **BAND)

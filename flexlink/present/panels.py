@@ -3,7 +3,7 @@ insets with their own axis labels."""
 
 import numpy as np
 
-from flexlink.present.style import BAND, FONT, PALETTE, TIME_LABEL
+from flexlink.present.style import BAND, FONT, PALETTE, STYLE, TIME_LABEL
 
 
 def active_intervals(t, on):
@@ -11,6 +11,12 @@ def active_intervals(t, on):
     edges = np.flatnonzero(np.diff(np.r_[0, on.astype(int), 0]))
     dt = t[1] - t[0]
     return [(t[a], t[b - 1] + dt) for a, b in zip(edges[::2], edges[1::2])]
+
+
+def bound_lines(ax, bounds, labels=True):
+    """The torque bounds ``(u_min, u_max)`` as horizontal lines, labelled with their values (``labels``)."""
+    for b, name in zip(bounds, ("u_min", "u_max")):
+        ax.axhline(b, label=f"{name} = {b:g} N m" if labels else None, **STYLE["bound"])
 
 
 def shade(ax, intervals, label=None):

@@ -3,6 +3,8 @@
 import os
 import pathlib
 
+import numpy as np
+
 
 def link(report_dir, path):
     """``path`` relative to the report's folder, with forward slashes (a repository page's links)."""
@@ -20,6 +22,11 @@ def figure_md(report_dir, folder, name, number, what, look):
     label = f"Figure {number}" if number != "-" else "Extra figure"
     path = pathlib.Path(folder) / f"{name}.png"
     return f"![{alt(label + ': ' + what)}]({link(report_dir, path)})\n\n**{label}**: {what}. Look for: {look}.\n"
+
+
+def diag(W):
+    """``diag(v1, v2, ...)`` of a diagonal weight ``W``, given as its matrix or its diagonal."""
+    return "diag(" + ", ".join(f"{v:g}" for v in (np.diag(W) if np.ndim(W) == 2 else W)) + ")"
 
 
 def math(text):

@@ -10,6 +10,7 @@ import numpy as np
 import dynamics
 import equilibrium
 from dynamics import PARAM_NAMES
+from flexlink.present.report_figures import math
 
 UNITS = {"m1": "kg", "m2": "kg", "l1": "m", "l2": "m", "lc1": "m", "lc2": "m", "I1": "kg m²", "I2": "kg m²",
          "f1": "N m s/rad", "f2": "N m s/rad", "k": "N m/rad", "g": "m/s²"}
@@ -59,10 +60,6 @@ def equations():
             ("dG", r"\frac{\partial G}{\partial q} = " + latex(sym.dG))]
 
 
-def _math(text):
-    return f"$$\n{text}\n$$\n"
-
-
 def method(cfg):
     """Task 0's Method: the equations of motion, the state-space form, the Euler step and its Jacobians."""
     eq = dict(equations())
@@ -75,28 +72,28 @@ def method(cfg):
             "equations of motion once (`dynamics.symbolic_model`), and every numeric function (the step, its "
             "Jacobians, the Newton and MPC kernels) is generated from that one derivation. The equations below are "
             "those expressions, printed by `sympy.latex`:\n",
-            _math(r"M(q)\,\ddot q + C(q,\dot q)\,\dot q + F\,\dot q + G(q) = B\,u, \qquad "
+            math(r"M(q)\,\ddot q + C(q,\dot q)\,\dot q + F\,\dot q + G(q) = B\,u, \qquad "
                   r"q = [\theta_1, \theta_2]^\top"),
-            _math(eq["M"]), _math(eq["C"]), _math(eq["G"]), _math(eq["F"] + r", \qquad " + eq["B"]),
+            math(eq["M"]), math(eq["C"]), math(eq["G"]), math(eq["F"] + r", \qquad " + eq["B"]),
             "M₁₁'s cross term is `2 l1 lc2 cos θ₂` (the distance to link 2's centre of mass, not its length), and "
             "the elastic torque `3 k sin θ₂ cos² θ₂` in G₂ is the gradient of the potential `-k cos³ θ₂`. With "
             "M⁻¹ in closed form (adjugate over determinant) the continuous state-space model "
             "$\\dot x = f(x, u) = [\\dot q;\\ M(q)^{-1}(B u - C \\dot q - F \\dot q - G)]$ has the accelerations\n",
-            _math(eq["qdd1"]), _math(eq["qdd2"]),
+            math(eq["qdd1"]), math(eq["qdd2"]),
             f"**Discrete time** ({step}, `dt` = Δt = {cfg.dt:g} s): "
             "$x_{k+1} = f_d(x_k, u_k) = x_k + \\Delta t\\, f(x_k, u_k)$, and a horizon of T seconds has "
             "N = round(T / Δt) samples. Its Jacobians along a trajectory, $A_t = \\partial f_d/\\partial x$ and "
             "$B_t = \\partial f_d/\\partial u$ at $(x_t, u_t)$, are SymPy's `jacobian` of that step. B_t is\n",
-            _math(eq["B_t"]),
+            math(eq["B_t"]),
             "A_t's expression is long (about 8,500 characters of LaTeX); the code's equals this block form, which "
             "the tests check at random states:\n",
-            _math(r"A_t = I_4 + \Delta t \begin{bmatrix} 0 & I_2 \\ \partial \ddot q/\partial q & "
+            math(r"A_t = I_4 + \Delta t \begin{bmatrix} 0 & I_2 \\ \partial \ddot q/\partial q & "
                   r"\partial \ddot q/\partial \dot q \end{bmatrix}, \quad \frac{\partial \ddot q}{\partial \dot q} = "
                   r"-M^{-1}\left(\frac{\partial (C \dot{q})}{\partial \dot{q}} + F\right), \quad "
                   r"\frac{\partial \ddot q}{\partial q} = -M^{-1}\left(\frac{\partial (C \dot{q})}{\partial q} + "
                   r"\frac{\partial G}{\partial q} + \left[0,\ \frac{\partial M}{\partial \theta_{2}} \ddot q\right]"
                   r"\right)"),
-            _math(eq["dCqd_dqd"]), _math(eq["dCqd_dq"]), _math(eq["dM_dth2"] + r", \qquad " + eq["dG"])]
+            math(eq["dCqd_dqd"]), math(eq["dCqd_dq"]), math(eq["dM_dth2"] + r", \qquad " + eq["dG"])]
 
 
 def parameters(cfg):

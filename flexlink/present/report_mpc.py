@@ -6,15 +6,11 @@ import numpy as np
 
 from flexlink.loop.simulate import ACTIVE_TOL
 from flexlink.present.case_plots import bound_intervals
-from flexlink.present.report_figures import figure_md
+from flexlink.present.report_figures import diag, figure_md
 from flexlink.present.report_figures import math as math_md
 from flexlink.present.report_tracking import chatter, settling, tracking_numbers
 
 STEP_TIMES = "Step times of this run"  # the one sentence of REPORT.md that changes from run to run
-
-
-def _diag(Q):
-    return "diag(" + ", ".join(f"{v:g}" for v in Q) + ")"
 
 
 def method(cfg, run):
@@ -29,7 +25,7 @@ def method(cfg, run):
                     r" + R\,\delta u_i^2\right) + \tfrac12\,\delta x_H^\top P_{t+H}\,\delta x_H \quad \text{s.t.} \quad"
                     r" \delta x_{i+1} = A_{t+i}\delta x_i + B_{t+i}\delta u_i, \quad u_{min} \le u^{opt}_{t+i} + "
                     r"\delta u_i \le u_{max}"),
-            f"with Q = {_diag(s.Q)}, R = {s.R:g} (the set's defaults; Set 1's are the report's) and the bounds "
+            f"with Q = {diag(s.Q)}, R = {s.R:g} (the set's defaults; Set 1's are the report's) and the bounds "
             f"[{lo:g}, {hi:g}] N m (the report's for Set 1, scaled with u_eq2 on the others); only δu₀ is applied, "
             "and windows past the end are padded with the final equilibrium. **The terminal weight** $P_{t+H}$ "
             "is the cost-to-go of the unconstrained "

@@ -7,7 +7,7 @@ import pathlib
 import numpy as np
 
 import dynamics
-from flexlink.present.report_figures import figure_md, link
+from flexlink.present.report_figures import diag, figure_md, link
 from flexlink.present.report_figures import math as math_md
 
 
@@ -73,7 +73,6 @@ def _late_du(run):
 
 def task3_method(cfg, run):
     Q, R, QT = cfg.tracking.matrices()
-    diag = lambda W: "diag(" + ", ".join(f"{v:g}" for v in np.diag(W)) + ")"  # noqa: E731
     delta = ", ".join(f"{d:.3g}" for d in run.delta)
     return ["### Method\n",
             "With $e_t = x_t - x^{opt}_t$ and $\\delta u_t = u_t - u^{opt}_t$, the error dynamics along Task 2's "

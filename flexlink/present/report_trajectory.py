@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from flexlink.present.report_figures import figure_md
+from flexlink.present.report_figures import diag, figure_md
 from flexlink.present.report_figures import math as math_md
 from flexlink.present.trajectory_plots import better_rejected
 from flexlink.solvers import newton
@@ -154,10 +154,6 @@ def numbers(run):
     return f"J* = {r.cost:.6f}, {r.iterations} iterations, final ‖Δu‖ = {r.descent_norm_history[-1]:.1e}"
 
 
-def _diag(W):
-    return "diag(" + ", ".join(f"{v:g}" for v in np.diag(W)) + ")"
-
-
 def _why_horizon(cfg, horizon_study):
     """The horizon study's reasons for the report's T, in a sentence ("" without the study)."""
     if horizon_study is None:
@@ -189,8 +185,8 @@ def method(cfg, runs, task2=None, settling=None, horizon_study=None):
                     r"(x_k - x^{ref}_k)"
                   r" + \tfrac12 R (u_k - u^{ref}_k)^2\right] + \tfrac12 (x_{N-1} - x^{ref}_{N-1})^\top Q_T "
                   r"(x_{N-1} - x^{ref}_{N-1}) \quad \text{s.t.} \quad x_{k+1} = f_d(x_k, u_k),\ x_0 = x_{eq1}"),
-            f"with Q = {_diag(main.cost.Q)}, R = {main.cost.R[0, 0]:g}, Q_T = Q (T = {cfg.task1.T:g} s) and, for the "
-            f"report's comparison, Q = {_diag(compare.cost.Q)}, R = {compare.cost.R[0, 0]:g} on T = "
+            f"with Q = {diag(main.cost.Q)}, R = {main.cost.R[0, 0]:g}, Q_T = Q (T = {cfg.task1.T:g} s) and, for the "
+            f"report's comparison, Q = {diag(compare.cost.Q)}, R = {compare.cost.R[0, 0]:g} on T = "
             f"{cfg.task1_compare.T:g} s. **Newton's method in closed-loop form** (`flexlink/solvers/newton.py`) "
             "starts from the constant trajectory at x_eq1. At the iterate $(x^k, u^k)$ it linearizes the step "
             "($A_t$, $B_t$) and the cost (gradients $q_t = Q(x_t - x^{ref}_t)$, $r_t = R(u_t - u^{ref}_t)$, "

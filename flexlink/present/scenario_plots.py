@@ -5,7 +5,7 @@ import math
 import numpy as np
 
 from flexlink.app.trials import NOISE_FACTOR
-from flexlink.present.panels import active_intervals, inset
+from flexlink.present.panels import active_intervals, bound_lines, inset
 from flexlink.present.style import BAND, ENORM_UNITS, FONT, PALETTE, STYLE, TIME_LABEL, TORQUE_LABEL, figure, legend
 
 
@@ -65,8 +65,7 @@ def scenario_figure(t, runs, title, bounds=(None, None)):
         axes[0].semilogy(t, np.maximum(e, 1e-300), label=shown, **look)
         axes[1].plot(t[:-1], closed.u, label=shown, **look)
     if bounds[0] is not None:
-        for b, name in zip(bounds, ("u_min", "u_max")):
-            axes[1].axhline(b, label=f"{name} = {b:g} N m", **STYLE["bound"])
+        bound_lines(axes[1], bounds)
         u_all = np.concatenate([np.asarray(c.u, dtype=float) for _, _, c, _ in runs] + [np.asarray(bounds, float)])
         lo, hi = np.nanmin(u_all), np.nanmax(u_all)
         axes[1].set_ylim(lo - 0.08 * (hi - lo), hi + 0.08 * (hi - lo))  # both bounds in view, off the frame
@@ -102,8 +101,7 @@ def _saturation_inset(ax, t, runs, bounds):
     def draw(zoom):
         for _, style, closed, _ in runs:
             zoom.plot(t[:-1], closed.commanded, **STYLE[style])
-        for b in bounds:
-            zoom.axhline(b, **STYLE["bound"])
+        bound_lines(zoom, bounds, labels=False)
 
     a = intervals[0][0]
     b = max(end for start, end in intervals if start < a + 2.0)

@@ -4,7 +4,7 @@ its errors, its torque correction, the MPC against the TV-LQRs, and the state es
 import numpy as np
 
 from flexlink.app.runs import conditions
-from flexlink.present.panels import active_intervals, inset, mark_active, shade, zoom_window
+from flexlink.present.panels import active_intervals, bound_lines, inset, mark_active, shade, zoom_window
 from flexlink.present.scenario_plots import study_figures
 from flexlink.present.style import (
     BAND,
@@ -66,12 +66,10 @@ def tracking_figures(run, writer, name, part=None):
             def torques(ax):
                 for label, t_u, u, style in inputs:
                     ax.plot(t_u, u, **STYLE[style])
-                for b in bounds:
-                    ax.axhline(b, **STYLE["bound"])
+                bound_lines(ax, bounds, labels=False)
                 shade(ax, intervals)
 
-            for b, label in zip(bounds, ("u_min", "u_max")):
-                axes[-1].axhline(b, label=f"{label} = {b:g} N m", **STYLE["bound"])
+            bound_lines(axes[-1], bounds)
             shade(axes[-1], intervals, f"bound active ({sum(b - a for a, b in intervals):.2f} s)")
             legend(axes[-1], ncol=2, loc="upper left")
             inset(axes[-1], zoom_window(intervals, t[-1]), torques, ylabel="τ [N m]")
@@ -130,16 +128,14 @@ def controller_comparison(run, writer, terminal, name="LTV MPC"):
         axes[2].plot(t, e[:, 1], label=label, **STYLE[style])
         axes[3].plot(t[:-1], closed.commanded, label=label, **STYLE[style])
     axes[3].plot(t[:-1], nominal.u, label="optimal", **STYLE["nominal"])
-    for b, label in zip(run.bounds, ("u_min", "u_max")):
-        axes[3].axhline(b, label=f"{label} = {b:g} N m", **STYLE["bound"])
+    bound_lines(axes[3], run.bounds)
     intervals = active_intervals(t[:-1], run.closed.bound_active(*run.bounds))
 
     def torques(ax):
         for _, closed, style in loops:
             ax.plot(t[:-1], closed.commanded, **STYLE[style])
         ax.plot(t[:-1], nominal.u, **STYLE["nominal"])
-        for b in run.bounds:
-            ax.axhline(b, **STYLE["bound"])
+        bound_lines(ax, run.bounds, labels=False)
 
     inset(axes[3], zoom_window(intervals, t[-1]), torques, ylabel="τ [N m]")
     legend(axes[3], ncol=2, loc="upper left", fontsize=FONT - 2)
