@@ -305,6 +305,7 @@
     reason("status-reason", good ? "" : "Task 2: " + r.status + ": " + r.reason);
     state.form.placeholders(data.values, data.tracker);
     drawPlots(["positions", "velocities", "cost"]);
+    drawPulse();
     painted(seq, "task2");
   }
 
@@ -426,12 +427,17 @@
       state.plots[id].set(state.views[id]());
       if (change && change.drawn) change.drawn[id] = true;
     }
-    for (const stage of ["pulse"]) if (state.plots[stage] && state.view[stage]) state.plots[stage].set(state.views[stage]());
     const n = state.view.task2, c = state.view.tracking, cl = c && c.a;
     state.arm.set({dt: n.r.dt, N: n.r.N, reach: n.r.reach, label: c ? c.r.label : "",
       missing: c ? "not run" : "computing…",
       cl: cl ? {elbow_x: cl.cl_elbow_x, elbow_y: cl.cl_elbow_y, tip_x: cl.cl_tip_x, tip_y: cl.cl_tip_y} : null,
       opt: {elbow_x: n.a.opt_elbow_x, elbow_y: n.a.opt_elbow_y, tip_x: n.a.opt_tip_x, tip_y: n.a.opt_tip_y}});
+  }
+
+  // The pulse plot depends on its own answer and the time plots' grid (Task 2's, or the pinned run's when
+  // longer): redrawn when one of those changes, not with every tracker or overlay.
+  function drawPulse() {
+    if (state.plots.pulse && state.view.pulse) state.plots.pulse.set(state.views.pulse());
   }
 
   function cursor(t) {
@@ -445,12 +451,14 @@
     state.pinned = {task2: v.task2, tracking: v.tracking, settings: state.applied};
     drawPinned();
     drawPlots(["positions", "velocities", "cost", "error", "torque"]);
+    drawPulse();
   }
 
   function unpin() {
     state.pinned = null;
     drawPinned();
     drawPlots(["positions", "velocities", "cost", "error", "torque"]);
+    drawPulse();
   }
 
   function reset() {
