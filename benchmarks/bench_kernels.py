@@ -88,7 +88,7 @@ def _native_library(model, exact):
     """The fused library compiled with ``-march=native`` (outside the cache: its numbers differ)."""
     functions = nk._fused_functions(model, exact)
     sizes = (64, 64, 64, 1024)
-    carry = nk.size(nk.EXACT if exact else nk.RECURSION)
+    carry = (nk.EXACT if exact else nk.RECURSION).size
     defines = dict(NK_ARG=64, NK_RES=64, NK_IW=64, NK_W=1024, NK_CARRY=carry)
     code = "\n".join([fastcall.c_code("newton_fused", functions)]
                      + [f"#define {k} {v}" for k, v in defines.items()]

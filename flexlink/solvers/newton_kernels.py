@@ -31,29 +31,15 @@ import numpy as np
 from dynamics import NU, NX
 from flexlink.base import fastcall
 from flexlink.base.fastcall import CHUNKS, Sweep, mat
+from flexlink.base.layout import Layout
 from ltv_solver_LQR import riccati_stage
 
 _UPPER = [(i, j) for i in range(NX) for j in range(i, NX)]  # the 10 entries of a symmetric 4 x 4 matrix
 NP = len(_UPPER)
 # What a sweep carries from stage to stage (CasADi's mapaccum takes it as one vector): its fields in order.
-RECURSION = (("P", NP), ("p", NX), ("lam", NX))  # one Riccati recursion: P (upper triangle), p, the costate
-EXACT = RECURSION + tuple((f"{name}_exact", n) for name, n in RECURSION)  # the Gauss-Newton one, the exact one
-DIRECTION = (("xn", NX), ("dx", NX))  # the first rollout: the new state and the direction's state
-
-
-def split(v, layout):
-    """The named fields ``{name: piece}`` of the carry ``v`` (a CasADi column, or numpy rows of carries, whose
-    pieces are then views) in ``layout`` (``RECURSION``, ``EXACT``, ``DIRECTION``)."""
-    ends = np.cumsum([0] + [n for _, n in layout]).tolist()
-    if isinstance(v, np.ndarray):  # a vector, or rows of them
-        pieces = [v[..., a:b] for a, b in zip(ends, ends[1:])]
-    else:
-        pieces = ca.vertsplit(v, ends)
-    return dict(zip((name for name, _ in layout), pieces))
-
-
-def size(layout):
-    return sum(n for _, n in layout)
+RECURSION = Layout(P=(NP,), p=(NX,), lam=(NX,))  # one Riccati recursion: P (upper triangle), p, the costate
+EXACT = Layout(**RECURSION.shapes, **{f"{name}_exact": shape for name, shape in RECURSION.shapes.items()})  # both
+DIRECTION = Layout(xn=(NX,), dx=(NX,))  # the first rollout: the new state and the direction's state
 
 
 def _symmetric(v):
@@ -78,8 +64,8 @@ def end_carry(QT, qT, exact, out=None):
     """The backward sweep's carry at the last sample: ``P = QT``, ``p = lambda = qT`` (for both recursions with
     the exact Hessian), written into ``out`` when given."""
     layout = EXACT if exact else RECURSION
-    out = np.empty(size(layout)) if out is None else out
-    fields = split(out, layout)
+    out = np.empty(layout.size) if out is None else out
+    fields = layout.view(out)
     for suffix in ("", "_exact") if exact else ("",):
         fields["P" + suffix][:] = upper_triangle(QT)
         fields["p" + suffix][:] = qT
@@ -112,8 +98,8 @@ def _backward_stage(model, exact):
     A_flat, B = model.jac(x, u)
     A, Q = mat(A_flat, NX, NX), mat(Q_flat, NX, NX)
     q, r = Q @ (x - xr), R * (u - ur)
-    carry = ca.SX.sym("carry", size(EXACT if exact else RECURSION))
-    c = split(carry, EXACT if exact else RECURSION)
+    carry = ca.SX.sym("carry", (EXACT if exact else RECURSION).size)
+    c = (EXACT if exact else RECURSION).split(carry)
     K, sigma, Huu, P_new, p_new, lam_new, slope = _riccati(A, B, Q, R, ca.SX.zeros(1, NX), q, r,
                                                            _symmetric(c["P"]), c["p"], c["lam"])
     carry_new = [_upper(P_new), p_new, lam_new]
@@ -181,7 +167,7 @@ def update_kernel(model, with_direction):
     carry_in, stage_in, carry_out, outs = _update_stage(model, with_direction, False)
     fn = ca.Function("stage", carry_in + stage_in, [ca.vertcat(*carry_out), *outs])
     c = ca.SX.sym("carry", NX * len(carry_in))
-    args = list(split(c, DIRECTION).values()) if with_direction else [c]
+    args = list(DIRECTION.split(c).values()) if with_direction else [c]
     name = "newton_update" + ("_direction" if with_direction else "")
     return ca.Function(name, [c] + stage_in, fn(*args, *stage_in), UPDATE_IN, UPDATE_OUT[: 1 + len(outs)])
 
@@ -216,7 +202,7 @@ class Chunked:
             sweep.prepare(N - 1)
         n = rows(N - 1)
         self._stages = {name: np.empty((n, k["backward"].nnz_out(name))) for name in BACKWARD_OUT[1:]}
-        self._carries = np.empty((n, size(DIRECTION)))
+        self._carries = np.empty((n, DIRECTION.size))
         self._outs = {name: np.empty((n, 1)) for name in UPDATE_OUT[1:]}
 
     def _set(self, sweep, name, value):
@@ -259,7 +245,7 @@ class Chunked:
             self._set(self.first, "gamma", gamma)
             self.first(np.concatenate([x[0], np.zeros(NX)]), x[:-1], u, K, sigma, self.xr, self.ur,
                        out=[self._carries, *outs, self._outs["du"]])
-            x_new[1:] = split(self._carries[:steps], DIRECTION)["xn"]
+            x_new[1:] = DIRECTION.view(self._carries[:steps])["xn"]
             du[:] = self._outs["du"][:steps, 0]
         else:
             self._set(self.update, "gamma", gamma)
@@ -392,7 +378,7 @@ def _library(model, exact):
     sizes = (max(f.sz_arg() for f in functions) + 1, max(f.sz_res() for f in functions) + 1,
              max(f.sz_iw() for f in functions) + 1, max(f.sz_w() for f in functions) + 1)
     defines = dict(NK_ARG=sizes[0], NK_RES=sizes[1], NK_IW=sizes[2], NK_W=sizes[3],
-                   NK_CARRY=size(EXACT if exact else RECURSION))
+                   NK_CARRY=(EXACT if exact else RECURSION).size)
     code = "\n".join([fastcall.c_code("newton_fused", functions)]
                      + [f"#define {k} {v}" for k, v in defines.items()]
                      + [_DRIVER.replace("NK_BACKWARD", functions[0].name())])
