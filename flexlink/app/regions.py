@@ -162,8 +162,7 @@ def _in_plane(d1, d2, delta):
     return ab if np.allclose(ab[0] * d1 + ab[1] * d2, delta, atol=1e-12) else None
 
 
-PROVENANCE_KEYS = ("format_version", "kind", "config", "fingerprint", "source_fingerprint", "status", "wall_time_s",
-                   "table")  # what results_io and main_studies add to a study's arrays
+PROVENANCE_KEYS = results_io.PROVENANCE_KEYS + ("status", "wall_time_s", "table")  # and main_studies' of a study
 
 
 def basin_study(arrays, time_s, record, source):

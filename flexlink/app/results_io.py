@@ -43,6 +43,7 @@ from flexlink.app import config as config_mod
 from flexlink.base.files import atomic_write, reason
 
 FORMAT_VERSION = 3  # of the result files; raised whenever their content changes (3: the record of the code)
+PROVENANCE_KEYS = ("format_version", "kind", "config", "fingerprint", "source_fingerprint", "code")  # save's own
 MISSING = "is missing"
 ROLLOUT_TOL = 1e-9  # largest one-step defect |x[k+1] - f(x[k], u[k])|, relative to max(1, |x|)
 

@@ -201,3 +201,13 @@ def results_io_rollout(data):
     for k, u in enumerate(data["u"]):
         x[k + 1] = dynamics.step(x[k], u)
     return x
+
+
+def test_the_keys_that_save_adds_are_provenance_keys(good, tmp_path):
+    """What ``save`` writes beside the arrays it is given is exactly ``PROVENANCE_KEYS`` (the basin's reuse
+    strips them)."""
+    data, spec = arrays(good), results_io.KINDS["trajectory"]
+    given = {k: data[k] for k in list(spec.arrays) + list(spec.scalars) if k not in results_io.PROVENANCE_KEYS}
+    path = results_io.save(tmp_path / "again.npz", "trajectory", CFG.slice("task2"), given,
+                           source_fingerprint=str(data["source_fingerprint"]))
+    assert set(arrays(path.read_bytes())) - set(given) == set(results_io.PROVENANCE_KEYS)
