@@ -26,8 +26,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from flexlink.app import cells, optimal_trajectory, pipeline, runs
 from flexlink.app import config as config_mod
+from flexlink.app import optimal_trajectory, pipeline, runs
 from flexlink.app import trials as trials_mod
 from flexlink.base import executor
 from flexlink.loop.metrics import error_norms
@@ -325,10 +325,8 @@ def _group(config, task, nominal, lin, jobs, pool, first=0, count=None):
     """The trials of ``count`` (default: all the rest) of ``task``'s controllers from index ``first`` on
     (``trials.controllers``), their loops through ``pool`` when it is a cluster's (else forked as the trials are)."""
     items = trials_mod.controllers(config, task, nominal, lin)[first:None if count is None else first + count]
-    remote = pool is not None and not pool.local
-    specs = [cells.Loops(config, task, first + i) for i in range(len(items))] if remote else None
-    return trials_mod.trials(config, nominal, items, lambda line: None, jobs, pool=pool if remote else None,
-                             specs=specs, lin=lin)
+    return trials_mod.trials(config, nominal, items, lambda line: None, jobs, pool=pool, lin=lin, task=task,
+                             first=first)
 
 
 def _trial_summaries(base, nominal, lin, jobs, note, pool=None):

@@ -188,15 +188,17 @@ def trial_part(config, nominal, c, deltas, rows):
     return _Part(ms, e, *counters)
 
 
-def trials(config, nominal, items, log=print, jobs=None, progress=None, pool=None, specs=None, lin=None):
+def trials(config, nominal, items, log=print, jobs=None, progress=None, pool=None, lin=None, task=None, first=0):
     """The robustness study: ``config.tracking.trials`` seeded perturbations for every ``Controller``.
 
     Returns ``[TrialSummary]``. Each controller advances its trials together, split over ``jobs``
     processes (default: the cores); a process sends back only the trials' metrics and error norms. With a
-    ``pool`` (``base.executor``) and ``specs`` (the ``cells.Loops`` that build ``items``), the parts run
-    through the pool instead, one per worker (on a dask cluster too). ``progress()`` is called once per
-    controller done. ``lin``: the nominal's linearization, when the caller has it (for the noise bar).
+    cluster's ``pool`` (``base.dask_pool``, not a local one) and the ``task`` whose ``controllers`` from index
+    ``first`` on are ``items``, the parts run through the pool instead, one per worker, each building its
+    controller (``cells.Loops``). ``progress()`` is called once per controller done. ``lin``: the nominal's
+    linearization, when the caller has it (for the noise bar).
     """
+    remote = pool is not None and not pool.local and task is not None
     s = config.tracking
     deltas = trial_perturbations(s.trials, s.seed, s.perturbation_high)
     lin = linearize(nominal) if lin is None and s.noise is not None else lin
@@ -205,11 +207,11 @@ def trials(config, nominal, items, log=print, jobs=None, progress=None, pool=Non
     out = []
     for k, c in enumerate(items):
         t0 = time.perf_counter()
-        if pool is not None and specs is not None:
+        if remote:
             from flexlink.app import cells  # it builds controllers with this module: imported when used
 
             size = -(-len(deltas) // pool.workers)
-            parts = cells.run_trials(pool, specs[k], nominal, deltas, size)
+            parts = cells.run_trials(pool, cells.Loops(config, task, first + k), nominal, deltas, size)
         else:
             if hasattr(c.mpc, "prepare_batch"):  # the NMPC's batch kernels, loaded once before the workers fork
                 c.mpc.prepare_batch()
@@ -230,11 +232,6 @@ def task_studies(config, task, nominal, lin, log=print, jobs=None, progress=None
         return [], []  # nothing asked: the controllers are not built a second time
     items = controllers(config, task, nominal, lin)
     scenarios = [pulse_scenario(config, nominal, items, log)] if config.tracking.pulse else []
-    remote = pool is not None and not pool.local
-    if remote:
-        from flexlink.app.cells import Loops  # cells builds controllers with this module: imported when used
-
-        specs = [Loops(config, task, i) for i in range(len(items))]
-    summaries = trials(config, nominal, items, log, jobs, progress, pool if remote else None,
-                       specs if remote else None, lin) if config.tracking.trials else []
+    summaries = trials(config, nominal, items, log, jobs, progress, pool=pool, lin=lin, task=task) \
+        if config.tracking.trials else []
     return scenarios, summaries
