@@ -16,9 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from flexlink.app import runs
 from flexlink.app import trials as trials_mod
-from flexlink.loop.metrics import error_norms
 from flexlink.loop.nominal import linearize
 from flexlink.loop.simulate import loop
 
@@ -70,13 +68,10 @@ def run_cells(loops, nominal, deltas, ids=None, keep=None):
     c = controller(loops, nominal)
     deltas = np.asarray(deltas, dtype=float)
     ids = np.arange(len(deltas)) if ids is None else np.asarray(ids)
-    if c.mpc is not None:
-        c.mpc.reset()
-    closed = c.simulate(nominal.x[0] + deltas, ids=ids)
-    one = [loop(closed, i) for i in range(len(deltas))]
-    ms = [runs.metrics_of(loops.config, nominal, r, c.bounds) for r in one]
-    kept = next(((error_norms(nominal, r), np.asarray(r.u, dtype=float)) for i, r in zip(ids, one) if i == keep),
-                None)
+    part = trials_mod.trial_part(loops.config, nominal, c, deltas, ids, with_loops=keep is not None)
+    ms = part.metrics
+    kept = next(((part.error_norms[k], np.asarray(loop(part.closed, k).u, dtype=float))
+                 for k, i in enumerate(ids) if i == keep), None)
     return Cells(np.array([m.status for m in ms]), np.array([m.last_window_error for m in ms]),
                  np.array([m.max_error for m in ms]), np.array([m.bound_violation for m in ms]),
                  time.perf_counter() - t0, kept)

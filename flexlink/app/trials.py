@@ -144,6 +144,7 @@ class _Part(NamedTuple):
     error_norms: np.ndarray
     fallbacks: int
     qp_steps: int
+    closed: object = None  # the loops (``Closed``), when asked for
 
 
 def _worst(values):
@@ -176,16 +177,16 @@ def _summary(name, parts, window_s, time_s, bar=math.nan):
         noise_bar=bar)
 
 
-def trial_part(config, nominal, c, deltas, rows):
+def trial_part(config, nominal, c, deltas, rows, with_loops=False):
     """The ``_Part`` of the trials ``rows`` of the ``Controller`` ``c`` from ``x_opt_0 + deltas (len(rows),
-    4)``."""
+    4)``; ``with_loops``: with their closed loops (for the caller's own process: they are large)."""
     if c.mpc is not None:
         c.mpc.reset()
     closed = c.simulate(nominal.x[0] + deltas, ids=rows)
     e = error_norms(nominal, closed)
     ms = [metrics_of(config, nominal, loop(closed, i), c.bounds, e[i]) for i in range(len(rows))]
     counters = (c.mpc.fallbacks, c.mpc.steps_qp) if c.mpc is not None else (0, 0)
-    return _Part(ms, e, *counters)
+    return _Part(ms, e, *counters, closed if with_loops else None)
 
 
 def trials(config, nominal, items, log=print, jobs=None, progress=None, pool=None, lin=None, task=None, first=0):
